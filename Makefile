@@ -1,0 +1,37 @@
+# The documented entry points. `make test` and `make bench` set everything up on a fresh
+# machine: .venv is (re)created when missing or older than pyproject.toml, and the package is
+# (re)installed in editable mode when any source file changed.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+SUITE  ?= default
+SOURCES := $(shell find dispbench harness methods datasets -name '*.py' -o -name '*.cpp' -o -name '*.hpp') \
+           CMakeLists.txt pyproject.toml
+
+.PHONY: setup test lint bench figures clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.created: pyproject.toml
+	rm -rf $(VENV)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q "scikit-build-core>=0.10" "nanobind>=2.4" cmake ninja
+	touch $@
+
+$(VENV)/.installed: $(VENV)/.created $(SOURCES)
+	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test]"
+	touch $@
+
+test: setup
+	$(BIN)/ruff check dispbench harness methods datasets tests
+	$(BIN)/python -m pytest -q
+
+lint: setup
+	$(BIN)/ruff check dispbench harness methods datasets tests
+
+bench: setup
+	$(BIN)/dispbench demo
+
+clean:
+	rm -rf build dist $(VENV) .pytest_cache

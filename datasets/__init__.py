@@ -1,0 +1,22 @@
+"""The data floor: scenes, rays, displacement specs, scene and ray-set generators.
+
+Imports no other part of dispbench.
+"""
+
+from .camera import Camera
+from .displacement import SPEC_TYPES, compile_spec, normalize_spec
+from .rays import Rays
+from .scene import Scene, grid_barycentrics
+from .scenes import SCENES, make_scene
+
+__all__ = [
+    "SCENES",
+    "SPEC_TYPES",
+    "Camera",
+    "Rays",
+    "Scene",
+    "compile_spec",
+    "grid_barycentrics",
+    "make_scene",
+    "normalize_spec",
+]

@@ -1,0 +1,157 @@
+"""The Method contract every strategy implements, and the Hits it reports."""
+
+from __future__ import annotations
+
+import abc
+import os
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..datasets import Rays, Scene
+
+
+@dataclass
+class Hits:
+    """First hits of a ray set, in base-triangle terms so that methods compare ray by ray.
+
+    t (n,) float64, +inf for a miss; prim (n,) int32 base triangle, -1 for a miss;
+    bary (n,2) float64 base barycentrics (b, c) of the hit; normal (n,3) float64 unit geometric
+    normal of the hit (zero for a miss); counters: per-ray int32 arrays (cells, steps, ...);
+    stats: whole-trace diagnostic totals (walk overruns, ...).
+    """
+
+    t: np.ndarray
+    prim: np.ndarray
+    bary: np.ndarray
+    normal: np.ndarray
+    counters: dict[str, np.ndarray] = field(default_factory=dict)
+    stats: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def hit(self) -> np.ndarray:
+        """Boolean mask of rays that hit."""
+        return self.prim >= 0
+
+    def points(self, rays: Rays) -> np.ndarray:
+        """Hit points o + t d (NaN rows for misses)."""
+        t = np.where(self.hit, self.t, np.nan)
+        return rays.origins + t[:, None] * rays.directions
+
+    def __len__(self) -> int:
+        return int(len(self.t))
+
+
+@dataclass
+class BuildStats:
+    """What ``prepare`` reports: seconds spent and what was built."""
+
+    build_s: float = 0.0
+    memory_bytes: int = 0
+    micro_triangles: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class Method(abc.ABC):
+    """A ray-tracing strategy for displaced meshes.
+
+    Subclasses set ``name`` (the registry key, equal to the folder name), ``knob`` (the detail
+    parameter), ``description`` and ``params`` (parameter -> help text), validate their
+    parameters in ``__init__``, do all build work in ``prepare`` and trace in ``_trace``.
+    """
+
+    name: ClassVar[str]
+    knob: ClassVar[str]
+    description: ClassVar[str]
+    params: ClassVar[dict[str, str]]
+
+    def __init__(self, threads: int = 0, **unknown: Any) -> None:
+        if unknown:
+            raise ValueError(
+                f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
+                f"known: {sorted(self.params)}"
+            )
+        self.threads = check_threads(threads)
+        self.scene: Scene | None = None
+
+    @abc.abstractmethod
+    def prepare(self, scene: Scene) -> BuildStats:
+        """Do all build work for ``scene`` (timed as build time)."""
+
+    @abc.abstractmethod
+    def _trace(self, rays: Rays) -> Hits:
+        """Trace validated rays (timed as trace time)."""
+
+    @abc.abstractmethod
+    def memory_bytes(self) -> int:
+        """Bytes this method holds for the prepared scene."""
+
+    def trace(
+        self,
+        origins: Any,
+        directions: Any = None,
+        t_min: Any = None,
+        t_max: Any = None,
+    ) -> Hits:
+        """First hits of rays ``origins + t * directions``, t in [t_min, t_max].
+
+        ``origins`` may also be a ``Rays``. Inputs of any real dtype are validated and
+        converted once.
+        """
+        if self.scene is None:
+            raise RuntimeError(f"{self.name}: call prepare(scene) before trace()")
+        if isinstance(origins, Rays):
+            rays = origins
+        else:
+            if directions is None:
+                raise ValueError("directions: required unless origins is a Rays")
+            rays = Rays.make(origins, directions, t_min, t_max)
+        return self._trace(rays)
+
+    def config(self) -> dict[str, Any]:
+        """The parameters this instance was made with (for results rows)."""
+        return {"threads": self.threads}
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.config().items())
+        return f"{type(self).__name__}({args})"
+
+
+def check_threads(threads: Any) -> int:
+    """Validate a thread count; 0 means all cores."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
+        raise ValueError(f"threads: must be an integer >= 0 (0 = all cores), got {threads!r}")
+    return int(threads) or (os.cpu_count() or 1)
+
+
+def check_level(N: Any, num_faces: int | None = None, name: str = "N") -> int | np.ndarray:
+    """Validate a detail level: an integer >= 1, or (where supported) one per face."""
+    if isinstance(N, (list, tuple, np.ndarray)):
+        a = np.asarray(N)
+        if num_faces is not None and a.shape != (num_faces,):
+            raise ValueError(f"{name}: per-face levels need shape ({num_faces},), got {a.shape}")
+        if not np.issubdtype(a.dtype, np.integer):
+            if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
+                bad = int(np.flatnonzero(~np.isfinite(a) | (a != np.round(a)))[0])
+                raise ValueError(f"{name}: face {bad} has a non-integer level {a[bad]!r}")
+        bad = np.flatnonzero(a < 1)
+        if bad.size:
+            raise ValueError(f"{name}: face {bad[0]} has level {a[bad[0]]} < 1")
+        return a.astype(np.int32)
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)):
+        if isinstance(N, float) and N.is_integer():
+            raise ValueError(f"{name}: must be an integer, got the float {N!r}")
+        raise ValueError(f"{name}: must be an integer >= 1, got {N!r}")
+    if N < 1:
+        raise ValueError(f"{name}: must be >= 1, got {N}")
+    return int(N)
+
+
+def per_face_level(N: int | np.ndarray, num_faces: int) -> np.ndarray:
+    """A level as a contiguous (F,) int32 array."""
+    if isinstance(N, np.ndarray):
+        if N.shape != (num_faces,):
+            raise ValueError(f"N: per-face levels need shape ({num_faces},), got {N.shape}")
+        return np.ascontiguousarray(N, np.int32)
+    return np.full(num_faces, N, np.int32)

@@ -1,0 +1,187 @@
+// A bounding-volume hierarchy over axis-aligned boxes (binned SAH build, ordered traversal).
+// Hand-written rather than Embree's: the walk must run inside our C++ kernel per primitive, and
+// embreex exposes neither user geometry nor a C API to call back into.
+#pragma once
+#include <algorithm>
+#include <cfloat>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "ray.hpp"
+
+namespace dispbench {
+
+struct Box {
+    V3 lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+    void grow(V3 p) { lo = vmin(lo, p), hi = vmax(hi, p); }
+    void grow(const Box& b) { lo = vmin(lo, b.lo), hi = vmax(hi, b.hi); }
+    double area() const {
+        V3 e = hi - lo;
+        return (e.x < 0) ? 0.0 : 2 * (e.x * e.y + e.y * e.z + e.z * e.x);
+    }
+    V3 center() const { return 0.5 * (lo + hi); }
+};
+
+struct BvhNode {
+    float lo[3], hi[3];  // rounded outward from the double box
+    int32_t first;        // leaf: first index into prims; inner: left child (right = first + 1)
+    int32_t count;        // > 0 for a leaf
+};
+
+class Bvh {
+public:
+    std::vector<BvhNode> nodes;
+    std::vector<int32_t> prims;
+
+    void build(const std::vector<Box>& boxes) {
+        const int32_t n = int32_t(boxes.size());
+        prims.resize(n);
+        for (int32_t i = 0; i < n; ++i) prims[i] = i;
+        nodes.clear();
+        nodes.reserve(2 * size_t(std::max(n, 1)));
+        nodes.push_back({});
+        boxes_ = &boxes;
+        if (n == 0) {
+            set_box(nodes[0], Box{});
+            nodes[0].first = 0;
+            nodes[0].count = 0;
+            return;
+        }
+        split(0, 0, n);
+        boxes_ = nullptr;
+    }
+
+    size_t memory_bytes() const {
+        return nodes.capacity() * sizeof(BvhNode) + prims.capacity() * sizeof(int32_t);
+    }
+
+    // Visits the primitives whose boxes the ray overlaps in [tmin, tbest], near first;
+    // visit(prim, tbest) may lower tbest, which prunes the rest.
+    template <class F>
+    void traverse(const Ray& r, double& tbest, F&& visit) const {
+        if (prims.empty()) return;
+        int32_t stack[128];
+        int sp = 0;
+        double t0, t1;
+        if (!slab(nodes[0], r, tbest, t0, t1)) return;
+        stack[sp++] = 0;
+        while (sp > 0) {
+            const BvhNode& nd = nodes[stack[--sp]];
+            if (nd.count > 0) {
+                for (int32_t i = 0; i < nd.count; ++i) visit(prims[nd.first + i], tbest);
+                continue;
+            }
+            double la, lb, ra, rb;
+            bool hl = slab(nodes[nd.first], r, tbest, la, lb);
+            bool hr = slab(nodes[nd.first + 1], r, tbest, ra, rb);
+            if (hl && hr) {
+                // Push the far child first so the near one is processed next.
+                if (la <= ra) {
+                    stack[sp++] = nd.first + 1;
+                    stack[sp++] = nd.first;
+                } else {
+                    stack[sp++] = nd.first;
+                    stack[sp++] = nd.first + 1;
+                }
+            } else if (hl) {
+                stack[sp++] = nd.first;
+            } else if (hr) {
+                stack[sp++] = nd.first + 1;
+            }
+        }
+    }
+
+private:
+    const std::vector<Box>* boxes_ = nullptr;
+
+    static void set_box(BvhNode& nd, const Box& b) {
+        for (int a = 0; a < 3; ++a) {
+            nd.lo[a] = std::nextafter(float(b.lo[a]), -FLT_MAX);
+            nd.hi[a] = std::nextafter(float(b.hi[a]), FLT_MAX);
+        }
+    }
+
+    static bool slab(const BvhNode& nd, const Ray& r, double tbest, double& t0, double& t1) {
+        t0 = r.tmin;
+        t1 = tbest;
+        for (int a = 0; a < 3; ++a) {
+            double inv = r.inv_d[a], o = r.o[a];
+            double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
+            if (ta > tb) std::swap(ta, tb);
+            // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
+            if (ta > t0) t0 = ta;
+            if (tb < t1) t1 = tb;
+            if (!(t0 <= t1)) return false;
+        }
+        return true;
+    }
+
+    void split(int32_t node, int32_t begin, int32_t end) {
+        const std::vector<Box>& boxes = *boxes_;
+        Box bounds, cbounds;
+        for (int32_t i = begin; i < end; ++i) {
+            bounds.grow(boxes[prims[i]]);
+            cbounds.grow(boxes[prims[i]].center());
+        }
+        set_box(nodes[node], bounds);
+        const int32_t n = end - begin;
+        if (n <= 2) {
+            nodes[node].first = begin;
+            nodes[node].count = n;
+            return;
+        }
+        // Binned SAH over the longest axis of the centroid bounds.
+        constexpr int B = 16;
+        V3 ext = cbounds.hi - cbounds.lo;
+        int axis = (ext.x > ext.y) ? (ext.x > ext.z ? 0 : 2) : (ext.y > ext.z ? 1 : 2);
+        double lo = cbounds.lo[axis], span = ext[axis];
+        int32_t mid = begin + n / 2;
+        if (span > 0) {
+            Box bin[B];
+            int cnt[B] = {0};
+            auto bin_of = [&](int32_t p) {
+                int b = int(B * (boxes[p].center()[axis] - lo) / span);
+                return std::clamp(b, 0, B - 1);
+            };
+            for (int32_t i = begin; i < end; ++i) {
+                int b = bin_of(prims[i]);
+                bin[b].grow(boxes[prims[i]]);
+                ++cnt[b];
+            }
+            double best = INFINITY;
+            int best_b = -1;
+            for (int s = 1; s < B; ++s) {
+                Box l, r;
+                int nl = 0, nr = 0;
+                for (int b = 0; b < s; ++b) l.grow(bin[b]), nl += cnt[b];
+                for (int b = s; b < B; ++b) r.grow(bin[b]), nr += cnt[b];
+                if (nl == 0 || nr == 0) continue;
+                double cost = l.area() * nl + r.area() * nr;
+                if (cost < best) best = cost, best_b = s;
+            }
+            if (best_b > 0) {
+                int32_t* first = prims.data() + begin;
+                int32_t* part = std::partition(first, prims.data() + end,
+                                               [&](int32_t p) { return bin_of(p) < best_b; });
+                mid = int32_t(part - prims.data());
+            }
+        }
+        if (mid == begin || mid == end) {
+            std::nth_element(prims.data() + begin, prims.data() + begin + n / 2,
+                             prims.data() + end, [&](int32_t a, int32_t b) {
+                                 return boxes[a].center()[axis] < boxes[b].center()[axis];
+                             });
+            mid = begin + n / 2;
+        }
+        int32_t left = int32_t(nodes.size());
+        nodes.push_back({});
+        nodes.push_back({});
+        nodes[node].first = left;
+        nodes[node].count = 0;
+        split(left, begin, mid);
+        split(left + 1, mid, end);
+    }
+};
+
+}  // namespace dispbench

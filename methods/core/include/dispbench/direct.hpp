@@ -1,0 +1,253 @@
+// Strategy A, the paper's direct column traversal (Smits, Shirley, Stark 2000): per base
+// triangle whose shell the ray's line crosses, walk the level-N cells from the interval's
+// entry to its exit and intersect each cell's one micro-triangle. No micro-triangle is stored.
+//
+// The walk follows the mixed-sign formulation of design/algorithm.md section 3: every grid
+// point x has the side sign sigma(x) = n_x . (d x (P_x - o)) >= 0, computed from base points
+// and normals only (canonically, see grid.hpp), so neighbouring cells and neighbouring faces
+// take the same decision from the same numbers. In a cell with corners in winding order the
+// ray leaves across the edge whose signs go (-, +) and enters across the one going (+, -).
+#pragma once
+#include <algorithm>
+#include <cmath>
+
+#include "grid.hpp"
+#include "shell_scene.hpp"
+
+namespace dispbench {
+
+struct DirectHit {
+    double t;
+    int32_t prim;
+    double b, c;  // base barycentrics of the hit
+    V3 normal;    // unit geometric normal of the micro-triangle
+    int32_t cells = 0, shells = 0;
+};
+
+struct DirectStats {
+    int64_t overruns = 0;         // walks cut by the step cap: a bug to report, never silent
+    int64_t locate_fallbacks = 0; // entry cell not on the mixed-sign path: neighbours searched
+    int64_t locate_failures = 0;  // no mixed-sign cell near the entry: interval skipped
+};
+
+namespace detail {
+
+struct Corner {
+    int g[3];         // grid coordinates, g[0] + g[1] + g[2] = N
+    GridPoint pt;
+    bool plus;        // sigma >= 0 (zero counts as +, one fixed way, so ties cannot leak)
+    double proj;      // lowest t of the corner's shell segment projected on the ray
+};
+
+struct Cell {
+    int idx[3];
+    bool upper;
+    Corner c[3];
+};
+
+struct Walker {
+    const ShellScene& sc;
+    const Ray& r;
+    int64_t f;
+    int N;
+    double inv_dd;
+    double h_lo, h_hi;
+
+    Corner corner(const int g[3]) const {
+        Corner k;
+        for (int q = 0; q < 3; ++q) k.g[q] = g[q];
+        k.pt = grid_point(sc.mesh, sc.prog, f, N, g[0], g[1], g[2]);
+        k.plus = dot(k.pt.n, cross(r.d, k.pt.P - r.o)) >= 0;
+        double base = dot(k.pt.P - r.o, r.d), slope = dot(k.pt.n, r.d);
+        k.proj = (base + std::min(h_lo * slope, h_hi * slope)) * inv_dd;
+        return k;
+    }
+
+    void make_cell(Cell& cell, int i, int j, int k, bool upper) const {
+        cell.idx[0] = i, cell.idx[1] = j, cell.idx[2] = k;
+        cell.upper = upper;
+        for (int m = 0; m < 3; ++m) {
+            int g[3] = {i, j, k};
+            if (upper) {
+                for (int q = 0; q < 3; ++q) g[q] += (q == m) ? 0 : 1;
+            } else {
+                g[m] += 1;
+            }
+            cell.c[m] = corner(g);
+        }
+    }
+
+    static bool mixed(const Cell& c) {
+        return !(c.c[0].plus == c.c[1].plus && c.c[1].plus == c.c[2].plus);
+    }
+    // Corner opposite the exit edge (signs (-, +) in winding order), or -1.
+    static int exit_corner(const Cell& c) {
+        for (int m = 0; m < 3; ++m)
+            if (!c.c[(m + 1) % 3].plus && c.c[(m + 2) % 3].plus) return m;
+        return -1;
+    }
+    static int entry_corner(const Cell& c) {
+        for (int m = 0; m < 3; ++m)
+            if (c.c[(m + 1) % 3].plus && !c.c[(m + 2) % 3].plus) return m;
+        return -1;
+    }
+    // A lower cell's edge opposite corner m lies on the base triangle's boundary iff idx[m]==0.
+    static bool has_neighbor(const Cell& c, int m) { return c.upper || c.idx[m] > 0; }
+
+    // Steps across the edge opposite corner m: the far corner is the reflection of corner m,
+    // the two shared corners are reused (one new displacement evaluation per step).
+    void step(Cell& c, int m) const {
+        int m1 = (m + 1) % 3, m2 = (m + 2) % 3;
+        int g[3];
+        for (int q = 0; q < 3; ++q) g[q] = c.c[m1].g[q] + c.c[m2].g[q] - c.c[m].g[q];
+        if (c.upper) {
+            c.idx[m] += 1;
+        } else {
+            c.idx[m] -= 1;
+        }
+        c.upper = !c.upper;
+        std::swap(c.c[m1], c.c[m2]);
+        c.c[m] = corner(g);
+    }
+
+    Cell neighbor(const Cell& c, int m) const {
+        Cell n = c;
+        step(n, m);
+        return n;
+    }
+
+    static double lower_bound(const Cell& c) {
+        return std::min(c.c[0].proj, std::min(c.c[1].proj, c.c[2].proj));
+    }
+    static bool same(const Cell& a, const Cell& b) {
+        return a.upper == b.upper && a.idx[0] == b.idx[0] && a.idx[1] == b.idx[1] &&
+               a.idx[2] == b.idx[2];
+    }
+
+    // The cell containing barycentrics (a, b, c), clamped into the grid.
+    void locate(const double bary_in[3], int out[3], bool& upper) const {
+        double w[3], s = 0;
+        for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, bary_in[q]));
+        double frac[3];
+        int sum = 0;
+        for (int q = 0; q < 3; ++q) {
+            double x = (s > 0 ? w[q] / s : 1.0 / 3) * N;
+            int v = std::clamp(int(std::floor(x)), 0, N - 1);
+            out[q] = v;
+            frac[q] = x - v;
+            sum += v;
+        }
+        while (sum > N - 1) {  // a grid vertex: any lower cell touching it
+            int q = (out[0] > 0) ? 0 : (out[1] > 0 ? 1 : 2);
+            --out[q], --sum;
+        }
+        while (sum < N - 2) {  // rounding below the grid: round up the largest fractions
+            int q = (frac[0] >= frac[1] && frac[0] >= frac[2]) ? 0 : (frac[1] >= frac[2] ? 1 : 2);
+            ++out[q], ++sum;
+            frac[q] = -1;
+        }
+        upper = (sum == N - 2);
+    }
+
+    void test(const Cell& c, DirectHit& hit, double& tbest) const {
+        ++hit.cells;
+        TriHit th;
+        if (!intersect_triangle(r, c.c[0].pt.S, c.c[1].pt.S, c.c[2].pt.S, r.tmin, tbest, th))
+            return;
+        tbest = th.t;
+        hit.t = th.t;
+        hit.prim = int32_t(f);
+        const double wq[3] = {th.u, th.v, th.w};
+        double bb = 0, bc = 0;
+        for (int m = 0; m < 3; ++m) {
+            bb += wq[m] * c.c[m].pt.bary[1];
+            bc += wq[m] * c.c[m].pt.bary[2];
+        }
+        hit.b = bb;
+        hit.c = bc;
+        hit.normal = normalize(cross(c.c[1].pt.S - c.c[0].pt.S, c.c[2].pt.S - c.c[0].pt.S));
+    }
+
+    // One inside interval of the shell, from the cell at its entry to one past its exit.
+    void walk(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest,
+              DirectStats& st) const {
+        Cell cell, end;
+        int gi[3];
+        bool up;
+        locate(in.bary, gi, up);
+        make_cell(cell, gi[0], gi[1], gi[2], up);
+        locate(out.bary, end.idx, end.upper);
+
+        if (!mixed(cell)) {
+            // Rounding put the entry in a cell the ray's path only grazes: look around it.
+            ++st.locate_fallbacks;
+            test(cell, hit, tbest);
+            bool found = false;
+            for (int m = 0; m < 3 && !found; ++m) {
+                if (!has_neighbor(cell, m)) continue;
+                Cell nb = neighbor(cell, m);
+                if (mixed(nb)) cell = nb, found = true;
+            }
+            for (int m = 0; m < 3 && !found; ++m) {
+                if (!has_neighbor(cell, m)) continue;
+                Cell nb = neighbor(cell, m);
+                for (int m2 = 0; m2 < 3 && !found; ++m2) {
+                    if (!has_neighbor(nb, m2)) continue;
+                    Cell nb2 = neighbor(nb, m2);
+                    if (mixed(nb2)) cell = nb2, found = true;
+                }
+            }
+            if (!found) {
+                ++st.locate_failures;
+                return;
+            }
+        }
+
+        // A neighbour's micro-triangle can stick into this column by a sliver: start one
+        // cell before the entry cell.
+        int back = entry_corner(cell);
+        if (has_neighbor(cell, back)) test(neighbor(cell, back), hit, tbest);
+
+        const int cap = 2 * N + 8;
+        int after_end = -1;
+        for (int steps = 0;; ++steps) {
+            if (steps > cap) {
+                ++st.overruns;
+                return;
+            }
+            if (lower_bound(cell) > tbest) return;  // nothing later along the path is nearer
+            test(cell, hit, tbest);
+            if (after_end == 0) return;
+            if (same(cell, end)) after_end = 0;  // test one cell past the exit cell, then stop
+            int m = exit_corner(cell);
+            if (!has_neighbor(cell, m)) return;  // the path leaves the base triangle
+            step(cell, m);
+        }
+    }
+};
+
+}  // namespace detail
+
+// First hit of one ray over all base triangles (front to back through the BVH).
+inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
+                             DirectStats& st) {
+    hit.t = INFINITY;
+    hit.prim = -1;
+    hit.b = hit.c = 0;
+    hit.normal = V3(0, 0, 0);
+    hit.cells = hit.shells = 0;
+    double tbest = r.tmax;
+    const double inv_dd = 1.0 / dot(r.d, r.d);
+    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+        ShellTri s = shell_tri(sc.mesh, f);
+        ShellIntervals iv = line_shell(r, s);
+        detail::Walker w{sc, r, f, sc.mesh.N[f], inv_dd, s.h_lo, s.h_hi};
+        for (int q = 0; q < iv.count; ++q) {
+            if (iv.out[q].t < r.tmin || iv.in[q].t > tb) continue;
+            ++hit.shells;
+            w.walk(iv.in[q], iv.out[q], hit, tb, st);
+        }
+    });
+}
+
+}  // namespace dispbench

@@ -1,0 +1,52 @@
+// The displacement evaluators: one (eval, bound) pair per spec type, dispatched by node kind.
+// To add a type: write its two functions in displacement/<type>.hpp, add one row to kTypes
+// below, and one entry to dispbench/datasets/displacement.py (SPEC_TYPES).
+#pragma once
+#include <cstring>
+
+#include "displacement/combinators.hpp"
+#include "displacement/constant.hpp"
+#include "displacement/program.hpp"
+#include "displacement/sphere.hpp"
+#include "mesh.hpp"
+
+namespace dispbench {
+
+struct DispType {
+    const char* name;
+    double (*eval)(const DispProgram&, int, const EvalPoint&);
+    Interval (*bound)(const DispProgram&, int, const TriCtx&);
+};
+
+// The row index is the kind id that compiled programs carry; Python reads the names from here.
+inline constexpr DispType kTypes[] = {
+    {"constant", disp::constant_eval, disp::constant_bound},
+    {"sphere", disp::sphere_eval, disp::sphere_bound},
+    {"sum", disp::sum_eval, disp::sum_bound},
+    {"scale", disp::scale_eval, disp::scale_bound},
+};
+inline constexpr int kNumTypes = int(sizeof(kTypes) / sizeof(kTypes[0]));
+
+inline double eval_node(const DispProgram& prog, int node, const EvalPoint& e) {
+    return kTypes[prog.kind[node]].eval(prog, node, e);
+}
+inline Interval bound_node(const DispProgram& prog, int node, const TriCtx& tri) {
+    return kTypes[prog.kind[node]].bound(prog, node, tri);
+}
+inline double eval_height(const DispProgram& prog, const EvalPoint& e) { return eval_node(prog, 0, e); }
+
+inline TriCtx tri_ctx(const MeshView& m, int64_t f) {
+    TriCtx t;
+    for (int c = 0; c < 3; ++c) {
+        int32_t v = m.corner(f, c);
+        t.p[c] = m.p(v);
+        t.n[c] = m.n(v);
+        t.uv[c][0] = m.uv ? m.uv[2 * int64_t(v)] : 0.0;
+        t.uv[c][1] = m.uv ? m.uv[2 * int64_t(v) + 1] : 0.0;
+    }
+    t.has_uv = m.uv != nullptr;
+    t.face = f;
+    return t;
+}
+
+}  // namespace dispbench

@@ -1,0 +1,49 @@
+// Owned copies of a scene's arrays (converted once to double / int32 by the bindings), and the
+// views the kernels read. memory_bytes() is what a method holds for the base mesh.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "displacement.hpp"
+#include "mesh.hpp"
+
+namespace dispbench {
+
+struct SceneData {
+    std::vector<double> vertices, normals, uv, h_lo, h_hi;
+    std::vector<int32_t> faces, N;
+    std::vector<int32_t> kind, param_off, child_off, child_count, children;
+    std::vector<double> params;
+
+    MeshView mesh() const {
+        MeshView m;
+        m.vertices = vertices.data();
+        m.normals = normals.data();
+        m.faces = faces.data();
+        m.uv = uv.empty() ? nullptr : uv.data();
+        m.h_lo = h_lo.empty() ? nullptr : h_lo.data();
+        m.h_hi = h_hi.empty() ? nullptr : h_hi.data();
+        m.N = N.empty() ? nullptr : N.data();
+        m.num_vertices = int64_t(vertices.size() / 3);
+        m.num_faces = int64_t(faces.size() / 3);
+        return m;
+    }
+    DispProgram program() const {
+        DispProgram p;
+        p.kind = kind.data();
+        p.param_off = param_off.data();
+        p.child_off = child_off.data();
+        p.child_count = child_count.data();
+        p.children = children.data();
+        p.params = params.data();
+        p.num_nodes = int32_t(kind.size());
+        return p;
+    }
+    size_t memory_bytes() const {
+        auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
+        return b(vertices) + b(normals) + b(uv) + b(h_lo) + b(h_hi) + b(faces) + b(N) + b(kind) +
+               b(param_off) + b(child_off) + b(child_count) + b(children) + b(params);
+    }
+};
+
+}  // namespace dispbench

@@ -1,0 +1,63 @@
+// Binding helpers shared by the extension modules: numpy arrays in and out, nothing else.
+#pragma once
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <cstdint>
+#include <initializer_list>
+#include <vector>
+
+#include "dispbench/scene_data.hpp"
+
+namespace dispbench::bind {
+
+namespace nb = nanobind;
+
+template <class T>
+using In = nb::ndarray<const T, nb::c_contig, nb::device::cpu>;
+
+template <class T>
+std::vector<T> copy(const In<T>& a) {
+    if (!a.is_valid()) return {};
+    const T* p = a.data();
+    return std::vector<T>(p, p + a.size());
+}
+
+// A numpy array that owns a heap vector.
+template <class T>
+nb::ndarray<nb::numpy, T> out(std::vector<T>&& v, std::initializer_list<size_t> shape) {
+    auto* heap = new std::vector<T>(std::move(v));
+    nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+    return nb::ndarray<nb::numpy, T>(heap->data(), shape, owner);
+}
+
+// The scene arrays as compiled by dispbench.datasets (already validated and converted there).
+inline SceneData scene_data(const In<double>& vertices, const In<double>& normals,
+                            const In<int32_t>& faces, const In<double>& uv, const In<double>& h_lo,
+                            const In<double>& h_hi, const In<int32_t>& N, const In<int32_t>& kind,
+                            const In<int32_t>& param_off, const In<int32_t>& child_off,
+                            const In<int32_t>& child_count, const In<int32_t>& children,
+                            const In<double>& params) {
+    SceneData s;
+    s.vertices = copy(vertices);
+    s.normals = copy(normals);
+    s.faces = copy(faces);
+    s.uv = copy(uv);
+    s.h_lo = copy(h_lo);
+    s.h_hi = copy(h_hi);
+    s.N = copy(N);
+    s.kind = copy(kind);
+    s.param_off = copy(param_off);
+    s.child_off = copy(child_off);
+    s.child_count = copy(child_count);
+    s.children = copy(children);
+    s.params = copy(params);
+    return s;
+}
+
+#define DISPBENCH_SCENE_ARGS                                                                 \
+    nb::arg("vertices"), nb::arg("normals"), nb::arg("faces"), nb::arg("uv"), nb::arg("h_lo"), \
+        nb::arg("h_hi"), nb::arg("N"), nb::arg("kind"), nb::arg("param_off"),                \
+        nb::arg("child_off"), nb::arg("child_count"), nb::arg("children"), nb::arg("params")
+
+}  // namespace dispbench::bind

@@ -1,0 +1,5 @@
+"""The ``direct`` method folder."""
+
+from .method import Direct
+
+__all__ = ["Direct"]

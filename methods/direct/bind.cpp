@@ -1,0 +1,97 @@
+// dispbench.methods.direct._direct: thin binding of the direct column traversal.
+#include <nanobind/stl/string.h>
+
+#include "../core/src/bind_util.hpp"
+#include "dispbench/direct.hpp"
+#include "dispbench/parallel.hpp"
+
+namespace nb = nanobind;
+using namespace dispbench;
+using bind::In;
+
+namespace {
+
+class DirectTracer {
+public:
+    DirectTracer(SceneData data) : data_(std::move(data)) {
+        sc_.mesh = data_.mesh();
+        sc_.prog = data_.program();
+        nb::gil_scoped_release release;
+        sc_.build();
+    }
+
+    nb::dict trace(In<double> origins, In<double> dirs, In<double> tmin, In<double> tmax,
+                   int threads) {
+        const int64_t n = int64_t(tmin.size());
+        std::vector<double> t(n), bary(2 * n), normal(3 * n);
+        std::vector<int32_t> prim(n), cells(n), shells(n);
+        const int nt = resolve_threads(threads);
+        std::vector<DirectStats> stats(nt);
+        const double* o = origins.data();
+        const double* d = dirs.data();
+        const double* t0 = tmin.data();
+        const double* t1 = tmax.data();
+        {
+            nb::gil_scoped_release release;
+            parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
+                DirectHit h;
+                for (int64_t i = b; i < e; ++i) {
+                    Ray r = make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]);
+                    trace_direct_ray(sc_, r, h, stats[tid]);
+                    t[i] = h.t;
+                    prim[i] = h.prim;
+                    bary[2 * i] = h.b;
+                    bary[2 * i + 1] = h.c;
+                    normal[3 * i] = h.normal.x;
+                    normal[3 * i + 1] = h.normal.y;
+                    normal[3 * i + 2] = h.normal.z;
+                    cells[i] = h.cells;
+                    shells[i] = h.shells;
+                }
+            });
+        }
+        DirectStats total;
+        for (const auto& s : stats) {
+            total.overruns += s.overruns;
+            total.locate_fallbacks += s.locate_fallbacks;
+            total.locate_failures += s.locate_failures;
+        }
+        const size_t N = size_t(n);
+        nb::dict r;
+        r["t"] = bind::out(std::move(t), {N});
+        r["prim"] = bind::out(std::move(prim), {N});
+        r["bary"] = bind::out(std::move(bary), {N, 2});
+        r["normal"] = bind::out(std::move(normal), {N, 3});
+        r["cells"] = bind::out(std::move(cells), {N});
+        r["shells"] = bind::out(std::move(shells), {N});
+        r["overruns"] = total.overruns;
+        r["locate_fallbacks"] = total.locate_fallbacks;
+        r["locate_failures"] = total.locate_failures;
+        return r;
+    }
+
+    size_t memory_bytes() const { return data_.memory_bytes() + sc_.memory_bytes(); }
+
+private:
+    SceneData data_;
+    ShellScene sc_;
+};
+
+}  // namespace
+
+NB_MODULE(_direct, m) {
+    m.doc() = "Direct column traversal of displaced triangles (Smits, Shirley, Stark 2000).";
+    nb::class_<DirectTracer>(m, "DirectTracer")
+        .def(
+            "__init__",
+            [](DirectTracer* self, In<double> v, In<double> n, In<int32_t> f, In<double> uv,
+               In<double> lo, In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po,
+               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par) {
+                new (self) DirectTracer(bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc,
+                                                         ch, par));
+            },
+            DISPBENCH_SCENE_ARGS)
+        .def("trace", &DirectTracer::trace, nb::arg("origins"), nb::arg("directions"),
+             nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0)
+        .def("memory_bytes", &DirectTracer::memory_bytes);
+}

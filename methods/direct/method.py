@@ -1,0 +1,60 @@
+"""``direct``: the paper's column traversal, in C++ (methods/core/include/dispbench/direct.hpp)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ...datasets import Rays, Scene
+from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from ._direct import DirectTracer
+
+
+class Direct(Method):
+    """Walks each crossed shell's cells and intersects their micro-triangles on the fly."""
+
+    name: ClassVar[str] = "direct"
+    knob: ClassVar[str] = "N"
+    description: ClassVar[str] = (
+        "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
+    )
+    params: ClassVar[dict[str, str]] = {
+        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
+        "threads": "worker threads (0 = all cores)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+        super().__init__(threads=threads, **unknown)
+        self.N = check_level(N)
+        self._tracer: DirectTracer | None = None
+
+    def prepare(self, scene: Scene) -> BuildStats:
+        t0 = time.perf_counter()
+        if isinstance(self.N, np.ndarray):
+            check_level(self.N, scene.num_faces)
+        levels = per_face_level(self.N, scene.num_faces)
+        self._tracer = DirectTracer(
+            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels
+        )
+        self.scene = scene
+        self._micro = int(np.sum(levels.astype(np.int64) ** 2))
+        return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
+
+    def _trace(self, rays: Rays) -> Hits:
+        assert self._tracer is not None
+        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
+                               self.threads)
+        return Hits(
+            t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
+            counters={"cells": r["cells"], "shells": r["shells"]},
+            stats={k: int(r[k]) for k in ("overruns", "locate_fallbacks", "locate_failures")},
+        )
+
+    def memory_bytes(self) -> int:
+        return 0 if self._tracer is None else int(self._tracer.memory_bytes())
+
+    def config(self) -> dict[str, Any]:
+        N = self.N if isinstance(self.N, int) else "per-face"
+        return {"N": N, "threads": self.threads}
