@@ -14,7 +14,9 @@ def check_shape(name: str, a: Any, shape: tuple[int | None, ...]) -> np.ndarray:
     except (TypeError, ValueError) as e:
         raise ValueError(f"{name}: not a real numeric array ({e})") from None
     want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-    if arr.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(
+        s is not None and s != d for s, d in zip(shape, arr.shape, strict=True)
+    ):
         raise ValueError(f"{name}: expected shape {want}, got {arr.shape}")
     return np.ascontiguousarray(arr)
 

@@ -9,6 +9,7 @@ from ..methods import BuildStats, Hits, Method, register
 from ..methods import names as method_names
 from ..methods.registry import create as _create
 
+
 def scene(name: str, **params: Any) -> Scene:
     """A named scene (``dispbench list`` shows them) with its parameters overridden."""
     from ..datasets import make_scene

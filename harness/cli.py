@@ -1,8 +1,9 @@
-"""The ``dispbench`` command line: ``list``, ``trace``, ``demo`` (``--help`` on each)."""
+"""The ``dispbench`` command line (``dispbench --help``; ``--help`` on each subcommand)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Sequence
@@ -41,8 +42,8 @@ def _parse_params(items: Sequence[str]) -> dict[str, object]:
 
 
 def _cmd_trace(args: argparse.Namespace) -> int:
-    from .api import method, scene
     from ..datasets import Camera
+    from .api import method, scene
 
     sc = scene(args.scene, **_parse_params(args.scene_param))
     m = method(args.method, N=args.N, threads=args.threads)
@@ -66,6 +67,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     run_demo(tuple(args.N), args.size, tuple(args.threads))
     return 0
+
+
+# Harness modules that add subcommands: each defines ``add_parser(subparsers)`` that registers
+# its subcommand with ``set_defaults(fn=handler)``. One line per module.
+SUBCOMMAND_MODULES: tuple[str, ...] = ()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -92,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--size", type=int, default=256, help="image side in pixels")
     s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     s.set_defaults(fn=_cmd_demo)
+
+    for mod in SUBCOMMAND_MODULES:
+        importlib.import_module(mod, __package__).add_parser(sub)
     return p
 
 
