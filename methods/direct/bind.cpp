@@ -54,7 +54,7 @@ public:
         for (const auto& s : stats) {
             total.overruns += s.overruns;
             total.locate_fallbacks += s.locate_fallbacks;
-            total.locate_failures += s.locate_failures;
+            total.segment_scans += s.segment_scans;
         }
         const size_t N = size_t(n);
         nb::dict r;
@@ -66,7 +66,7 @@ public:
         r["shells"] = bind::out(std::move(shells), {N});
         r["overruns"] = total.overruns;
         r["locate_fallbacks"] = total.locate_fallbacks;
-        r["locate_failures"] = total.locate_failures;
+        r["segment_scans"] = total.segment_scans;
         return r;
     }
 

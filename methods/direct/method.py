@@ -49,7 +49,7 @@ class Direct(Method):
         return Hits(
             t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
             counters={"cells": r["cells"], "shells": r["shells"]},
-            stats={k: int(r[k]) for k in ("overruns", "locate_fallbacks", "locate_failures")},
+            stats={k: int(r[k]) for k in ("overruns", "locate_fallbacks", "segment_scans")},
         )
 
     def memory_bytes(self) -> int:

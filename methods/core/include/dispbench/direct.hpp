@@ -27,7 +27,7 @@ struct DirectHit {
 struct DirectStats {
     int64_t overruns = 0;         // walks cut by the step cap: a bug to report, never silent
     int64_t locate_fallbacks = 0; // entry cell not on the mixed-sign path: neighbours searched
-    int64_t locate_failures = 0;  // no mixed-sign cell near the entry: interval skipped
+    int64_t segment_scans = 0;    // no mixed-sign cell near the entry: interval scanned instead
 };
 
 namespace detail {
@@ -36,6 +36,7 @@ struct Corner {
     int g[3];         // grid coordinates, g[0] + g[1] + g[2] = N
     GridPoint pt;
     bool plus;        // sigma >= 0 (zero counts as +, one fixed way, so ties cannot leak)
+    bool tiny;        // |sigma| at rounding level: the ray's line meets this ruling
     double proj;      // lowest t of the corner's shell segment projected on the ray
 };
 
@@ -57,7 +58,10 @@ struct Walker {
         Corner k;
         for (int q = 0; q < 3; ++q) k.g[q] = g[q];
         k.pt = grid_point(sc.mesh, sc.prog, f, N, g[0], g[1], g[2]);
-        k.plus = dot(k.pt.n, cross(r.d, k.pt.P - r.o)) >= 0;
+        const V3 rel = k.pt.P - r.o;
+        const double sigma = dot(k.pt.n, cross(r.d, rel));
+        k.plus = sigma >= 0;
+        k.tiny = std::fabs(sigma) <= 1e-12 * length(k.pt.n) * length(r.d) * length(rel);
         double base = dot(k.pt.P - r.o, r.d), slope = dot(k.pt.n, r.d);
         k.proj = (base + std::min(h_lo * slope, h_hi * slope)) * inv_dd;
         return k;
@@ -76,6 +80,10 @@ struct Walker {
             cell.c[m] = corner(g);
         }
     }
+
+    // All three corner rulings meet the line (they are concurrent on it, e.g. a ray through
+    // the centre of a sphere with radial normals): the side test carries no information.
+    static bool degenerate(const Cell& c) { return c.c[0].tiny && c.c[1].tiny && c.c[2].tiny; }
 
     static bool mixed(const Cell& c) {
         return !(c.c[0].plus == c.c[1].plus && c.c[1].plus == c.c[2].plus);
@@ -168,6 +176,28 @@ struct Walker {
         hit.normal = normalize(cross(c.c[1].pt.S - c.c[0].pt.S, c.c[2].pt.S - c.c[0].pt.S));
     }
 
+    void scan(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest) const {
+        double span = 0;
+        for (int q = 0; q < 3; ++q) span = std::max(span, std::fabs(out.bary[q] - in.bary[q]));
+        const int samples = std::min(4 * N + 4, 2 * int(span * N) + 3);
+        int last[3] = {-1, -1, -1};
+        bool last_up = false;
+        for (int s = 0; s <= samples; ++s) {
+            double w = double(s) / samples, b[3];
+            for (int q = 0; q < 3; ++q) b[q] = (1 - w) * in.bary[q] + w * out.bary[q];
+            int g[3];
+            bool up;
+            locate(b, g, up);
+            if (up == last_up && g[0] == last[0] && g[1] == last[1] && g[2] == last[2]) continue;
+            last[0] = g[0], last[1] = g[1], last[2] = g[2], last_up = up;
+            Cell c;
+            make_cell(c, g[0], g[1], g[2], up);
+            test(c, hit, tbest);
+            for (int m = 0; m < 3; ++m)
+                if (has_neighbor(c, m)) test(neighbor(c, m), hit, tbest);
+        }
+    }
+
     // One inside interval of the shell, from the cell at its entry to one past its exit.
     void walk(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest,
               DirectStats& st) const {
@@ -178,6 +208,11 @@ struct Walker {
         make_cell(cell, gi[0], gi[1], gi[2], up);
         locate(out.bary, end.idx, end.upper);
 
+        if (degenerate(cell)) {
+            ++st.segment_scans;
+            scan(in, out, hit, tbest);
+            return;
+        }
         if (!mixed(cell)) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
@@ -198,7 +233,11 @@ struct Walker {
                 }
             }
             if (!found) {
-                ++st.locate_failures;
+                // Strongly twisted normals: the line passes through the column while all its
+                // corner rulings lie on one side of it. Scan the straight barycentric segment
+                // from entry to exit instead, testing each cell met and its neighbours.
+                ++st.segment_scans;
+                scan(in, out, hit, tbest);
                 return;
             }
         }
@@ -212,7 +251,8 @@ struct Walker {
         int after_end = -1;
         for (int steps = 0;; ++steps) {
             if (steps > cap) {
-                ++st.overruns;
+                ++st.overruns;  // reported as a bug; the interval is still searched
+                scan(in, out, hit, tbest);
                 return;
             }
             if (lower_bound(cell) > tbest) return;  // nothing later along the path is nearer

@@ -1,0 +1,49 @@
+"""Shared fixtures, and the example plug-in method registered through an entry point.
+
+The entry point is declared by a throwaway ``.dist-info`` folder put on ``sys.path`` before
+collection, exactly as an installed external package would declare it, so the registry's
+entry-point path is exercised and the contract tests pick the method up with no edits.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE))  # tests/brute.py and tests/plugin_example/
+
+_dist = Path(tempfile.mkdtemp(prefix="dispbench-plugin-"))
+_info = _dist / "dispbench_example_plugin-0.1.dist-info"
+_info.mkdir()
+(_info / "METADATA").write_text(
+    "Metadata-Version: 2.1\nName: dispbench-example-plugin\nVersion: 0.1\n"
+)
+(_info / "entry_points.txt").write_text(
+    "[dispbench.methods]\nvertexflat = plugin_example.vertexflat:VertexFlat\n"
+)
+sys.path.insert(0, str(_dist))
+
+
+@pytest.fixture(scope="session")
+def rng_seed() -> int:
+    """The seed every randomised test derives its generator from."""
+    return 20001
+
+
+def sphere_rays(n: int, seed: int, radius: float = 2.5, spread: float = 0.7):
+    """Seeded rays from a sphere of ``radius`` toward random points near the origin."""
+    rng = np.random.default_rng(seed)
+    o = rng.normal(size=(n, 3))
+    o = radius * o / np.linalg.norm(o, axis=1, keepdims=True)
+    d = rng.normal(size=(n, 3)) * spread - o
+    return o, d
+
+
+def assert_clean_walk(hits) -> None:
+    """Every direct trace must report zero walk overruns (a cut walk is a bug, never a miss)."""
+    assert hits.stats.get("overruns", 0) == 0, hits.stats

@@ -1,0 +1,1 @@
+"""An example external method package (see README, "Add a new method")."""

@@ -1,0 +1,148 @@
+"""The direct column traversal against independent references (issue 2)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dispbench as db
+
+from brute import brute_force, micro_mesh
+from conftest import assert_clean_walk, sphere_rays
+from meshes import tilted_icosphere, wavy_sheet
+
+
+def _scenes():
+    return {
+        "icosphere-s0": lambda: db.scene("icosphere"),
+        "icosphere-s1": lambda: db.scene("icosphere", subdivisions=1),
+        "tilted-icosphere": tilted_icosphere,
+        "wavy-sheet": wavy_sheet,
+    }
+
+
+def _rays(scene: db.Scene, kind: str, seed: int):
+    if kind == "camera":
+        cam = db.Camera(eye=(0.4, -3.0, 1.6), target=(0.0, 0.0, 0.0), fov_deg=45)
+        r = cam.rays(40, 30)
+        return r.origins, r.directions
+    # Random rays, half of them grazing (aimed at points near the surface, far away).
+    o, d = sphere_rays(1200, seed)
+    return o, d
+
+
+@pytest.mark.parametrize("scene_name", list(_scenes()))
+@pytest.mark.parametrize("N", [1, 2, 3, 8, 17])
+@pytest.mark.parametrize("kind", ["random", "camera"])
+def test_direct_equals_brute_force(scene_name, N, kind, rng_seed):
+    """Same first hit as brute force over all level-N micro-triangles: hit/miss, base face
+    and t to 1e-9 relative (both are double precision; only rounding differs)."""
+    scene = _scenes()[scene_name]()
+    o, d = _rays(scene, kind, rng_seed + N)
+    tris, face_of, _ = micro_mesh(scene, N)
+    t_ref, i_ref = brute_force(tris, o, d)
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    ref_hit = np.isfinite(t_ref)
+    np.testing.assert_array_equal(h.hit, ref_hit)
+    both = ref_hit & h.hit
+    assert both.sum() > 0.2 * len(o)
+    np.testing.assert_array_equal(h.prim[both], face_of[i_ref[both]])
+    np.testing.assert_allclose(h.t[both], t_ref[both], rtol=1e-9)
+    # Reported base barycentrics put the hit on the micro-triangle's base point.
+    b = h.bary[both]
+    assert np.all(b >= -1e-9) and np.all(b.sum(axis=1) <= 1 + 1e-9)
+    np.testing.assert_allclose(np.linalg.norm(h.normal[both], axis=1), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("N", [1, 2, 5, 16, 64])
+@pytest.mark.parametrize("c", [-0.1, 0.0, 0.07])
+def test_constant_displacement_is_the_flat_offset_mesh(N, c, rng_seed):
+    """h = c: the micro-surface is exactly the flat triangles p_i + c n_i at every N."""
+    base = tilted_icosphere()
+    scene = db.Scene(base.vertices, base.faces, base.normals,
+                     displacement={"type": "constant", "value": c})
+    o, d = sphere_rays(2000, rng_seed)
+    S = (scene.vertices + c * scene.normals)[scene.faces]
+    t_ref, i_ref = brute_force(S, o, d)
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    np.testing.assert_array_equal(h.hit, np.isfinite(t_ref))
+    both = h.hit
+    np.testing.assert_array_equal(h.prim[both], i_ref[both])
+    np.testing.assert_allclose(h.t[both], t_ref[both], rtol=1e-9)
+    # The normal is the flat offset triangle's normal, whatever the cell.
+    fn = np.cross(S[:, 1] - S[:, 0], S[:, 2] - S[:, 0])
+    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    np.testing.assert_allclose(h.normal[both], fn[h.prim[both]], atol=1e-9)
+
+
+@pytest.mark.parametrize("N", [1, 4, 100, 1000])
+def test_watertight_from_inside(N, rng_seed):
+    """10^5 rays from inside the closed displaced icosphere never miss (half from the
+    centre, half from random interior points, so most are not radial)."""
+    scene = db.scene("icosphere")
+    rng = np.random.default_rng(rng_seed + N)
+    n = 100_000
+    d = rng.normal(size=(n, 3))
+    o = np.zeros((n, 3))
+    o[n // 2:] = rng.uniform(-0.45, 0.45, size=(n - n // 2, 3))
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    assert h.hit.all(), f"{(~h.hit).sum()} of {n} rays leaked at N={N}"
+
+
+def test_hit_points_converge_to_the_sphere_at_second_order(rng_seed):
+    """The level-N micro-surface approaches the unit sphere as O(1/N^2): the fitted log-log
+    slope of the worst radial error over N = 4..64 is about -2."""
+    scene = db.scene("icosphere")
+    o, d = sphere_rays(20_000, rng_seed, spread=0.5)
+    Ns = np.array([4, 8, 16, 32, 64])
+    err = []
+    for N in Ns:
+        m = db.method("direct", N=int(N), threads=2)
+        m.prepare(scene)
+        h = m.trace(o, d)
+        assert_clean_walk(h)
+        p = h.points(db.Rays.make(o, d))[h.hit]
+        err.append(np.abs(np.linalg.norm(p, axis=1) - 1.0).max())
+    slope = np.polyfit(np.log(Ns), np.log(err), 1)[0]
+    assert -2.2 < slope < -1.8, (slope, err)
+    assert all(a > b for a, b in zip(err, err[1:], strict=False))
+
+
+def test_t_range_is_respected(rng_seed):
+    """Hits lie in [t_min, t_max]; a t_max before the first hit gives a miss; a t_min past
+    the first hit finds the far side."""
+    scene = db.scene("icosphere")
+    m = db.method("direct", N=8, threads=1)
+    m.prepare(scene)
+    o = np.tile([[0.0, 0.0, 3.0]], (5, 1))
+    d = np.tile([[0.0, 0.0, -1.0]], (5, 1))
+    near = m.trace(o, d).t[0]
+    assert 1.9 < near < 2.1
+    assert not m.trace(o, d, t_max=near * 0.99).hit.any()
+    far = m.trace(o, d, t_min=near + 0.5)
+    assert far.hit.all() and 3.9 < far.t[0] < 4.1
+
+
+def test_counters_and_memory():
+    """Counters are per ray; memory is the base mesh, bounds and BVH: independent of N."""
+    scene = db.scene("icosphere")
+    o, d = sphere_rays(500, 3)
+    mems = []
+    for N in (1, 64, 1024):
+        m = db.method("direct", N=N, threads=1)
+        m.prepare(scene)
+        h = m.trace(o, d)
+        assert h.counters["cells"].shape == (500,) and h.counters["shells"].shape == (500,)
+        assert (h.counters["cells"][h.hit] >= 1).all()
+        mems.append(m.memory_bytes())
+    assert mems[0] == mems[1] == mems[2]
+    assert mems[0] < 64 * 1024
