@@ -51,7 +51,7 @@ struct Walker {
     const Ray& r;
     int64_t f;
     int N;
-    double inv_dd;
+    double inv_dd, dd;
     double h_lo, h_hi;
 
     Corner corner(const int g[3]) const {
@@ -61,7 +61,7 @@ struct Walker {
         const V3 rel = k.pt.P - r.o;
         const double sigma = dot(k.pt.n, cross(r.d, rel));
         k.plus = sigma >= 0;
-        k.tiny = std::fabs(sigma) <= 1e-12 * length(k.pt.n) * length(r.d) * length(rel);
+        k.tiny = sigma * sigma <= 1e-24 * dot(k.pt.n, k.pt.n) * dd * dot(rel, rel);
         double base = dot(k.pt.P - r.o, r.d), slope = dot(k.pt.n, r.d);
         k.proj = (base + std::min(h_lo * slope, h_hi * slope)) * inv_dd;
         return k;
@@ -157,11 +157,12 @@ struct Walker {
         upper = (sum == N - 2);
     }
 
-    void test(const Cell& c, DirectHit& hit, double& tbest) const {
+    // Intersects the cell's micro-triangle; true if it gave a nearer hit.
+    bool test(const Cell& c, DirectHit& hit, double& tbest) const {
         ++hit.cells;
         TriHit th;
         if (!intersect_triangle(r, c.c[0].pt.S, c.c[1].pt.S, c.c[2].pt.S, r.tmin, tbest, th))
-            return;
+            return false;
         tbest = th.t;
         hit.t = th.t;
         hit.prim = int32_t(f);
@@ -174,6 +175,7 @@ struct Walker {
         hit.b = bb;
         hit.c = bc;
         hit.normal = normalize(cross(c.c[1].pt.S - c.c[0].pt.S, c.c[2].pt.S - c.c[0].pt.S));
+        return true;
     }
 
     void scan(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest) const {
@@ -245,7 +247,11 @@ struct Walker {
         // A neighbour's micro-triangle can stick into this column by a sliver: start one
         // cell before the entry cell.
         int back = entry_corner(cell);
-        if (has_neighbor(cell, back)) test(neighbor(cell, back), hit, tbest);
+        // Cells tested since the best hit of this walk. The path visits columns in ray order
+        // and a micro-triangle reaches only into its path neighbours' columns, so a nearer hit
+        // than one found in cell k can only come from cells up to k + 2.
+        int since_hit = -1;
+        if (has_neighbor(cell, back) && test(neighbor(cell, back), hit, tbest)) since_hit = 0;
 
         const int cap = 2 * N + 8;
         int after_end = -1;
@@ -256,7 +262,11 @@ struct Walker {
                 return;
             }
             if (lower_bound(cell) > tbest) return;  // nothing later along the path is nearer
-            test(cell, hit, tbest);
+            if (test(cell, hit, tbest)) {
+                since_hit = 0;
+            } else if (since_hit >= 0 && ++since_hit >= 2) {
+                return;
+            }
             if (after_end == 0) return;
             if (same(cell, end)) after_end = 0;  // test one cell past the exit cell, then stop
             int m = exit_corner(cell);
@@ -281,7 +291,7 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
         ShellTri s = shell_tri(sc.mesh, f);
         ShellIntervals iv = line_shell(r, s);
-        detail::Walker w{sc, r, f, sc.mesh.N[f], inv_dd, s.h_lo, s.h_hi};
+        detail::Walker w{sc, r, f, sc.mesh.N[f], inv_dd, 1.0 / inv_dd, s.h_lo, s.h_hi};
         for (int q = 0; q < iv.count; ++q) {
             if (iv.out[q].t < r.tmin || iv.in[q].t > tb) continue;
             ++hit.shells;
