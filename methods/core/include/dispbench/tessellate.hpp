@@ -1,0 +1,238 @@
+// Explicit level-N micro-surface of a whole mesh (the `pretess` strategy): welded float32
+// vertices and int32 triangles for Embree, plus the decoding of a micro-triangle id back to its
+// base face and cell. Every point comes from grid_point (grid.hpp), so this is the very surface
+// `direct` intersects, rounded to float32.
+//
+// Vertex numbering: the V base vertices first, then the interior points of each distinct
+// (edge, level) pair, then each face's interior points. A point on a base edge is keyed by
+// (lower vertex, higher vertex, level, step from the lower vertex), so both faces of an edge
+// share it; faces whose levels differ get separate edge points (no weld, see grid.hpp for
+// conforming levels).
+//
+// Micro-triangle numbering: face f owns [face_offset[f], face_offset[f + 1]), N_f^2 of them,
+// in rows of constant first grid index i (row i: 2 (N - i) - 1 cells, lower and upper cells
+// interleaved, lower first), so the local index alone gives the cell: nothing per triangle is
+// stored for the mapping.
+#pragma once
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <vector>
+
+#include "displacement.hpp"
+#include "grid.hpp"
+#include "mesh.hpp"
+#include "parallel.hpp"
+
+namespace dispbench {
+
+struct Tessellation {
+    std::vector<float> vertices;       // (num_vertices, 3)
+    std::vector<int32_t> indices;      // (num_triangles, 3), wound like the base face
+    std::vector<int64_t> face_offset;  // (F + 1,) first micro-triangle of each face
+    int64_t num_vertices() const { return int64_t(vertices.size() / 3); }
+    int64_t num_triangles() const { return int64_t(indices.size() / 3); }
+};
+
+// A cell of a level-N face as its three corners' grid counts, in the cell convention's order.
+struct CellCorners {
+    int g[3][3];
+};
+
+// Row i of a level-N face starts at local index i (2N - i).
+inline int64_t row_start(int N, int i) { return int64_t(i) * (2 * int64_t(N) - i); }
+
+// The cell holding local micro-triangle L (0 <= L < N^2) of a level-N face.
+inline CellCorners cell_of_local(int N, int64_t L) {
+    // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
+    int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
+    i = std::max(0, std::min(N - 1, i));
+    while (i > 0 && row_start(N, i) > L) --i;
+    while (i + 1 < N && row_start(N, i + 1) <= L) ++i;
+    const int q = int(L - row_start(N, i));
+    const int j = q / 2;
+    CellCorners c;
+    if (q % 2 == 0) {
+        // Lower cell (i, j, k), i + j + k = N - 1.
+        const int k = N - 1 - i - j;
+        const int g[3][3] = {{i + 1, j, k}, {i, j + 1, k}, {i, j, k + 1}};
+        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
+    } else {
+        // Upper cell (i, j, k), i + j + k = N - 2.
+        const int k = N - 2 - i - j;
+        const int g[3][3] = {{i, j + 1, k + 1}, {i + 1, j, k + 1}, {i + 1, j + 1, k}};
+        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
+    }
+    return c;
+}
+
+// Base face and barycentrics (b, c) of a point with Embree weights (u, v) on micro-triangle id.
+inline void micro_to_base(const int64_t* face_offset, int64_t num_faces, const int32_t* levels,
+                          int64_t id, double u, double v, int32_t& face, double& b, double& c) {
+    const int64_t f = int64_t(std::upper_bound(face_offset, face_offset + num_faces + 1, id) -
+                              face_offset) - 1;
+    const int N = levels[f];
+    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    const double w[3] = {1.0 - u - v, u, v};
+    double s1 = 0, s2 = 0;
+    for (int m = 0; m < 3; ++m) {
+        s1 += w[m] * cc.g[m][1];
+        s2 += w[m] * cc.g[m][2];
+    }
+    face = int32_t(f);
+    b = s1 / N;
+    c = s2 / N;
+}
+
+// Micro-triangles and welded vertices of a mesh at the levels in m.N (sizes before allocation).
+struct TessSize {
+    int64_t vertices = 0, triangles = 0;
+};
+
+namespace detail {
+
+// One face side, for grouping shared edges: key (lo, hi, N), then the slot 3 f + e.
+struct EdgeRec {
+    int32_t lo, hi, N;
+    int64_t slot;
+    bool operator<(const EdgeRec& o) const {
+        if (lo != o.lo) return lo < o.lo;
+        if (hi != o.hi) return hi < o.hi;
+        if (N != o.N) return N < o.N;
+        return slot < o.slot;
+    }
+    bool same_edge(const EdgeRec& o) const { return lo == o.lo && hi == o.hi && N == o.N; }
+};
+
+// Local edge e of a face joins corners (e, e + 1 mod 3); its points have count 0 at the third.
+constexpr int kEdgeA[3] = {0, 1, 2};
+constexpr int kEdgeB[3] = {1, 2, 0};
+
+struct Layout {
+    std::vector<int64_t> edge_first;  // per slot 3 f + e: global id of the edge's step-1 point
+    std::vector<uint8_t> edge_owner;  // per slot: this face writes the edge's points
+    std::vector<int32_t> vert_owner;  // per base vertex: the face that writes it
+    std::vector<int64_t> face_first;  // per face: global id of its first interior point
+    int64_t num_vertices = 0;
+};
+
+inline Layout layout(const MeshView& m) {
+    const int64_t F = m.num_faces;
+    Layout L;
+    std::vector<EdgeRec> recs(size_t(3 * F));
+    for (int64_t f = 0; f < F; ++f)
+        for (int e = 0; e < 3; ++e) {
+            int32_t a = m.corner(f, kEdgeA[e]), b = m.corner(f, kEdgeB[e]);
+            recs[size_t(3 * f + e)] = {std::min(a, b), std::max(a, b), m.N[f], 3 * f + e};
+        }
+    std::sort(recs.begin(), recs.end());
+    L.edge_first.assign(size_t(3 * F), 0);
+    L.edge_owner.assign(size_t(3 * F), 0);
+    int64_t next = m.num_vertices;
+    for (size_t r = 0; r < recs.size(); ++r) {
+        const bool first = r == 0 || !recs[r].same_edge(recs[r - 1]);
+        if (first) {
+            L.edge_owner[size_t(recs[r].slot)] = 1;
+            L.edge_first[size_t(recs[r].slot)] = next;
+            next += recs[r].N - 1;
+        } else {
+            L.edge_first[size_t(recs[r].slot)] = L.edge_first[size_t(recs[r - 1].slot)];
+        }
+    }
+    L.vert_owner.assign(size_t(m.num_vertices), -1);
+    for (int64_t f = F - 1; f >= 0; --f)
+        for (int q = 0; q < 3; ++q) L.vert_owner[size_t(m.corner(f, q))] = int32_t(f);
+    L.face_first.resize(size_t(F));
+    for (int64_t f = 0; f < F; ++f) {
+        const int64_t N = m.N[f];
+        L.face_first[size_t(f)] = next;
+        next += (N - 1) * (N - 2) / 2;
+    }
+    L.num_vertices = next;
+    return L;
+}
+
+// Global vertex id of grid point (i, j, k) of face f at level N.
+inline int64_t vertex_id(const MeshView& m, const Layout& L, int64_t f, int N, int i, int j,
+                         int k) {
+    const int c[3] = {i, j, k};
+    const int zeros = (i == 0) + (j == 0) + (k == 0);
+    if (zeros == 2) return m.corner(f, i != 0 ? 0 : (j != 0 ? 1 : 2));
+    if (zeros == 1) {
+        // The edge opposite the zero corner: corner z = 0 -> edge 1, 1 -> edge 2, 2 -> edge 0.
+        const int z = (i == 0) ? 0 : (j == 0 ? 1 : 2);
+        const int e = (z + 1) % 3;
+        const int ca = kEdgeA[e], cb = kEdgeB[e];
+        const int hi_corner = m.corner(f, ca) > m.corner(f, cb) ? ca : cb;
+        return L.edge_first[size_t(3 * f + e)] + (c[hi_corner] - 1);
+    }
+    // Interior: rows i = 1 .. N - 2, row i holding j = 1 .. N - 1 - i.
+    const int64_t before = int64_t(i - 1) * (N - 1) - int64_t(i - 1) * i / 2;
+    (void)k;
+    return L.face_first[size_t(f)] + before + (j - 1);
+}
+
+// Does face f write grid point (i, j, k)? Exactly one face writes each welded point.
+inline bool writes_point(const MeshView& m, const Layout& L, int64_t f, int i, int j, int k) {
+    const int zeros = (i == 0) + (j == 0) + (k == 0);
+    if (zeros == 2) return L.vert_owner[size_t(m.corner(f, i != 0 ? 0 : (j != 0 ? 1 : 2)))] == f;
+    if (zeros == 1) {
+        const int z = (i == 0) ? 0 : (j == 0 ? 1 : 2);
+        return L.edge_owner[size_t(3 * f + (z + 1) % 3)] != 0;
+    }
+    return true;
+}
+
+}  // namespace detail
+
+// Builds the welded level-N micro-surface (levels per face in m.N) over `threads` threads.
+inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads) {
+    const int64_t F = m.num_faces;
+    Tessellation T;
+    T.face_offset.resize(size_t(F + 1));
+    T.face_offset[0] = 0;
+    for (int64_t f = 0; f < F; ++f) T.face_offset[size_t(f + 1)] =
+        T.face_offset[size_t(f)] + int64_t(m.N[f]) * m.N[f];
+    const int64_t nt = T.face_offset[size_t(F)];
+    const detail::Layout L = detail::layout(m);
+    if (L.num_vertices > std::numeric_limits<int32_t>::max() ||
+        nt > std::numeric_limits<int32_t>::max())
+        throw std::length_error("tessellate: more than 2^31 - 1 vertices or micro-triangles");
+    // Unreferenced base vertices stay at the origin; Embree never reads them.
+    T.vertices.assign(size_t(3 * L.num_vertices), 0.0f);
+    T.indices.resize(size_t(3 * nt));
+
+    // Faces are the work items; a chunk holds about 4096 micro-triangles.
+    int64_t mean = std::max<int64_t>(1, nt / std::max<int64_t>(1, F));
+    const int64_t chunk = std::max<int64_t>(1, 4096 / mean);
+    parallel_for(F, threads, [&](int64_t fb, int64_t fe, int) {
+        for (int64_t f = fb; f < fe; ++f) {
+            const int N = m.N[f];
+            // Grid points this face owns, displaced by the shared evaluator.
+            for (int i = 0; i <= N; ++i)
+                for (int j = 0; j <= N - i; ++j) {
+                    const int k = N - i - j;
+                    if (!detail::writes_point(m, L, f, i, j, k)) continue;
+                    const GridPoint g = grid_point(m, prog, f, N, i, j, k);
+                    float* out = &T.vertices[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
+                    out[0] = float(g.S.x);
+                    out[1] = float(g.S.y);
+                    out[2] = float(g.S.z);
+                }
+            // Cells in the local order that cell_of_local decodes.
+            int32_t* tri = &T.indices[size_t(3 * T.face_offset[size_t(f)])];
+            const int64_t n2 = int64_t(N) * N;
+            for (int64_t l = 0; l < n2; ++l) {
+                const CellCorners cc = cell_of_local(N, l);
+                for (int q = 0; q < 3; ++q)
+                    tri[3 * l + q] = int32_t(
+                        detail::vertex_id(m, L, f, N, cc.g[q][0], cc.g[q][1], cc.g[q][2]));
+            }
+        }
+    }, chunk);
+    return T;
+}
+
+}  // namespace dispbench

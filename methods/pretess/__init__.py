@@ -1,0 +1,5 @@
+"""The ``pretess`` method folder."""
+
+from .method import Pretess, PretessMemoryError
+
+__all__ = ["Pretess", "PretessMemoryError"]

@@ -1,0 +1,240 @@
+"""``pretess``: pre-tessellate the level-N micro-surface, then trace it with Embree (embreex).
+
+The micro-surface comes from ``methods/core/include/dispbench/tessellate.hpp``, which builds
+every point with the same ``grid_point`` as ``direct``, so both intersect one surface (here
+rounded to float32, as Embree takes it). Grid points shared by neighbouring base triangles are
+welded. Embree's hits (micro-triangle id, u, v) are mapped back to (base triangle, base
+barycentrics) in C++: face f's micro-triangles are contiguous and the local index alone names
+the cell, so no per-triangle mapping array is stored.
+
+Memory accounting (``memory_bytes``). embreex copies the arrays it is given into Embree-owned
+buffers (16 B per vertex: x, y, z and a pad; 12 B per triangle), so our own numpy copies are
+dropped once the scene is built. Held afterwards: those Embree buffers, Embree's BVH, and the
+mapping arrays (``face_offset`` int64 and the per-face levels int32, F + 1 and F entries).
+Embree does not report its BVH size, so the BVH share is an estimate: ``BVH_BYTES_PER_TRI``
+bytes per micro-triangle, measured on this machine (2 cores, AVX-512, Embree 4.4 via embreex
+4.4.0) as the growth of the process's resident set from just after ``TriangleMesh`` (buffers
+copied, our arrays freed) to just after the forced build, in a fresh process per size, on the
+icosphere: 73 B/tri at 0.33 M, 65 B/tri at 1.3 M and 61-62 B/tri at 5.2 M triangles (three
+repeats each agree to about 1 B/tri). The constant takes the largest (73 B/tri), so the
+estimate errs high on big scenes by about 15 %.
+
+Memory guard. Before anything is allocated, ``estimate_bytes`` predicts the PEAK of ``prepare``
+(our tessellation arrays, 12 B per vertex + 12 B per triangle, live while embreex copies them,
+plus Embree's buffers, plus the BVH builder's peak, measured as the peak RSS of the same runs:
+``PEAK_BYTES_PER_TRI`` covers all of it) and refuses with ``PretessMemoryError`` when that
+exceeds the available memory (``MemAvailable`` of /proc/meminfo).
+
+Rays with t_min > 0. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does take
+per-ray tfar (``dists``); so each ray is traced from o + t_min d (in float64, then rounded to
+float32) over [0, t_max - t_min], and t_min is added back to Embree's t.
+
+Threads. embreex's ``run`` traces on the calling thread and releases the GIL, so ``threads``
+Python threads trace chunks of the rays concurrently. Embree's own BVH build uses its internal
+(TBB) threads: all cores, whatever ``threads`` says.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from typing import Any, ClassVar
+
+import embreex.mesh_construction as _emc
+import embreex.rtcore_scene as _ers
+import numpy as np
+
+from ...datasets import Rays, Scene
+from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from . import _pretess
+
+# Embree's buffers as embreex fills them (its Vertex struct is x, y, z, r floats).
+EMBREE_VERTEX_BYTES = 16
+EMBREE_TRIANGLE_BYTES = 12
+# Measured BVH bytes per micro-triangle (see the module docstring): the largest of the sizes.
+BVH_BYTES_PER_TRI = 73
+# Measured peak of prepare() per micro-triangle over the process's resident set before it
+# (tessellation arrays + Embree's copy + BVH build): 117-126 B/tri; rounded up for safety.
+PEAK_BYTES_PER_TRI = 140
+# Rays per embreex call: large enough to amortise the call, small enough to balance threads.
+CHUNK_RAYS = 16384
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+class PretessMemoryError(MemoryError):
+    """A pretess configuration would not fit in the available memory."""
+
+
+def micro_counts(levels: np.ndarray, num_vertices: int) -> tuple[int, int]:
+    """(micro-triangles, an upper bound on welded vertices) of per-face levels; O(F), no
+    allocation proportional to the micro-surface."""
+    n = levels.astype(np.int64)
+    tris = int(np.sum(n * n))
+    # Every face's edge points counted as if unshared: an upper bound.
+    verts = int(num_vertices + np.sum(3 * (n - 1) + (n - 1) * (n - 2) // 2))
+    return tris, verts
+
+
+def estimate_bytes(levels: np.ndarray, num_vertices: int) -> int:
+    """Predicted peak bytes of ``Pretess.prepare`` for these per-face levels."""
+    tris, verts = micro_counts(levels, num_vertices)
+    return tris * PEAK_BYTES_PER_TRI + verts * (12 + EMBREE_VERTEX_BYTES)
+
+
+def available_bytes() -> int:
+    """Memory available to a new allocation: MemAvailable, else free physical pages."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+
+
+def check_memory(levels: np.ndarray, num_vertices: int, available: int | None = None) -> int:
+    """Raise ``PretessMemoryError`` if the configuration's estimate exceeds ``available``."""
+    need = estimate_bytes(levels, num_vertices)
+    have = available_bytes() if available is None else int(available)
+    if need > have:
+        tris, _ = micro_counts(levels, num_vertices)
+        raise PretessMemoryError(
+            f"pretess: {tris:,} micro-triangles need an estimated {need / 2**30:.2f} GiB "
+            f"({need:,} bytes) but only {have / 2**30:.2f} GiB ({have:,} bytes) is available; "
+            "lower N, or use method 'direct', which stores no micro-triangles"
+        )
+    return need
+
+
+class Pretess(Method):
+    """Tessellates the level-N micro-surface once and traces it with Embree."""
+
+    name: ClassVar[str] = "pretess"
+    knob: ClassVar[str] = "N"
+    description: ClassVar[str] = (
+        "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
+    )
+    params: ClassVar[dict[str, str]] = {
+        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
+        "threads": "worker threads (0 = all cores)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+        super().__init__(threads=threads, **unknown)
+        self.N = check_level(N)
+        self._embree: Any = None
+        self._face_offset: np.ndarray | None = None
+        self._levels: np.ndarray | None = None
+        self._num_vertices = 0
+        self._num_triangles = 0
+
+    def prepare(self, scene: Scene) -> BuildStats:
+        """Tessellate, build the Embree scene and force its BVH build (all timed here)."""
+        t0 = time.perf_counter()
+        if isinstance(self.N, np.ndarray):
+            check_level(self.N, scene.num_faces)
+        levels = per_face_level(self.N, scene.num_faces)
+        need = check_memory(levels, len(scene.vertices))
+        tess = _pretess.tessellate(
+            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
+            threads=self.threads,
+        )
+        t_tess = time.perf_counter()
+        vertices, indices = tess.pop("vertices"), tess.pop("indices")
+        embree = _ers.EmbreeScene()
+        _emc.TriangleMesh(embree, vertices, indices)
+        self._num_vertices, self._num_triangles = len(vertices), len(indices)
+        # Embree now holds its own copies.
+        del vertices, indices
+        t_mesh = time.perf_counter()
+        # Embree builds the BVH lazily on the first query: force it here, with one ray.
+        embree.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))
+        t_end = time.perf_counter()
+        self._embree = embree
+        self._face_offset = np.ascontiguousarray(tess["face_offset"], np.int64)
+        self._levels = levels
+        self.scene = scene
+        return BuildStats(
+            t_end - t0, self.memory_bytes(), self._num_triangles,
+            extra={
+                "tessellate_s": t_tess - t0, "embree_mesh_s": t_mesh - t_tess,
+                "bvh_build_s": t_end - t_mesh, "micro_vertices": self._num_vertices,
+                "estimated_peak_bytes": need,
+            },
+        )
+
+    def _trace(self, rays: Rays) -> Hits:
+        assert self._embree is not None and self._face_offset is not None
+        n = len(rays.t_min)
+        t0 = np.ascontiguousarray(rays.t_min, np.float64)
+        # No per-ray tnear in embreex: start each ray at t_min instead (module docstring).
+        shifted = np.any(t0 != 0)
+        o = rays.origins + t0[:, None] * rays.directions if shifted else rays.origins
+        o32 = np.ascontiguousarray(o, np.float32)
+        d32 = np.ascontiguousarray(rays.directions, np.float32)
+        tfar = np.minimum(rays.t_max - t0, _F32_MAX).astype(np.float32)
+        prim = np.empty(n, np.int32)
+        u = np.empty(n, np.float32)
+        v = np.empty(n, np.float32)
+        ng = np.empty((n, 3), np.float32)
+        self._run_chunks(o32, d32, tfar, prim, u, v, ng)
+        r = _pretess.map_hits(self._face_offset, self._levels, prim, u, v, ng, tfar, t0,
+                              self.threads)
+        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"])
+
+    def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
+                    prim: np.ndarray, u: np.ndarray, v: np.ndarray, ng: np.ndarray) -> None:
+        """embreex over ``threads`` Python threads; each takes the next chunk of rays."""
+        n = len(tfar)
+        starts = list(range(0, n, CHUNK_RAYS))
+        lock = threading.Lock()
+        cursor = [0]
+        errors: list[BaseException] = []
+
+        def worker() -> None:
+            try:
+                take_chunks()
+            except BaseException as exc:  # re-raised on the calling thread below
+                errors.append(exc)
+
+        def take_chunks() -> None:
+            while True:
+                with lock:
+                    if cursor[0] >= len(starts):
+                        return
+                    s = starts[cursor[0]]
+                    cursor[0] += 1
+                e = min(n, s + CHUNK_RAYS)
+                # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
+                r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
+                prim[s:e] = r["primID"]
+                u[s:e] = r["u"]
+                v[s:e] = r["v"]
+                ng[s:e] = r["Ng"]
+
+        nt = max(1, min(self.threads, len(starts)))
+        pool = [threading.Thread(target=worker) for _ in range(nt - 1)]
+        for th in pool:
+            th.start()
+        worker()
+        for th in pool:
+            th.join()
+        if errors:
+            raise errors[0]
+
+    def memory_bytes(self) -> int:
+        """Embree's vertex and index buffers + the BVH estimate + the mapping arrays."""
+        if self._embree is None:
+            return 0
+        assert self._face_offset is not None and self._levels is not None
+        return int(
+            self._num_vertices * EMBREE_VERTEX_BYTES
+            + self._num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
+            + self._face_offset.nbytes + self._levels.nbytes
+        )
+
+    def config(self) -> dict[str, Any]:
+        N = self.N if isinstance(self.N, int) else "per-face"
+        return {"N": N, "threads": self.threads}
