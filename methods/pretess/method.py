@@ -15,9 +15,10 @@ Embree does not report its BVH size, so the BVH share is an estimate: ``BVH_BYTE
 bytes per micro-triangle, measured on this machine (2 cores, AVX-512, Embree 4.4 via embreex
 4.4.0) as the growth of the process's resident set from just after ``TriangleMesh`` (buffers
 copied, our arrays freed) to just after the forced build, in a fresh process per size, on the
-icosphere: 73 B/tri at 0.33 M, 65 B/tri at 1.3 M and 61-62 B/tri at 5.2 M triangles (three
-repeats each agree to about 1 B/tri). The constant takes the largest (73 B/tri), so the
-estimate errs high on big scenes by about 15 %.
+icosphere, three repeats each: 72.5-72.7 B/tri at 0.33 M, 63.3-64.9 B/tri at 1.3 M and
+64.7 B/tri at 5.2 M triangles (Embree's buffers added 20-22 B/tri on top, as computed above).
+The constant takes the largest (73 B/tri), so the estimate errs high on big scenes by about
+13 %. The script is ``methods/pretess/measure_bvh.py``.
 
 Memory guard. Before anything is allocated, ``estimate_bytes`` predicts the PEAK of ``prepare``
 (our tessellation arrays, 12 B per vertex + 12 B per triangle, live while embreex copies them,
@@ -55,7 +56,7 @@ EMBREE_TRIANGLE_BYTES = 12
 # Measured BVH bytes per micro-triangle (see the module docstring): the largest of the sizes.
 BVH_BYTES_PER_TRI = 73
 # Measured peak of prepare() per micro-triangle over the process's resident set before it
-# (tessellation arrays + Embree's copy + BVH build): 117-126 B/tri; rounded up for safety.
+# (tessellation arrays + Embree's copy + BVH build): 115.6-125.9 B/tri; rounded up for safety.
 PEAK_BYTES_PER_TRI = 140
 # Rays per embreex call: large enough to amortise the call, small enough to balance threads.
 CHUNK_RAYS = 16384
@@ -169,6 +170,12 @@ class Pretess(Method):
         assert self._embree is not None and self._face_offset is not None
         n = len(rays.t_min)
         t0 = np.ascontiguousarray(rays.t_min, np.float64)
+        bad = np.flatnonzero(~np.isfinite(t0))
+        if bad.size:
+            raise ValueError(
+                f"t_min: pretess needs a finite t_min (it moves the origin there), ray {bad[0]} "
+                f"has {t0[bad[0]]}"
+            )
         # No per-ray tnear in embreex: start each ray at t_min instead (module docstring).
         shifted = np.any(t0 != 0)
         o = rays.origins + t0[:, None] * rays.directions if shifted else rays.origins
