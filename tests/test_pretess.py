@@ -211,6 +211,12 @@ def test_per_face_levels():
     h = m.trace(rays)
     hit = h.hit
     assert hit.mean() > 0.3
+    # direct at the same per-face levels intersects the same (unwelded at level changes) grid.
+    d = db.method("direct", N=levels, threads=2)
+    d.prepare(scene)
+    c = compare(h, d.trace(rays), rays, scene.size)
+    assert c["hit"] >= AGREE and c["prim"] >= AGREE, c
+    check_close(c)
     # The base barycentrics of each hit lie in its base triangle.
     b, c = h.bary[hit, 0], h.bary[hit, 1]
     assert np.all(b >= -1e-6) and np.all(c >= -1e-6) and np.all(b + c <= 1 + 1e-6)
