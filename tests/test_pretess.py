@@ -159,8 +159,9 @@ def test_pretess_matches_brute_force(N):
 
 
 @pytest.mark.parametrize("N", [1, 2, 5, 8])
-def test_welded_vertex_count_and_watertight(N):
-    scene = db.scene("icosphere", subdivisions=1)
+@pytest.mark.parametrize("name", ["ico1", "tilted-box"])
+def test_welded_vertex_count_and_watertight(name, N):
+    scene = SCENES[name]()
     V, F = len(scene.vertices), scene.num_faces
     E = len(trimesh.Trimesh(scene.vertices, scene.faces, process=False).edges_unique)
     levels = np.full(F, N, np.int32)
@@ -176,7 +177,7 @@ def test_welded_vertex_count_and_watertight(N):
     assert len(np.unique(v, axis=0)) == len(v)
     m = trimesh.Trimesh(v.astype(np.float64), idx, process=False)
     assert m.is_watertight and m.is_winding_consistent
-    # Winding like the base faces: outward on the sphere.
+    # Winding like the base faces: outward normals enclose a positive volume.
     assert m.volume > 0
 
 
@@ -271,6 +272,8 @@ def test_memory_bytes_and_build_stats():
               + 21 * 8 + 20 * 4)
     assert m.memory_bytes() == st.memory_bytes == expect
     assert st.extra["bvh_build_s"] >= 0 and st.build_s >= st.extra["tessellate_s"]
+    # The lazy BVH build happened inside prepare, not in the first trace.
+    assert m._embree.is_committed
 
 
 def _rss() -> int:
