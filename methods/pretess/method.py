@@ -22,11 +22,14 @@ The constant takes the largest (73 B/tri), so the estimate errs high on big scen
 
 Memory guard. Before anything is allocated, ``estimate_bytes`` predicts the PEAK of ``prepare``
 (our tessellation arrays, 12 B per vertex + 12 B per triangle, live while embreex copies them,
-plus Embree's buffers, plus the BVH builder's peak, measured as the peak RSS of the same runs:
-``PEAK_BYTES_PER_TRI`` covers all of it) and refuses with ``PretessMemoryError`` when that
-exceeds the available memory (``MemAvailable`` of /proc/meminfo).
+plus Embree's buffers, plus the BVH builder's peak): ``PEAK_BYTES_PER_TRI`` per micro-triangle
+(the peak RSS of the runs above was 115.6-125.9 B/tri over the RSS before tessellating), plus
+28 B per vertex of an upper bound on the vertex count (a margin for meshes with more vertices
+per triangle than a welded fine grid's 0.5, e.g. unwelded level changes). It refuses with
+``PretessMemoryError`` when that exceeds the available memory (``MemAvailable`` of
+/proc/meminfo). It reads only the (F,) levels, so it is O(F) and allocates nothing else.
 
-Rays with t_min > 0. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does take
+Rays with t_min != 0. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does take
 per-ray tfar (``dists``); so each ray is traced from o + t_min d (in float64, then rounded to
 float32) over [0, t_max - t_min], and t_min is added back to Embree's t.
 

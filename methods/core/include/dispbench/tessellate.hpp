@@ -157,7 +157,7 @@ inline Layout layout(const MeshView& m) {
 // Global vertex id of grid point (i, j, k) of face f at level N.
 inline int64_t vertex_id(const MeshView& m, const Layout& L, int64_t f, int N, int i, int j,
                          int k) {
-    const int c[3] = {i, j, k};
+    const int c[3] = {i, j, k};  // k = N - i - j, kept for the edge and vertex cases
     const int zeros = (i == 0) + (j == 0) + (k == 0);
     if (zeros == 2) return m.corner(f, i != 0 ? 0 : (j != 0 ? 1 : 2));
     if (zeros == 1) {
@@ -170,7 +170,6 @@ inline int64_t vertex_id(const MeshView& m, const Layout& L, int64_t f, int N, i
     }
     // Interior: rows i = 1 .. N - 2, row i holding j = 1 .. N - 1 - i.
     const int64_t before = int64_t(i - 1) * (N - 1) - int64_t(i - 1) * i / 2;
-    (void)k;
     return L.face_first[size_t(f)] + before + (j - 1);
 }
 
