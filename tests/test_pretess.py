@@ -9,12 +9,13 @@ import time
 import numpy as np
 import pytest
 import trimesh
-from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
+
+import dispbench as db
 from dispbench.datasets import Camera
 from dispbench.methods.pretess import PretessMemoryError, _pretess
 from dispbench.methods.pretess import method as pretess_method
 
-import dispbench as db
+from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
 
 # Tolerances on common hits (same base triangle). Embree intersects the float32-rounded
 # micro-surface from a float32 origin: coordinates of size ~1-3.5 carry a relative rounding of

@@ -178,6 +178,39 @@ struct Walker {
         return true;
     }
 
+    // Tests the cell of the neighbouring face across the base edge under this boundary cell's
+    // edge opposite corner m: a micro-triangle can stick out of its own shell into ours.
+    bool test_across(const Cell& c, int m, DirectHit& hit, double& tbest) const {
+        const int32_t f2 = sc.adjacency[3 * f + m];
+        if (f2 < 0 || !sc.twisted[3 * f + m] || sc.mesh.N[f2] != N) return false;
+        int g2[3] = {N, N, N};
+        for (int e = 1; e <= 2; ++e) {
+            const Corner& k = c.c[(m + e) % 3];
+            int h2[3] = {0, 0, 0};
+            for (int q = 0; q < 3; ++q) {
+                if (q == m) continue;
+                const int32_t v = sc.mesh.corner(f, q);
+                for (int q2 = 0; q2 < 3; ++q2)
+                    if (sc.mesh.corner(f2, q2) == v) h2[q2] = k.g[q];
+            }
+            // The lower cell holding both edge points is their componentwise minimum.
+            for (int q = 0; q < 3; ++q) g2[q] = std::min(g2[q], h2[q]);
+        }
+        Walker w2{sc, r, f2, N, inv_dd, dd, sc.mesh.h_lo[f2], sc.mesh.h_hi[f2]};
+        Cell c2;
+        w2.make_cell(c2, g2[0], g2[1], g2[2], false);
+        return w2.test(c2, hit, tbest);
+    }
+
+    // The cell's own micro-triangle, and across any base edge it lies on.
+    bool test_with_border(const Cell& c, DirectHit& hit, double& tbest) const {
+        bool better = test(c, hit, tbest);
+        if (!c.upper)
+            for (int m = 0; m < 3; ++m)
+                if (c.idx[m] == 0) better |= test_across(c, m, hit, tbest);
+        return better;
+    }
+
     void scan(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest) const {
         double span = 0;
         for (int q = 0; q < 3; ++q) span = std::max(span, std::fabs(out.bary[q] - in.bary[q]));
@@ -194,9 +227,9 @@ struct Walker {
             last[0] = g[0], last[1] = g[1], last[2] = g[2], last_up = up;
             Cell c;
             make_cell(c, g[0], g[1], g[2], up);
-            test(c, hit, tbest);
+            test_with_border(c, hit, tbest);
             for (int m = 0; m < 3; ++m)
-                if (has_neighbor(c, m)) test(neighbor(c, m), hit, tbest);
+                if (has_neighbor(c, m)) test_with_border(neighbor(c, m), hit, tbest);
         }
     }
 
@@ -218,7 +251,7 @@ struct Walker {
         if (!mixed(cell)) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
-            test(cell, hit, tbest);
+            test_with_border(cell, hit, tbest);
             bool found = false;
             for (int m = 0; m < 3 && !found; ++m) {
                 if (!has_neighbor(cell, m)) continue;
@@ -251,7 +284,9 @@ struct Walker {
         // and a micro-triangle reaches only into its path neighbours' columns, so a nearer hit
         // than one found in cell k can only come from cells up to k + 2.
         int since_hit = -1;
-        if (has_neighbor(cell, back) && test(neighbor(cell, back), hit, tbest)) since_hit = 0;
+        if (has_neighbor(cell, back) ? test_with_border(neighbor(cell, back), hit, tbest)
+                                     : test_across(cell, back, hit, tbest))
+            since_hit = 0;
 
         const int cap = 2 * N + 8;
         int after_end = -1;
@@ -262,7 +297,7 @@ struct Walker {
                 return;
             }
             if (lower_bound(cell) > tbest) return;  // nothing later along the path is nearer
-            if (test(cell, hit, tbest)) {
+            if (test_with_border(cell, hit, tbest)) {
                 since_hit = 0;
             } else if (since_hit >= 0 && ++since_hit >= 2) {
                 return;

@@ -1,0 +1,41 @@
+// Face adjacency of a triangle mesh: the face across each edge, for walks that must look
+// across base edges (a micro-triangle can stick out of its own shell by a sliver).
+#pragma once
+#include <algorithm>
+#include <cstdint>
+#include <tuple>
+#include <vector>
+
+#include "mesh.hpp"
+
+namespace dispbench {
+
+// adj[3 f + m] is the face across the edge opposite corner m of face f, or -1 on a border
+// (or on a non-manifold edge, where "the" neighbour is not defined).
+inline std::vector<int32_t> face_adjacency(const MeshView& m) {
+    const int64_t F = m.num_faces;
+    std::vector<std::tuple<int32_t, int32_t, int64_t>> edges;  // (lo vertex, hi vertex, 3f+m)
+    edges.reserve(size_t(3 * F));
+    for (int64_t f = 0; f < F; ++f)
+        for (int c = 0; c < 3; ++c) {
+            int32_t a = m.corner(f, (c + 1) % 3), b = m.corner(f, (c + 2) % 3);
+            edges.emplace_back(std::min(a, b), std::max(a, b), 3 * f + c);
+        }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int32_t> adj(size_t(3 * F), -1);
+    for (size_t i = 0; i < edges.size();) {
+        size_t j = i;
+        while (j < edges.size() && std::get<0>(edges[j]) == std::get<0>(edges[i]) &&
+               std::get<1>(edges[j]) == std::get<1>(edges[i]))
+            ++j;
+        if (j - i == 2) {
+            int64_t x = std::get<2>(edges[i]), y = std::get<2>(edges[i + 1]);
+            adj[x] = int32_t(y / 3);
+            adj[y] = int32_t(x / 3);
+        }
+        i = j;
+    }
+    return adj;
+}
+
+}  // namespace dispbench
