@@ -52,6 +52,7 @@ inline SceneData scene_data(const In<double>& vertices, const In<double>& normal
     s.child_count = copy(child_count);
     s.children = copy(children);
     s.params = copy(params);
+    s.finish();
     return s;
 }
 

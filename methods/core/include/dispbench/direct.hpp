@@ -62,8 +62,10 @@ struct Walker {
         const double sigma = dot(k.pt.n, cross(r.d, rel));
         k.plus = sigma >= 0;
         k.tiny = sigma * sigma <= 1e-24 * dot(k.pt.n, k.pt.n) * dd * dot(rel, rel);
-        double base = dot(k.pt.P - r.o, r.d), slope = dot(k.pt.n, r.d);
-        k.proj = (base + std::min(h_lo * slope, h_hi * slope)) * inv_dd;
+        double base = dot(rel, r.d), slope = dot(k.pt.n, r.d);
+        // The corner's shell segment, and S itself (off that segment on a level transition).
+        k.proj = std::min(base + std::min(h_lo * slope, h_hi * slope), dot(k.pt.S - r.o, r.d)) *
+                 inv_dd;
         return k;
     }
 
@@ -202,12 +204,37 @@ struct Walker {
         return w2.test(c2, hit, tbest);
     }
 
-    // The cell's own micro-triangle, and across any base edge it lies on.
+    // On an edge towards a coarser neighbour the strip's edge points are snapped along the edge
+    // (grid.hpp), by up to N / (2 Ne) cells: test the strip cells within that reach.
+    bool test_strip(const Cell& c, int m, int Ne, DirectHit& hit, double& tbest) const {
+        const int a = (m + 1) % 3, b = (m + 2) % 3, reach = N / (2 * Ne) + 2;
+        bool better = false;
+        for (int s = -reach; s <= reach; ++s) {
+            for (int up = 0; up < 2; ++up) {
+                int g[3];
+                g[m] = 0;
+                g[a] = c.idx[a] + s;
+                g[b] = c.idx[b] - s - up;
+                if (g[a] < 0 || g[b] < 0 || (s == 0 && !up)) continue;
+                Cell k;
+                make_cell(k, g[0], g[1], g[2], up == 1);
+                better |= test(k, hit, tbest);
+            }
+        }
+        return better;
+    }
+
+    // The cell's own micro-triangle, and what can reach into its column across or along any
+    // base edge it lies on.
     bool test_with_border(const Cell& c, DirectHit& hit, double& tbest) const {
         bool better = test(c, hit, tbest);
         if (!c.upper)
-            for (int m = 0; m < 3; ++m)
-                if (c.idx[m] == 0) better |= test_across(c, m, hit, tbest);
+            for (int m = 0; m < 3; ++m) {
+                if (c.idx[m] != 0) continue;
+                better |= test_across(c, m, hit, tbest);
+                const int Ne = sc.mesh.edge_N ? sc.mesh.edge_N[3 * f + m] : N;
+                if (Ne < N) better |= test_strip(c, m, Ne, hit, tbest);
+            }
         return better;
     }
 

@@ -11,39 +11,49 @@ namespace dispbench {
 struct GridPoint {
     V3 P;            // base point
     V3 n;            // interpolated normal
-    V3 S;            // displaced point P + h n
+    V3 S;            // displaced point (P + h n, or snapped to a coarser neighbour's, see below)
     double bary[3];  // barycentrics in the face's corner order
     double h;
 };
 
-// Computes grid point (i, j, k) of face f at level N. A point on a base edge is interpolated
-// from the edge's two mesh vertices with the lower vertex index first, so that both faces
-// sharing the edge get bitwise-identical P, n, uv and h: the micro-surface has no cracks.
+namespace detail {
+
+// A point on the base edge between mesh vertices va and vb, `steps` of `level` from the lower
+// index: both faces sharing the edge compute it from the same numbers in the same order, so
+// they get bitwise-identical P, n, uv and h, and the micro-surface has no cracks.
+inline void edge_point(const MeshView& m, int32_t va, int32_t vb, int ca, int cb, int level,
+                       EvalPoint& e) {
+    if (va > vb) std::swap(va, vb), std::swap(ca, cb);
+    const double wa = double(ca) / level, wb = double(cb) / level;
+    e.P = wa * m.p(va) + wb * m.p(vb);
+    e.n = wa * m.n(va) + wb * m.n(vb);
+    e.uv[0] = m.uv ? wa * m.uv[2 * va] + wb * m.uv[2 * vb] : 0.0;
+    e.uv[1] = m.uv ? wa * m.uv[2 * va + 1] + wb * m.uv[2 * vb + 1] : 0.0;
+}
+
+}  // namespace detail
+
+// Grid point (i, j, k) of face f at level N. On an edge shared with a face of lower level Ne,
+// the displaced point S is snapped to the neighbour's nearest level-Ne point, so that edges
+// between different levels conform; P and n stay this face's own (the walk's side tests use
+// them).
 inline GridPoint grid_point(const MeshView& m, const DispProgram& prog, int64_t f, int N, int i,
                             int j, int k) {
     const int c[3] = {i, j, k};
     const int32_t v[3] = {m.corner(f, 0), m.corner(f, 1), m.corner(f, 2)};
-    GridPoint g;
-    EvalPoint e;
     const double invN = 1.0 / N;
-    int zeros = (i == 0) + (j == 0) + (k == 0);
-    if (zeros >= 1) {
-        // On an edge (or a vertex): the two corners with a non-zero count, lower index first.
-        int a, b;
-        if (zeros == 2) {
-            a = b = (i != 0) ? 0 : (j != 0 ? 1 : 2);  // a vertex: both ends are that corner
-        } else {
-            a = (i == 0) ? 1 : 0;
-            b = (k == 0) ? 1 : 2;
-        }
-        if (v[a] > v[b]) std::swap(a, b);
-        double wa = c[a] * invN, wb = c[b] * invN;
-        if (zeros == 2) wa = 1.0, wb = 0.0;
-        V3 pa = m.p(v[a]), pb = m.p(v[b]), na = m.n(v[a]), nb = m.n(v[b]);
-        e.P = wa * pa + wb * pb;
-        e.n = wa * na + wb * nb;
-        e.uv[0] = m.uv ? wa * m.uv[2 * v[a]] + wb * m.uv[2 * v[b]] : 0.0;
-        e.uv[1] = m.uv ? wa * m.uv[2 * v[a] + 1] + wb * m.uv[2 * v[b] + 1] : 0.0;
+    const int zeros = (i == 0) + (j == 0) + (k == 0);
+    EvalPoint e;
+    for (int q = 0; q < 3; ++q) e.bary[q] = c[q] * invN;
+    e.face = f;
+    int edge = -1;  // the corner opposite the edge the point lies on, if only on one edge
+    if (zeros == 2) {
+        const int a = (i != 0) ? 0 : (j != 0 ? 1 : 2);
+        detail::edge_point(m, v[a], v[a], N, 0, N, e);
+    } else if (zeros == 1) {
+        edge = (i == 0) ? 0 : (j == 0 ? 1 : 2);
+        const int a = (edge + 1) % 3, b = (edge + 2) % 3;
+        detail::edge_point(m, v[a], v[b], c[a], c[b], N, e);
     } else {
         double w[3] = {i * invN, j * invN, k * invN};
         e.P = w[0] * m.p(v[0]) + w[1] * m.p(v[1]) + w[2] * m.p(v[2]);
@@ -53,11 +63,27 @@ inline GridPoint grid_point(const MeshView& m, const DispProgram& prog, int64_t 
                              w[2] * m.uv[2 * v[2] + 1]
                        : 0.0;
     }
-    for (int q = 0; q < 3; ++q) e.bary[q] = c[q] * invN;
-    e.face = f;
+    GridPoint g;
     g.P = e.P;
     g.n = e.n;
     for (int q = 0; q < 3; ++q) g.bary[q] = e.bary[q];
+
+    const int Ne = (edge >= 0 && m.edge_N) ? m.edge_N[3 * f + edge] : N;
+    if (Ne < N) {
+        // Snap S to the nearest level-Ne point of the edge, computed exactly as the coarser
+        // neighbour computes it: the fine boundary polyline becomes the coarse one (with some
+        // repeated points, whose zero-area micro-triangles no ray hits), with no T-junction.
+        const int a = (edge + 1) % 3, b = (edge + 2) % 3;
+        const bool a_first = v[a] < v[b];
+        const int32_t v_lo = a_first ? v[a] : v[b], v_hi = a_first ? v[b] : v[a];
+        const int from_lo = a_first ? c[b] : c[a];                // fine steps from v_lo
+        const int coarse = (2 * from_lo * Ne + N) / (2 * N);        // rounded to nearest
+        EvalPoint ec = e;
+        detail::edge_point(m, v_lo, v_hi, Ne - coarse, coarse, Ne, ec);
+        g.h = eval_height(prog, ec);
+        g.S = ec.P + g.h * ec.n;
+        return g;
+    }
     g.h = eval_height(prog, e);
     g.S = g.P + g.h * g.n;
     return g;

@@ -14,6 +14,8 @@ struct MeshView {
     const double* h_lo = nullptr;      // (F,) lower displacement bound per face
     const double* h_hi = nullptr;      // (F,) upper displacement bound per face
     const int32_t* N = nullptr;        // (F,) detail level per face
+    const int32_t* edge_N = nullptr;   // (F,3) level of the edge opposite each corner: the
+                                       // lower of the two faces' levels (conforming edges)
     int64_t num_vertices = 0;
     int64_t num_faces = 0;
 

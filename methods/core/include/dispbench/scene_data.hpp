@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "adjacency.hpp"
 #include "displacement.hpp"
 #include "mesh.hpp"
 
@@ -12,6 +13,7 @@ namespace dispbench {
 struct SceneData {
     std::vector<double> vertices, normals, uv, h_lo, h_hi;
     std::vector<int32_t> faces, N;
+    std::vector<int32_t> edge_N;  // derived by finish(): see MeshView::edge_N
     std::vector<int32_t> kind, param_off, child_off, child_count, children;
     std::vector<double> params;
 
@@ -24,10 +26,24 @@ struct SceneData {
         m.h_lo = h_lo.empty() ? nullptr : h_lo.data();
         m.h_hi = h_hi.empty() ? nullptr : h_hi.data();
         m.N = N.empty() ? nullptr : N.data();
+        m.edge_N = edge_N.empty() ? nullptr : edge_N.data();
         m.num_vertices = int64_t(vertices.size() / 3);
         m.num_faces = int64_t(faces.size() / 3);
         return m;
     }
+    // Derives the conforming edge levels once the arrays are in place.
+    void finish() {
+        edge_N.clear();
+        if (N.empty()) return;
+        MeshView m = mesh();
+        std::vector<int32_t> adj = face_adjacency(m);
+        edge_N.resize(adj.size());
+        for (size_t e = 0; e < adj.size(); ++e) {
+            int32_t own = N[e / 3];
+            edge_N[e] = adj[e] < 0 ? own : std::min(own, N[size_t(adj[e])]);
+        }
+    }
+
     DispProgram program() const {
         DispProgram p;
         p.kind = kind.data();
@@ -41,7 +57,7 @@ struct SceneData {
     }
     size_t memory_bytes() const {
         auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-        return b(vertices) + b(normals) + b(uv) + b(h_lo) + b(h_hi) + b(faces) + b(N) + b(kind) +
+        return b(vertices) + b(normals) + b(uv) + b(h_lo) + b(h_hi) + b(faces) + b(N) + b(edge_N) + b(kind) +
                b(param_off) + b(child_off) + b(child_count) + b(children) + b(params);
     }
 };

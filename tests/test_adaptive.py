@@ -1,0 +1,55 @@
+"""Per-face detail levels: edges between faces of different N are made conforming, so the
+displaced surface stays closed (issue 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dispbench as db
+
+from conftest import assert_clean_walk
+
+
+def _levels(scene: db.Scene, seed: int, lo: int, hi: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(lo, hi + 1, scene.num_faces).astype(np.int32)
+
+
+@pytest.mark.parametrize("lo, hi", [(1, 6), (3, 40)])
+def test_adaptive_levels_do_not_leak(lo, hi, rng_seed):
+    """10^5 rays from inside the closed icosphere (80 faces, random per-face N) all hit."""
+    scene = db.scene("icosphere", subdivisions=1)
+    N = _levels(scene, rng_seed, lo, hi)
+    rng = np.random.default_rng(rng_seed)
+    n = 100_000
+    o = rng.uniform(-0.4, 0.4, size=(n, 3))
+    d = rng.normal(size=(n, 3))
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    assert h.hit.all(), f"{(~h.hit).sum()} rays leaked"
+
+
+def test_uniform_array_equals_scalar_level(rng_seed):
+    """An (F,) array holding one value is the same surface as the scalar level."""
+    scene = db.scene("icosphere", subdivisions=1)
+    rng = np.random.default_rng(rng_seed)
+    o = rng.uniform(-0.4, 0.4, size=(5000, 3))
+    d = rng.normal(size=(5000, 3))
+    a = db.method("direct", N=7, threads=2)
+    b = db.method("direct", N=np.full(scene.num_faces, 7), threads=2)
+    a.prepare(scene)
+    b.prepare(scene)
+    ha, hb = a.trace(o, d), b.trace(o, d)
+    np.testing.assert_array_equal(ha.t, hb.t)
+    np.testing.assert_array_equal(ha.prim, hb.prim)
+
+
+def test_per_face_level_shape_is_checked():
+    scene = db.scene("icosphere")
+    m = db.method("direct", N=np.full(7, 4))
+    with pytest.raises(ValueError, match=r"N: per-face levels need shape \(20,\)"):
+        m.prepare(scene)
+    with pytest.raises(ValueError, match=r"N: face 2 has level 0 < 1"):
+        db.method("direct", N=[3, 3, 0, 3])
