@@ -1,0 +1,101 @@
+"""The paper's figures and the comparison plots: one module per figure, named after it.
+
+``FIGURES`` maps a figure's name (its output file stem) to a function ``make(ctx)`` that
+writes ``<ctx.out_dir>/<name>.png`` and ``.pdf``. Figures read results (``runs.csv``) and
+render images (cached, ``harness/render.py``); they never run a benchmark sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import (
+    fig01_bumpy,
+    fig02_cells2d,
+    fig03_displacement1d,
+    fig04_sphere_levels,
+    fig05_shell3d,
+    fig06_cell_indexing,
+    fig07_exit_test,
+    fig08_smooth_levels,
+    fig09_pottery,
+    fig10_terrain,
+)
+from .common import FigureContext, FigureUnavailable, ResultsMissing
+from .plots import PLOTS
+from .style import apply_style
+
+FigureFn = Callable[[FigureContext], list[Path]]
+
+FIGURES: dict[str, FigureFn] = {
+    m.NAME: m.make
+    for m in (fig01_bumpy, fig02_cells2d, fig03_displacement1d, fig04_sphere_levels,
+              fig05_shell3d, fig06_cell_indexing, fig07_exit_test, fig08_smooth_levels,
+              fig09_pottery, fig10_terrain)
+} | PLOTS
+
+TIMINGS_FIELDS = ("figure", "status", "seconds", "message")
+
+
+@dataclass
+class FigureResult:
+    """The outcome of one figure: ok (with its files) or failed (with the reason)."""
+
+    name: str
+    status: str
+    seconds: float
+    paths: list[Path]
+    message: str = ""
+
+
+def make_figure(name: str, ctx: FigureContext) -> list[Path]:
+    """Make one figure by name, in the pinned style."""
+    if name not in FIGURES:
+        raise ValueError(f"unknown figure {name!r}; known: {', '.join(FIGURES)}")
+    apply_style()
+    return FIGURES[name](ctx)
+
+
+def run_figures(ctx: FigureContext, only: Sequence[str] | None = None) -> list[FigureResult]:
+    """Make the figures ``only`` (default all), timing each; a figure whose inputs are
+    missing is recorded as failed with its reason and the others still run. Timings are
+    upserted into ``<out_dir>/timings.csv``."""
+    names = list(only) if only else list(FIGURES)
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figure(s) {', '.join(unknown)}; known: {', '.join(FIGURES)}")
+    results = []
+    for name in names:
+        t0 = time.perf_counter()
+        try:
+            paths = make_figure(name, ctx)
+            results.append(FigureResult(name, "ok", time.perf_counter() - t0, paths))
+        except (FigureUnavailable, ResultsMissing) as e:
+            results.append(FigureResult(name, "missing", time.perf_counter() - t0, [], str(e)))
+    write_timings(Path(ctx.out_dir) / "timings.csv", results)
+    return results
+
+
+def write_timings(path: Path, results: Sequence[FigureResult]) -> None:
+    """Upsert one row per figure (name, status, seconds, message), sorted by figure."""
+    rows: dict[str, dict[str, str]] = {}
+    if path.exists():
+        with path.open(newline="") as f:
+            rows = {r["figure"]: r for r in csv.DictReader(f)}
+    for r in results:
+        rows[r.name] = {"figure": r.name, "status": r.status, "seconds": f"{r.seconds:.2f}",
+                        "message": r.message}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=TIMINGS_FIELDS, lineterminator="\n")
+        w.writeheader()
+        for k in sorted(rows):
+            w.writerow({c: rows[k].get(c, "") for c in TIMINGS_FIELDS})
+
+
+__all__ = ["FIGURES", "FigureContext", "FigureResult", "FigureUnavailable", "ResultsMissing",
+           "make_figure", "run_figures", "write_timings"]

@@ -1,0 +1,190 @@
+"""What every figure shares: its context (where results are, where figures go, render sizes),
+the errors that name what is missing, the results loader and the render helper."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ...datasets import SCENES, Scene, make_scene
+from ...methods import registry
+from ..render import RenderInfo, render_with_info
+
+SUITE_HINT = "run `make bench` (or `dispbench bench --suite default`) first"
+# Bytes per stored micro-triangle in Embree, measured through embreex (field.md:
+# 71 B at 1.3 M triangles, 78 B at 5.2 M); used when runs.csv has no pretess rows to measure it.
+EMBREE_BYTES_PER_TRI = 75.0
+
+
+class ResultsMissing(RuntimeError):
+    """The results a plot reads are absent; the message names the suite to run."""
+
+
+class FigureUnavailable(RuntimeError):
+    """A figure needs a scene or method that is not registered in this installation."""
+
+
+@dataclass
+class FigureContext:
+    """Inputs of every figure function."""
+
+    results_dir: Path = Path("results")
+    out_dir: Path = Path("results/figures")
+    width: int = 320
+    height: int = 320
+    spp: int = 4
+    ao_rays: int = 2
+    seed: int = 0
+    threads: int = 0
+    cache_dir: Path | None = None
+    progress: bool = True
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def runs_csv(self) -> Path:
+        """The results file the comparison plots read."""
+        return Path(self.results_dir) / "runs.csv"
+
+
+def require_scene(figure: str, name: str, **params: Any) -> Scene:
+    """The named scene, or ``FigureUnavailable`` naming what is missing."""
+    if name not in SCENES:
+        raise FigureUnavailable(
+            f"{figure} needs the scene {name!r}, which is not registered here (known: "
+            f"{', '.join(sorted(SCENES))}); it comes with the datasets work (issue 4)")
+    return make_scene(name, **params)
+
+
+def require_method(figure: str, name: str) -> None:
+    """Raise ``FigureUnavailable`` unless the method is registered."""
+    if name not in registry.names():
+        raise FigureUnavailable(
+            f"{figure} needs the method {name!r}, which is not registered here (known: "
+            f"{', '.join(registry.names())})")
+
+
+def render_scene(ctx: FigureContext, scene: Scene, method: str, N: Any,
+                 width: int | None = None, height: int | None = None,
+                 spp: int | None = None) -> tuple[np.ndarray, RenderInfo]:
+    """A cached render at the context's sizes (overridable per figure)."""
+    return render_with_info(
+        scene, method, N, width or ctx.width, height or ctx.height, spp or ctx.spp, ctx.seed,
+        "ao", ao_rays=ctx.ao_rays, threads=ctx.threads, cache_dir=ctx.cache_dir,
+        progress=ctx.progress)
+
+
+def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFrame:
+    """The ``ok`` rows of runs.csv holding the columns ``need`` (else ``ResultsMissing``).
+
+    Optional columns may be absent; ``status`` (when present) filters to ``ok`` rows.
+    """
+    path = ctx.runs_csv
+    if not path.exists():
+        raise ResultsMissing(f"{what}: {path} not found; {SUITE_HINT}")
+    df = pd.read_csv(path)
+    missing = [c for c in need if c not in df.columns]
+    if missing:
+        raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing)}; "
+                             f"{SUITE_HINT}")
+    if "status" in df.columns:
+        df = df[df["status"].astype(str) == "ok"]
+    for c in need:
+        if c not in ("method", "knob", "scene", "rayset", "params", "status", "reason"):
+            df = df[pd.to_numeric(df[c], errors="coerce").notna()]
+    if df.empty:
+        raise ResultsMissing(f"{what}: {path} has no ok rows with {', '.join(need)}; "
+                             f"{SUITE_HINT}")
+    return df.copy()
+
+
+def level_column(df: pd.DataFrame) -> pd.Series:
+    """The detail level N of each row: knob_value where knob is N, else params' "N"."""
+    N = pd.Series(np.nan, index=df.index, dtype=float)
+    if "knob" in df.columns and "knob_value" in df.columns:
+        is_n = df["knob"].astype(str) == "N"
+        N[is_n] = pd.to_numeric(df.loc[is_n, "knob_value"], errors="coerce")
+    if "params" in df.columns:
+        for i, p in df["params"].items():
+            if np.isnan(N[i]) and isinstance(p, str):
+                try:
+                    v = json.loads(p).get("N")
+                except (ValueError, AttributeError):
+                    v = None
+                if isinstance(v, (int, float)):
+                    N[i] = float(v)
+    return N
+
+
+def bytes_per_micro_triangle(ctx: FigureContext) -> tuple[float, str]:
+    """Stored bytes per micro-triangle: measured from pretess rows if any, else field.md's."""
+    path = ctx.runs_csv
+    if path.exists():
+        df = pd.read_csv(path)
+        if {"method", "memory_bytes", "micro_triangles"} <= set(df.columns):
+            ok = df[(df["method"] == "pretess")
+                    & (pd.to_numeric(df["micro_triangles"], errors="coerce") > 1e5)]
+            if "status" in ok.columns:
+                ok = ok[ok["status"].astype(str) == "ok"]
+            if not ok.empty:
+                bpt = float((ok["memory_bytes"] / ok["micro_triangles"]).median())
+                return bpt, f"{bpt:.0f} B/tri, pretess median in {path}"
+    return EMBREE_BYTES_PER_TRI, f"~{EMBREE_BYTES_PER_TRI:.0f} B/tri, Embree (field.md)"
+
+
+def human_bytes(n: float) -> str:
+    """1536 -> '1.5 kB' (decimal units)."""
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if abs(n) < 1000 or unit == "PB":
+            return f"{n:.3g} {unit}" if unit != "B" else f"{n:.0f} B"
+        n /= 1000.0
+    return f"{n:.3g} PB"
+
+
+def human_count(n: float) -> str:
+    """29952000 -> '3.0e+07' style with words for readability: '30.0 million'."""
+    for div, word in ((1e12, "trillion"), (1e9, "billion"), (1e6, "million")):
+        if n >= div:
+            return f"{n / div:.3g} {word}"
+    return f"{int(n):,}"
+
+
+def render_row(ctx: FigureContext, name: str, scene: Scene, method: str,
+               levels: tuple[int, ...], title: str) -> list[Path]:
+    """One render per level side by side, titled with N and the micro-triangle count."""
+    from .style import plt, save_figure
+
+    fig, axes = plt.subplots(1, len(levels), figsize=(3.0 * len(levels), 3.35))
+    for ax, N in zip(np.atleast_1d(axes), levels, strict=True):
+        img, info = render_scene(ctx, scene, method, N)
+        ax.imshow(img)
+        ax.set_title(f"N = {N}  ({human_count(info.micro_triangles)} micro-triangles)")
+        ax.set_axis_off()
+    fig.suptitle(title)
+    return save_figure(fig, name, ctx.out_dir)
+
+
+def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, title: str,
+                        width: int, height: int, spp: int) -> list[Path]:
+    """A ``direct`` render with the paper's memory caption: micro-triangles represented,
+    the memory ``direct`` used, and the memory storing the micro-triangles would need."""
+    from .style import plt, save_figure
+
+    img, info = render_scene(ctx, scene, "direct", N, width, height, spp)
+    bpt, source = bytes_per_micro_triangle(ctx)
+    fig = plt.figure(figsize=(6.4, 6.4 * height / width + 0.6))
+    ax = fig.add_axes((0, 0.09, 1, 0.85))
+    ax.imshow(img)
+    ax.set_axis_off()
+    ax.set_title(title)
+    caption = (
+        f"{scene.num_faces:,} base triangles, {human_count(info.micro_triangles)} micro-"
+        f"triangles represented; direct used {human_bytes(info.memory_bytes)}; storing them "
+        f"would need {human_bytes(info.micro_triangles * bpt)} ({source}).")
+    fig.text(0.5, 0.03, caption, ha="center", va="center", wrap=True, fontsize=8)
+    ctx.notes.append(f"{name}: {caption}")
+    return save_figure(fig, name, ctx.out_dir)

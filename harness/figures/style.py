@@ -1,0 +1,67 @@
+"""The one place the figures' look is pinned: Agg backend, rcParams, method colours, saving."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+# Explicit, so that a user's matplotlibrc cannot change the committed figures.
+RC: dict[str, object] = {
+    "font.family": "DejaVu Sans",
+    "font.size": 9.0,
+    "axes.titlesize": 10.0,
+    "axes.labelsize": 9.0,
+    "legend.fontsize": 8.0,
+    "xtick.labelsize": 8.0,
+    "ytick.labelsize": 8.0,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.6,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "lines.linewidth": 1.6,
+    "lines.markersize": 5.0,
+    "figure.dpi": 100,
+    "savefig.dpi": 150,
+    "savefig.bbox": "tight",
+    "savefig.pad_inches": 0.05,
+    "figure.facecolor": "white",
+    "savefig.facecolor": "white",
+    "image.interpolation": "nearest",
+    "pdf.fonttype": 42,
+    "axes.prop_cycle": matplotlib.cycler(color=[
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf"]),
+}
+
+# Fixed colours for the project's methods, so a method looks the same in every plot.
+METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c"}
+_EXTRA = ["#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#e377c2", "#7f7f7f"]
+
+
+def apply_style() -> None:
+    """Reset matplotlib to its defaults, then apply the pinned ``RC``."""
+    matplotlib.rcdefaults()
+    matplotlib.rcParams.update(RC)
+
+
+def method_color(name: str) -> str:
+    """The colour of a method: fixed for the built-in ones, stable by name for others."""
+    if name in METHOD_COLORS:
+        return METHOD_COLORS[name]
+    return _EXTRA[sum(map(ord, name)) % len(_EXTRA)]
+
+
+def save_figure(fig: plt.Figure, name: str, out_dir: str | Path) -> list[Path]:
+    """Write ``fig`` as ``<out_dir>/<name>.png`` and ``.pdf``, close it, return the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / f"{name}.png", out / f"{name}.pdf"]
+    # No creation date in the PDF, so that regenerating an unchanged figure diffs clean.
+    fig.savefig(paths[0], metadata={"Software": None})
+    fig.savefig(paths[1], metadata={"CreationDate": None, "Producer": None})
+    plt.close(fig)
+    return paths

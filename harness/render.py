@@ -1,0 +1,304 @@
+"""A small seeded renderer that shades any method's hits.
+
+Each sample pass traces jittered primary rays through the method, then from every hit one
+shadow ray towards the scene's point light (``scene.meta["light"]``) and ``ao_rays``
+cosine-weighted ambient-occlusion rays, all through the SAME method, so a picture shows
+exactly the surface that method intersects. Secondary rays start on the hit point offset along
+the (viewer-facing) normal by a distance relative to the scene's size. Everything random comes
+from ``numpy.random.default_rng(seed)``, so an image is a pure function of its parameters and
+is cached under ``.cache/renders/`` by them (and the scene's key).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ..datasets import Camera, Rays, Scene, make_scene
+from ..methods import registry
+
+# Bump when the shading changes, so that stale cached images are not reused.
+RENDER_VERSION = 1
+MODES = ("ao", "shade", "normals")
+# Secondary-ray origin offset along the normal, relative to the scene's size. Large enough to
+# clear the float error of a hit point, small against the finest micro-triangle we render.
+_OFFSET_REL = 1e-6
+# Ambient-occlusion rays see this far, relative to the scene's size.
+_AO_REACH_REL = 0.3
+_BACKGROUND = np.array([0.93, 0.94, 0.96])
+_ALBEDO = np.array([0.80, 0.62, 0.45])   # clay, unless scene.meta["albedo"] says otherwise
+_AMBIENT = 0.35
+_DIFFUSE = 0.85
+
+
+@dataclass
+class RenderInfo:
+    """What a render measured: the method's memory, build and trace seconds, rays traced."""
+
+    key: str
+    memory_bytes: int = 0
+    micro_triangles: int = 0
+    build_s: float = 0.0
+    trace_s: float = 0.0
+    rays_traced: int = 0
+    seconds: float = 0.0
+    cached: bool = False
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def default_cache_dir() -> Path:
+    """``$DISPBENCH_CACHE/renders`` (default ``.cache/renders`` under the working directory)."""
+    return Path(os.environ.get("DISPBENCH_CACHE", ".cache")) / "renders"
+
+
+def render(
+    scene: Scene | str,
+    method_name: str,
+    N: Any,
+    width: int = 320,
+    height: int = 320,
+    spp: int = 4,
+    seed: int = 0,
+    mode: str = "ao",
+    **options: Any,
+) -> np.ndarray:
+    """Render ``scene`` with method ``method_name`` at level ``N``: an (H, W, 3) float image.
+
+    ``N`` is an integer, a per-face int array, or ``"adaptive"`` (the scene's
+    ``meta["N_per_face"]``). ``mode`` is ``"ao"`` (direct light, shadows and ambient
+    occlusion), ``"shade"`` (direct light and shadows) or ``"normals"``. Further keyword
+    options are those of ``render_with_info`` (``out`` writes a PNG).
+    """
+    return render_with_info(scene, method_name, N, width, height, spp, seed, mode,
+                            **options)[0]
+
+
+def render_with_info(
+    scene: Scene | str,
+    method_name: str,
+    N: Any,
+    width: int = 320,
+    height: int = 320,
+    spp: int = 4,
+    seed: int = 0,
+    mode: str = "ao",
+    *,
+    ao_rays: int = 2,
+    threads: int = 0,
+    method_params: Mapping[str, Any] | None = None,
+    cache: bool = True,
+    cache_dir: str | Path | None = None,
+    out: str | Path | None = None,
+    progress: bool = True,
+) -> tuple[np.ndarray, RenderInfo]:
+    """``render`` plus a ``RenderInfo``; the image and info are cached together."""
+    sc = make_scene(scene) if isinstance(scene, str) else scene
+    _check_args(sc, width, height, spp, seed, mode, ao_rays)
+    levels = _levels(sc, N)
+    params = {
+        "version": RENDER_VERSION, "scene": sc.name, "scene_key": sc.key,
+        "method": method_name, "N": _level_tag(levels), "method_params": dict(method_params or {}),
+        "width": int(width), "height": int(height), "spp": int(spp), "seed": int(seed),
+        "mode": mode, "ao_rays": int(ao_rays) if mode == "ao" else 0,
+        "camera": sc.meta.get("camera"), "light": sc.meta.get("light"),
+        "albedo": sc.meta.get("albedo"),
+    }
+    key = hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:20]
+    cdir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    img_path, info_path = cdir / f"{key}.npy", cdir / f"{key}.json"
+    if cache and img_path.exists() and info_path.exists():
+        img = np.load(img_path)
+        info = RenderInfo(**{**json.loads(info_path.read_text()), "cached": True})
+    else:
+        t0 = time.perf_counter()
+        method = _make_method(method_name, levels, threads, method_params)
+        stats = method.prepare(sc)
+        img, trace_s, n_rays = _render_passes(sc, method, int(width), int(height), int(spp),
+                                              int(seed), mode, int(ao_rays), progress)
+        info = RenderInfo(key, int(method.memory_bytes()), int(stats.micro_triangles),
+                          float(stats.build_s), trace_s, n_rays, time.perf_counter() - t0,
+                          False, params)
+        if cache:
+            cdir.mkdir(parents=True, exist_ok=True)
+            np.save(img_path, img)
+            info_path.write_text(json.dumps({**info.__dict__, "cached": False}, default=str))
+    if out is not None:
+        save_png(img, out)
+    return img, info
+
+
+def save_png(img: np.ndarray, path: str | Path) -> Path:
+    """Write an (H, W, 3) float image in [0, 1] as a PNG (matplotlib ``imsave``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    plt.imsave(p, np.clip(img, 0.0, 1.0))
+    return p
+
+
+# -- parameters ----------------------------------------------------------------------------
+def _check_args(sc: Scene, width: int, height: int, spp: int, seed: int, mode: str,
+                ao_rays: int) -> None:
+    for name, v in (("width", width), ("height", height), ("spp", spp)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"render: {name} must be an integer >= 1, got {v!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"render: seed must be an integer >= 0, got {seed!r}")
+    if mode not in MODES:
+        raise ValueError(f"render: mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if isinstance(ao_rays, bool) or not isinstance(ao_rays, (int, np.integer)) or ao_rays < 1:
+        raise ValueError(f"render: ao_rays must be an integer >= 1, got {ao_rays!r}")
+    if "camera" not in sc.meta:
+        raise ValueError(f"render: scene {sc.name!r} has no meta['camera']")
+    if mode != "normals" and "light" not in sc.meta:
+        raise ValueError(f"render: scene {sc.name!r} has no meta['light'] (a point light)")
+
+
+def _levels(sc: Scene, N: Any) -> int | np.ndarray:
+    if isinstance(N, str):
+        if N != "adaptive":
+            raise ValueError(f"render: N must be an integer, per-face levels or 'adaptive', "
+                             f"got {N!r}")
+        if "N_per_face" not in sc.meta:
+            raise ValueError(f"render: N='adaptive' needs meta['N_per_face'], which scene "
+                             f"{sc.name!r} does not have")
+        N = sc.meta["N_per_face"]
+    if isinstance(N, (list, tuple, np.ndarray)):
+        a = np.asarray(N)
+        if a.shape != (sc.num_faces,):
+            raise ValueError(f"render: per-face N needs shape ({sc.num_faces},), got {a.shape}")
+        return a.astype(np.int32)
+    return N
+
+
+def _level_tag(levels: int | np.ndarray) -> Any:
+    if isinstance(levels, np.ndarray):
+        digest = hashlib.sha256(np.ascontiguousarray(levels).tobytes()).hexdigest()[:12]
+        return f"per-face:max{int(levels.max())}:{digest}"
+    return levels
+
+
+def _make_method(name: str, levels: int | np.ndarray, threads: int,
+                 method_params: Mapping[str, Any] | None) -> Any:
+    cls = registry.get(name) if name in registry.names() else None
+    if cls is None:
+        raise ValueError(f"render: unknown method {name!r}; known: {', '.join(registry.names())}")
+    kw = dict(method_params or {})
+    if "N" in cls.params:
+        kw.setdefault("N", levels)
+    elif cls.knob not in kw:
+        raise ValueError(f"render: method {name!r} has no N; give its knob {cls.knob!r} in "
+                         f"method_params (--param {cls.knob}=...)")
+    return registry.create(name, threads=threads, **kw)
+
+
+# -- the passes ----------------------------------------------------------------------------
+def _render_passes(sc: Scene, method: Any, W: int, H: int, spp: int, seed: int, mode: str,
+                   ao_rays: int, progress: bool) -> tuple[np.ndarray, float, int]:
+    rng = np.random.default_rng(seed)
+    cam = Camera(**sc.meta["camera"])
+    albedo = np.asarray(sc.meta.get("albedo", _ALBEDO), np.float64)
+    acc = np.zeros((H * W, 3))
+    trace_s, n_rays = 0.0, 0
+    bar = tqdm(range(spp), desc=f"render {sc.name} {method.name}", unit="spp",
+               disable=not progress, leave=False)
+    for _ in bar:
+        jitter = rng.random((H * W, 2))
+        rays = _camera_rays(cam, W, H, jitter)
+        t0 = time.perf_counter()
+        hits = method.trace(rays)
+        trace_s += time.perf_counter() - t0
+        n_rays += len(rays)
+        color = np.tile(_BACKGROUND, (H * W, 1))
+        hit = np.flatnonzero(hits.hit)
+        if hit.size:
+            d = rays.directions[hit]
+            n = hits.normal[hit]
+            n = n * np.where(np.einsum("ij,ij->i", n, d) > 0, -1.0, 1.0)[:, None]
+            if mode == "normals":
+                color[hit] = 0.5 * (n + 1.0)
+            else:
+                p = rays.origins[hit] + hits.t[hit, None] * d
+                p = p + (_OFFSET_REL * sc.size) * n
+                direct, s1, k1 = _direct_light(method, sc, p, n)
+                ambient = np.full(hit.size, 1.0)
+                if mode == "ao":
+                    ambient, s2, k2 = _occlusion(method, sc, p, n, ao_rays, rng)
+                    s1, k1 = s1 + s2, k1 + k2
+                trace_s += s1
+                n_rays += k1
+                color[hit] = albedo * (_AMBIENT * ambient + _DIFFUSE * direct)[:, None]
+        acc += color
+    img = acc.reshape(H, W, 3) / spp
+    # Display gamma (sRGB-like 2.2): the images are for looking at, not for measuring.
+    return np.clip(img, 0.0, 1.0) ** (1 / 2.2), trace_s, n_rays
+
+
+def _camera_rays(cam: Camera, W: int, H: int, jitter: np.ndarray) -> Rays:
+    # Camera.rays shoots through pixel centres; shift each ray inside its pixel by the jitter,
+    # with the same basis Camera.rays uses.
+    base = cam.rays(W, H)
+    eye = np.asarray(cam.eye, np.float64)
+    fwd = np.asarray(cam.target, np.float64) - eye
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, np.asarray(cam.up, np.float64))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    half = np.tan(np.radians(cam.fov_deg) / 2)
+    px = 2 * half / H   # pixel size on the image plane at distance 1
+    # Back to the un-normalised image-plane direction, shift, renormalise.
+    d = base.directions / np.einsum("ij,j->i", base.directions, fwd)[:, None]
+    d = d + ((jitter[:, :1] - 0.5) * px) * right - ((jitter[:, 1:] - 0.5) * px) * up
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return Rays.make(base.origins, d, name="render")
+
+
+def _direct_light(method: Any, sc: Scene, p: np.ndarray,
+                  n: np.ndarray) -> tuple[np.ndarray, float, int]:
+    light = np.asarray(sc.meta["light"], np.float64)
+    to_l = light - p
+    cos = np.einsum("ij,ij->i", n, to_l) / np.linalg.norm(to_l, axis=1)
+    lit = np.flatnonzero(cos > 0)
+    out = np.zeros(len(p))
+    if lit.size == 0:
+        return out, 0.0, 0
+    # Unnormalised direction: the light sits at t = 1; stop just short of it.
+    rays = Rays.make(p[lit], to_l[lit], 0.0, 1.0 - 1e-9, name="shadow")
+    t0 = time.perf_counter()
+    blocked = method.trace(rays).hit
+    dt = time.perf_counter() - t0
+    out[lit] = np.where(blocked, 0.0, cos[lit])
+    return out, dt, int(lit.size)
+
+
+def _occlusion(method: Any, sc: Scene, p: np.ndarray, n: np.ndarray, k: int,
+               rng: np.random.Generator) -> tuple[np.ndarray, float, int]:
+    m = len(p)
+    # Cosine-weighted directions about n: a uniform disc sample lifted to the hemisphere.
+    u = rng.random((m * k, 2))
+    r, phi = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
+    nn = np.repeat(n, k, axis=0)
+    a = np.where(np.abs(nn[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t1 = np.cross(nn, a)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nn, t1)
+    z = np.sqrt(np.maximum(0.0, 1 - u[:, 0]))
+    d = (r * np.cos(phi))[:, None] * t1 + (r * np.sin(phi))[:, None] * t2 + z[:, None] * nn
+    rays = Rays.make(np.repeat(p, k, axis=0), d, 0.0, _AO_REACH_REL * sc.size, name="ao")
+    t0 = time.perf_counter()
+    blocked = method.trace(rays).hit.reshape(m, k)
+    dt = time.perf_counter() - t0
+    return 1.0 - blocked.mean(axis=1), dt, m * k
