@@ -33,5 +33,8 @@ lint: setup
 bench: setup
 	$(BIN)/dispbench demo
 
+figures: setup
+	$(BIN)/dispbench figures
+
 clean:
 	rm -rf build dist $(VENV) .pytest_cache

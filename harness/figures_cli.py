@@ -16,7 +16,7 @@ def _cmd_figures(args: argparse.Namespace) -> int:
     ctx = FigureContext(
         results_dir=Path(args.results), out_dir=Path(args.out or Path(args.results) / "figures"),
         width=args.width, height=args.height, spp=args.spp, seed=args.seed,
-        threads=args.threads, progress=not args.quiet)
+        threads=args.threads, progress=not args.quiet, cache=not args.no_cache)
     results = run_figures(ctx, args.only)
     for r in results:
         line = f"{r.name:<24} {r.status:<8} {r.seconds:8.2f} s"
@@ -44,4 +44,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--threads", type=int, default=0)
     s.add_argument("--quiet", action="store_true", help="no progress bars")
+    s.add_argument("--no-cache", action="store_true", help="re-render even if cached")
     s.set_defaults(fn=_cmd_figures)

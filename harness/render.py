@@ -27,7 +27,7 @@ from ..datasets import Camera, Rays, Scene, make_scene
 from ..methods import registry
 
 # Bump when the shading changes, so that stale cached images are not reused.
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 MODES = ("ao", "shade", "normals")
 # Secondary-ray origin offset along the normal, relative to the scene's size. Large enough to
 # clear the float error of a hit point, small against the finest micro-triangle we render.
@@ -36,8 +36,8 @@ _OFFSET_REL = 1e-6
 _AO_REACH_REL = 0.3
 _BACKGROUND = np.array([0.93, 0.94, 0.96])
 _ALBEDO = np.array([0.80, 0.62, 0.45])   # clay, unless scene.meta["albedo"] says otherwise
-_AMBIENT = 0.35
-_DIFFUSE = 0.85
+_AMBIENT = 0.18
+_DIFFUSE = 0.9
 
 
 @dataclass

@@ -8,6 +8,7 @@ render images (cached, ``harness/render.py``); they never run a benchmark sweep.
 from __future__ import annotations
 
 import csv
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -71,12 +72,20 @@ def run_figures(ctx: FigureContext, only: Sequence[str] | None = None) -> list[F
     results = []
     for name in names:
         t0 = time.perf_counter()
+        first = len(ctx.renders)
         try:
             paths = make_figure(name, ctx)
-            results.append(FigureResult(name, "ok", time.perf_counter() - t0, paths))
+            done = ctx.renders[first:]
+            note = ""
+            if done and all(r.cached for r in done):
+                note = "renders from the cache (--no-cache to time them)"
+            elif any(r.cached for r in done):
+                note = "some renders from the cache"
+            results.append(FigureResult(name, "ok", time.perf_counter() - t0, paths, note))
         except (FigureUnavailable, ResultsMissing) as e:
             results.append(FigureResult(name, "missing", time.perf_counter() - t0, [], str(e)))
     write_timings(Path(ctx.out_dir) / "timings.csv", results)
+    write_gallery(Path(ctx.out_dir))
     return results
 
 
@@ -97,5 +106,40 @@ def write_timings(path: Path, results: Sequence[FigureResult]) -> None:
             w.writerow({c: rows[k].get(c, "") for c in TIMINGS_FIELDS})
 
 
+def _summary(fn: FigureFn) -> str:
+    # A paper figure's module docstring describes it; a plot's function docstring does.
+    mod = sys.modules.get(fn.__module__)
+    text = mod.__doc__ if mod is not None and fn.__name__ == "make" else fn.__doc__
+    return (text or "").strip().split("\n\n")[0].replace("\n", " ")
+
+
+def write_gallery(out_dir: Path) -> Path:
+    """``<out_dir>/README.md``: every registered figure whose PNG exists, in registry order,
+    with its last render time from timings.csv; a figure not made yet is listed with why."""
+    timings: dict[str, dict[str, str]] = {}
+    tpath = out_dir / "timings.csv"
+    if tpath.exists():
+        with tpath.open(newline="") as f:
+            timings = {r["figure"]: r for r in csv.DictReader(f)}
+    lines = ["# Figures", "",
+             "Regenerate with `make figures` (after `make bench` for the plots); each figure is "
+             "one module in `harness/figures/` named after it. Times: last run, seconds "
+             "(timings.csv says when renders came from the cache).", ""]
+    for name, fn in FIGURES.items():
+        doc = _summary(fn)
+        t = timings.get(name, {})
+        png = out_dir / f"{name}.png"
+        if png.exists():
+            secs = f" ({t['seconds']} s)" if t.get("status") == "ok" else ""
+            lines += [f"## {name}{secs}", "", doc, "", f"![{name}]({name}.png)", ""]
+        else:
+            why = t.get("message") or "not generated yet"
+            lines += [f"## {name}", "", doc, "", f"Not generated here: {why}", ""]
+    path = out_dir / "README.md"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines))
+    return path
+
+
 __all__ = ["FIGURES", "FigureContext", "FigureResult", "FigureUnavailable", "ResultsMissing",
-           "make_figure", "run_figures", "write_timings"]
+           "make_figure", "run_figures", "write_gallery", "write_timings"]

@@ -43,7 +43,11 @@ class FigureContext:
     threads: int = 0
     cache_dir: Path | None = None
     progress: bool = True
+    cache: bool = True            # reuse cached renders (.cache/renders)
+    formats: tuple[str, ...] = ("png", "pdf")
+    dpi: int | None = None        # PNG resolution; None: the pinned style's savefig.dpi
     notes: list[str] = field(default_factory=list)
+    renders: list[RenderInfo] = field(default_factory=list)   # every render made, in order
 
     @property
     def runs_csv(self) -> Path:
@@ -72,10 +76,12 @@ def render_scene(ctx: FigureContext, scene: Scene, method: str, N: Any,
                  width: int | None = None, height: int | None = None,
                  spp: int | None = None) -> tuple[np.ndarray, RenderInfo]:
     """A cached render at the context's sizes (overridable per figure)."""
-    return render_with_info(
+    img, info = render_with_info(
         scene, method, N, width or ctx.width, height or ctx.height, spp or ctx.spp, ctx.seed,
-        "ao", ao_rays=ctx.ao_rays, threads=ctx.threads, cache_dir=ctx.cache_dir,
-        progress=ctx.progress)
+        "ao", ao_rays=ctx.ao_rays, threads=ctx.threads, cache=ctx.cache,
+        cache_dir=ctx.cache_dir, progress=ctx.progress)
+    ctx.renders.append(info)
+    return img, info
 
 
 def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFrame:
@@ -165,7 +171,7 @@ def render_row(ctx: FigureContext, name: str, scene: Scene, method: str,
         ax.set_title(f"N = {N}  ({human_count(info.micro_triangles)} micro-triangles)")
         ax.set_axis_off()
     fig.suptitle(title)
-    return save_figure(fig, name, ctx.out_dir)
+    return save_figure(fig, name, ctx)
 
 
 def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, title: str,
@@ -187,4 +193,4 @@ def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, tit
         f"would need {human_bytes(info.micro_triangles * bpt)} ({source}).")
     fig.text(0.5, 0.03, caption, ha="center", va="center", wrap=True, fontsize=8)
     ctx.notes.append(f"{name}: {caption}")
-    return save_figure(fig, name, ctx.out_dir)
+    return save_figure(fig, name, ctx)

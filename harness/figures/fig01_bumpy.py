@@ -20,4 +20,4 @@ def make(ctx: FigureContext) -> list[Path]:
     ax.imshow(img)
     ax.set_axis_off()
     ax.set_title(f"Displaced icosahedron with smoothing, direct, N = {N}")
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

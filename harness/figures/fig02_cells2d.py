@@ -124,4 +124,4 @@ def make(ctx: FigureContext) -> list[Path]:
               bbox_to_anchor=(1.0, -0.12))
     ax.set_title("Points with normals partition space into cells; "
                  f"the ray visits {len(order)} of them in order", pad=12)
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

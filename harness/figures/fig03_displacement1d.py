@@ -54,4 +54,4 @@ def make(ctx: FigureContext) -> list[Path]:
     b.set_axis_off()
     b.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2, frameon=False)
     b.set_title("displacing along the interpolated normal\nmakes a new curve", pad=14)
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

@@ -107,4 +107,4 @@ def make(ctx: FigureContext) -> list[Path]:
     ax.set_axis_off()
     ax.set_title(f"Base triangle (dashed), its {len(tris)} micro-triangles at N = {LEVEL}, "
                  f"inside the\nmaximum-displacement shell (h in [{lo:.3f}, {hi:.3f}], blue)")
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

@@ -83,4 +83,4 @@ def make(ctx: FigureContext) -> list[Path]:
                                    label="grid point ijk = (a, b, c) N")],
                loc="lower center", ncol=3, frameon=False, bbox_to_anchor=(0.5, 0.06))
     fig.suptitle("Cell indexing: (i, j, k) = floor(aN, bN, cN), clamped to N-1")
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

@@ -100,4 +100,4 @@ def make(ctx: FigureContext) -> list[Path]:
         _panel(ax, c, o, d)
     fig.suptitle("The exit test: on which side of the line through c along $n_c$ the ray "
                  "passes\n(seen along $n_c$, so that line is the point c)")
-    return save_figure(fig, NAME, ctx.out_dir)
+    return save_figure(fig, NAME, ctx)

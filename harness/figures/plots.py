@@ -69,7 +69,8 @@ def _grid(keys: list[tuple[str, ...]], w: float = 3.6, h: float = 3.0
     n = len(keys)
     cols = min(3, n)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(w * cols, h * rows + 0.4), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(w * cols, h * rows + 0.8), squeeze=False,
+                             layout="constrained")
     flat = list(axes.ravel())
     for ax in flat[n:]:
         ax.set_visible(False)
@@ -105,8 +106,17 @@ def _finish(ax: plt.Axes, title: str, xlabel: str, ylabel: str, logx: bool = Tru
     ax.set_title(title)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
+
+
+def _legend(fig: plt.Figure, axes: list[plt.Axes]) -> None:
+    """One legend for all panels, below them, so that no panel's data is covered."""
+    seen: dict[str, object] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            seen.setdefault(lab, h)
+    if seen:
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+                   ncol=min(4, len(seen)), frameon=False)
 
 
 def _title(key: tuple[str, ...]) -> str:
@@ -124,8 +134,9 @@ def plot_speed_vs_n(ctx: FigureContext) -> list[Path]:
     for ax, (key, g) in zip(axes, groups, strict=True):
         _series(ax, g, "N", "mrays_per_s")
         _finish(ax, _title(key), "N", "Mrays/s")
+    _legend(fig, axes)
     fig.suptitle(f"Trace speed against N{th}")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
@@ -147,8 +158,9 @@ def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
         if ram:
             ax.axhline(ram, color="k", lw=1.2, ls="-.", label=f"RAM {ram / 1e9:.1f} GB")
         _finish(ax, _title(key), "N", "bytes")
+    _legend(fig, axes)
     fig.suptitle("Memory against N")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def plot_build_vs_n(ctx: FigureContext) -> list[Path]:
@@ -161,8 +173,9 @@ def plot_build_vs_n(ctx: FigureContext) -> list[Path]:
     for ax, (key, g) in zip(axes, groups, strict=True):
         _series(ax, g, "N", "build_s")
         _finish(ax, _title(key), "N", "build seconds")
+    _legend(fig, axes)
     fig.suptitle(f"Build time against N{th}")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def _sphere_rows(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame:
@@ -194,8 +207,9 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
             ax.plot(ns, e0 * (n0 / ns) ** 2, color="0.4", ls="--", lw=1.0,
                     label="O(1/N²) slope")
         _finish(ax, _title(key), "N", "t error / scene size")
+    _legend(fig, axes)
     fig.suptitle("Error against the sphere")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
@@ -211,8 +225,9 @@ def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
             ax.plot(s["memory_bytes"], s["t_err_p99"], "o-", color=method_color(str(m)),
                     label=str(m))
         _finish(ax, _title(key), "memory bytes", "t error p99 / scene size")
+    _legend(fig, axes)
     fig.suptitle("Error at equal memory")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def pareto_front(memory: np.ndarray, speed: np.ndarray) -> np.ndarray:
@@ -244,10 +259,12 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
             idx = pareto_front(s["memory_bytes"].to_numpy(), s["mrays_per_s"].to_numpy())
             front = s.iloc[idx]
             ax.step(front["memory_bytes"], front["mrays_per_s"], where="post", color="k",
-                    lw=1.0, ls="--", label="Pareto front", zorder=2)
+                    lw=1.0, ls="--", marker="o", mfc="none", ms=9, label="Pareto front",
+                    zorder=2)
         _finish(ax, _title(key), "memory bytes", "Mrays/s")
+    _legend(fig, axes)
     fig.suptitle(f"Speed against memory{th}")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
@@ -269,8 +286,9 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
         for c, ls in zip(cols, ("-", "--"), strict=False):
             _series(ax, g, "N", c, f" ({c.split('_')[0]})", ls=ls)
         _finish(ax, _title(key), "N", "per ray (mean)")
+    _legend(fig, axes)
     fig.suptitle("Cells or steps per ray against N")
-    return save_figure(fig, what, ctx.out_dir)
+    return save_figure(fig, what, ctx)
 
 
 PLOTS = {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib
 
@@ -55,13 +56,23 @@ def method_color(name: str) -> str:
     return _EXTRA[sum(map(ord, name)) % len(_EXTRA)]
 
 
-def save_figure(fig: plt.Figure, name: str, out_dir: str | Path) -> list[Path]:
-    """Write ``fig`` as ``<out_dir>/<name>.png`` and ``.pdf``, close it, return the paths."""
-    out = Path(out_dir)
+class _Target(Protocol):
+    out_dir: Path
+    formats: tuple[str, ...]
+    dpi: int | None
+
+
+def save_figure(fig: plt.Figure, name: str, ctx: _Target) -> list[Path]:
+    """Write ``fig`` as ``<ctx.out_dir>/<name>.<fmt>`` for each of ``ctx.formats`` (PNG and
+    PDF by default), close it, return the paths."""
+    out = Path(ctx.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / f"{name}.png", out / f"{name}.pdf"]
-    # No creation date in the PDF, so that regenerating an unchanged figure diffs clean.
-    fig.savefig(paths[0], metadata={"Software": None})
-    fig.savefig(paths[1], metadata={"CreationDate": None, "Producer": None})
+    paths = []
+    for fmt in ctx.formats:
+        p = out / f"{name}.{fmt}"
+        # No creation date or producer, so that an unchanged figure regenerates identically.
+        meta = {"Software": None} if fmt == "png" else {"CreationDate": None, "Producer": None}
+        fig.savefig(p, metadata=meta, dpi=ctx.dpi if fmt == "png" else None)
+        paths.append(p)
     plt.close(fig)
     return paths
