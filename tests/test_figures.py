@@ -354,3 +354,38 @@ def test_shadow_rays_go_through_the_method(tmp_path: Path) -> None:
     diff = shaded.mean(axis=2)[lower] - alone.mean(axis=2)[lower]
     assert (diff < -0.05).sum() > 20
     assert diff.max() < 1e-9
+
+
+def test_a_broken_figure_does_not_stop_the_others(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(ctx: FigureContext) -> list[Path]:
+        raise ValueError("render: scene 'x' has no meta['light'] (a point light)")
+
+    monkeypatch.setitem(FIGURES, "broken", broken)
+    res = run_figures(_ctx(tmp_path), ["broken", "fig03_displacement1d"])
+    assert [r.status for r in res] == ["error", "ok"]
+    assert "meta['light']" in res[0].message
+
+
+@pytest.mark.parametrize("name, scene_name", [
+    ("fig01_bumpy", "bumpy"), ("fig08_smooth_levels", "icosphere-smooth"),
+    ("fig09_pottery", "pottery"), ("fig10_terrain", "terrain")])
+def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                               name: str, scene_name: str) -> None:
+    # The real scenes come from the datasets work; a small icosphere stands in for each so the
+    # figure code runs here too (levels kept small: meta N, per-face N).
+    from dispbench.datasets.scenes import SCENES
+
+    def stand_in(**_: object) -> db.Scene:
+        sc = db.scene("icosphere")
+        sc.meta.update({"N": 3, "N_per_face": np.arange(1, sc.num_faces + 1) % 4 + 1})
+        return sc
+
+    monkeypatch.setitem(SCENES, scene_name, stand_in)
+    ctx = _ctx(tmp_path)
+    paths = make_figure(name, ctx)
+    _assert_nonblank(paths[0])
+    if name in ("fig09_pottery", "fig10_terrain"):
+        levels = 3 ** 2 * 20 if name == "fig09_pottery" else int(
+            ((np.arange(1, 21) % 4 + 1) ** 2).sum())
+        assert f"{levels:,} micro-triangles represented" in ctx.notes[-1]

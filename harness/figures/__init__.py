@@ -84,6 +84,10 @@ def run_figures(ctx: FigureContext, only: Sequence[str] | None = None) -> list[F
             results.append(FigureResult(name, "ok", time.perf_counter() - t0, paths, note))
         except (FigureUnavailable, ResultsMissing) as e:
             results.append(FigureResult(name, "missing", time.perf_counter() - t0, [], str(e)))
+        except (ValueError, RuntimeError, MemoryError) as e:
+            # One broken figure (e.g. a scene without a light) must not stop the others.
+            results.append(FigureResult(name, "error", time.perf_counter() - t0, [],
+                                        f"{type(e).__name__}: {e}"))
     write_timings(Path(ctx.out_dir) / "timings.csv", results)
     write_gallery(Path(ctx.out_dir))
     return results
