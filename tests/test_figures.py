@@ -11,6 +11,8 @@ import matplotlib.image as mpimg
 import numpy as np
 import pandas as pd
 import pytest
+
+import dispbench as db
 from dispbench.harness.cli import main
 from dispbench.harness.figures import (
     FIGURES,
@@ -30,8 +32,6 @@ from dispbench.harness.figures.fig06_cell_indexing import cell_corners
 from dispbench.harness.figures.fig07_exit_test import exit_edge
 from dispbench.harness.figures.plots import PLOTS, machine_ram_bytes, pareto_front
 from dispbench.harness.render import render, render_with_info
-
-import dispbench as db
 
 DIAGRAMS = ["fig02_cells2d", "fig03_displacement1d", "fig05_shell3d", "fig06_cell_indexing",
             "fig07_exit_test"]
