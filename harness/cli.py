@@ -71,7 +71,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # Harness modules that add subcommands: each defines ``add_parser(subparsers)`` that registers
 # its subcommand with ``set_defaults(fn=handler)``. One line per module.
-SUBCOMMAND_MODULES: tuple[str, ...] = ()
+SUBCOMMAND_MODULES: tuple[str, ...] = (
+    ".bench_cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

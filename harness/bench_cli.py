@@ -1,0 +1,94 @@
+"""``dispbench bench``: run a suite (or a selection of it) and write results and tables."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _split(items: list[str] | None) -> list[str]:
+    return [x for it in (items or []) for x in it.split(",") if x]
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    """Handler of ``dispbench bench``."""
+    from . import results, tables
+    from .runner import Options, Selection, run_suite
+    from .suite import builtin_suites, load_suite
+    from .worker import import_plugins
+
+    if args.list_suites:
+        print("\n".join(builtin_suites()))
+        return 0
+    opts = Options(results_dir=Path(args.results), cache_dir=Path(args.cache),
+                   force=args.force, plugins=_split(args.plugin), executor=args.executor,
+                   scheduler=args.scheduler, progress=not args.no_progress,
+                   time_limit_s=args.time_limit, repeats=args.repeats)
+    if args.tables_only:
+        for p in tables.write_all(opts.results_dir):
+            print(p)
+        return 0
+    import_plugins(opts.plugins)  # plugin methods decide their knob names
+    suite = load_suite(args.suite)
+    try:
+        threads = [int(t) for t in _split(args.threads)]
+    except ValueError:
+        raise ValueError(f"--threads: expected integers, got {args.threads}") from None
+    sel = Selection(_split(args.method), _split(args.scene), _split(args.rayset), threads,
+                    _split(args.N))
+    selected = [j for j in suite.jobs if sel.keep(j)]
+    if not selected:
+        raise ValueError(f"suite {suite.name!r}: the selection matches no run")
+    if args.dry_run:
+        for j in selected:
+            print(j.run_key, j.label())
+        return 0
+    t0 = time.perf_counter()
+    try:
+        written = run_suite(suite, opts, sel)
+    except KeyboardInterrupt:
+        print("\ndispbench: interrupted; finished rows are in "
+              f"{opts.results_dir / 'runs.csv'} and a rerun resumes", file=sys.stderr)
+        return 130
+    keys = {j.run_key for j in selected}
+    rows: list[dict[str, Any]] = [r for r in results.read_rows(opts.results_dir / "runs.csv")
+                                  if r["run_key"] in keys]
+    print(tables.summary(rows))
+    skipped = len(selected) - len(written)
+    bad = [r for r in rows if r.get("status") != "ok"]
+    print(f"\n{len(written)} run(s) in {time.perf_counter() - t0:.1f} s, {skipped} finished "
+          f"before (skipped; --force reruns), {len(bad)} not ok; results in {opts.results_dir}")
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Register the ``bench`` subcommand."""
+    s = sub.add_parser("bench", help="run a benchmark suite: isolated runs, tables, README",
+                       description=__doc__)
+    s.add_argument("--suite", default="default",
+                   help="built-in suite name (quick, default, paper) or a path to a .toml")
+    s.add_argument("--method", action="append", help="only these methods (repeat or a,b)")
+    s.add_argument("--scene", action="append", help="only these scenes (registry names)")
+    s.add_argument("--rayset", action="append", help="only these ray sets")
+    s.add_argument("--threads", action="append", help="only these thread counts")
+    s.add_argument("--N", action="append", help="only these knob values")
+    s.add_argument("--force", action="store_true", help="rerun finished rows too")
+    s.add_argument("--results", default="results", help="results folder (default: results)")
+    s.add_argument("--cache", default=".cache",
+                   help="cache folder for ray sets and references (default: .cache)")
+    s.add_argument("--plugin", action="append",
+                   help="module or .py file to import first (registers extra methods)")
+    s.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local: one run at a time here (default); dask: an existing cluster")
+    s.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
+    s.add_argument("--time-limit", type=float, help="override the suite's per-run limit (s)")
+    s.add_argument("--repeats", type=int, help="override the suite's timed repeats")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.add_argument("--dry-run", action="store_true", help="list the selected runs and exit")
+    s.add_argument("--tables-only", action="store_true",
+                   help="regenerate tables and README from runs.csv; run nothing")
+    s.add_argument("--list-suites", action="store_true", help="list built-in suites")
+    s.set_defaults(fn=cmd_bench)

@@ -1,0 +1,240 @@
+"""Ray sets and reference answers, cached beside the scene.
+
+Every method in a sweep sees the same rays, so rays are generated once per (scene, ray set)
+and stored together with the reference first hits in
+``<cache>/references/<scene.key>/<rayset id>__<reference id>.npz``.
+
+The reference (documented choice):
+
+- **analytic** when the scene declares one: ``scene.meta["reference"] = {"type": "sphere",
+  "center": c, "radius": r}`` gives the exact first ray/sphere intersection with t in
+  [t_min, t_max] and the outward unit normal (p - c) / r. This is the limit surface, so the
+  level-N error it shows is the discretisation error and falls as N grows.
+- otherwise **numeric**: ``direct`` at ``factor`` (4) x the largest N swept on that scene in
+  the suite, capped at ``cap`` (1024); per-face sweeps use ``factor`` x each face's level,
+  capped at ``cap_per_face``. ``direct`` holds no micro-geometry, so the reference never runs
+  out of memory, whatever N; its cost is time only (about O(N) cells per ray). It is the
+  level-N_ref micro-surface, which converges to the limit surface as N_ref grows.
+
+Derived ray sets (``shadow``, ``ao``) start from the *reference* primary hits, so they do not
+depend on the method under test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import inspect
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..datasets import Rays, Scene
+from .results import save_npz_atomic
+from .suite import DERIVED, PER_FACE, Named, canonical
+
+_POINT_NAMES = ("points", "hit_points", "positions", "origins", "p")
+_NORMAL_NAMES = ("normals", "hit_normals", "n")
+
+
+@dataclass
+class Reference:
+    """A ray set and its reference first hits (t +inf on a miss; prim -1 when unknown)."""
+
+    rays: Rays
+    t: np.ndarray
+    prim: np.ndarray
+    bary: np.ndarray
+    normal: np.ndarray
+    description: str
+    source: str
+    path: Path
+
+    @property
+    def hit(self) -> np.ndarray:
+        """Rays the reference hits."""
+        return np.isfinite(self.t)
+
+
+def ray_generator(name: str) -> tuple[Any, str]:
+    """The generator of ray set ``name`` and where it came from (``datasets`` or ``fallback``).
+
+    Looks the name up in ``dispbench.datasets.raysets.RAYSETS``; only when that module does
+    not exist, in the harness's temporary fallback (primary, random, inside).
+    """
+    pkg = __package__.rpartition(".")[0]
+    try:
+        mod = importlib.import_module(f"{pkg}.datasets.raysets")
+        source = "datasets"
+    except ModuleNotFoundError as e:
+        if e.name != f"{pkg}.datasets.raysets":
+            raise
+        from . import fallback_raysets as mod
+        source = "fallback"
+    table = mod.RAYSETS
+    if name not in table:
+        raise ValueError(f"unknown ray set {name!r} ({source}); known: {', '.join(sorted(table))}")
+    return table[name], source
+
+
+def call_generator(fn: Any, scene: Scene, params: dict[str, Any],
+                   points: np.ndarray | None = None,
+                   normals: np.ndarray | None = None) -> Rays:
+    """Call a ray-set generator with the scene, its parameters and (for derived sets) the
+    primary hit points and normals, matched to the generator's parameter names."""
+    sig = inspect.signature(fn)
+    names = list(sig.parameters)[1:]  # the first parameter is the scene
+    kwargs = {k: v for k, v in params.items() if k != "primary"}
+    unknown = [k for k in kwargs if k not in names and not any(
+        p.kind is p.VAR_KEYWORD for p in sig.parameters.values())]
+    if unknown:
+        raise ValueError(f"rayset parameter(s) {unknown} not accepted by {fn.__name__}{sig}")
+    extra = [a for a in (points, normals) if a is not None]
+    for pname in names:
+        if pname in kwargs:
+            continue
+        if points is not None and pname in _POINT_NAMES:
+            kwargs[pname] = points
+            extra = [a for a in extra if a is not points]
+        elif normals is not None and pname in _NORMAL_NAMES:
+            kwargs[pname] = normals
+            extra = [a for a in extra if a is not normals]
+    args: list[Any] = [scene]
+    # Remaining required positional parameters take the points, then the normals.
+    for pname in names:
+        p = sig.parameters[pname]
+        if pname not in kwargs and p.default is p.empty and p.kind in (
+                p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and extra:
+            kwargs[pname] = extra.pop(0)
+    out = fn(*args, **kwargs)
+    if isinstance(out, Rays):
+        return out
+    if isinstance(out, tuple):
+        return Rays.make(*out)
+    raise TypeError(f"ray set {fn.__name__} returned {type(out).__name__}, expected Rays")
+
+
+def rayset_id(rs: Named) -> str:
+    """File-name-safe id of a ray set with its parameters."""
+    return f"{rs.name}-{hashlib.sha1(rs.json().encode()).hexdigest()[:10]}"
+
+
+def analytic_spec(scene: Scene) -> dict[str, Any] | None:
+    """The scene's analytic reference, if it declares a supported one."""
+    ref = scene.meta.get("reference")
+    if isinstance(ref, dict) and ref.get("type") == "sphere":
+        return ref
+    return None
+
+
+def reference_id(scene: Scene, ref_cfg: dict[str, Any]) -> tuple[str, str]:
+    """(file-name id, human description) of the reference used for ``scene``."""
+    a = analytic_spec(scene)
+    if a is not None:
+        return "sphere", f"analytic sphere r={a['radius']:g}"
+    cfg = {k: ref_cfg[k] for k in ("method", "N", "factor", "cap", "cap_per_face")
+           if k in ref_cfg}
+    h = hashlib.sha1(canonical(cfg).encode()).hexdigest()[:8]
+    if cfg.get("N") == PER_FACE:
+        desc = (f"{cfg['method']} N=per-face x{cfg.get('factor', 4)} "
+                f"(cap {cfg.get('cap_per_face', 4 * 3162)})")
+    else:
+        desc = f"{cfg['method']} N={cfg['N']}"
+    return f"{cfg['method']}-{h}", desc
+
+
+def sphere_hits(rays: Rays, center: Any, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact first ray/sphere hit in [t_min, t_max]: t (+inf on a miss) and outward normals."""
+    c = np.asarray(center, np.float64)
+    o, d = rays.origins, rays.directions
+    oc = o - c
+    a = np.einsum("ij,ij->i", d, d)
+    b = np.einsum("ij,ij->i", d, oc)
+    cc = np.einsum("ij,ij->i", oc, oc) - radius * radius
+    disc = b * b - a * cc
+    ok = disc >= 0
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    # Numerically stable roots: q = -(b + sign(b) sqrt(disc)); t = q / a and cc / q.
+    q = -(b + np.copysign(sq, b))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r1 = q / a
+        r2 = np.where(q != 0, cc / q, r1)
+    t_near, t_far = np.minimum(r1, r2), np.maximum(r1, r2)
+    lo, hi = rays.t_min, rays.t_max
+    t = np.full(len(rays), np.inf)
+    near_in = ok & (t_near >= lo) & (t_near <= hi)
+    far_in = ok & ~near_in & (t_far >= lo) & (t_far <= hi)
+    t[near_in] = t_near[near_in]
+    t[far_in] = t_far[far_in]
+    n = np.zeros((len(rays), 3))
+    hit = np.isfinite(t)
+    n[hit] = (o[hit] + t[hit, None] * d[hit] - c) / radius
+    n[hit] /= np.linalg.norm(n[hit], axis=1, keepdims=True)
+    return t, n
+
+
+def reference_levels(scene: Scene, ref_cfg: dict[str, Any]) -> int | np.ndarray:
+    """The detail level of the numeric reference on ``scene``."""
+    if ref_cfg["N"] == PER_FACE:
+        if "N_per_face" not in scene.meta:
+            raise ValueError(f"reference: scene {scene.name!r} has no meta['N_per_face']")
+        base = np.asarray(scene.meta["N_per_face"], np.int64)
+        cap = int(ref_cfg.get("cap_per_face", 4 * 3162))
+        return np.minimum(cap, int(ref_cfg.get("factor", 4)) * base).astype(np.int32)
+    return int(ref_cfg["N"])
+
+
+def reference_path(cache: Path, scene: Scene, rayset: Named, ref_cfg: dict[str, Any]) -> Path:
+    """Where the ray set and its reference are cached."""
+    rid, _ = reference_id(scene, ref_cfg)
+    return Path(cache) / "references" / scene.key / f"{rayset_id(rayset)}__{rid}.npz"
+
+
+def load(path: Path) -> Reference:
+    """Read a cached ray set and reference."""
+    with np.load(path, allow_pickle=False) as z:
+        info = json.loads(str(z["info"]))
+        rays = Rays(z["origins"], z["directions"], z["t_min"], z["t_max"], info["rayset"])
+        return Reference(rays, z["t"], z["prim"], z["bary"], z["normal"],
+                         info["description"], info["source"], Path(path))
+
+
+def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
+           threads: int = 0) -> Reference:
+    """The cached ray set and reference, computing and caching them when missing."""
+    path = reference_path(cache, scene, rayset, ref_cfg)
+    if path.exists():
+        return load(path)
+    fn, source = ray_generator(rayset.name)
+    if rayset.name in DERIVED:
+        prim_params = rayset.params.get("primary", {})
+        base = ensure(scene, Named("primary", dict(prim_params)), ref_cfg, cache, threads)
+        hit = base.hit
+        points = base.rays.origins[hit] + base.t[hit, None] * base.rays.directions[hit]
+        rays = call_generator(fn, scene, rayset.params, points, base.normal[hit])
+    else:
+        rays = call_generator(fn, scene, rayset.params)
+    _, desc = reference_id(scene, ref_cfg)
+    n = len(rays)
+    a = analytic_spec(scene)
+    if a is not None:
+        t, normal = sphere_hits(rays, a.get("center", (0.0, 0.0, 0.0)), float(a["radius"]))
+        prim = np.full(n, -1, np.int32)
+        bary = np.zeros((n, 2))
+    else:
+        from ..methods import create
+
+        m = create(ref_cfg["method"], N=reference_levels(scene, ref_cfg), threads=threads)
+        m.prepare(scene)
+        h = m.trace(rays)
+        t, prim, bary, normal = h.t, h.prim, h.bary, h.normal
+    info = {"rayset": rayset.name, "rayset_params": rayset.params, "description": desc,
+            "source": source, "scene": scene.name, "scene_key": scene.key}
+    save_npz_atomic(path, origins=rays.origins, directions=rays.directions, t_min=rays.t_min,
+                 t_max=rays.t_max, t=t, prim=prim, bary=bary, normal=normal,
+                 info=np.asarray(canonical(info)))
+    return load(path)
+

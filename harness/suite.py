@@ -1,0 +1,257 @@
+"""Benchmark suites: small declarative TOML files expanded into independent run jobs.
+
+A suite holds ``[defaults]`` (repeats, warm-up, time limit, ray-set parameters, reference)
+and one or more ``[[sweep]]`` tables, each a cartesian product of methods x knob values x
+scenes x ray sets x thread counts. ``harness/suites/*.toml`` are the built-in suites; any
+other path to a ``.toml`` file works too.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+# Ray sets generated from the reference primary hits: they carry the primary set's parameters.
+DERIVED = ("shadow", "ao")
+# Knob value meaning "one level per face, from scene.meta['N_per_face']".
+PER_FACE = "per-face"
+
+_DEFAULTS: dict[str, Any] = {
+    "repeats": 5,
+    "warmup": 1,
+    "time_limit_s": 300.0,
+    "reference_time_limit_s": 1800.0,
+    # Non-analytic scenes: `direct` at `factor` x the largest numeric N swept on the scene,
+    # capped (direct holds no micro-geometry, so any N fits; the cap bounds its time).
+    "reference": {"method": "direct", "factor": 4, "cap": 1024},
+    "rays": {
+        "primary": {"width": 64, "height": 64},
+        "random": {"n": 4096, "seed": 1},
+        "inside": {"n": 4096, "seed": 2},
+        "shadow": {},
+        "ao": {"seed": 3},
+        "grazing": {"n": 4096, "seed": 4},
+    },
+}
+_SWEEP_KEYS = {"methods", "scenes", "raysets", "threads", "N", "levels", "repeats", "warmup",
+               "time_limit_s", "rays", "note"}
+
+
+@dataclass(frozen=True)
+class Named:
+    """A method, scene or ray set by registry name, with its parameters."""
+
+    name: str
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def label(self) -> str:
+        """``name`` or ``name{k=v,...}``: short, stable, readable."""
+        if not self.params:
+            return self.name
+        inner = ",".join(f"{k}={_short(v)}" for k, v in sorted(self.params.items()))
+        return f"{self.name}{{{inner}}}"
+
+    def json(self) -> str:
+        """Canonical JSON of the parameters."""
+        return canonical(self.params)
+
+
+@dataclass
+class Job:
+    """One configuration: a method at one knob value on one scene, ray set and thread count."""
+
+    method: Named
+    knob_value: Any
+    scene: Named
+    rayset: Named
+    threads: int
+    repeats: int
+    warmup: int
+    time_limit_s: float
+    reference: dict[str, Any]
+    knob: str = "N"
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The full method parameters: knob, threads and the extra ones."""
+        return {**self.method.params, self.knob: self.knob_value, "threads": self.threads}
+
+    @property
+    def run_key(self) -> str:
+        """Stable key of the run's identity (not of how it is timed)."""
+        ident = {
+            "method": self.method.name, "knob_value": self.knob_value,
+            "method_params": self.method.params, "threads": self.threads,
+            "scene": self.scene.name, "scene_params": self.scene.params,
+            "rayset": self.rayset.name, "rayset_params": self.rayset.params,
+        }
+        return hashlib.sha1(canonical(ident).encode()).hexdigest()[:16]
+
+    def label(self) -> str:
+        """One line naming the configuration (for progress bars and logs)."""
+        return (f"{self.method.label()} {self.knob}={self.knob_value} {self.scene.label()} "
+                f"{self.rayset.name} t{self.threads}")
+
+
+@dataclass
+class Suite:
+    """A parsed suite: its name, description and expanded jobs."""
+
+    name: str
+    description: str
+    jobs: list[Job]
+    path: str
+
+
+def canonical(obj: Any) -> str:
+    """Sorted, compact JSON: the form hashed into keys."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
+
+
+def _jsonable(o: Any) -> Any:
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON-serialisable: {o!r}")
+
+
+def _short(v: Any) -> str:
+    return v if isinstance(v, str) else json.dumps(v, separators=(",", ":"))
+
+
+def builtin_suites() -> list[str]:
+    """Names of the suites shipped in ``harness/suites``."""
+    d = resources.files(__package__) / "suites"
+    return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def suite_path(name_or_path: str) -> Path:
+    """The TOML file of a built-in suite name, or the given path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ValueError(f"suite: no such file {name_or_path!r}")
+        return p
+    f = resources.files(__package__) / "suites" / f"{name_or_path}.toml"
+    if not f.is_file():
+        raise ValueError(
+            f"suite: unknown suite {name_or_path!r}; built-in: {', '.join(builtin_suites())}"
+        )
+    return Path(str(f))
+
+
+def _named(kind: str, item: Any) -> Named:
+    if isinstance(item, str):
+        return Named(item)
+    if isinstance(item, dict) and isinstance(item.get("name"), str):
+        extra = set(item) - {"name", "params"}
+        if extra:
+            raise ValueError(f"{kind}: unknown key(s) {sorted(extra)} in {item!r}")
+        params = item.get("params", {})
+        if not isinstance(params, dict):
+            raise ValueError(f"{kind}: params must be a table, got {params!r}")
+        return Named(item["name"], dict(params))
+    raise ValueError(f"{kind}: expected a name or a table with 'name', got {item!r}")
+
+
+def _list(sweep: dict[str, Any], key: str, i: int) -> list[Any]:
+    v = sweep.get(key)
+    if not isinstance(v, list) or not v:
+        raise ValueError(f"sweep {i}: '{key}' must be a non-empty list, got {v!r}")
+    return v
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def knob_of(method: str) -> str:
+    """The knob name of a registered method ("N" if the method is not registered here)."""
+    from ..methods import registry
+
+    try:
+        return registry.get(method).knob
+    except ValueError:
+        return "N"
+
+
+def load_suite(name_or_path: str) -> Suite:
+    """Parse a suite file and expand it into jobs (duplicates removed, order kept)."""
+    path = suite_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"suite {path}: {e}") from None
+    unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
+    if unknown:
+        raise ValueError(f"suite {path}: unknown top-level key(s) {sorted(unknown)}")
+    defaults = _merge(_DEFAULTS, data.get("defaults", {}))
+    sweeps = data.get("sweep", [])
+    if not sweeps:
+        raise ValueError(f"suite {path}: no [[sweep]] tables")
+    per_scene_ref: dict[str, dict[str, Any]] = data.get("scene_reference", {})
+
+    jobs: list[Job] = []
+    for i, sw in enumerate(sweeps):
+        bad = set(sw) - _SWEEP_KEYS
+        if bad:
+            raise ValueError(f"sweep {i}: unknown key(s) {sorted(bad)}")
+        cfg = _merge(defaults, {k: sw[k] for k in ("repeats", "warmup", "time_limit_s", "rays")
+                                if k in sw})
+        methods = [_named("method", m) for m in _list(sw, "methods", i)]
+        scenes = [_named("scene", s) for s in _list(sw, "scenes", i)]
+        raysets = [_named("rayset", r) for r in _list(sw, "raysets", i)]
+        threads = _list(sw, "threads", i)
+        for th in threads:
+            if isinstance(th, bool) or not isinstance(th, int) or th < 1:
+                raise ValueError(f"sweep {i}: threads must be integers >= 1, got {th!r}")
+        for sc in scenes:
+            for rs in raysets:
+                rs_params = {**cfg["rays"].get(rs.name, {}), **rs.params}
+                if rs.name in DERIVED and "primary" not in rs_params:
+                    rs_params["primary"] = dict(cfg["rays"]["primary"])
+                rs_full = Named(rs.name, rs_params)
+                for m in methods:
+                    knob = knob_of(m.name)
+                    levels = sw.get(knob, sw.get("levels"))
+                    if not isinstance(levels, list) or not levels:
+                        raise ValueError(f"sweep {i}: needs a non-empty '{knob}' list")
+                    for lv in levels:
+                        if lv != PER_FACE and (isinstance(lv, bool) or not isinstance(lv, int)):
+                            raise ValueError(
+                                f"sweep {i}: {knob} values must be integers or "
+                                f"'{PER_FACE}', got {lv!r}")
+                        for th in threads:
+                            jobs.append(Job(m, lv, sc, rs_full, th, int(cfg["repeats"]),
+                                            int(cfg["warmup"]), float(cfg["time_limit_s"]),
+                                            {}, knob))
+    # One reference per scene: analytic when the scene has one (decided in the worker),
+    # otherwise the suite's numeric reference at `factor` x the largest N swept there.
+    for j in jobs:
+        j.reference = reference_config(jobs, j.scene, defaults, per_scene_ref)
+    seen: set[str] = set()
+    unique = [j for j in jobs if not (j.run_key in seen or seen.add(j.run_key))]
+    return Suite(path.stem, str(data.get("description", "")), unique, str(path))
+
+
+def reference_config(jobs: list[Job], scene: Named, defaults: dict[str, Any],
+                     per_scene: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The numeric reference for ``scene`` over the whole (unfiltered) suite."""
+    ref = _merge(defaults["reference"], per_scene.get(scene.name, {}))
+    ref["time_limit_s"] = float(defaults["reference_time_limit_s"])
+    if "N" in ref:
+        return ref
+    levels = [j.knob_value for j in jobs if j.scene == scene]
+    numeric = [lv for lv in levels if lv != PER_FACE]
+    if numeric:
+        ref["N"] = int(min(ref["cap"], ref["factor"] * max(numeric)))
+    else:
+        ref["N"] = PER_FACE
+    return ref

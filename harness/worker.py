@@ -1,0 +1,228 @@
+"""One benchmark configuration in a fresh process: ``python -m dispbench.harness.worker JOB OUT``.
+
+JOB is a JSON file written by the runner; OUT receives one JSON object (the row's measured
+fields), written atomically. Kinds: ``reference`` (generate and cache a ray set and its
+reference answer) and ``run`` (prepare, warm up, time repeats, store the raw per-ray outputs,
+score them). A Python error becomes a row with status ``error`` (``out of memory`` for a
+MemoryError) and the reason; a crash or a kill leaves no OUT and the runner writes the row.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import os
+import platform
+import resource
+import socket
+import statistics
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Thread-count variables of the libraries a method may pull in, pinned by the runner.
+THREAD_ENV_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                   "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS",
+                   "TBB_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def cpu_model() -> str:
+    """The CPU model name (Linux /proc/cpuinfo, else platform)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident set size of this process so far."""
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(r if sys.platform == "darwin" else r * 1024)
+
+
+def machine() -> dict[str, Any]:
+    """Where the worker runs."""
+    return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count() or 1,
+            "python": platform.python_version(),
+            "thread_env": ";".join(f"{v}={os.environ[v]}" for v in THREAD_ENV_VARS
+                                   if v in os.environ)}
+
+
+def import_plugins(plugins: list[str]) -> None:
+    """Import modules (dotted names or .py paths) that register extra methods."""
+    for i, p in enumerate(plugins):
+        if p.endswith(".py"):
+            spec = importlib.util.spec_from_file_location(f"_dispbench_plugin_{i}", p)
+            if spec is None or spec.loader is None:
+                raise ValueError(f"plugin: cannot load {p!r}")
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = mod
+            spec.loader.exec_module(mod)
+        else:
+            importlib.import_module(p)
+
+
+def _die_with_parent() -> None:
+    # Linux: SIGKILL this worker when the runner dies, so a killed sweep leaves no orphans.
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort on platforms without prctl
+        pass
+
+
+def write_json_atomic(path: Path, obj: dict[str, Any]) -> None:
+    """Write JSON via a temporary file and os.replace (never a half-written file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, default=_jsonable)
+    os.replace(tmp, path)
+
+
+def _jsonable(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def _scene(job: dict[str, Any]):
+    from ..datasets import make_scene
+
+    return make_scene(job["scene"]["name"], **job["scene"]["params"])
+
+
+def _method_params(job: dict[str, Any], scene) -> dict[str, Any]:
+    from .suite import PER_FACE
+
+    params = dict(job["params"])
+    if params.get(job["knob"]) == PER_FACE:
+        if "N_per_face" not in scene.meta:
+            raise ValueError(f"{job['knob']}={PER_FACE}: scene {scene.name!r} has no "
+                             "meta['N_per_face']")
+        params[job["knob"]] = np.asarray(scene.meta["N_per_face"], np.int32)
+    return params
+
+
+def save_raw(path: Path, hits, trace_s: list[float], meta: dict[str, Any]) -> None:
+    """Store a run's per-ray outputs (npz, atomically) for later metrics."""
+    from .results import save_npz_atomic
+
+    arrays = {"t": hits.t, "prim": hits.prim, "bary": hits.bary, "normal": hits.normal,
+              "trace_s": np.asarray(trace_s)}
+    arrays.update({f"counter_{k}": np.asarray(v) for k, v in hits.counters.items()})
+    save_npz_atomic(path, **arrays, meta=np.asarray(json.dumps(meta, default=_jsonable)))
+
+
+def run_reference(job: dict[str, Any]) -> dict[str, Any]:
+    """Generate and cache the ray set and its reference answer."""
+    from . import references
+    from .suite import Named
+
+    scene = _scene(job)
+    t0 = time.perf_counter()
+    ref = references.ensure(scene, Named(job["rayset"]["name"], job["rayset"]["params"]),
+                            job["reference"], Path(job["cache"]), threads=0)
+    return {"status": "ok", "n_rays": len(ref.rays), "reference": ref.description,
+            "scene_key": scene.key, "rayset_source": ref.source,
+            "wall_s": time.perf_counter() - t0}
+
+
+def run_config(job: dict[str, Any]) -> dict[str, Any]:
+    """Prepare, warm up and time one configuration; store raw outputs and score them."""
+    from ..methods import create
+    from . import metrics, references
+    from .suite import Named
+
+    out: dict[str, Any] = {}
+    scene = _scene(job)
+    out["scene_key"] = scene.key
+    rs = Named(job["rayset"]["name"], job["rayset"]["params"])
+    path = references.reference_path(Path(job["cache"]), scene, rs, job["reference"])
+    if not path.exists():
+        raise RuntimeError(f"reference missing: {path} (the runner prepares it first)")
+    ref = references.load(path)
+    rays = ref.rays
+    out.update(n_rays=len(rays), reference=ref.description)
+    m = create(job["method"], **_method_params(job, scene))
+    out["rss_before_prepare_bytes"] = peak_rss_bytes()
+
+    t0 = time.perf_counter()
+    stats = m.prepare(scene)
+    out["build_s"] = time.perf_counter() - t0
+    out["memory_bytes"] = int(m.memory_bytes())
+    out["micro_triangles"] = int(stats.micro_triangles)
+
+    for _ in range(int(job["warmup"])):
+        m.trace(rays)
+    times = []
+    hits = None
+    for _ in range(max(1, int(job["repeats"]))):
+        t0 = time.perf_counter()
+        hits = m.trace(rays)
+        times.append(time.perf_counter() - t0)
+    assert hits is not None
+    out["peak_rss_bytes"] = peak_rss_bytes()
+    med = statistics.median(times)
+    out.update(trace_s_median=med, trace_s_min=min(times), repeats=len(times),
+               warmup=int(job["warmup"]),
+               mrays_per_s=len(rays) / med / 1e6 if med > 0 else float("nan"))
+
+    out.update(metrics.accuracy(hits.t, hits.normal, ref.t, ref.normal, rays.directions,
+                                scene.size))
+    out.update(metrics.counter_means(hits.counters))
+    out["stats"] = json.dumps(dict(sorted(hits.stats.items())), separators=(",", ":"))
+    save_raw(Path(job["raw_path"]), hits, times, {
+        "run_key": job["run_key"], "scene_key": scene.key, "scene_size": scene.size,
+        "reference_path": str(path), "method": job["method"], "params": job["params"],
+    })
+    out["status"] = "ok"
+    out["reason"] = ""
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the job in ``argv[0]`` and write its result to ``argv[1]``."""
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 2:
+        print("usage: python -m dispbench.harness.worker JOB.json OUT.json", file=sys.stderr)
+        return 2
+    _die_with_parent()
+    job = json.loads(Path(argv[0]).read_text())
+    t_start = time.perf_counter()
+    result: dict[str, Any] = machine()
+    try:
+        import_plugins(job.get("plugins", []))
+        fn = run_reference if job["kind"] == "reference" else run_config
+        result.update(fn(job))
+    except MemoryError as e:
+        result.update(status="out of memory", reason=_one_line(e) or "MemoryError",
+                      peak_rss_bytes=peak_rss_bytes())
+    except Exception as e:  # noqa: BLE001 - every failure becomes a row with its reason
+        traceback.print_exc()
+        result.update(status="error", reason=f"{type(e).__name__}: {_one_line(e)}",
+                      peak_rss_bytes=peak_rss_bytes())
+    result.setdefault("wall_s", time.perf_counter() - t_start)
+    write_json_atomic(Path(argv[1]), result)
+    return 0
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())[:300]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
