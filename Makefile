@@ -31,7 +31,7 @@ lint: setup
 	$(BIN)/ruff check dispbench harness methods datasets tests
 
 bench: setup
-	$(BIN)/dispbench demo
+	$(BIN)/dispbench bench --suite $(SUITE)
 
 clean:
 	rm -rf build dist $(VENV) .pytest_cache

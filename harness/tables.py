@@ -48,9 +48,21 @@ def g(x: Any, digits: int = 3) -> str:
     return f"{float(x):.{digits}g}"
 
 
+def human_bytes(x: Any) -> str:
+    """Bytes with a binary unit, 3 significant digits (empty for NaN)."""
+    if x is None or pd.isna(x):
+        return ""
+    v = float(x)
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if abs(v) < 1024 or unit == "TiB":
+            return f"{v:.3g} {unit}"
+        v /= 1024
+    return ""
+
+
 def md_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A GitHub Markdown table."""
-    out = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    out = ["", "| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
     return "\n".join(out) + "\n"
 
@@ -90,7 +102,7 @@ def _pivot(sub: pd.DataFrame, col: str, by_threads: bool = True, scale: float = 
 def speed_table(df: pd.DataFrame) -> str:
     """Mrays/s (median over repeats) per scene and ray set: N x (method, threads)."""
     out = ["# Trace speed: Mrays/s (median of the repeats)\n",
-           "Each cell: one isolated run. OOM = refused or killed for memory.\n"]
+           "\nEach cell: one isolated run. OOM = refused or killed for memory.\n"]
     for (sc, rs), sub in df.groupby(["scene_label", "rayset"], sort=True):
         n = sub["n_rays"].dropna()
         out.append(f"\n## {sc}, {rs} rays ({g(n.max()) if len(n) else '?'} rays)\n")
@@ -122,7 +134,7 @@ def _agg_over_raysets(sub: pd.DataFrame, col: str, keys: list[str],
 
 def memory_table(df: pd.DataFrame) -> str:
     """memory_bytes, peak RSS and micro-triangles per scene and method (lowest thread count)."""
-    out = ["# Memory\n",
+    out = ["# Memory\n\n",
            "memory = what the method reports holding (`memory_bytes`); peak RSS = the whole "
            "isolated worker process (interpreter, scene and rays included), max over ray sets."
            "\n"]
@@ -131,7 +143,7 @@ def memory_table(df: pd.DataFrame) -> str:
         methods = sorted(sub["method"].unique())
         heads = ["N", "micro-triangles"]
         for m in methods:
-            heads += [f"{m} memory MiB", f"{m} B/micro-tri", f"{m} peak RSS MiB"]
+            heads += [f"{m} memory", f"{m} B/micro-tri", f"{m} peak RSS"]
         rows = []
         for lv in _levels(sub):
             at = sub[sub["knob_value"] == lv]
@@ -145,12 +157,12 @@ def memory_table(df: pd.DataFrame) -> str:
                 ok = mm[mm["status"] == "ok"]
                 if not len(ok):
                     st = _SHORT.get(mm.iloc[0]["status"], mm.iloc[0]["status"])
-                    r += [st, "", g(mm["peak_rss_bytes"].max() / 2**20)]
+                    r += [st, "", human_bytes(mm["peak_rss_bytes"].max())]
                     continue
                 mem = ok["memory_bytes"].max()
                 mt = ok["micro_triangles"].max()
-                r += [g(mem / 2**20), g(mem / mt if mt else float("nan")),
-                      g(ok["peak_rss_bytes"].max() / 2**20)]
+                r += [human_bytes(mem), g(mem / mt if mt else float("nan")),
+                      human_bytes(ok["peak_rss_bytes"].max())]
             rows.append(r)
         out.append(f"\n## {sc}\n")
         out.append(md_table(heads, rows))
@@ -159,7 +171,7 @@ def memory_table(df: pd.DataFrame) -> str:
 
 def accuracy_table(df: pd.DataFrame) -> str:
     """Accuracy against the reference per scene and ray set (lowest thread count)."""
-    out = ["# Accuracy against the scene's reference\n",
+    out = ["# Accuracy against the scene's reference\n\n",
            "hit agr. = % of rays agreeing on hit/miss; FH/FM = % false hits/misses; t p99/max "
            "= |t - t_ref| |d| / scene size on common hits; n p99 = normal error, degrees.\n"]
     for (sc, rs), sub in df.groupby(["scene_label", "rayset"], sort=True):
@@ -311,10 +323,10 @@ def readme(df: pd.DataFrame) -> str:
             if len(at):
                 r = at.iloc[0]
                 head_rows.append([sc, m, n, g(r["mrays_per_s"]), g(r["build_s"]),
-                                  g(r["memory_bytes"] / 2**20), g(100 * r["hit_agreement"], 5),
+                                  human_bytes(r["memory_bytes"]), g(100 * r["hit_agreement"], 5),
                                   g(r["t_err_p99"])])
     if head_rows:
-        lines.append(md_table(["scene", "method", "N", "Mrays/s", "build s", "memory MiB",
+        lines.append(md_table(["scene", "method", "N", "Mrays/s", "build s", "memory",
                                "hit agr. %", "t err p99"], head_rows))
     else:
         lines.append("No ok primary-ray rows at 1 thread yet.\n")
@@ -360,7 +372,7 @@ def write_all(results_dir: Path) -> list[Path]:
 
 def summary(rows: Sequence[dict[str, Any]]) -> str:
     """A compact plain-text table of rows (printed at the end of ``dispbench bench``)."""
-    heads = ["method", "knob", "scene", "rays", "thr", "status", "Mrays/s", "build s", "mem MiB",
+    heads = ["method", "knob", "scene", "rays", "thr", "status", "Mrays/s", "build s", "memory",
              "hit agr %", "t p99"]
     body = []
     def num(r: dict[str, Any], k: str, scale: float = 1.0) -> str:
@@ -372,7 +384,8 @@ def summary(rows: Sequence[dict[str, Any]]) -> str:
         body.append([r.get("method", ""), f"{r.get('knob', 'N')}={r.get('knob_value', '')}",
                      r.get("scene", ""), r.get("rayset", ""), str(r.get("threads", "")),
                      status if status == "ok" else f"{status}: {r.get('reason', '')}"[:60],
-                     num(r, "mrays_per_s"), num(r, "build_s"), num(r, "memory_bytes", 2**-20),
+                     num(r, "mrays_per_s"), num(r, "build_s"),
+                     human_bytes(pd.to_numeric(r.get("memory_bytes"), errors="coerce")),
                      num(r, "hit_agreement", 100), num(r, "t_err_p99")])
     widths = [max(len(str(x)) for x in col) for col in zip(heads, *body, strict=False)]
     fmt_row = "  ".join(f"{{:<{w}}}" for w in widths)

@@ -1,0 +1,139 @@
+"""Metrics, the analytic reference, the results table and the crossover logic, on hand-made
+inputs (no tracing)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from dispbench.datasets import Rays
+from dispbench.harness import metrics, results, tables
+from dispbench.harness.references import sphere_hits
+
+INF = np.inf
+
+
+def _normals(*rows):
+    return np.asarray(rows, np.float64)
+
+
+def test_accuracy_counts_and_errors():
+    # ray 0: both hit, t off by 0.1, normal off by 90 deg; ray 1: false miss;
+    # ray 2: false hit; ray 3: both hit exactly.
+    ref_t = np.array([1.0, 2.0, INF, 3.0])
+    t = np.array([1.1, INF, 5.0, 3.0])
+    ref_n = _normals([0, 0, 1], [0, 0, 1], [0, 0, 0], [1, 0, 0])
+    n = _normals([1, 0, 0], [0, 0, 0], [0, 1, 0], [1, 0, 0])
+    d = np.tile([0.0, 0.0, 1.0], (4, 1))
+    m = metrics.accuracy(t, n, ref_t, ref_n, d, scene_size=2.0)
+    assert m["hit_agreement"] == pytest.approx(0.5)
+    assert m["false_hits"] == pytest.approx(0.25)
+    assert m["false_misses"] == pytest.approx(0.25)
+    assert m["n_common_hits"] == 2
+    assert m["t_err_max"] == pytest.approx(0.05)     # 0.1 / scene size 2
+    assert m["t_err_p50"] == pytest.approx(0.025)    # median of (0.05, 0)
+    assert m["normal_err_p50_deg"] == pytest.approx(45.0)
+    assert m["normal_err_p99_deg"] == pytest.approx(0.99 * 90.0)
+
+
+def test_t_error_is_a_distance_for_non_unit_directions():
+    ref_t, t = np.array([1.0]), np.array([1.5])
+    nrm = _normals([0, 0, 1])
+    d = np.array([[0.0, 0.0, 4.0]])  # |d| = 4: 0.5 in t is a distance of 2
+    m = metrics.accuracy(t, nrm, ref_t, nrm, d, scene_size=1.0)
+    assert m["t_err_max"] == pytest.approx(2.0)
+
+
+def test_flipped_normal_is_180_degrees_and_unnormalised_is_fine():
+    a = _normals([0, 0, 2], [0, 3, 0])
+    b = _normals([0, 0, -1], [0, 1, 0])
+    np.testing.assert_allclose(metrics.normal_angles_deg(a, b), [180.0, 0.0], atol=1e-6)
+
+
+def test_no_common_hits_gives_nan_errors_not_zero():
+    m = metrics.accuracy(np.array([INF]), _normals([0, 0, 0]), np.array([1.0]),
+                         _normals([0, 0, 1]), _normals([0, 0, 1]), 1.0)
+    assert m["false_misses"] == 1.0 and m["n_common_hits"] == 0
+    assert np.isnan(m["t_err_p99"]) and np.isnan(m["normal_err_p50_deg"])
+
+
+def test_accuracy_rejects_bad_input():
+    with pytest.raises(ValueError, match="t: shape"):
+        metrics.accuracy(np.zeros(2), np.zeros((2, 3)), np.zeros(3), np.zeros((3, 3)),
+                         np.ones((2, 3)), 1.0)
+    with pytest.raises(ValueError, match="scene_size"):
+        metrics.accuracy(np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)),
+                         np.ones((1, 3)), 0.0)
+
+
+def test_counter_means_and_pairwise():
+    assert metrics.counter_means({"cells": np.array([1, 2, 3, 6])}) == {"mean_cells": 3.0}
+    a = {"t": np.array([1.0, 2.0, INF]), "prim": np.array([0, 1, -1]),
+         "normal": _normals([0, 0, 1], [0, 0, 1], [0, 0, 0])}
+    b = {"t": np.array([1.0, 2.0, INF]), "prim": np.array([0, 2, -1]),
+         "normal": _normals([0, 0, 1], [0, 0, 1], [0, 0, 0])}
+    p = metrics.pairwise(a, b, np.tile([1.0, 0, 0], (3, 1)), 1.0)
+    assert p["hit_agreement"] == 1.0 and p["same_prim"] == 0.5 and p["t_diff_max"] == 0.0
+
+
+def test_sphere_hits_outside_inside_and_t_range():
+    o = np.array([[0.0, 0.0, -3.0], [0.0, 0.0, 0.0], [0.0, 0.0, -3.0], [0.0, 2.0, -3.0],
+                  [0.0, 0.0, -3.0]])
+    d = np.array([[0.0, 0.0, 2.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0],
+                  [0.0, 0.0, 1.0]])
+    # ray 2 starts past the near root (t_min = 2.5): it hits the far side at t = 4;
+    # ray 4 stops before the sphere (t_max = 1).
+    rays = Rays.make(o, d, t_min=[0, 0, 2.5, 0, 0], t_max=[INF, INF, INF, INF, 1.0])
+    t, n = sphere_hits(rays, (0, 0, 0), 1.0)
+    np.testing.assert_allclose(t[:3], [1.0, 1.0, 4.0])
+    assert np.isinf(t[3]) and np.isinf(t[4])
+    np.testing.assert_allclose(n[:3], [[0, 0, -1], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    assert not n[3:].any()
+
+
+def test_fmt_fixed_significant_digits():
+    assert results.fmt(0.123456789) == "0.1235"
+    assert results.fmt(123456.7) == "1.235e+05"
+    assert results.fmt(float("nan")) == "" and results.fmt(None) == ""
+    assert results.fmt(3) == "3" and results.fmt(2.0) == "2"
+
+
+def test_upsert_replaces_by_key_sorts_and_leaves_no_temp(tmp_path):
+    p = tmp_path / "runs.csv"
+    base = {"method": "direct", "scene": "icosphere", "rayset": "primary", "status": "ok"}
+    results.upsert(p, {**base, "run_key": "b", "knob_value": 16, "mrays_per_s": 1.0})
+    results.upsert(p, {**base, "run_key": "a", "knob_value": 4, "mrays_per_s": 2.0})
+    results.upsert(p, {**base, "run_key": "b", "knob_value": 16, "mrays_per_s": 3.0})
+    rows = results.read_rows(p)
+    assert [r["run_key"] for r in rows] == ["a", "b"]  # sorted by N numerically
+    assert rows[1]["mrays_per_s"] == "3"
+    assert list(rows[0]) == results.columns_for(rows)
+    assert [f.name for f in tmp_path.iterdir()] == ["runs.csv"]
+    assert results.finished_keys(p) == {"a", "b"}
+
+
+def _frame(rows):
+    df = pd.DataFrame(rows)
+    df["knob_value_num"] = pd.to_numeric(df["knob_value"], errors="coerce")
+    df["scene_label"] = df["scene"]
+    return df
+
+
+def test_crossover_and_out_of_memory():
+    rows = []
+    # pretess is 2x faster at N=1, equal at 4, then slower; it refuses N=1024.
+    for n, td, tp in [(1, 2.0, 1.0), (4, 1.0, 1.0), (16, 1.0, 2.0), (64, 1.0, 4.0)]:
+        rows.append({"method": "direct", "knob_value": str(n), "status": "ok",
+                     "trace_s_median": td})
+        rows.append({"method": "pretess", "knob_value": str(n), "status": "ok",
+                     "trace_s_median": tp})
+    rows.append({"method": "direct", "knob_value": "1024", "status": "ok", "trace_s_median": 9})
+    rows.append({"method": "pretess", "knob_value": "1024", "status": "out of memory",
+                 "trace_s_median": float("nan")})
+    for r in rows:
+        r.update(scene="s", rayset="primary", threads=1)
+    (c,) = tables.crossover_rows(_frame(rows))
+    assert c["crossover"] == "16"
+    assert c["oom"] == "1024" and c["max_fit"] == "64"
+    assert c["ratio"]["64"] == pytest.approx(4.0)
+    assert "N >= 16" in tables.crossover_table(_frame(rows))
