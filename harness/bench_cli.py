@@ -27,6 +27,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
                    force=args.force, plugins=_split(args.plugin), executor=args.executor,
                    scheduler=args.scheduler, progress=not args.no_progress,
                    time_limit_s=args.time_limit, repeats=args.repeats)
+    if args.recompute_metrics:
+        from .runner import recompute_metrics
+
+        n = recompute_metrics(opts.results_dir)
+        tables.write_all(opts.results_dir)
+        print(f"rescored {n} row(s) from {opts.results_dir / 'raw'}")
+        return 0
     if args.tables_only:
         for p in tables.write_all(opts.results_dir):
             print(p)
@@ -90,5 +97,7 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--dry-run", action="store_true", help="list the selected runs and exit")
     s.add_argument("--tables-only", action="store_true",
                    help="regenerate tables and README from runs.csv; run nothing")
+    s.add_argument("--recompute-metrics", action="store_true",
+                   help="rescore ok rows from raw outputs and cached references; run nothing")
     s.add_argument("--list-suites", action="store_true", help="list built-in suites")
     s.set_defaults(fn=cmd_bench)

@@ -292,3 +292,32 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
 
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def recompute_metrics(results_dir: Path) -> int:
+    """Rescore every ok row from its raw per-ray outputs and cached reference (no re-trace);
+    returns the number of rows updated."""
+    import numpy as np
+
+    from . import metrics, references
+
+    csv_path = Path(results_dir) / "runs.csv"
+    rows = results.read_rows(csv_path)
+    n = 0
+    for r in rows:
+        raw = Path(results_dir) / "raw" / f"{r['run_key']}.npz"
+        if r.get("status") != "ok" or not raw.exists():
+            continue
+        with np.load(raw) as z:
+            meta = json.loads(str(z["meta"]))
+            ref_path = Path(meta["reference_path"])
+            if not ref_path.exists():
+                continue
+            ref = references.load(ref_path)
+            r.update(metrics.accuracy(z["t"], z["normal"], ref.t, ref.normal,
+                                      ref.rays.directions, float(meta["scene_size"])))
+            r.update(metrics.counter_means({k[8:]: z[k] for k in z.files
+                                            if k.startswith("counter_")}))
+        n += 1
+    results.write_rows(csv_path, rows)
+    return n

@@ -202,6 +202,9 @@ def test_quick_suite_end_to_end(tmp_path, capsys):
             # The CSV keeps 4 significant digits.
             assert float(r[k]) == pytest.approx(m[k], rel=1e-3, abs=1e-12), k
     print(f"quick suite: {len(rows)} runs in {elapsed:.1f} s")
+    # ... and the CLI does it for the whole table, leaving it unchanged.
+    assert cli.main(["bench", "--recompute-metrics", "--results", str(tmp_path / "res")]) == 0
+    assert results.read_rows(csv_path) == rows
 
     # A rerun skips every finished row; --force reruns the selected ones.
     suite = load_suite("quick")
