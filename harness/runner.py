@@ -226,6 +226,22 @@ def _ref_group(j: Job) -> str:
                       j.reference])
 
 
+def prune_stale(results_dir: Path, suite: Suite) -> int:
+    """Drop rows (and raw files) last written by ``suite`` whose configuration the suite no
+    longer contains (its file was edited); returns how many were dropped."""
+    csv_path = Path(results_dir) / "runs.csv"
+    keys = {j.run_key for j in suite.jobs}
+    rows = results.read_rows(csv_path)
+    keep = [r for r in rows if r.get("suite") != suite.name or r["run_key"] in keys]
+    if len(keep) == len(rows):
+        return 0
+    for r in rows:
+        if r.get("suite") == suite.name and r["run_key"] not in keys:
+            (Path(results_dir) / "raw" / f"{r['run_key']}.npz").unlink(missing_ok=True)
+    results.write_rows(csv_path, keep)
+    return len(rows) - len(keep)
+
+
 def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
               ) -> list[dict[str, Any]]:
     """Run the selected, unfinished jobs of ``suite``; returns the rows written."""
@@ -235,6 +251,7 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
     selection = selection or Selection()
     jobs = [j for j in suite.jobs if selection.keep(j)]
     csv_path = Path(opts.results_dir) / "runs.csv"
+    prune_stale(Path(opts.results_dir), suite)
     done = set() if opts.force else results.finished_keys(csv_path)
     todo = [j for j in jobs if j.run_key not in done]
     executor = make_executor(opts)

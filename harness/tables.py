@@ -36,7 +36,44 @@ def load_frame(results_dir: Path) -> pd.DataFrame:
             df[c + "_num" if c == "knob_value" else c] = pd.to_numeric(df[c], errors="coerce")
     df["scene_label"] = [s if p in ("", "{}") else f"{s} {p}"
                          for s, p in zip(df["scene"], df["scene_params"], strict=True)]
-    return df
+    df["rayset_label"] = [_rayset_label(r, p)
+                          for r, p in zip(df["rayset"], df["rayset_params"], strict=True)]
+    df["method_label"] = [_method_label(m, k, p) for m, k, p in
+                          zip(df["method"], df["knob"], df["params"], strict=True)]
+    # Newest first, ok before failures: where a configuration appears twice, tables use it.
+    df = df.assign(_bad=df["status"] != "ok").sort_values(["_bad", "date"],
+                                                          ascending=[True, False])
+    return df.drop(columns="_bad")
+
+
+def _rayset_label(name: str, params: str) -> str:
+    """``primary 96x96``, ``random n=8192 seed=1``, ``shadow of primary 96x96``."""
+    try:
+        p = json.loads(params) if params else {}
+    except json.JSONDecodeError:
+        return name
+
+    def flat(q: dict[str, Any]) -> str:
+        if set(q) >= {"width", "height"}:
+            rest = {k: v for k, v in q.items() if k not in ("width", "height")}
+            return " ".join([f"{q['width']}x{q['height']}", *(f"{k}={v}" for k, v in
+                                                               sorted(rest.items()))])
+        return " ".join(f"{k}={v}" for k, v in sorted(q.items()) if not isinstance(v, dict))
+
+    text = " ".join(x for x in (name, flat(p)) if x)
+    for k, v in sorted(p.items()):
+        if isinstance(v, dict):
+            text += f" of {k} {flat(v)}".rstrip()
+    return text
+
+
+def _method_label(method: str, knob: str, params: str) -> str:
+    try:
+        p = json.loads(params) if params else {}
+    except json.JSONDecodeError:
+        return method
+    extra = {k: v for k, v in p.items() if k not in (knob, "threads")}
+    return method + "".join(f" {k}={v}" for k, v in sorted(extra.items()))
 
 
 def g(x: Any, digits: int = 3) -> str:
@@ -83,7 +120,7 @@ def _cell(row: pd.Series, col: str, scale: float = 1.0, digits: int = 3) -> str:
 
 def _pivot(sub: pd.DataFrame, col: str, by_threads: bool = True, scale: float = 1.0
            ) -> tuple[list[str], list[list[str]]]:
-    keys = (["method", "threads"] if by_threads else ["method"])
+    keys = (["method_label", "threads"] if by_threads else ["method_label"])
     combos = sub[keys].drop_duplicates().sort_values(keys).itertuples(index=False)
     combos = [tuple(c) for c in combos]
     heads = ["N"] + [f"{c[0]} t{int(c[1])}" if by_threads else c[0] for c in combos]
@@ -91,7 +128,7 @@ def _pivot(sub: pd.DataFrame, col: str, by_threads: bool = True, scale: float = 
     for lv in _levels(sub):
         r = [lv]
         for c in combos:
-            m = sub[(sub["knob_value"] == lv) & (sub["method"] == c[0])]
+            m = sub[(sub["knob_value"] == lv) & (sub["method_label"] == c[0])]
             if by_threads:
                 m = m[m["threads"] == c[1]]
             r.append(_cell(m.iloc[0], col, scale) if len(m) else "")
@@ -103,9 +140,9 @@ def speed_table(df: pd.DataFrame) -> str:
     """Mrays/s (median over repeats) per scene and ray set: N x (method, threads)."""
     out = ["# Trace speed: Mrays/s (median of the repeats)\n",
            "\nEach cell: one isolated run. OOM = refused or killed for memory.\n"]
-    for (sc, rs), sub in df.groupby(["scene_label", "rayset"], sort=True):
+    for (sc, rs), sub in df.groupby(["scene_label", "rayset_label"], sort=True):
         n = sub["n_rays"].dropna()
-        out.append(f"\n## {sc}, {rs} rays ({g(n.max()) if len(n) else '?'} rays)\n")
+        out.append(f"\n## {sc}, {rs} ({int(n.max()) if len(n) else '?'} rays)\n")
         out.append(md_table(*_pivot(sub, "mrays_per_s")))
     return "".join(out)
 
@@ -114,7 +151,7 @@ def build_table(df: pd.DataFrame) -> str:
     """Build (prepare) seconds per scene: N x (method, threads), median over ray sets."""
     out = ["# Build time: seconds in prepare()\n"]
     for sc, sub in df.groupby("scene_label", sort=True):
-        agg = _agg_over_raysets(sub, "build_s", ["method", "threads"])
+        agg = _agg_over_raysets(sub, "build_s", ["method_label", "threads"])
         out.append(f"\n## {sc}\n")
         out.append(md_table(*_pivot(agg, "build_s")))
     return "".join(out)
@@ -140,7 +177,7 @@ def memory_table(df: pd.DataFrame) -> str:
            "\n"]
     for sc, sub in df.groupby("scene_label", sort=True):
         sub = sub[sub["threads"] == sub["threads"].min()]
-        methods = sorted(sub["method"].unique())
+        methods = sorted(sub["method_label"].unique())
         heads = ["N", "micro-triangles"]
         for m in methods:
             heads += [f"{m} memory", f"{m} B/micro-tri", f"{m} peak RSS"]
@@ -150,7 +187,7 @@ def memory_table(df: pd.DataFrame) -> str:
             micro = at["micro_triangles"].max()
             r = [lv, g(micro)]
             for m in methods:
-                mm = at[at["method"] == m]
+                mm = at[at["method_label"] == m]
                 if not len(mm):
                     r += ["", "", ""]
                     continue
@@ -174,15 +211,15 @@ def accuracy_table(df: pd.DataFrame) -> str:
     out = ["# Accuracy against the scene's reference\n\n",
            "hit agr. = % of rays agreeing on hit/miss; FH/FM = % false hits/misses; t p99/max "
            "= |t - t_ref| |d| / scene size on common hits; n p99 = normal error, degrees.\n"]
-    for (sc, rs), sub in df.groupby(["scene_label", "rayset"], sort=True):
+    for (sc, rs), sub in df.groupby(["scene_label", "rayset_label"], sort=True):
         sub = sub[sub["threads"] == sub["threads"].min()]
         ref = ", ".join(sorted(set(sub["reference"].dropna()) - {""}))
         heads = ["method", "N", "hit agr. %", "FH %", "FM %", "t p50", "t p99", "t max",
                  "n p99 deg", "cells/ray", "steps/ray"]
         rows = []
-        for m in sorted(sub["method"].unique()):
-            for lv in _levels(sub[sub["method"] == m]):
-                r = sub[(sub["method"] == m) & (sub["knob_value"] == lv)].iloc[0]
+        for m in sorted(sub["method_label"].unique()):
+            for lv in _levels(sub[sub["method_label"] == m]):
+                r = sub[(sub["method_label"] == m) & (sub["knob_value"] == lv)].iloc[0]
                 if r["status"] != "ok":
                     rows.append([m, lv, _SHORT.get(r["status"], r["status"])] + [""] * 8)
                     continue
@@ -191,7 +228,7 @@ def accuracy_table(df: pd.DataFrame) -> str:
                              g(r["t_err_max"]), g(r["normal_err_p99_deg"]),
                              g(r.get("mean_cells", float("nan"))),
                              g(r.get("mean_steps", float("nan")))])
-        out.append(f"\n## {sc}, {rs} rays (reference: {ref or '?'})\n")
+        out.append(f"\n## {sc}, {rs} (reference: {ref or '?'})\n")
         out.append(md_table(heads, rows))
     return "".join(out)
 
@@ -202,9 +239,9 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
     faster than ``slow`` at every larger swept N where both ran, the N at which ``slow``
     first ran out of memory, and the speed ratios."""
     out = []
-    for (sc, rs, th), sub in df.groupby(["scene_label", "rayset", "threads"], sort=True):
-        a = sub[sub["method"] == fast].set_index("knob_value")
-        b = sub[sub["method"] == slow].set_index("knob_value")
+    for (sc, rs, th), sub in df.groupby(["scene_label", "rayset_label", "threads"], sort=True):
+        a = sub[sub["method_label"] == fast].drop_duplicates("knob_value").set_index("knob_value")
+        b = sub[sub["method_label"] == slow].drop_duplicates("knob_value").set_index("knob_value")
         if a.empty or b.empty:
             continue
         levels = [lv for lv in _levels(sub) if lv in a.index and lv in b.index]
@@ -216,12 +253,14 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
             if all(ratio[x] > 1 for x in both[i:]):
                 cross = lv
                 break
-        sc_rows = df[(df["scene_label"] == sc) & (df["method"] == slow)]
+        sc_rows = df[(df["scene_label"] == sc) & (df["method_label"] == slow)]
         oom = sc_rows[sc_rows["status"] == "out of memory"]
         oom_n = None
         if len(oom):
             oom_n = oom.sort_values("knob_value_num")["knob_value"].iloc[0]
         fits = sc_rows[sc_rows["status"] == "ok"].sort_values("knob_value_num")
+        if not both and oom_n is None:
+            continue
         out.append({"scene": sc, "rayset": rs, "threads": int(th), "crossover": cross,
                     "levels": both, "ratio": ratio, "oom": oom_n,
                     "max_fit": fits["knob_value"].iloc[-1] if len(fits) else None,
@@ -255,8 +294,8 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
     """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs."""
     rows = []
     ok = df[df["status"] == "ok"]
-    for (sc, rs, lv), sub in ok.groupby(["scene_label", "rayset", "knob_value"], sort=True):
-        ra, rb = sub[sub["method"] == a], sub[sub["method"] == b]
+    for (sc, rs, lv), sub in ok.groupby(["scene_label", "rayset_label", "knob_value"], sort=True):
+        ra, rb = sub[sub["method_label"] == a], sub[sub["method_label"] == b]
         if ra.empty or rb.empty:
             continue
         ka = ra.sort_values("threads")["run_key"].iloc[0]
@@ -317,20 +356,22 @@ def readme(df: pd.DataFrame) -> str:
     ]
     prim = ok[(ok["rayset"] == "primary") & (ok["threads"] == 1)]
     head_rows = []
-    for (sc, m), sub in prim.groupby(["scene_label", "method"], sort=True):
+    for (sc, rs, m), sub in prim.groupby(["scene_label", "rayset_label", "method_label"],
+                                         sort=True):
         for n in HEADLINE_N:
             at = sub[sub["knob_value_num"] == n]
             if len(at):
                 r = at.iloc[0]
-                head_rows.append([sc, m, n, g(r["mrays_per_s"]), g(r["build_s"]),
+                head_rows.append([sc, rs, m, n, g(r["mrays_per_s"]), g(r["build_s"]),
                                   human_bytes(r["memory_bytes"]), g(100 * r["hit_agreement"], 5),
                                   g(r["t_err_p99"])])
     if head_rows:
-        lines.append(md_table(["scene", "method", "N", "Mrays/s", "build s", "memory",
+        lines.append(md_table(["scene", "rays", "method", "N", "Mrays/s", "build s", "memory",
                                "hit agr. %", "t err p99"], head_rows))
     else:
         lines.append("No ok primary-ray rows at 1 thread yet.\n")
-    cr = [c for c in crossover_rows(df) if c["rayset"] == "primary" and c["threads"] == 1]
+    cr = [c for c in crossover_rows(df)
+          if c["rayset"].startswith("primary") and c["threads"] == 1]
     if cr:
         lines.append("\n## direct vs pretess (primary rays, 1 thread)\n")
         for c in cr:
@@ -338,8 +379,8 @@ def readme(df: pd.DataFrame) -> str:
                             if str(lv).isdigit() and int(lv) in HEADLINE_N)
             cross = f"N = {c['crossover']}" if c["crossover"] is not None else "no swept N"
             oom = f"N = {c['oom']}" if c["oom"] is not None else "no swept N"
-            lines.append(f"- {c['scene']}: direct faster from {cross}; pretess out of memory "
-                         f"at {oom}; pretess/direct time {rat or 'n/a'}")
+            lines.append(f"- {c['scene']}, {c['rayset']}: direct faster from {cross}; "
+                         f"pretess out of memory at {oom}; pretess/direct time {rat or 'n/a'}")
     lines += ["", "## Tables\n",
               "- [speed](tables/speed.md), [build time](tables/build.md), "
               "[memory](tables/memory.md), [accuracy](tables/accuracy.md), "
@@ -371,22 +412,29 @@ def write_all(results_dir: Path) -> list[Path]:
 
 
 def summary(rows: Sequence[dict[str, Any]]) -> str:
-    """A compact plain-text table of rows (printed at the end of ``dispbench bench``)."""
-    heads = ["method", "knob", "scene", "rays", "thr", "status", "Mrays/s", "build s", "memory",
-             "hit agr %", "t p99"]
+    """A compact plain-text table of rows (printed at the end of ``dispbench bench``): one
+    line per scene, ray set, method and thread count, Mrays/s by knob value (or the failure),
+    then each distinct failure reason once."""
+    if not rows:
+        return "(no rows)"
+    df = pd.DataFrame(list(rows))
+    df["knob_value_num"] = pd.to_numeric(df["knob_value"], errors="coerce")
+    df["mrays_per_s"] = pd.to_numeric(df.get("mrays_per_s"), errors="coerce")
+    levels = _levels(df)
+    heads = ["scene", "rays", "method", "thr"] + [f"{df['knob'].iloc[0]}={lv}" for lv in levels]
     body = []
-    def num(r: dict[str, Any], k: str, scale: float = 1.0) -> str:
-        v = pd.to_numeric(r.get(k), errors="coerce")
-        return "" if pd.isna(v) else g(float(v) * scale)
-
-    for r in rows:
-        status = str(r.get("status", ""))
-        body.append([r.get("method", ""), f"{r.get('knob', 'N')}={r.get('knob_value', '')}",
-                     r.get("scene", ""), r.get("rayset", ""), str(r.get("threads", "")),
-                     status if status == "ok" else f"{status}: {r.get('reason', '')}"[:60],
-                     num(r, "mrays_per_s"), num(r, "build_s"),
-                     human_bytes(pd.to_numeric(r.get("memory_bytes"), errors="coerce")),
-                     num(r, "hit_agreement", 100), num(r, "t_err_p99")])
+    keys = ["scene", "rayset", "method", "threads"]
+    for k, sub in df.groupby(keys, sort=True):
+        line = [str(x) for x in k]
+        for lv in levels:
+            at = sub[sub["knob_value"] == lv]
+            line.append(_cell(at.iloc[0], "mrays_per_s") if len(at) else "")
+        body.append(line)
     widths = [max(len(str(x)) for x in col) for col in zip(heads, *body, strict=False)]
     fmt_row = "  ".join(f"{{:<{w}}}" for w in widths)
-    return "\n".join(fmt_row.format(*map(str, r)) for r in [heads, *body])
+    text = ["Mrays/s (median of the repeats); OOM = out of memory",
+            *(fmt_row.format(*r) for r in [heads, *body])]
+    bad = df[df["status"] != "ok"]
+    for (st, why), grp in bad.groupby(["status", "reason"], sort=True):
+        text.append(f"  {len(grp)} x {st}: {why}")
+    return "\n".join(text)

@@ -276,3 +276,21 @@ def test_dask_executor_on_a_local_cluster(tmp_path):
     for r in results.read_rows(tmp_path / "res" / "runs.csv"):
         assert r["status"] == "ok", r["reason"]
         assert r["host"] == socket.gethostname()
+
+
+def test_rows_of_an_edited_suite_are_pruned(tmp_path):
+    from dispbench.harness.runner import prune_stale
+
+    body = ('[[sweep]]\nmethods = ["direct"]\nN = [1]\nscenes = ["icosphere"]\n'
+            'raysets = ["primary"]\nthreads = [1]\n')
+    suite = load_suite(_suite(tmp_path, body))
+    csv_path = tmp_path / "res" / "runs.csv"
+    (tmp_path / "res" / "raw").mkdir(parents=True)
+    stale = tmp_path / "res" / "raw" / "stale.npz"
+    stale.write_bytes(b"")
+    keep = suite.jobs[0].run_key
+    for key, name in [(keep, "t"), ("stale", "t"), ("other", "another-suite")]:
+        results.upsert(csv_path, {"run_key": key, "suite": name, "status": "ok"})
+    assert prune_stale(tmp_path / "res", suite) == 1
+    assert {r["run_key"] for r in results.read_rows(csv_path)} == {keep, "other"}
+    assert not stale.exists()

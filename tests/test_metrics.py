@@ -116,6 +116,8 @@ def _frame(rows):
     df = pd.DataFrame(rows)
     df["knob_value_num"] = pd.to_numeric(df["knob_value"], errors="coerce")
     df["scene_label"] = df["scene"]
+    df["rayset_label"] = df["rayset"]
+    df["method_label"] = df["method"]
     return df
 
 
