@@ -37,7 +37,9 @@ from .results import save_npz_atomic
 from .suite import DERIVED, PER_FACE, Named, canonical
 
 _POINT_NAMES = ("points", "hit_points", "positions", "origins", "p")
-_NORMAL_NAMES = ("normals", "hit_normals", "n")
+_NORMAL_NAMES = ("normals", "hit_normals")
+_ALIASES = {"n": ("n_rays", "count", "num_rays", "num"), "seed": ("rng_seed",),
+            "width": ("w",), "height": ("h",)}
 
 
 @dataclass
@@ -87,7 +89,13 @@ def call_generator(fn: Any, scene: Scene, params: dict[str, Any],
     primary hit points and normals, matched to the generator's parameter names."""
     sig = inspect.signature(fn)
     names = list(sig.parameters)[1:]  # the first parameter is the scene
-    kwargs = {k: v for k, v in params.items() if k != "primary"}
+    kwargs = {}
+    for k, v in params.items():
+        if k == "primary":
+            continue
+        # Suite spellings the generator may name differently (n vs n_rays, ...).
+        k = next((a for a in (k, *_ALIASES.get(k, ())) if a in names), k)
+        kwargs[k] = v
     unknown = [k for k in kwargs if k not in names and not any(
         p.kind is p.VAR_KEYWORD for p in sig.parameters.values())]
     if unknown:

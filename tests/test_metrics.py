@@ -139,3 +139,40 @@ def test_crossover_and_out_of_memory():
     assert c["oom"] == "1024" and c["max_fit"] == "64"
     assert c["ratio"]["64"] == pytest.approx(4.0)
     assert "N >= 16" in tables.crossover_table(_frame(rows))
+
+
+def test_ray_generator_call_matches_parameter_names():
+    from dispbench.harness.references import call_generator
+
+    seen = {}
+
+    def shadow(scene, hit_points, hit_normals, n_rays=1, seed=0):
+        seen.update(scene=scene, p=hit_points, nrm=hit_normals, n=n_rays, seed=seed)
+        return Rays.make(hit_points, hit_normals)
+
+    p, nrm = np.zeros((2, 3)), np.tile([0.0, 0.0, 1.0], (2, 1))
+    rays = call_generator(shadow, "S", {"n": 5, "seed": 3, "primary": {"width": 2}}, p, nrm)
+    assert len(rays) == 2 and seen["scene"] == "S" and seen["n"] == 5 and seen["seed"] == 3
+    assert seen["p"] is p and seen["nrm"] is nrm
+    with pytest.raises(ValueError, match="not accepted"):
+        call_generator(shadow, "S", {"bogus": 1}, p, nrm)
+
+
+def test_direct_pretess_agreement_from_raw_files(tmp_path):
+    import json
+
+    (tmp_path / "raw").mkdir()
+    ref = tmp_path / "ref.npz"
+    np.savez(ref, directions=np.tile([0.0, 0.0, 1.0], (3, 1)))
+    nrm = _normals([0, 0, 1], [0, 0, 1], [0, 0, 0])
+    meta = np.asarray(json.dumps({"reference_path": str(ref), "scene_size": 2.0}))
+    np.savez(tmp_path / "raw" / "ka.npz", t=np.array([1.0, 2.0, INF]),
+             prim=np.array([0, 1, -1]), normal=nrm, meta=meta)
+    np.savez(tmp_path / "raw" / "kb.npz", t=np.array([1.0, 2.2, INF]),
+             prim=np.array([0, 1, -1]), normal=nrm, meta=meta)
+    rows = [{"method": m, "run_key": k, "knob_value": "16", "status": "ok", "threads": 1,
+             "scene": "s", "rayset": "primary", "trace_s_median": 1.0}
+            for m, k in (("direct", "ka"), ("pretess", "kb"))]
+    (row,) = tables.agreement_rows(_frame(rows), tmp_path)
+    assert row[:5] == ["s", "primary", "16", "100", "100"]
+    assert float(row[6]) == pytest.approx(0.1)  # t differs by 0.2 on a scene of size 2
