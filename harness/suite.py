@@ -26,6 +26,10 @@ _DEFAULTS: dict[str, Any] = {
     "warmup": 1,
     "time_limit_s": 300.0,
     "reference_time_limit_s": 1800.0,
+    # Address-space cap of each worker in GB (0 = none): an allocation beyond it raises
+    # MemoryError, so the run becomes an "out of memory" row instead of swapping or waking
+    # the kernel's OOM killer on a shared machine.
+    "memory_limit_gb": 0,
     # Non-analytic scenes: `direct` at `factor` x the largest numeric N swept on the scene,
     # capped (direct holds no micro-geometry, so any N fits; the cap bounds its time).
     "reference": {"method": "direct", "factor": 4, "cap": 1024},
@@ -39,7 +43,7 @@ _DEFAULTS: dict[str, Any] = {
     },
 }
 _SWEEP_KEYS = {"methods", "scenes", "raysets", "threads", "N", "levels", "repeats", "warmup",
-               "time_limit_s", "rays", "note"}
+               "time_limit_s", "memory_limit_gb", "rays", "note"}
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,7 @@ class Job:
     time_limit_s: float
     reference: dict[str, Any]
     knob: str = "N"
+    memory_limit_gb: float = 0.0
 
     @property
     def params(self) -> dict[str, Any]:
@@ -203,8 +208,8 @@ def load_suite(name_or_path: str) -> Suite:
         bad = set(sw) - _SWEEP_KEYS
         if bad:
             raise ValueError(f"sweep {i}: unknown key(s) {sorted(bad)}")
-        cfg = _merge(defaults, {k: sw[k] for k in ("repeats", "warmup", "time_limit_s", "rays")
-                                if k in sw})
+        cfg = _merge(defaults, {k: sw[k] for k in ("repeats", "warmup", "time_limit_s",
+                                                   "memory_limit_gb", "rays") if k in sw})
         methods = [_named("method", m) for m in _list(sw, "methods", i)]
         scenes = [_named("scene", s) for s in _list(sw, "scenes", i)]
         raysets = [_named("rayset", r) for r in _list(sw, "raysets", i)]
@@ -231,7 +236,7 @@ def load_suite(name_or_path: str) -> Suite:
                         for th in threads:
                             jobs.append(Job(m, lv, sc, rs_full, th, int(cfg["repeats"]),
                                             int(cfg["warmup"]), float(cfg["time_limit_s"]),
-                                            {}, knob))
+                                            {}, knob, float(cfg["memory_limit_gb"])))
     # One reference per scene: analytic when the scene has one (decided in the worker),
     # otherwise the suite's numeric reference at `factor` x the largest N swept there.
     for j in jobs:

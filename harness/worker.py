@@ -202,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     _die_with_parent()
     job = json.loads(Path(argv[0]).read_text())
+    limit_gb = float(job.get("memory_limit_gb") or 0)
+    if limit_gb > 0:
+        cap = int(limit_gb * 1e9)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     t_start = time.perf_counter()
     result: dict[str, Any] = machine()
     try:

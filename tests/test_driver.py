@@ -81,6 +81,15 @@ class Hog(_Base):
 
 
 @register
+class Grabs(_Base):
+    name = "t_grab"
+
+    def prepare(self, scene):
+        self.buf = np.ones(2**31)  # 16 GB: beyond the worker's address-space cap
+        return super().prepare(scene)
+
+
+@register
 class Sleeps(_Base):
     name = "t_sleep"
 
@@ -88,7 +97,7 @@ class Sleeps(_Base):
         time.sleep(self.N / 10)  # N tenths of a second
         return super().prepare(scene)
 '''
-TEST_METHODS = ("t_misses", "t_boom", "t_exit", "t_hog", "t_sleep")
+TEST_METHODS = ("t_misses", "t_boom", "t_exit", "t_hog", "t_grab", "t_sleep")
 
 
 @pytest.fixture
@@ -219,6 +228,8 @@ def test_failures_become_rows_with_reasons(tmp_path, plugin):
     body = ('[[sweep]]\nmethods = ["t_misses", "t_boom", "t_exit", "t_hog"]\nN = [1]\n'
             'scenes = ["icosphere"]\nraysets = ["primary"]\nthreads = [1]\n'
             '[[sweep]]\nmethods = ["t_sleep"]\nN = [600]\ntime_limit_s = 3\n'
+            'scenes = ["icosphere"]\nraysets = ["primary"]\nthreads = [1]\n'
+            '[[sweep]]\nmethods = ["t_grab"]\nN = [1]\nmemory_limit_gb = 2\n'
             'scenes = ["icosphere"]\nraysets = ["primary"]\nthreads = [1]\n')
     run_suite(load_suite(_suite(tmp_path, body)), _opts(tmp_path, plugins=[plugin]))
     rows = {r["method"]: r for r in results.read_rows(tmp_path / "res" / "runs.csv")}
@@ -231,6 +242,8 @@ def test_failures_become_rows_with_reasons(tmp_path, plugin):
     assert rows["t_hog"]["status"] == "out of memory"
     assert "1.5 TB" in rows["t_hog"]["reason"]
     assert rows["t_sleep"]["status"] == "timeout" and "3 s" in rows["t_sleep"]["reason"]
+    # A real allocation beyond the worker's address-space cap.
+    assert rows["t_grab"]["status"] == "out of memory", rows["t_grab"]["reason"]
     # Errors and crashes are retried on the next run; finished statuses are not.
     again = run_suite(load_suite(_suite(tmp_path, body)), _opts(tmp_path, plugins=[plugin]))
     assert sorted(r["method"] for r in again) == ["t_boom", "t_exit"]
