@@ -205,7 +205,8 @@ def job_dict(j: Job, opts: Options, kind: str = "run") -> dict[str, Any]:
         "scene": {"name": j.scene.name, "params": j.scene.params},
         "rayset": {"name": j.rayset.name, "params": j.rayset.params},
         "reference": j.reference, "repeats": opts.repeats or j.repeats, "warmup": j.warmup,
-        "time_limit_s": limit, "memory_limit_gb": j.memory_limit_gb, "cache": str(Path(opts.cache_dir).resolve()),
+        "time_limit_s": limit, "memory_limit_gb": j.memory_limit_gb,
+        "cache": str(Path(opts.cache_dir).resolve()),
         "raw_path": str((Path(opts.results_dir) / "raw" / f"{j.run_key}.npz").resolve()),
         "plugins": [str(Path(p).resolve()) if p.endswith(".py") else p for p in opts.plugins],
     }
