@@ -185,7 +185,7 @@ def memory_table(df: pd.DataFrame) -> str:
         for lv in _levels(sub):
             at = sub[sub["knob_value"] == lv]
             micro = at["micro_triangles"].max()
-            r = [lv, g(micro)]
+            r = [lv, "" if pd.isna(micro) else str(int(micro))]
             for m in methods:
                 mm = at[at["method_label"] == m]
                 if not len(mm):
@@ -276,7 +276,7 @@ def crossover_table(df: pd.DataFrame) -> str:
                  else f"never (swept to N={c['levels'][-1]})" if c["levels"] else "n/a")
         oom = (f"N = {c['oom']}" if c["oom"] is not None
                else f"fits to N = {c['max_fit']}" if c["max_fit"] is not None else "n/a")
-        ratios = ", ".join(f"{lv}: {g(r)}" for lv, r in c["ratio"].items())
+        ratios = ", ".join(f"N={lv}: {g(r)}" for lv, r in c["ratio"].items())
         rows.append([c["scene"], c["rayset"], c["threads"], cross, oom, ratios])
     head = ("# Crossover: direct vs pretess\n\n"
             "direct beats pretess = smallest swept N from which direct's median trace time is "
