@@ -31,7 +31,7 @@ lint: setup
 	$(BIN)/ruff check dispbench harness methods datasets tests
 
 bench: setup
-	$(BIN)/dispbench demo
+	$(BIN)/dispbench bench --suite $(SUITE)
 
 figures: setup
 	$(BIN)/dispbench figures
