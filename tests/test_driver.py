@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from dispbench.harness import cli, metrics, references, results
 from dispbench.harness.runner import Options, Selection, run_suite
 from dispbench.harness.suite import load_suite

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+
 from dispbench.datasets import Rays
 from dispbench.harness import metrics, results, tables
 from dispbench.harness.references import sphere_hits
