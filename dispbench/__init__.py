@@ -12,32 +12,8 @@ Layers (no import runs upward): ``dispbench.datasets`` (data) < ``dispbench.meth
 (algorithms) < ``dispbench.harness`` (API, references, runner, metrics, figures, CLI).
 """
 
-from .harness.api import (
-    BuildStats,
-    Camera,
-    Hits,
-    Method,
-    Rays,
-    Scene,
-    method,
-    method_names,
-    register,
-    scene,
-    scene_names,
-)
+from .harness import api as _api
+from .harness.api import *  # noqa: F403 (the facade re-exports the public API)
 
 __version__ = "0.1.0"
-
-__all__ = [
-    "BuildStats",
-    "Camera",
-    "Hits",
-    "Method",
-    "Rays",
-    "Scene",
-    "method",
-    "method_names",
-    "register",
-    "scene",
-    "scene_names",
-]
+__all__ = list(_api.__all__)

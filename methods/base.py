@@ -118,6 +118,29 @@ class Method(abc.ABC):
         return f"{type(self).__name__}({args})"
 
 
+class LevelMethod(Method):
+    """A method whose detail knob is the level N (an int, or one level per face)."""
+
+    knob: ClassVar[str] = "N"
+    params: ClassVar[dict[str, str]] = {
+        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
+        "threads": "worker threads (0 = all cores)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+        super().__init__(threads=threads, **unknown)
+        self.N: int | np.ndarray = check_level(N)
+
+    def levels(self, scene: Scene) -> np.ndarray:
+        """This instance's level for each face of ``scene``, as (F,) int32."""
+        if isinstance(self.N, np.ndarray):
+            check_level(self.N, scene.num_faces)
+        return per_face_level(self.N, scene.num_faces)
+
+    def config(self) -> dict[str, Any]:
+        return {"N": self.N if isinstance(self.N, int) else "per-face", "threads": self.threads}
+
+
 def check_threads(threads: Any) -> int:
     """Validate a thread count; 0 means all cores."""
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:

@@ -8,33 +8,25 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from ..base import BuildStats, Hits, LevelMethod
 from ._direct import DirectTracer
 
 
-class Direct(Method):
+class Direct(LevelMethod):
     """Walks each crossed shell's cells and intersects their micro-triangles on the fly."""
 
     name: ClassVar[str] = "direct"
-    knob: ClassVar[str] = "N"
     description: ClassVar[str] = (
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )
-    params: ClassVar[dict[str, str]] = {
-        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
-        "threads": "worker threads (0 = all cores)",
-    }
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
-        super().__init__(threads=threads, **unknown)
-        self.N = check_level(N)
+        super().__init__(N=N, threads=threads, **unknown)
         self._tracer: DirectTracer | None = None
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        if isinstance(self.N, np.ndarray):
-            check_level(self.N, scene.num_faces)
-        levels = per_face_level(self.N, scene.num_faces)
+        levels = self.levels(scene)
         self._tracer = DirectTracer(
             **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels
         )
@@ -54,7 +46,3 @@ class Direct(Method):
 
     def memory_bytes(self) -> int:
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())
-
-    def config(self) -> dict[str, Any]:
-        N = self.N if isinstance(self.N, int) else "per-face"
-        return {"N": N, "threads": self.threads}

@@ -50,7 +50,7 @@ import embreex.rtcore_scene as _ers
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from ..base import BuildStats, Hits, LevelMethod
 from . import _pretess
 
 # Embree's buffers as embreex fills them (its Vertex struct is x, y, z, r floats).
@@ -112,22 +112,16 @@ def check_memory(levels: np.ndarray, num_vertices: int, available: int | None = 
     return need
 
 
-class Pretess(Method):
+class Pretess(LevelMethod):
     """Tessellates the level-N micro-surface once and traces it with Embree."""
 
     name: ClassVar[str] = "pretess"
-    knob: ClassVar[str] = "N"
     description: ClassVar[str] = (
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
-    params: ClassVar[dict[str, str]] = {
-        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
-        "threads": "worker threads (0 = all cores)",
-    }
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
-        super().__init__(threads=threads, **unknown)
-        self.N = check_level(N)
+        super().__init__(N=N, threads=threads, **unknown)
         self._embree: Any = None
         self._face_offset: np.ndarray | None = None
         self._levels: np.ndarray | None = None
@@ -137,9 +131,7 @@ class Pretess(Method):
     def prepare(self, scene: Scene) -> BuildStats:
         """Tessellate, build the Embree scene and force its BVH build (all timed here)."""
         t0 = time.perf_counter()
-        if isinstance(self.N, np.ndarray):
-            check_level(self.N, scene.num_faces)
-        levels = per_face_level(self.N, scene.num_faces)
+        levels = self.levels(scene)
         need = check_memory(levels, len(scene.vertices))
         tess = _pretess.tessellate(
             **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
@@ -244,7 +236,3 @@ class Pretess(Method):
             + self._num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
             + self._face_offset.nbytes + self._levels.nbytes
         )
-
-    def config(self) -> dict[str, Any]:
-        N = self.N if isinstance(self.N, int) else "per-face"
-        return {"N": N, "threads": self.threads}
