@@ -24,3 +24,4 @@ endfunction()
 
 dispbench_module(_displacement dispbench/datasets datasets/displacement_bind.cpp)
 dispbench_module(_direct dispbench/methods/direct methods/direct/bind.cpp)
+dispbench_module(_march dispbench/methods/march methods/march/bind.cpp)

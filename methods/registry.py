@@ -12,6 +12,7 @@ from .base import Method
 # name -> "module:Class" inside this package. One line per built-in method.
 BUILTIN: dict[str, str] = {
     "direct": ".direct:Direct",
+    "march": ".march:March",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

@@ -1,0 +1,5 @@
+"""The ``march`` method folder."""
+
+from .method import March
+
+__all__ = ["March"]

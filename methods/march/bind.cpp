@@ -1,0 +1,105 @@
+// dispbench.methods.march._march: thin binding of the fixed-step ray march.
+#include <nanobind/stl/string.h>
+
+#include "../core/src/bind_util.hpp"
+#include "dispbench/march.hpp"
+#include "dispbench/parallel.hpp"
+
+namespace nb = nanobind;
+using namespace dispbench;
+using bind::In;
+
+namespace {
+
+class MarchTracer {
+public:
+    MarchTracer(SceneData data, MarchParams mp) : data_(std::move(data)), mp_(mp) {
+        sc_.mesh = data_.mesh();
+        sc_.prog = data_.program();
+        nb::gil_scoped_release release;
+        sc_.build();
+    }
+
+    nb::dict trace(In<double> origins, In<double> dirs, In<double> tmin, In<double> tmax,
+                   int threads) {
+        const int64_t n = int64_t(tmin.size());
+        std::vector<double> t(n), bary(2 * n), normal(3 * n);
+        std::vector<int32_t> prim(n), steps(n), evals(n), shells(n);
+        const int nt = resolve_threads(threads);
+        std::vector<MarchStats> stats(nt);
+        const double* o = origins.data();
+        const double* d = dirs.data();
+        const double* t0 = tmin.data();
+        const double* t1 = tmax.data();
+        {
+            nb::gil_scoped_release release;
+            parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
+                MarchHit h;
+                for (int64_t i = b; i < e; ++i) {
+                    Ray r = make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]);
+                    trace_march_ray(sc_, mp_, r, uint64_t(i), h, stats[tid]);
+                    t[i] = h.t;
+                    prim[i] = h.prim;
+                    bary[2 * i] = h.b;
+                    bary[2 * i + 1] = h.c;
+                    normal[3 * i] = h.normal.x;
+                    normal[3 * i + 1] = h.normal.y;
+                    normal[3 * i + 2] = h.normal.z;
+                    steps[i] = h.steps;
+                    evals[i] = h.evals;
+                    shells[i] = h.shells;
+                }
+            });
+        }
+        MarchStats total;
+        for (const auto& s : stats) {
+            total.unbracketed += s.unbracketed;
+            total.rejected += s.rejected;
+        }
+        const size_t N = size_t(n);
+        nb::dict r;
+        r["t"] = bind::out(std::move(t), {N});
+        r["prim"] = bind::out(std::move(prim), {N});
+        r["bary"] = bind::out(std::move(bary), {N, 2});
+        r["normal"] = bind::out(std::move(normal), {N, 3});
+        r["steps"] = bind::out(std::move(steps), {N});
+        r["evals"] = bind::out(std::move(evals), {N});
+        r["shells"] = bind::out(std::move(shells), {N});
+        r["unbracketed"] = total.unbracketed;
+        r["rejected"] = total.rejected;
+        return r;
+    }
+
+    size_t memory_bytes() const { return data_.memory_bytes() + sc_.memory_bytes(); }
+
+private:
+    SceneData data_;
+    ShellScene sc_;
+    MarchParams mp_;
+};
+
+}  // namespace
+
+NB_MODULE(_march, m) {
+    m.doc() = "Fixed-step ray march of displaced triangles inside their shells.";
+    nb::class_<MarchTracer>(m, "MarchTracer")
+        .def(
+            "__init__",
+            [](MarchTracer* self, In<double> v, In<double> n, In<int32_t> f, In<double> uv,
+               In<double> lo, In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po,
+               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par, double step,
+               int refine, bool jitter, uint64_t seed) {
+                MarchParams mp;
+                mp.step = step;
+                mp.refine = refine;
+                mp.jitter = jitter;
+                mp.seed = seed;
+                new (self) MarchTracer(
+                    bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc, ch, par), mp);
+            },
+            DISPBENCH_SCENE_ARGS, nb::arg("step"), nb::arg("refine"), nb::arg("jitter"),
+            nb::arg("seed"))
+        .def("trace", &MarchTracer::trace, nb::arg("origins"), nb::arg("directions"),
+             nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0)
+        .def("memory_bytes", &MarchTracer::memory_bytes);
+}

@@ -1,0 +1,105 @@
+"""``march``: a fair fixed-step ray march inside the shells, in C++
+(methods/core/include/dispbench/march.hpp)."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ...datasets import Rays, Scene
+from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from ._march import MarchTracer
+
+
+class March(Method):
+    """Steps through each crossed shell and finds the continuous surface's first crossing."""
+
+    name: ClassVar[str] = "march"
+    knob: ClassVar[str] = "N"
+    description: ClassVar[str] = (
+        "fixed-step ray march of the continuous displaced surface inside per-face shells"
+    )
+    params: ClassVar[dict[str, str]] = {
+        "N": "detail level: the step is one level-N cell width, mean edge / N "
+             "(int, or one per face)",
+        "step": "step length in world units, overriding N (float > 0, or None)",
+        "refine": "bracketed secant (Illinois) iterations after a sign change (int >= 0)",
+        "jitter": "offset each ray's first step by a seeded per-ray hash (bool)",
+        "seed": "seed of the jitter hash (int >= 0)",
+        "threads": "worker threads (0 = all cores)",
+    }
+
+    def __init__(
+        self,
+        N: Any = 16,
+        step: Any = None,
+        refine: Any = 8,
+        jitter: Any = False,
+        seed: Any = 0,
+        threads: int = 0,
+        **unknown: Any,
+    ) -> None:
+        super().__init__(threads=threads, **unknown)
+        self.N = check_level(N)
+        self.step = _check_step(step)
+        self.refine = _check_int("refine", refine, 0, 1 << 20)
+        if not isinstance(jitter, (bool, np.bool_)):
+            raise ValueError(f"jitter: must be a bool, got {jitter!r}")
+        self.jitter = bool(jitter)
+        self.seed = _check_int("seed", seed, 0, (1 << 64) - 1)
+        self._tracer: MarchTracer | None = None
+
+    def prepare(self, scene: Scene) -> BuildStats:
+        t0 = time.perf_counter()
+        if isinstance(self.N, np.ndarray):
+            check_level(self.N, scene.num_faces)
+        levels = per_face_level(self.N, scene.num_faces)
+        self._tracer = MarchTracer(
+            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
+            step=0.0 if self.step is None else self.step, refine=self.refine,
+            jitter=self.jitter, seed=self.seed,
+        )
+        self.scene = scene
+        # Nothing is tessellated; report the level-N count it is matched to, as direct does.
+        self._micro = int(np.sum(levels.astype(np.int64) ** 2))
+        return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
+
+    def _trace(self, rays: Rays) -> Hits:
+        assert self._tracer is not None
+        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
+                               self.threads)
+        return Hits(
+            t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
+            counters={"steps": r["steps"], "evals": r["evals"], "shells": r["shells"]},
+            stats={k: int(r[k]) for k in ("unbracketed", "rejected")},
+        )
+
+    def memory_bytes(self) -> int:
+        return 0 if self._tracer is None else int(self._tracer.memory_bytes())
+
+    def config(self) -> dict[str, Any]:
+        N = self.N if isinstance(self.N, int) else "per-face"
+        return {"N": N, "step": self.step, "refine": self.refine, "jitter": self.jitter,
+                "seed": self.seed, "threads": self.threads}
+
+
+def _check_step(step: Any) -> float | None:
+    if step is None:
+        return None
+    if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, float, np.number)):
+        raise ValueError(f"step: must be a float > 0 or None, got {step!r}")
+    s = float(step)
+    if not (math.isfinite(s) and s > 0):
+        raise ValueError(f"step: must be a finite float > 0 or None, got {step!r}")
+    return s
+
+
+def _check_int(name: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise ValueError(f"{name}: must be an integer in [{lo}, {hi}], got {v!r}")
+    if not lo <= int(v) <= hi:
+        raise ValueError(f"{name}: must be in [{lo}, {hi}], got {v}")
+    return int(v)
