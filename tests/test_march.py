@@ -73,7 +73,7 @@ def test_rays_from_the_centre_all_hit(sphere):
         h = _march(sphere, N=N, threads=1).trace(o, d)
         assert h.hit.all(), (N, int((~h.hit).sum()))
         assert _radial_error(h, db.Rays.make(o, d)).max() < 1e-9
-        assert h.stats["unbracketed"] == 0
+        assert h.stats["unbracketed"] == 0 and h.stats["fallbacks"] == 0
 
 
 def test_agrees_with_direct_at_high_N(sphere, camera_rays):
@@ -111,11 +111,14 @@ def test_agrees_with_direct_at_high_N(sphere, camera_rays):
 
 def test_constant_displacement_is_the_flat_offset_triangle():
     # Constant h = c: the surface is exactly the flat triangles p_i + c n_i (an oracle for
-    # any mesh). Here on a coarse icosahedron with the radial normals: brute force at N = 1.
-    base = db.scene("icosphere")
-    scene = db.Scene(base.vertices, base.faces, base.normals,
-                     displacement={"type": "constant", "value": 0.05})
-    rng = np.random.default_rng(3)
+    # any mesh). Here with normals tilted by about 15 degrees and scaled by 0.8-1.2, so that
+    # the shell's sides are genuinely bilinear: brute force over those triangles.
+    base = db.scene("icosphere", subdivisions=1)
+    rng = np.random.default_rng(5)
+    nrm = base.normals + rng.normal(size=base.normals.shape) * 0.25
+    nrm *= rng.uniform(0.8, 1.2, size=(len(nrm), 1)) / np.linalg.norm(nrm, axis=1, keepdims=True)
+    scene = db.Scene(base.vertices, base.faces, nrm,
+                     displacement={"type": "constant", "value": 0.2})
     o = rng.normal(size=(1500, 3)) * 0.2 + np.array([0.0, -3.0, 0.4])
     target = rng.normal(size=(1500, 3)) * 0.7
     d = target - o
@@ -248,3 +251,22 @@ def test_bad_parameters_raise(params, field):
 def test_trace_before_prepare_raises():
     with pytest.raises(RuntimeError, match="prepare"):
         db.method("march").trace(np.zeros((1, 3)), np.ones((1, 3)))
+
+
+def test_t_range_is_respected(sphere, camera_rays):
+    # t_max just short of the first hit gives a miss; t_min just past it gives the far side of
+    # the sphere, which is the ray's second analytic intersection (the march starts inside a
+    # shell there: its first sample is at t_min, not at the shell's entry).
+    m = _march(sphere, N=16, threads=1)
+    first = m.trace(camera_rays)
+    idx = np.flatnonzero(first.hit)
+    sub = camera_rays.subset(idx)
+    t1 = first.t[idx]
+    short = m.trace(sub.origins, sub.directions, t_max=t1 * (1 - 1e-9))
+    assert not short.hit.any()
+    far = m.trace(sub.origins, sub.directions, t_min=t1 * (1 + 1e-9))
+    o, d = sub.origins, sub.directions  # unit directions
+    b = np.einsum("ij,ij->i", o, d)
+    t2 = -b + np.sqrt(b * b - (np.einsum("ij,ij->i", o, o) - 1))
+    assert far.hit.all()
+    assert np.allclose(far.t, t2, rtol=0, atol=1e-9)

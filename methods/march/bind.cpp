@@ -53,6 +53,7 @@ public:
         }
         MarchStats total;
         for (const auto& s : stats) {
+            total.fallbacks += s.fallbacks;
             total.unbracketed += s.unbracketed;
             total.rejected += s.rejected;
         }
@@ -65,6 +66,7 @@ public:
         r["steps"] = bind::out(std::move(steps), {N});
         r["evals"] = bind::out(std::move(evals), {N});
         r["shells"] = bind::out(std::move(shells), {N});
+        r["fallbacks"] = total.fallbacks;
         r["unbracketed"] = total.unbracketed;
         r["rejected"] = total.rejected;
         return r;

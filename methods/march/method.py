@@ -74,7 +74,7 @@ class March(Method):
         return Hits(
             t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
             counters={"steps": r["steps"], "evals": r["evals"], "shells": r["shells"]},
-            stats={k: int(r[k]) for k in ("unbracketed", "rejected")},
+            stats={k: int(r[k]) for k in ("fallbacks", "unbracketed", "rejected")},
         )
 
     def memory_bytes(self) -> int:

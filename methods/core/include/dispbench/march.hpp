@@ -7,9 +7,12 @@
 // Point location (x -> a, b, c, h_x): x lies on the flat triangle with corners p_i + h n_i iff
 //   f(h) = det(e1(h), e2(h), x - q0(h)) = 0,  e1 = (p1 - p0) + h (n1 - n0), e2 likewise,
 // a cubic in h whose coefficients are linear in t along the ray (precomputed once per face and
-// ray, so a sample costs three multiply-adds before the solve). It is solved by Newton warm-
-// started from the previous sample's h, safeguarded by the bracket [h_lo, h_hi] (+ a small
-// margin), where f changes sign for every point of the shell: a Newton step that leaves the
+// ray, so a sample costs three multiply-adds before the solve). It is solved by Newton (not the
+// closed-form cubic: the root we want is the one in [h_lo, h_hi], and a warm start is a step
+// away from it), started from the previous sample's h extrapolated along dh_x/dt, and accepted
+// once the quadratic error estimate is below tolerance inside the bracket (one to three
+// iterations). If that fails, the fallback is Newton safeguarded by the bracket [h_lo, h_hi]
+// (+ a small margin), where f changes sign for every point of the shell: a step that leaves the
 // bracket is replaced by bisection, so the solve always converges. Samples outside the bracket
 // (possible only in line_shell's conservative one-interval fallback) get unguarded Newton and
 // are counted; hits found there are rejected by the domain check below. With h known, (b, c)
@@ -46,6 +49,7 @@ struct MarchHit {
 };
 
 struct MarchStats {
+    int64_t fallbacks = 0;    // solves where the fast Newton path failed (safeguarded instead)
     int64_t unbracketed = 0;  // samples whose h was not bracketed by the face's bounds
     int64_t rejected = 0;     // sign changes outside the face's domain (bary < 0 or h out)
 };
@@ -99,8 +103,32 @@ struct ShellMap {
         const double k0 = k0a + k0b * t, k1 = k1a + k1b * t, k2 = k2a + k2b * t;
         auto f = [&](double h) { return k0 + h * (k1 + h * (k2 + h * k3)); };
         auto df = [&](double h) { return k1 + h * (2 * k2 + 3 * h * k3); };
-        double a = lo, b = hi, fa = f(a), fb = f(b);
         double h = std::clamp(h_guess, lo, hi);
+        // Fast path: Newton from the warm start projected onto the bracket (an entry on a cap
+        // has its root at the bracket's end, where a free step would overshoot), accepted once
+        // the quadratic error estimate |f''/(2 f')| dh^2 of an unprojected update is below
+        // tol. Measured on the icosphere's camera rays: 1.2-3.1 iterations per solve (fewer
+        // at higher N); the divisions on this dependency chain are the cost of a sample.
+        int pinned = 0;
+        for (int it = 0; it < 8 && pinned < 2; ++it) {
+            const double d1 = df(h);
+            if (d1 == 0) break;
+            const double dh = f(h) / d1;
+            const double hn = h - dh;
+            if (!(hn >= lo && hn <= hi)) {
+                h = std::clamp(hn, lo, hi);  // NaN-free: d1 != 0 and f finite
+                ++pinned;
+                continue;
+            }
+            pinned = 0;
+            h = hn;
+            const double d2 = 2 * k2 + 6 * k3 * h;
+            if (std::fabs(dh) <= tol || std::fabs(0.5 * d2 / d1) * dh * dh <= tol)
+                return coord(t, h);
+        }
+        ++st.fallbacks;
+        h = std::clamp(h_guess, lo, hi);
+        double a = lo, b = hi, fa = f(a), fb = f(b);
         if ((fa > 0) != (fb > 0) || fa == 0 || fb == 0) {
             // Safeguarded Newton: keep [a, b] around the root, bisect when Newton leaves it.
             for (int it = 0; it < 60; ++it) {
@@ -116,6 +144,7 @@ struct ShellMap {
             }
         } else {
             ++st.unbracketed;
+            h = h_guess;
             for (int it = 0; it < 30; ++it) {
                 const double dh = df(h);
                 if (dh == 0) break;
@@ -233,12 +262,13 @@ struct Marcher {
         if (!(ta <= std::min(t_out, tbest))) return;
         Sample A = sample(ta, 0.5 * (s.h_lo + s.h_hi));
         ++hit.steps;
+        double slope = 0;  // dh_x/dt from the last two samples: the next Newton start
         for (int64_t k = 0;; ++k) {
             const double tend = std::min(t_out, tbest);
             double tb = ta + (u + double(k)) * dt;
             if (tb > tend) tb = tend;
             if (!(tb > A.t)) return;
-            const Sample B = sample(tb, A.x.h);
+            const Sample B = sample(tb, A.x.h + slope * (tb - A.t));
             ++hit.steps;
             if ((B.g > 0) != (A.g > 0)) {
                 const Sample R = refine(A, B);
@@ -254,6 +284,7 @@ struct Marcher {
                 ++st.rejected;
             }
             if (tb >= tend) return;
+            slope = (B.x.h - A.x.h) / (B.t - A.t);
             A = B;
         }
     }
