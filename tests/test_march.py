@@ -76,6 +76,29 @@ def test_rays_from_the_centre_all_hit(sphere):
         assert h.stats["unbracketed"] == 0 and h.stats["fallbacks"] == 0
 
 
+def test_rays_aimed_at_base_edges_and_vertices_hit_there(sphere):
+    # Neighbouring faces compute their shared shell side independently; before the intervals
+    # were padded to overlap, 20% of these rays slipped through the few-ulp gap at the seam and
+    # hit the far side. Targets: points of the sphere over base edges, and the base vertices,
+    # seen from the camera at incidence cos > 0.2 (no silhouette grazing), so t = 1 exactly.
+    rng = np.random.default_rng(11)
+    V, F = sphere.vertices, sphere.faces
+    k = 3000
+    f, e, u = rng.integers(0, len(F), k), rng.integers(0, 3, k), rng.random((k, 1))
+    P = V[F[f, e]] * u + V[F[f, (e + 1) % 3]] * (1 - u)
+    P = np.concatenate([P / np.linalg.norm(P, axis=1, keepdims=True), V])
+    eye = np.asarray(sphere.meta["camera"]["eye"])
+    d = P - eye
+    front = -np.einsum("ij,ij->i", P, d) / np.linalg.norm(d, axis=1) > 0.2
+    o, d = np.broadcast_to(eye, d.shape)[front], d[front]
+    assert len(d) > 500
+    for N in (1, 16):
+        h = _march(sphere, N=N, threads=1).trace(o, d)
+        assert h.hit.all(), (N, int((~h.hit).sum()))
+        assert np.abs(h.t - 1).max() < 1e-9, (N, np.abs(h.t - 1).max())
+        assert h.stats["rejected"] == 0
+
+
 def test_agrees_with_direct_at_high_N(sphere, camera_rays):
     # march samples the limit surface (the exact sphere), direct the level-N micro-surface
     # (inscribed flat cells), so near the silhouette a ray can graze one and miss the other:

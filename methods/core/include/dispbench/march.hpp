@@ -98,6 +98,12 @@ struct ShellMap {
         tol = 1e-13 * (span + std::fabs(s.h_lo) + std::fabs(s.h_hi));
     }
 
+    // Widens the bracket by a world length (the padded interval ends may step past a cap).
+    void widen(double w) {
+        lo -= w;
+        hi += w;
+    }
+
     // Shell coordinates of o + t d, Newton from h_guess (safeguarded when bracketed).
     ShellCoord at(double t, double h_guess, MarchStats& st) const {
         const double k0 = k0a + k0b * t, k1 = k1a + k1b * t, k2 = k2a + k2b * t;
@@ -272,7 +278,8 @@ struct Marcher {
             ++hit.steps;
             if ((B.g > 0) != (A.g > 0)) {
                 const Sample R = refine(A, B);
-                if (in_domain(R.x) && R.t >= r.tmin && R.t < tbest) {
+                if (!(R.t < tbest)) return;  // on the sample clipped at t_best: not nearer
+                if (in_domain(R.x)) {
                     tbest = R.t;
                     hit.t = R.t;
                     hit.prim = int32_t(f);
@@ -313,13 +320,22 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
         if (iv.count == 0) return;
         m.tri = tri_ctx(sc.mesh, f);
         m.map.init(r, m.s);
-        const double step = mp.step > 0 ? mp.step : detail::mean_edge(m.s) / sc.mesh.N[f];
+        const double edge = detail::mean_edge(m.s);
+        const double step = mp.step > 0 ? mp.step : edge / sc.mesh.N[f];
         m.dt = step * inv_len;
+        m.map.widen(1e-9 * edge);
         m.g_tol = 1e-15 * (m.s.h_hi - m.s.h_lo + std::fabs(m.s.h_lo) + std::fabs(m.s.h_hi));
         for (int q = 0; q < iv.count; ++q) {
-            if (iv.out[q].t < r.tmin || iv.in[q].t > tb) continue;
+            // Neighbouring faces compute their shared side patch's crossing independently, so
+            // their intervals can leave a gap of a few ulps, and a surface crossing exactly on
+            // the seam would fall into it (measured: 20% of rays aimed at base edges missed
+            // their hit). Widen every interval so that neighbours overlap instead: 1e-10 of the
+            // face's edge plus 1e-13 of t, in bary far inside in_domain's 1e-9 tolerance.
+            const double pad = 1e-10 * edge * inv_len + 1e-13 * std::fabs(iv.in[q].t);
+            const double t_in = iv.in[q].t - pad, t_out = iv.out[q].t + pad;
+            if (t_out < r.tmin || t_in > tb) continue;
             ++hit.shells;
-            m.march(iv.in[q].t, iv.out[q].t, tb);
+            m.march(t_in, t_out, tb);
         }
     });
 }
