@@ -273,7 +273,10 @@ struct Marcher {
             const double tend = std::min(t_out, tbest);
             double tb = ta + (u + double(k)) * dt;
             if (tb > tend) tb = tend;
-            if (!(tb > A.t)) return;
+            if (!(tb > A.t)) {  // a first step rounded to nothing (jitter near 0): skip it
+                if (tb >= tend) return;
+                continue;
+            }
             const Sample B = sample(tb, A.x.h + slope * (tb - A.t));
             ++hit.steps;
             if ((B.g > 0) != (A.g > 0)) {
@@ -323,6 +326,7 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
         const double edge = detail::mean_edge(m.s);
         const double step = mp.step > 0 ? mp.step : edge / sc.mesh.N[f];
         m.dt = step * inv_len;
+        if (!(m.dt > 0)) return;  // a face with no extent (zero edges) has nothing to hit
         m.map.widen(1e-9 * edge);
         m.g_tol = 1e-15 * (m.s.h_hi - m.s.h_lo + std::fabs(m.s.h_lo) + std::fabs(m.s.h_hi));
         for (int q = 0; q < iv.count; ++q) {
