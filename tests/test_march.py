@@ -34,8 +34,8 @@ def _radial_error(hits: db.Hits, rays: db.Rays) -> np.ndarray:
 def test_converges_to_the_sphere_at_second_order(sphere, camera_rays):
     # refine=0 reports the linear interpolation of g = h_x - h between the two samples that
     # straddle the surface: its error is O(step^2), so halving the step (doubling N) should
-    # divide the mean radial error by about 4. Measured on these rays: mean error 7.4e-4,
-    # 1.8e-4, 4.7e-5, 1.2e-5 at N = 8, 16, 32, 64, a fitted rate of 1.98.
+    # divide the mean radial error by about 4. Measured on these rays: mean error 3.3e-3,
+    # 7.7e-4, 1.9e-4, 4.8e-5, 1.2e-5 at N = 4, 8, 16, 32, 64, a fitted rate of 2.03.
     Ns = np.array([4, 8, 16, 32, 64])
     err = []
     for N in Ns:
@@ -49,8 +49,9 @@ def test_converges_to_the_sphere_at_second_order(sphere, camera_rays):
 
 def test_refinement_reaches_rounding_level(sphere, camera_rays):
     # With the default 8 Illinois iterations the root is found to rounding once the bracket
-    # (one step) is small: measured mean 6e-16, max 4e-14 at N >= 16 (the max is at grazing
-    # rays, where g changes slowly along the ray). The bound leaves 25x headroom on the max.
+    # (one step) is small: measured mean 7e-16, max 3.4e-14 at N = 16 and 7.9e-15 at N = 64
+    # (the max is at grazing rays, where g changes slowly along the ray). The bound leaves
+    # about 30x headroom on the max.
     for N in (16, 64):
         h = _march(sphere, N=N, threads=1).trace(camera_rays)
         e = _radial_error(h, camera_rays)
@@ -102,8 +103,9 @@ def test_rays_aimed_at_base_edges_and_vertices_hit_there(sphere):
 def test_agrees_with_direct_at_high_N(sphere, camera_rays):
     # march samples the limit surface (the exact sphere), direct the level-N micro-surface
     # (inscribed flat cells), so near the silhouette a ray can graze one and miss the other:
-    # 100% agreement is not expected. Measured at N = 64 on 96x96 rays: 100% hit agreement,
-    # 99.98% same base triangle (the rest hit on a shared edge), max |dt| 1.6e-3 (silhouette).
+    # 100% agreement is not expected. Measured at N = 64 on these rays: 100% hit agreement and
+    # the same base triangle, max |dt| 2.1e-3 (at the silhouette); on 96x96 rays 100% and
+    # 99.98% (the rest hit on a shared edge, where either face is right).
     N = 64
     d = db.method("direct", N=N, threads=1)
     d.prepare(sphere)
