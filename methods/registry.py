@@ -13,6 +13,7 @@ from .base import Method
 BUILTIN: dict[str, str] = {
     "direct": ".direct:Direct",
     "pretess": ".pretess:Pretess",
+    "march": ".march:March",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"
