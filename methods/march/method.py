@@ -10,15 +10,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, Method, check_level, per_face_level
+from ..base import BuildStats, Hits, LevelMethod
 from ._march import MarchTracer
 
 
-class March(Method):
+class March(LevelMethod):
     """Steps through each crossed shell and finds the continuous surface's first crossing."""
 
     name: ClassVar[str] = "march"
-    knob: ClassVar[str] = "N"
     description: ClassVar[str] = (
         "fixed-step ray march of the continuous displaced surface inside per-face shells"
     )
@@ -42,8 +41,7 @@ class March(Method):
         threads: int = 0,
         **unknown: Any,
     ) -> None:
-        super().__init__(threads=threads, **unknown)
-        self.N = check_level(N)
+        super().__init__(N=N, threads=threads, **unknown)
         self.step = _check_step(step)
         self.refine = _check_int("refine", refine, 0, 1 << 20)
         if not isinstance(jitter, (bool, np.bool_)):
@@ -54,9 +52,7 @@ class March(Method):
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        if isinstance(self.N, np.ndarray):
-            check_level(self.N, scene.num_faces)
-        levels = per_face_level(self.N, scene.num_faces)
+        levels = self.levels(scene)
         self._tracer = MarchTracer(
             **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
             step=0.0 if self.step is None else self.step, refine=self.refine,
@@ -81,9 +77,8 @@ class March(Method):
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())
 
     def config(self) -> dict[str, Any]:
-        N = self.N if isinstance(self.N, int) else "per-face"
-        return {"N": N, "step": self.step, "refine": self.refine, "jitter": self.jitter,
-                "seed": self.seed, "threads": self.threads}
+        return {**super().config(), "step": self.step, "refine": self.refine,
+                "jitter": self.jitter, "seed": self.seed}
 
 
 def _check_step(step: Any) -> float | None:
