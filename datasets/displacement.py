@@ -47,6 +47,8 @@ class SpecType:
     list_children: bool = False
     fields: tuple[str, ...] = ()
     doc: str = ""
+    # Values filled in for fields the spec leaves out (part of the normalized spec and key).
+    defaults: Mapping[str, Any] = field(default_factory=dict)
 
 
 def required(path: str, s: Mapping[str, Any], key: str) -> Any:
@@ -73,6 +75,106 @@ def _scale(path: str, s: Mapping[str, Any]) -> list[float]:
     return [_number(f"{path}.factor", required(path, s, "factor"))]
 
 
+def _integer(path: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+        if not (isinstance(v, (float, np.floating)) and math.isfinite(v) and v == int(v)):
+            raise ValueError(f"{path}: must be an integer, got {v!r}")
+    if not lo <= int(v) <= hi:
+        raise ValueError(f"{path}: must be in [{lo}, {hi}], got {v!r}")
+    return int(v)
+
+
+def _flag(path: str, v: Any) -> bool:
+    if not isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{path}: must be true or false, got {v!r}")
+    return bool(v)
+
+
+_MASK64 = (1 << 64) - 1
+
+
+def _splitmix64(state: int) -> tuple[int, int]:
+    """One step of splitmix64 (Steele, Lea, Flood 2014): (new state, output), exact integers."""
+    state = (state + 0x9E3779B97F4A7C15) & _MASK64
+    z = state
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
+    return state, z ^ (z >> 31)
+
+
+def noise_permutation(seed: int) -> list[int]:
+    """The 256-entry permutation of the noise lattice for ``seed``: Fisher-Yates driven by
+    splitmix64, in Python integers, so that it is identical on every platform."""
+    perm = list(range(256))
+    state = seed & _MASK64
+    for i in range(255, 0, -1):
+        state, r = _splitmix64(state)
+        j = r % (i + 1)
+        perm[i], perm[j] = perm[j], perm[i]
+    return perm
+
+
+_NOISE_DEFAULTS: dict[str, Any] = {
+    "octaves": 4, "lacunarity": 2.0, "gain": 0.5, "seed": 0, "turbulence": False,
+}
+
+
+def _noise(path: str, s: Mapping[str, Any]) -> list[float]:
+    amp = _number(f"{path}.amplitude", required(path, s, "amplitude"))
+    freq = _number(f"{path}.frequency", required(path, s, "frequency"), positive=True)
+    octaves = _integer(f"{path}.octaves", s.get("octaves", 4), 1, 24)
+    lac = _number(f"{path}.lacunarity", s.get("lacunarity", 2.0), positive=True)
+    gain = _number(f"{path}.gain", s.get("gain", 0.5))
+    seed = _integer(f"{path}.seed", s.get("seed", 0), 0, 2**63 - 1)
+    turb = _flag(f"{path}.turbulence", s.get("turbulence", False))
+    return [amp, freq, float(octaves), lac, gain, float(turb),
+            *map(float, noise_permutation(seed))]
+
+
+_WRAP_MODES = {"repeat": 1.0, "clamp": 0.0}
+_TEXTURE_DEFAULTS: dict[str, Any] = {
+    "amplitude": 1.0, "offset": 0.0, "scale": [1.0, 1.0], "wrap": "repeat",
+}
+
+
+def texture_image(path: str, v: Any) -> np.ndarray:
+    """A texture's height image as a C-contiguous float64 (H, W) array, or a ValueError."""
+    try:
+        img = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: not a numeric (H, W) image ({e})") from None
+    if img.ndim != 2 or img.shape[0] < 1 or img.shape[1] < 1:
+        raise ValueError(f"{path}: expected a 2-D (H, W) height image, got shape {img.shape}")
+    bad = np.argwhere(~np.isfinite(img))
+    if bad.size:
+        r, c = (int(x) for x in bad[0])
+        raise ValueError(f"{path}: texel [{r}, {c}] is {img[r, c]} (must be finite)")
+    return np.ascontiguousarray(img)
+
+
+def _texture(path: str, s: Mapping[str, Any]) -> list[float]:
+    img = texture_image(f"{path}.image", required(path, s, "image"))
+    amp = _number(f"{path}.amplitude", s.get("amplitude", 1.0))
+    off = _number(f"{path}.offset", s.get("offset", 0.0))
+    sc = s.get("scale", [1.0, 1.0])
+    if isinstance(sc, (list, tuple, np.ndarray)):
+        if len(sc) != 2:
+            raise ValueError(f"{path}.scale: must be a number or [su, sv], got {sc!r}")
+        su, sv = (_number(f"{path}.scale[{i}]", x, positive=True) for i, x in enumerate(sc))
+    else:
+        su = sv = _number(f"{path}.scale", sc, positive=True)
+    wrap = s.get("wrap", "repeat")
+    if wrap not in _WRAP_MODES:
+        raise ValueError(f"{path}.wrap: must be one of {sorted(_WRAP_MODES)}, got {wrap!r}")
+    H, W = img.shape
+    return [float(H), float(W), _WRAP_MODES[wrap], su, sv, amp, off, *img.ravel().tolist()]
+
+
+def _smooth(path: str, s: Mapping[str, Any]) -> list[float]:
+    # Offsets of the mesh tables, filled in by link_mesh once the mesh is known.
+    return [-1.0, -1.0, -1.0]
+
+
 SPEC_TYPES: dict[str, SpecType] = {
     "constant": SpecType(_constant, fields=("value",), doc="h = value everywhere"),
     "sphere": SpecType(
@@ -83,6 +185,22 @@ SPEC_TYPES: dict[str, SpecType] = {
     "sum": SpecType(lambda p, s: [], children=("terms",), list_children=True,
                     doc="sum of the terms' heights"),
     "scale": SpecType(_scale, children=("of",), fields=("factor",), doc="factor * of"),
+    "noise": SpecType(
+        _noise,
+        fields=("amplitude", "frequency", "octaves", "lacunarity", "gain", "seed", "turbulence"),
+        defaults=_NOISE_DEFAULTS,
+        doc="Perlin gradient-noise fBm (or turbulence: sum of |noise|) at the base point",
+    ),
+    "texture": SpecType(
+        _texture,
+        fields=("image", "amplitude", "offset", "scale", "wrap"),
+        defaults=_TEXTURE_DEFAULTS,
+        doc="offset + amplitude * bilinear height image over the per-vertex uv (needs uv)",
+    ),
+    "smooth": SpecType(
+        _smooth,
+        doc="the paper's smoothing displacement: Hermite edges, lofted, blended (G1 at edges)",
+    ),
 }
 
 
@@ -130,6 +248,7 @@ def normalize_spec(spec: Mapping[str, Any], path: str = "displacement") -> dict[
     extra = sorted(set(spec) - allowed)
     if extra:
         raise ValueError(f"{path}: unknown field(s) {extra} for type {t!r}")
+    spec = {**st.defaults, **spec}
     st.params(path, spec)  # validates
     out: dict[str, Any] = {k: spec[k] for k in spec if k not in st.children}
     for key in st.children:
@@ -204,3 +323,38 @@ def compile_spec(spec: Mapping[str, Any]) -> Program:
         params=np.asarray(params if params else [0.0], np.float64),
         spec=norm,
     )
+
+
+def node_paths(program: Program) -> list[tuple[str, str]]:
+    """(type, path) of every node of a compiled program, in node order."""
+    out: list[tuple[str, str]] = []
+    queue: list[tuple[dict[str, Any], str]] = [(program.spec, "displacement")]
+    while queue:
+        s, path = queue.pop(0)
+        out.append((s["type"], path))
+        st = SPEC_TYPES[s["type"]]
+        for key in st.children:
+            subs = s[key] if st.list_children else [s[key]]
+            for i, c in enumerate(subs):
+                queue.append((c, f"{path}.{key}[{i}]" if st.list_children else f"{path}.{key}"))
+    return out
+
+
+def link_mesh(
+    program: Program, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray
+) -> Program:
+    """Append the mesh tables that ``smooth`` nodes read (positions, normals, faces) to the
+    program's parameters and point those nodes at them; other programs are returned as is."""
+    smooth = np.flatnonzero(program.kind == _KIND_IDS["smooth"])
+    if smooth.size == 0:
+        return program
+    params = program.params.copy()
+    base = len(params)
+    tables = [np.asarray(vertices, np.float64).ravel(), np.asarray(normals, np.float64).ravel(),
+              np.asarray(faces, np.float64).ravel()]
+    offsets = np.cumsum([base] + [len(t) for t in tables[:-1]]).astype(np.float64)
+    for node in smooth:
+        params[program.param_off[node]:program.param_off[node] + 3] = offsets
+    params = np.concatenate([params, *tables])
+    return Program(program.kind, program.param_off, program.child_off, program.child_count,
+                   program.children, params, program.spec)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from . import _displacement
-from .displacement import Program, compile_spec, spec_json
+from .displacement import Program, compile_spec, link_mesh, node_paths, spec_json
 from .validation import check_finite, check_shape
 
 # Level of the barycentric grid on which a user's h_range is checked against the heights.
@@ -63,7 +63,14 @@ class Scene:
         self.faces: np.ndarray = f
         self.normals: np.ndarray = n
         self.uv: np.ndarray | None = uv_arr
-        self.program: Program = compile_spec(displacement or {"type": "constant", "value": 0.0})
+        program = compile_spec(displacement or {"type": "constant", "value": 0.0})
+        textures = [path for t, path in node_paths(program) if t == "texture"]
+        if textures and uv_arr is None:
+            raise ValueError(
+                f"uv: {textures[0]} is a texture, which needs per-vertex uv, but the scene has "
+                "none (pass uv=(V, 2))"
+            )
+        self.program: Program = link_mesh(program, v, f, n)
         self.displacement: dict[str, Any] = self.program.spec
         self.name = name
         self.meta: dict[str, Any] = dict(meta or {})

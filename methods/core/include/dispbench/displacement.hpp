@@ -6,8 +6,11 @@
 
 #include "displacement/combinators.hpp"
 #include "displacement/constant.hpp"
+#include "displacement/noise.hpp"
 #include "displacement/program.hpp"
+#include "displacement/smooth.hpp"
 #include "displacement/sphere.hpp"
+#include "displacement/texture.hpp"
 #include "mesh.hpp"
 
 namespace dispbench {
@@ -24,6 +27,9 @@ inline constexpr DispType kTypes[] = {
     {"sphere", disp::sphere_eval, disp::sphere_bound},
     {"sum", disp::sum_eval, disp::sum_bound},
     {"scale", disp::scale_eval, disp::scale_bound},
+    {"noise", disp::noise_eval, disp::noise_bound},
+    {"texture", disp::texture_eval, disp::texture_bound},
+    {"smooth", disp::smooth_eval, disp::smooth_bound},
 };
 inline constexpr int kNumTypes = int(sizeof(kTypes) / sizeof(kTypes[0]));
 

@@ -1,0 +1,148 @@
+// {"type": "noise", "amplitude", "frequency", "octaves", "lacunarity", "gain", "seed",
+// "turbulence"}: Perlin's improved gradient noise (2002) summed over octaves at the BASE point P,
+//   h = amplitude * sum_o gain^o * n(frequency * lacunarity^o * P + shift_o)      (fBm)
+// with |n| in place of n for turbulence. P is a 3-D point, so h is continuous across faces.
+//
+// Parameters (laid out by dispbench.datasets.displacement): amplitude, frequency, octaves,
+// lacunarity, gain, turbulence (0/1), then the 256-entry permutation table built from the seed
+// in Python with a fixed integer hash (splitmix64 + Fisher-Yates), identical on every platform.
+//
+// Bounds. Per octave the noise value n lies in [-kNoiseRange, kNoiseRange] = [-3/2, 3/2]:
+// n = sum_c w_c g_c.d_c over the 8 lattice corners with fade weights w_c >= 0, sum w_c = 1,
+// gradients with two components +-1 and one 0, so |g.d| <= sum_i |d_i|, and for each axis
+// sum_c w_c |d_ci| = (1 - s(u)) u + s(u) (1 - u) = 1/2 - (u - 1/2)(2 s(u) - 1) <= 1/2 (s is the
+// fade, s(u) - 1/2 has the sign of u - 1/2): hence |n| <= 3 * 1/2. (The attained maximum is
+// about 1.04; 3/2 is what we can prove cheaply.)
+// Lipschitz constant: d n / d x_i = s'(u_i) sum_pairs W'(g1.d1 - g0.d0) + sum_c w_c g_ci, where
+// the pairs are corners differing in axis i, W' their weight over the other two axes; with the
+// same per-axis sums as above |sum_pairs W'(|g1.d1| + |g0.d0|)| <= (1-u) + u + 2 = 3 and
+// max s' = 30/16, so |d n / d x_i| <= 3 * 1.875 + 1 = 6.625 and |grad n| <= sqrt(3) * 6.625
+// < kNoiseLipschitz = 11.5 (in noise-lattice units).
+// Per face and octave the range is the intersection of the global range with two Lipschitz
+// boxes: around the value at the centroid (radius = farthest vertex), and around the extremes of
+// a small level-M sample grid (radius = the longest edge / M bounds every point's distance to a
+// sample). All three are true bounds, so their intersection is one.
+#pragma once
+#include <algorithm>
+#include <cmath>
+
+#include "program.hpp"
+
+namespace dispbench::disp {
+
+inline constexpr double kNoiseRange = 1.5;
+inline constexpr double kNoiseLipschitz = 11.5;
+inline constexpr int kNoisePermOffset = 6;  // first permutation entry in the node's parameters
+
+struct NoiseParams {
+    double amplitude, frequency, lacunarity, gain;
+    int octaves;
+    bool turbulence;
+    const double* perm;  // 256 entries, each an integer 0..255 stored as a double
+};
+
+inline NoiseParams noise_params(const DispProgram& prog, int node) {
+    const double* q = prog.par(node);
+    return {q[0], q[1], q[3], q[4], int(q[2]), q[5] != 0.0, q + kNoisePermOffset};
+}
+
+inline double noise_fade(double t) { return t * t * t * (t * (t * 6.0 - 15.0) + 10.0); }
+
+inline double noise_lerp(double t, double a, double b) { return a + t * (b - a); }
+
+// Perlin's 12 cube-edge gradients (and 4 repeats), (+-1, +-1, 0) in some order.
+inline double noise_grad(int hash, double x, double y, double z) {
+    int h = hash & 15;
+    double u = h < 8 ? x : y;
+    double v = h < 4 ? y : (h == 12 || h == 14 ? x : z);
+    return ((h & 1) == 0 ? u : -u) + ((h & 2) == 0 ? v : -v);
+}
+
+// Improved Perlin noise at (x, y, z); the lattice repeats every 256 units.
+inline double perlin3(const double* perm, double x, double y, double z) {
+    auto p = [perm](int i) { return int(perm[i & 255]); };
+    double fx = std::floor(x), fy = std::floor(y), fz = std::floor(z);
+    int X = int(int64_t(fx) & 255), Y = int(int64_t(fy) & 255), Z = int(int64_t(fz) & 255);
+    x -= fx;
+    y -= fy;
+    z -= fz;
+    double u = noise_fade(x), v = noise_fade(y), w = noise_fade(z);
+    int A = p(X) + Y, AA = p(A) + Z, AB = p(A + 1) + Z;
+    int B = p(X + 1) + Y, BA = p(B) + Z, BB = p(B + 1) + Z;
+    return noise_lerp(
+        w,
+        noise_lerp(v, noise_lerp(u, noise_grad(p(AA), x, y, z), noise_grad(p(BA), x - 1, y, z)),
+                   noise_lerp(u, noise_grad(p(AB), x, y - 1, z), noise_grad(p(BB), x - 1, y - 1, z))),
+        noise_lerp(v,
+                   noise_lerp(u, noise_grad(p(AA + 1), x, y, z - 1),
+                              noise_grad(p(BA + 1), x - 1, y, z - 1)),
+                   noise_lerp(u, noise_grad(p(AB + 1), x, y - 1, z - 1),
+                              noise_grad(p(BB + 1), x - 1, y - 1, z - 1))));
+}
+
+// Octave o's lattice is shifted so that the octaves do not all vanish at the same points.
+inline V3 noise_shift(int o) { return V3(o * 31.7, o * 17.3, o * 11.9); }
+
+// The raw value of octave o (before |.| and its weight) at point P.
+inline double noise_octave(const NoiseParams& np, int o, double freq, const V3& P) {
+    V3 x = freq * P + noise_shift(o);
+    return perlin3(np.perm, x.x, x.y, x.z);
+}
+
+inline double noise_eval(const DispProgram& prog, int node, const EvalPoint& e) {
+    NoiseParams np = noise_params(prog, node);
+    double sum = 0.0, weight = 1.0, freq = np.frequency;
+    for (int o = 0; o < np.octaves; ++o) {
+        double n = noise_octave(np, o, freq, e.P);
+        sum += weight * (np.turbulence ? std::fabs(n) : n);
+        weight *= np.gain;
+        freq *= np.lacunarity;
+    }
+    return np.amplitude * sum;
+}
+
+inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri) {
+    NoiseParams np = noise_params(prog, node);
+    constexpr int M = 4;  // sample grid level of the per-octave refinement
+    V3 cen = (1.0 / 3.0) * (tri.p[0] + tri.p[1] + tri.p[2]);
+    double rad = 0.0, edge = 0.0;
+    for (int c = 0; c < 3; ++c) {
+        rad = std::max(rad, length(tri.p[c] - cen));
+        edge = std::max(edge, length(tri.p[(c + 1) % 3] - tri.p[c]));
+    }
+    double lo = 0.0, hi = 0.0, weight = 1.0, freq = np.frequency;
+    for (int o = 0; o < np.octaves; ++o) {
+        // Range of the raw octave over the triangle: global, centroid box, sample box.
+        double L = kNoiseLipschitz * freq;
+        double vc = noise_octave(np, o, freq, cen);
+        double olo = std::max(-kNoiseRange, vc - L * rad), ohi = std::min(kNoiseRange, vc + L * rad);
+        if (L * edge / M < ohi - olo) {
+            double slo = INFINITY, shi = -INFINITY;
+            for (int i = 0; i <= M; ++i)
+                for (int j = 0; i + j <= M; ++j) {
+                    V3 P = (double(i) / M) * tri.p[0] + (double(j) / M) * tri.p[1] +
+                           (double(M - i - j) / M) * tri.p[2];
+                    double v = noise_octave(np, o, freq, P);
+                    slo = std::min(slo, v);
+                    shi = std::max(shi, v);
+                }
+            olo = std::max(olo, slo - L * edge / M);
+            ohi = std::min(ohi, shi + L * edge / M);
+        }
+        if (np.turbulence) {
+            double a = std::fabs(olo), b = std::fabs(ohi);
+            double tlo = (olo <= 0.0 && ohi >= 0.0) ? 0.0 : std::min(a, b);
+            olo = tlo;
+            ohi = std::max(a, b);
+        }
+        // Weight this octave's range by its (possibly negative) coefficient.
+        double s = np.amplitude * weight;
+        lo += std::min(s * olo, s * ohi);
+        hi += std::max(s * olo, s * ohi);
+        weight *= np.gain;
+        freq *= np.lacunarity;
+    }
+    return {lo, hi};
+}
+
+}  // namespace dispbench::disp
