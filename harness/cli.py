@@ -25,6 +25,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for name, fn in sorted(SCENES.items()):
         doc = (fn.__doc__ or "").strip().splitlines()[0] if fn.__doc__ else ""
         print(f"  {name:<16} {doc}")
+    from ..datasets.raysets import RAYSETS
+
+    print("ray sets:")
+    for name, rs in RAYSETS.items():
+        print(f"  {name:<16} {rs.description}")
     return 0
 
 

@@ -1,4 +1,8 @@
-"""Named scene generators: ``make_scene(name, **params)``; one module per scene family."""
+"""Named scene generators: ``make_scene(name, **params)``; one module per scene family.
+
+Scenes are cached on disk (``cache.py``): a second ``make_scene`` with the same parameters
+loads the arrays instead of regenerating them.
+"""
 
 from __future__ import annotations
 
@@ -6,18 +10,44 @@ from collections.abc import Callable
 from typing import Any
 
 from ..scene import Scene
+from . import cache
+from .bunny import bunny
 from .icosphere import icosphere
+from .pottery import pottery
+from .smoothed import bumpy, icosphere_smooth
+from .terrain import terrain
+from .texture_plane import texture_plane
 
 SCENES: dict[str, Callable[..., Scene]] = {
     "icosphere": icosphere,
+    "icosphere-smooth": icosphere_smooth,
+    "bumpy": bumpy,
+    "pottery": pottery,
+    "terrain": terrain,
+    "bunny": bunny,
+    "texture-plane": texture_plane,
 }
 
 
-def make_scene(name: str, **params: Any) -> Scene:
-    """Build the named scene with its default parameters overridden by ``params``."""
+def make_scene(name: str, use_cache: bool = True, **params: Any) -> Scene:
+    """Build the named scene with its default parameters overridden by ``params``; with
+    ``use_cache`` read it from / write it to the scene cache."""
     if name not in SCENES:
         raise ValueError(f"unknown scene {name!r}; known: {', '.join(sorted(SCENES))}")
+    fn = SCENES[name]
     try:
-        return SCENES[name](**params)
+        full = cache.full_params(fn, params)
     except TypeError as e:
         raise ValueError(f"scene {name!r}: {e}") from None
+    path = cache.cache_path(name, full) if use_cache else None
+    if path is not None:
+        sc = cache.load(path)
+        if sc is not None:
+            return sc
+    sc = fn(**params)
+    if path is not None:
+        try:
+            cache.save(path, sc)
+        except OSError:  # a read-only checkout still gets its scene
+            pass
+    return sc

@@ -18,10 +18,14 @@
 // same per-axis sums as above |sum_pairs W'(|g1.d1| + |g0.d0|)| <= (1-u) + u + 2 = 3 and
 // max s' = 30/16, so |d n / d x_i| <= 3 * 1.875 + 1 = 6.625 and |grad n| <= sqrt(3) * 6.625
 // < kNoiseLipschitz = 11.5 (in noise-lattice units).
-// Per face and octave the range is the intersection of the global range with two Lipschitz
-// boxes: around the value at the centroid (radius = farthest vertex), and around the extremes of
-// a small level-M sample grid (radius = the longest edge / M bounds every point's distance to a
-// sample). All three are true bounds, so their intersection is one.
+// Second derivatives: the quintic fade makes n C^2; with |s''| <= 60 max t(1-t)(1-2t) = 5.774
+// and the same sums, |H_ii| <= 2*5.774*2 + 2*3.75 = 30.6 and |H_ij| <= 4*1.875^2*2 + 2*3.75 =
+// 35.7, so every second directional derivative is <= the max row sum 102 = kNoiseHessian.
+// Per face and octave the range is the intersection of: the global range; a Lipschitz box
+// around the value at the centroid (radius = farthest vertex); and the extremes of the level-M
+// sample grid widened by min(Lipschitz * l, Hessian * l^2 / 2), l = longest edge / M the longest
+// micro-cell edge (a C^2 function differs from its linear interpolant on a triangle of edges
+// <= l by at most H l^2 / 2). Each is a true bound, so their intersection is one.
 #pragma once
 #include <algorithm>
 #include <cmath>
@@ -32,6 +36,7 @@ namespace dispbench::disp {
 
 inline constexpr double kNoiseRange = 1.5;
 inline constexpr double kNoiseLipschitz = 11.5;
+inline constexpr double kNoiseHessian = 102.0;
 inline constexpr int kNoisePermOffset = 6;  // first permutation entry in the node's parameters
 
 struct NoiseParams {
@@ -116,7 +121,9 @@ inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri
         double L = kNoiseLipschitz * freq;
         double vc = noise_octave(np, o, freq, cen);
         double olo = std::max(-kNoiseRange, vc - L * rad), ohi = std::min(kNoiseRange, vc + L * rad);
-        if (L * edge / M < ohi - olo) {
+        double cell = edge / M;
+        double margin = std::min(L * cell, 0.5 * kNoiseHessian * freq * freq * cell * cell);
+        if (2.0 * margin < ohi - olo) {
             double slo = INFINITY, shi = -INFINITY;
             for (int i = 0; i <= M; ++i)
                 for (int j = 0; i + j <= M; ++j) {
@@ -126,8 +133,8 @@ inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri
                     slo = std::min(slo, v);
                     shi = std::max(shi, v);
                 }
-            olo = std::max(olo, slo - L * edge / M);
-            ohi = std::min(ohi, shi + L * edge / M);
+            olo = std::max(olo, slo - margin);
+            ohi = std::min(ohi, shi + margin);
         }
         if (np.turbulence) {
             double a = std::fabs(olo), b = std::fabs(ohi);

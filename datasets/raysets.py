@@ -1,0 +1,167 @@
+"""Seeded ray sets for any scene: primary, shadow, ao, random, grazing and inside.
+
+``shadow`` and ``ao`` start from hit points, so they take points and normals (for example from
+a method's primary ``Hits``) rather than the scene alone. Every set is deterministic in its
+seed. ``RAYSETS`` lists them with one line each (``dispbench list``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .camera import Camera
+from .rays import Rays
+from .scene import Scene
+from .validation import check_finite, check_shape
+
+
+def primary(scene: Scene, width: int = 640, height: int = 480) -> Rays:
+    """One ray per pixel centre from the scene's camera (``meta["camera"]``), row-major."""
+    if "camera" not in scene.meta:
+        raise ValueError(f"scene {scene.name!r}: meta has no 'camera' for primary rays")
+    return Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
+
+
+def _offset(scene: Scene) -> float:
+    # Origins are lifted off the surface by this much so that a ray does not re-hit its start.
+    return 1e-6 * scene.size
+
+
+def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
+    p = check_finite("points", check_shape("points", points, (None, 3)))
+    n = check_finite("normals", check_shape("normals", normals, (len(p), 3)))
+    ln = np.linalg.norm(n, axis=1)
+    bad = np.flatnonzero(ln == 0)
+    if bad.size:
+        raise ValueError(f"normals: row {bad[0]} is zero (a miss?); pass hit points only")
+    return p, n / ln[:, None]
+
+
+def shadow(scene: Scene, points: Any, normals: Any, light: Any = None) -> Rays:
+    """From each hit point (lifted along its normal) toward the light (``meta["light"]`` unless
+    given), unit directions, t_max just short of the light."""
+    p, n = _points(points, normals)
+    L = np.asarray(light if light is not None else scene.meta["light"], np.float64)
+    if L.shape != (3,):
+        raise ValueError(f"light: expected 3 coordinates, got shape {L.shape}")
+    o = p + _offset(scene) * n
+    d = L - o
+    dist = np.linalg.norm(d, axis=1)
+    return Rays.make(o, d / dist[:, None], 0.0, dist * (1 - 1e-9), name="shadow")
+
+
+def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents completing each unit normal to an orthonormal frame."""
+    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return t, np.cross(n, t)
+
+
+def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance: float = 0.0,
+       seed: int = 0) -> Rays:
+    """Cosine-weighted hemisphere rays about each hit normal (``per_point`` each, grouped by
+    point), t_max = ``max_distance`` (0: a tenth of the scene size)."""
+    p, n = _points(points, normals)
+    rng = np.random.default_rng(seed)
+    p, n = np.repeat(p, per_point, axis=0), np.repeat(n, per_point, axis=0)
+    u1, u2 = rng.random(len(p)), rng.random(len(p))
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    t, b = _frame(n)
+    d = (r * np.cos(phi))[:, None] * t + (r * np.sin(phi))[:, None] * b \
+        + np.sqrt(np.maximum(0.0, 1 - u1))[:, None] * n
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    far = max_distance if max_distance > 0 else 0.1 * scene.size
+    return Rays.make(p + _offset(scene) * n, d, 0.0, far, name="ao")
+
+
+def bounding_sphere(scene: Scene) -> tuple[np.ndarray, float]:
+    """Centre and radius of a sphere holding the whole displaced shell."""
+    v = scene.vertices
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    ln = np.linalg.norm(scene.normals, axis=1)
+    hmax = max(np.abs(scene.h_lo).max(), np.abs(scene.h_hi).max())
+    return centre, float(np.linalg.norm(v - centre, axis=1).max() + hmax * ln.max())
+
+
+def _sphere_dirs(rng: np.random.Generator, n: int) -> np.ndarray:
+    d = rng.normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def random(scene: Scene, count: int = 100_000, seed: int = 0) -> Rays:
+    """Incoherent rays: chords between two uniform points of the bounding sphere (1.01 x)."""
+    rng = np.random.default_rng(seed)
+    c, R = bounding_sphere(scene)
+    R *= 1.01
+    a, b = c + R * _sphere_dirs(rng, count), c + R * _sphere_dirs(rng, count)
+    same = np.linalg.norm(b - a, axis=1) < 1e-9 * R
+    b[same] = 2 * c - a[same]  # a zero-length chord: take the antipode
+    d = b - a
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return Rays.make(a, d, name="random")
+
+
+def grazing(scene: Scene, count: int = 100_000, max_angle_deg: float = 5.0,
+            seed: int = 0) -> Rays:
+    """Rays nearly tangent to the displaced surface: each aims at a random point of the limit
+    surface (uniform face, uniform barycentrics) along a tangent direction tilted into the surface
+    by at most ``max_angle_deg``, starting a tenth of the scene size before it."""
+    rng = np.random.default_rng(seed)
+    F = scene.num_faces
+    fid = rng.integers(0, F, count).astype(np.int32)
+    b = rng.dirichlet([1.0, 1.0, 1.0], size=count)
+    tri = scene.faces[fid]
+    P = np.einsum("ij,ijk->ik", b, scene.vertices[tri])
+    n = np.einsum("ij,ijk->ik", b, scene.normals[tri])
+    S = P + scene.heights(fid, b)[:, None] * n
+    nu = n / np.linalg.norm(n, axis=1, keepdims=True)
+    t, bt = _frame(nu)
+    phi = 2 * np.pi * rng.random(count)
+    tang = np.cos(phi)[:, None] * t + np.sin(phi)[:, None] * bt
+    elev = np.radians(max_angle_deg) * rng.random(count)
+    d = np.cos(elev)[:, None] * tang - np.sin(elev)[:, None] * nu
+    back = 0.1 * scene.size
+    return Rays.make(S - back * d, d, name="grazing")
+
+
+def inside(scene: Scene, count: int = 100_000, seed: int = 0) -> Rays:
+    """Uniform directions from the scene's ``meta["inside_point"]`` (closed scenes only)."""
+    if not scene.meta.get("closed") or "inside_point" not in scene.meta:
+        raise ValueError(f"scene {scene.name!r}: inside rays need a closed scene with "
+                         "meta['inside_point']")
+    rng = np.random.default_rng(seed)
+    o = np.broadcast_to(np.asarray(scene.meta["inside_point"], np.float64), (count, 3))
+    return Rays.make(o, _sphere_dirs(rng, count), name="inside")
+
+
+@dataclass(frozen=True)
+class RaySet:
+    """A ray-set generator and what it needs."""
+
+    make: Callable[..., Rays]
+    description: str
+    needs_hits: bool = False   # takes (scene, points, normals, ...)
+    closed_only: bool = False
+
+
+RAYSETS: dict[str, RaySet] = {
+    "primary": RaySet(primary, "one ray per pixel from the scene camera (640x480 by default)"),
+    "shadow": RaySet(shadow, "from primary hit points toward the scene light", needs_hits=True),
+    "ao": RaySet(ao, "cosine-weighted hemisphere rays from primary hit points", needs_hits=True),
+    "random": RaySet(random, "incoherent chords of the scene's bounding sphere"),
+    "grazing": RaySet(grazing, "nearly tangent to the surface (within 5 deg), aimed at it"),
+    "inside": RaySet(inside, "uniform directions from the inside point (closed scenes)",
+                     closed_only=True),
+}
+
+
+def make_rays(name: str, scene: Scene, **params: Any) -> Rays:
+    """The named ray set for ``scene`` (hit-based sets need ``points=`` and ``normals=``)."""
+    if name not in RAYSETS:
+        raise ValueError(f"unknown ray set {name!r}; known: {', '.join(RAYSETS)}")
+    return RAYSETS[name].make(scene, **params)
