@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-
 from dispbench.datasets import Scene, grid_barycentrics
 from dispbench.datasets import _displacement as D
 from dispbench.datasets.displacement import _splitmix64, noise_permutation
@@ -33,7 +32,8 @@ def _plane_mesh(cells: int = 12, tiles: float = 1.7):
     X, Y = np.meshgrid(g, g, indexing="xy")
     v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
     idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
     f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
     n = np.tile([0.0, 0.0, 1.0], (len(v), 1))
     return v, f, n, tiles * v[:, :2] - 0.31  # offset: negative uv exercises the wrap

@@ -39,7 +39,8 @@ def load_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         mesh = trimesh.load(p, force="mesh", process=True)
     except Exception as e:  # trimesh raises many types for malformed files
-        raise ValueError(f"mesh file {str(p)!r}: cannot be read ({type(e).__name__}: {e})") from None
+        why = f"{type(e).__name__}: {e}"
+        raise ValueError(f"mesh file {str(p)!r}: cannot be read ({why})") from None
     v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
     f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), np.int64)
     if len(v) == 0 or len(f) == 0 or f.ndim != 2 or f.shape[1] != 3:
@@ -70,7 +71,7 @@ def bunny(relief: float = 0.0015, frequency: float = 60.0, octaves: int = 3, see
     closed = bool(mesh.is_watertight)
     meta = {
         "closed": closed,
-        "camera": frame_camera(v, (0.3, -0.3, -1.0), margin=0.7, extra_radius=relief,
+        "camera": frame_camera(v, (0.3, -0.3, -1.0), margin=0.85, extra_radius=relief,
                                up=(0.0, 1.0, 0.0)),
         "light": light_above(v, (1.5, 3.0, 2.0)),
         "reference": numeric_reference("noise relief has no closed form"),

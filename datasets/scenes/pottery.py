@@ -103,7 +103,7 @@ def pottery(relief: float = 0.012, frequency: float = 14.0, octaves: int = 4, se
         meta={
             "closed": True,
             "N": DEFAULT_N,
-            "camera": frame_camera(v, (0.0, 1.0, -0.45), margin=0.7),
+            "camera": frame_camera(v, (0.0, 1.0, -0.45), margin=0.85),
             "light": light_above(v, (2.0, -3.0, 4.0)),
             "reference": numeric_reference("noise relief has no closed form"),
             "inside_point": [0.0, 0.0, BOTTOM / 2],
