@@ -67,6 +67,8 @@ SPHERE_SPECS = {
     "noise-low-frequency": {"type": "noise", "amplitude": 0.3, "frequency": 0.05, "octaves": 3},
     "noise-turbulence": {"type": "noise", "amplitude": -0.1, "frequency": 4.0, "octaves": 4,
                          "turbulence": True, "gain": 0.6, "lacunarity": 2.3},
+    "noise-turbulence-low-frequency": {"type": "noise", "amplitude": 0.3, "frequency": 0.4,
+                                       "octaves": 6, "turbulence": True},
     "smooth": {"type": "smooth"},
     "smooth+noise": {"type": "sum", "terms": [
         {"type": "smooth"},
@@ -95,6 +97,25 @@ def test_low_frequency_noise_bound_is_per_face() -> None:
     lo, hi = _raw_bounds(sc)
     global_width = 2 * 1.5 * 0.3 * (1 + 0.5 + 0.25)
     assert (hi - lo).max() < 0.2 * global_width
+
+
+@pytest.mark.parametrize("turbulence", [False, True])
+def test_noise_bounds_conservative_at_terrain_scale(turbulence: bool) -> None:
+    """The terrain's regime: 30 m cells, octaves from 2.4 km down to 5 m wavelength, where the
+    joint (multi-octave) sample bound is used."""
+    from dispbench.datasets.scenes.terrain import grid_mesh
+
+    v, f = grid_mesh(6, 30.0)
+    v = v + np.array([1234.0, 987.0, 0.0])
+    n = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    spec = {"type": "noise", "amplitude": 220.0, "frequency": 1 / 2400, "octaves": 10,
+            "seed": 5, "turbulence": turbulence}
+    sc = Scene(v, f, n, displacement=spec)
+    lo, hi = _raw_bounds(sc)
+    h = _dense_heights(sc, per_face=1500)
+    assert (h >= lo[:, None] - 1e-9).all() and (h <= hi[:, None] + 1e-9).all()
+    # and far tighter than the per-octave global bound (1.5 x 220 x ~2 m)
+    assert (hi - lo).max() < 0.1 * 1.5 * 220 * 2
 
 
 @pytest.mark.parametrize("wrap", ["repeat", "clamp"])

@@ -47,7 +47,8 @@ def test_unit_directions(scene, name: str) -> None:
 def test_primary_one_per_pixel(scene) -> None:
     r = make_rays("primary", scene, width=40, height=30)
     assert len(r) == 1200
-    np.testing.assert_array_equal(r.origins, np.broadcast_to(scene.meta["camera"]["eye"], (1200, 3)))
+    eye = np.broadcast_to(scene.meta["camera"]["eye"], (1200, 3))
+    np.testing.assert_array_equal(r.origins, eye)
 
 
 def test_ao_cosine_weighted(scene) -> None:

@@ -152,8 +152,11 @@ def test_cache_hit_and_invalidation(tmp_path, monkeypatch) -> None:
     c = make_scene("bumpy", seed=10)
     assert c.key != a.key
     assert len(list((tmp_path / "scenes").glob("bumpy-*.npz"))) == 2
-    assert cache.cache_path("bumpy", cache.full_params(SCENES["bumpy"], {})) == \
-        cache.cache_path("bumpy", cache.full_params(SCENES["bumpy"], {"seed": 1}))
+    fn = SCENES["bumpy"]
+    assert cache.cache_path("bumpy", cache.full_params(fn, {}), fn) == \
+        cache.cache_path("bumpy", cache.full_params(fn, {"seed": 1}), fn)
+    # The generator's source is part of the key: an edited generator misses the cache.
+    assert cache.params_key("bumpy", {}, "a") != cache.params_key("bumpy", {}, "b")
 
 
 def test_cache_keeps_meta_arrays(tmp_path, monkeypatch) -> None:

@@ -39,7 +39,7 @@ def make_scene(name: str, use_cache: bool = True, **params: Any) -> Scene:
         full = cache.full_params(fn, params)
     except TypeError as e:
         raise ValueError(f"scene {name!r}: {e}") from None
-    path = cache.cache_path(name, full) if use_cache else None
+    path = cache.cache_path(name, full, fn) if use_cache else None
     if path is not None:
         sc = cache.load(path)
         if sc is not None:

@@ -16,7 +16,8 @@ import numpy as np
 
 from ..scene import Scene
 
-# Bump when a generator's output changes for the same parameters.
+# Bump when a generator's output changes for the same parameters in a way the source hash
+# below cannot see (e.g. a C++ evaluator change).
 CACHE_VERSION = 1
 
 
@@ -33,16 +34,30 @@ def full_params(fn: Callable[..., Scene], params: dict[str, Any]) -> dict[str, A
     return dict(bound.arguments)
 
 
-def params_key(family: str, params: dict[str, Any]) -> str:
-    """The cache key of a family and its full parameters."""
-    text = json.dumps({"scene": family, "params": params, "version": CACHE_VERSION},
-                      sort_keys=True, default=repr)
+def source_hash(fn: Callable[..., Scene]) -> str:
+    """Hash of the generator's module and the shared helpers: editing a generator misses."""
+    from . import common
+
+    h = hashlib.sha256()
+    for mod in (inspect.getmodule(fn), common):
+        try:
+            h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
+        except (OSError, TypeError):  # no source (frozen install): the version alone
+            h.update(getattr(mod, "__name__", "?").encode())
+    return h.hexdigest()[:16]
+
+
+def params_key(family: str, params: dict[str, Any], source: str = "") -> str:
+    """The cache key of a family, its full parameters and its generator's source hash."""
+    text = json.dumps({"scene": family, "params": params, "version": CACHE_VERSION,
+                       "source": source}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def cache_path(family: str, params: dict[str, Any]) -> Path:
-    """Where the scene of ``family`` with ``params`` (full) is cached."""
-    return cache_dir() / f"{family}-{params_key(family, params)}.npz"
+def cache_path(family: str, params: dict[str, Any], fn: Callable[..., Scene] | None = None) -> Path:
+    """Where the scene of ``family`` with ``params`` (full) made by ``fn`` is cached."""
+    src = source_hash(fn) if fn is not None else ""
+    return cache_dir() / f"{family}-{params_key(family, params, src)}.npz"
 
 
 def save(path: Path, scene: Scene) -> None:

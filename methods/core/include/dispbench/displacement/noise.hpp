@@ -22,8 +22,9 @@
 // and the same sums, |H_ii| <= 2*5.774*2 + 2*3.75 = 30.6 and |H_ij| <= 4*1.875^2*2 + 2*3.75 =
 // 35.7, so every second directional derivative is <= the max row sum 102 = kNoiseHessian.
 // Per face and octave the range is the intersection of: the global range; a Lipschitz box
-// around the value at the centroid (radius = farthest vertex); and the extremes of the level-M
-// sample grid widened by min(Lipschitz * l, Hessian * l^2 / 2), l = longest edge / M the longest
+// around the value at the centroid (radius = farthest vertex); and the extremes of a level-M
+// sample grid (M = 4, 8 or 16, the coarsest with a small margin) widened by
+// min(Lipschitz * l, Hessian * l^2 / 2), l = longest edge / M the longest
 // micro-cell edge (a C^2 function differs from its linear interpolant on a triangle of edges
 // <= l by at most H l^2 / 2). Each is a true bound, so their intersection is one.
 #pragma once
@@ -106,35 +107,109 @@ inline double noise_eval(const DispProgram& prog, int node, const EvalPoint& e) 
     return np.amplitude * sum;
 }
 
+// Range of one octave's raw noise over the triangle: the extremes of the level-M sample grid
+// widened by the margin for micro-cells of longest edge `cell`.
+inline Interval noise_octave_samples(const NoiseParams& np, int o, double freq, const TriCtx& tri,
+                                     int M) {
+    double lo = INFINITY, hi = -INFINITY;
+    for (int i = 0; i <= M; ++i)
+        for (int j = 0; i + j <= M; ++j) {
+            V3 P = (double(i) / M) * tri.p[0] + (double(j) / M) * tri.p[1] +
+                   (double(M - i - j) / M) * tri.p[2];
+            double v = noise_octave(np, o, freq, P);
+            lo = std::min(lo, v);
+            hi = std::max(hi, v);
+        }
+    return {lo, hi};
+}
+
+// Joint range of the weighted sum of octaves [o0, o1) over the triangle, from the level-kJoint
+// grid: each octave lies within m_o of its linear interpolant on every micro-cell (|n - I n| <=
+// min(L l, H l^2 / 2)), so the fBm sum is within sum |s_o| m_o of the interpolated total. For
+// turbulence (weights >= 0) |n| <= I|n| + m gives the upper side; the lower side is taken per
+// micro-cell: an octave whose three corner values share a sign stays above min|n| - m there.
+// Tighter than adding per-octave ranges, whose extremes fall at different places.
+inline constexpr int kJoint = 16;
+inline Interval noise_joint(const NoiseParams& np, int o0, int o1, double freq0, double weight0,
+                            const TriCtx& tri, double edge) {
+    constexpr int M = kJoint, NP = (M + 1) * (M + 2) / 2;
+    auto id = [](int i, int j) { return i * (2 * M + 3 - i) / 2 + j; };
+    double raw[24][NP];
+    double total[NP] = {};
+    double mg[24], sw[24];
+    double msum = 0.0, freq = freq0, weight = weight0;
+    const double cell = edge / M;
+    for (int o = o0; o < o1; ++o) {
+        int q = o - o0;
+        double L = kNoiseLipschitz * freq;
+        mg[q] = std::min(L * cell, 0.5 * kNoiseHessian * freq * freq * cell * cell);
+        sw[q] = np.amplitude * weight;
+        msum += std::fabs(sw[q]) * mg[q];
+        for (int i = 0; i <= M; ++i)
+            for (int j = 0; i + j <= M; ++j) {
+                V3 P = (double(i) / M) * tri.p[0] + (double(j) / M) * tri.p[1] +
+                       (double(M - i - j) / M) * tri.p[2];
+                double v = noise_octave(np, o, freq, P);
+                raw[q][id(i, j)] = v;
+                total[id(i, j)] += sw[q] * (np.turbulence ? std::fabs(v) : v);
+            }
+        weight *= np.gain;
+        freq *= np.lacunarity;
+    }
+    double tlo = INFINITY, thi = -INFINITY;
+    for (int k = 0; k < NP; ++k) tlo = std::min(tlo, total[k]), thi = std::max(thi, total[k]);
+    if (!np.turbulence) return {tlo - msum, thi + msum};
+    // Turbulence, lower side: the minimum over micro-cells (lower and upper) of the cell bound.
+    double lo = INFINITY;
+    auto cell_lo = [&](int a, int b, int c) {
+        double sum = 0.0;
+        for (int q = 0; q < o1 - o0; ++q) {
+            double va = raw[q][a], vb = raw[q][b], vc = raw[q][c];
+            bool same = (va > 0 && vb > 0 && vc > 0) || (va < 0 && vb < 0 && vc < 0);
+            double m = std::min({std::fabs(va), std::fabs(vb), std::fabs(vc)}) - mg[q];
+            if (same && m > 0) sum += sw[q] * m;
+        }
+        lo = std::min(lo, sum);
+    };
+    for (int i = 0; i < M; ++i)
+        for (int j = 0; i + j < M; ++j) {
+            cell_lo(id(i + 1, j), id(i, j + 1), id(i, j));
+            if (i + j < M - 1) cell_lo(id(i, j + 1), id(i + 1, j), id(i + 1, j + 1));
+        }
+    return {lo, thi + msum};
+}
+
 inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri) {
     NoiseParams np = noise_params(prog, node);
-    constexpr int M = 4;  // sample grid level of the per-octave refinement
     V3 cen = (1.0 / 3.0) * (tri.p[0] + tri.p[1] + tri.p[2]);
     double rad = 0.0, edge = 0.0;
     for (int c = 0; c < 3; ++c) {
         rad = std::max(rad, length(tri.p[c] - cen));
         edge = std::max(edge, length(tri.p[(c + 1) % 3] - tri.p[c]));
     }
+    // Octaves [0, smooth_end) are smooth at the triangle's scale: their joint range is tight.
     double lo = 0.0, hi = 0.0, weight = 1.0, freq = np.frequency;
+    double lo_smooth = 0.0, hi_smooth = 0.0;
+    int smooth_end = 0;
+    bool joint_ok = !np.turbulence || (np.amplitude >= 0 && np.gain >= 0);
     for (int o = 0; o < np.octaves; ++o) {
         // Range of the raw octave over the triangle: global, centroid box, sample box.
         double L = kNoiseLipschitz * freq;
         double vc = noise_octave(np, o, freq, cen);
         double olo = std::max(-kNoiseRange, vc - L * rad), ohi = std::min(kNoiseRange, vc + L * rad);
-        double cell = edge / M;
-        double margin = std::min(L * cell, 0.5 * kNoiseHessian * freq * freq * cell * cell);
-        if (2.0 * margin < ohi - olo) {
-            double slo = INFINITY, shi = -INFINITY;
-            for (int i = 0; i <= M; ++i)
-                for (int j = 0; i + j <= M; ++j) {
-                    V3 P = (double(i) / M) * tri.p[0] + (double(j) / M) * tri.p[1] +
-                           (double(M - i - j) / M) * tri.p[2];
-                    double v = noise_octave(np, o, freq, P);
-                    slo = std::min(slo, v);
-                    shi = std::max(shi, v);
-                }
-            olo = std::max(olo, slo - margin);
-            ohi = std::min(ohi, shi + margin);
+        // The coarsest sample grid (of 4, 8, 16) whose margin is small against the global
+        // range; none when even the finest cannot beat the boxes above.
+        auto margin = [&](int M) {
+            double cell = edge / M;
+            return std::min(L * cell, 0.5 * kNoiseHessian * freq * freq * cell * cell);
+        };
+        int M = 4;
+        while (M < 16 && margin(M) > 0.05 * kNoiseRange) M *= 2;
+        double mg = margin(M);
+        if (2.0 * mg < ohi - olo) {
+            Interval sm = noise_octave_samples(np, o, freq, tri, M);
+            olo = std::max(olo, sm.lo - mg);
+            ohi = std::min(ohi, sm.hi + mg);
         }
         if (np.turbulence) {
             double a = std::fabs(olo), b = std::fabs(ohi);
@@ -144,12 +219,22 @@ inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri
         }
         // Weight this octave's range by its (possibly negative) coefficient.
         double s = np.amplitude * weight;
-        lo += std::min(s * olo, s * ohi);
-        hi += std::max(s * olo, s * ohi);
+        double wlo = std::min(s * olo, s * ohi), whi = std::max(s * olo, s * ohi);
+        if (joint_ok && smooth_end == o && margin(kJoint) < 0.1) {
+            lo_smooth += wlo, hi_smooth += whi;
+            smooth_end = o + 1;
+        } else {
+            lo += wlo, hi += whi;
+        }
         weight *= np.gain;
         freq *= np.lacunarity;
     }
-    return {lo, hi};
+    if (smooth_end >= 2) {
+        Interval j = noise_joint(np, 0, smooth_end, np.frequency, 1.0, tri, edge);
+        lo_smooth = std::max(lo_smooth, j.lo);
+        hi_smooth = std::min(hi_smooth, j.hi);
+    }
+    return {lo + lo_smooth, hi + hi_smooth};
 }
 
 }  // namespace dispbench::disp
