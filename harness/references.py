@@ -23,8 +23,6 @@ depend on the method under test.
 from __future__ import annotations
 
 import hashlib
-import importlib
-import inspect
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,13 +31,9 @@ from typing import Any
 import numpy as np
 
 from ..datasets import Rays, Scene
+from ..datasets.raysets import RAYSETS, RaySet
 from .results import save_npz_atomic
 from .suite import DERIVED, PER_FACE, Named, canonical
-
-_POINT_NAMES = ("points", "hit_points", "positions", "origins", "p")
-_NORMAL_NAMES = ("normals", "hit_normals")
-_ALIASES = {"n": ("n_rays", "count", "num_rays", "num"), "seed": ("rng_seed",),
-            "width": ("w",), "height": ("h",)}
 
 
 @dataclass
@@ -52,7 +46,6 @@ class Reference:
     bary: np.ndarray
     normal: np.ndarray
     description: str
-    source: str
     path: Path
 
     @property
@@ -61,68 +54,27 @@ class Reference:
         return np.isfinite(self.t)
 
 
-def ray_generator(name: str) -> tuple[Any, str]:
-    """The generator of ray set ``name`` and where it came from (``datasets`` or ``fallback``).
-
-    Looks the name up in ``dispbench.datasets.raysets.RAYSETS``; only when that module does
-    not exist, in the harness's temporary fallback (primary, random, inside).
-    """
-    pkg = __package__.rpartition(".")[0]
-    try:
-        mod = importlib.import_module(f"{pkg}.datasets.raysets")
-        source = "datasets"
-    except ModuleNotFoundError as e:
-        if e.name != f"{pkg}.datasets.raysets":
-            raise
-        from . import fallback_raysets as mod
-        source = "fallback"
-    table = mod.RAYSETS
-    if name not in table:
-        raise ValueError(f"unknown ray set {name!r} ({source}); known: {', '.join(sorted(table))}")
-    return table[name], source
+def ray_generator(name: str) -> RaySet:
+    """The ray set ``name`` from ``dispbench.datasets.raysets.RAYSETS``."""
+    if name not in RAYSETS:
+        raise ValueError(f"unknown ray set {name!r}; known: {', '.join(sorted(RAYSETS))}")
+    return RAYSETS[name]
 
 
-def call_generator(fn: Any, scene: Scene, params: dict[str, Any],
+def call_generator(rs: RaySet, scene: Scene, params: dict[str, Any],
                    points: np.ndarray | None = None,
                    normals: np.ndarray | None = None) -> Rays:
-    """Call a ray-set generator with the scene, its parameters and (for derived sets) the
-    primary hit points and normals, matched to the generator's parameter names."""
-    sig = inspect.signature(fn)
-    names = list(sig.parameters)[1:]  # the first parameter is the scene
-    kwargs = {}
-    for k, v in params.items():
-        if k == "primary":
-            continue
-        # Suite spellings the generator may name differently (n vs n_rays, ...).
-        k = next((a for a in (k, *_ALIASES.get(k, ())) if a in names), k)
-        kwargs[k] = v
-    unknown = [k for k in kwargs if k not in names and not any(
-        p.kind is p.VAR_KEYWORD for p in sig.parameters.values())]
-    if unknown:
-        raise ValueError(f"rayset parameter(s) {unknown} not accepted by {fn.__name__}{sig}")
-    extra = [a for a in (points, normals) if a is not None]
-    for pname in names:
-        if pname in kwargs:
-            continue
-        if points is not None and pname in _POINT_NAMES:
-            kwargs[pname] = points
-            extra = [a for a in extra if a is not points]
-        elif normals is not None and pname in _NORMAL_NAMES:
-            kwargs[pname] = normals
-            extra = [a for a in extra if a is not normals]
-    args: list[Any] = [scene]
-    # Remaining required positional parameters take the points, then the normals.
-    for pname in names:
-        p = sig.parameters[pname]
-        if pname not in kwargs and p.default is p.empty and p.kind in (
-                p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and extra:
-            kwargs[pname] = extra.pop(0)
-    out = fn(*args, **kwargs)
-    if isinstance(out, Rays):
-        return out
-    if isinstance(out, tuple):
-        return Rays.make(*out)
-    raise TypeError(f"ray set {fn.__name__} returned {type(out).__name__}, expected Rays")
+    """Make the rays of ``rs`` for ``scene`` with the suite's ``params``; derived sets
+    (shadow, ao) start from the given primary hit points and normals."""
+    kwargs = {k: v for k, v in params.items() if k != "primary"}
+    try:
+        if rs.needs_hits:
+            if points is None or normals is None:
+                raise ValueError("needs primary hit points and normals")
+            return rs.make(scene, points, normals, **kwargs)
+        return rs.make(scene, **kwargs)
+    except TypeError as e:
+        raise ValueError(f"ray set {rs.make.__name__}: parameters {sorted(kwargs)}: {e}") from None
 
 
 def rayset_id(rs: Named) -> str:
@@ -207,7 +159,7 @@ def load(path: Path) -> Reference:
         info = json.loads(str(z["info"]))
         rays = Rays(z["origins"], z["directions"], z["t_min"], z["t_max"], info["rayset"])
         return Reference(rays, z["t"], z["prim"], z["bary"], z["normal"],
-                         info["description"], info["source"], Path(path))
+                         info["description"], Path(path))
 
 
 def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
@@ -216,7 +168,7 @@ def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
     path = reference_path(cache, scene, rayset, ref_cfg)
     if path.exists():
         return load(path)
-    fn, source = ray_generator(rayset.name)
+    fn = ray_generator(rayset.name)
     if rayset.name in DERIVED:
         prim_params = rayset.params.get("primary", {})
         base = ensure(scene, Named("primary", dict(prim_params)), ref_cfg, cache, threads)
@@ -240,7 +192,7 @@ def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
         h = m.trace(rays)
         t, prim, bary, normal = h.t, h.prim, h.bary, h.normal
     info = {"rayset": rayset.name, "rayset_params": rayset.params, "description": desc,
-            "source": source, "scene": scene.name, "scene_key": scene.key}
+            "scene": scene.name, "scene_key": scene.key}
     save_npz_atomic(path, origins=rays.origins, directions=rays.directions, t_min=rays.t_min,
                  t_max=rays.t_max, t=t, prim=prim, bary=bary, normal=normal,
                  info=np.asarray(canonical(info)))

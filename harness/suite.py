@@ -35,11 +35,11 @@ _DEFAULTS: dict[str, Any] = {
     "reference": {"method": "direct", "factor": 4, "cap": 1024},
     "rays": {
         "primary": {"width": 64, "height": 64},
-        "random": {"n": 4096, "seed": 1},
-        "inside": {"n": 4096, "seed": 2},
+        "random": {"count": 4096, "seed": 1},
+        "inside": {"count": 4096, "seed": 2},
         "shadow": {},
         "ao": {"seed": 3},
-        "grazing": {"n": 4096, "seed": 4},
+        "grazing": {"count": 4096, "seed": 4},
     },
 }
 _SWEEP_KEYS = {"methods", "scenes", "raysets", "threads", "N", "levels", "repeats", "warmup",

@@ -137,7 +137,7 @@ def run_reference(job: dict[str, Any]) -> dict[str, Any]:
     ref = references.ensure(scene, Named(job["rayset"]["name"], job["rayset"]["params"]),
                             job["reference"], Path(job["cache"]), threads=0)
     return {"status": "ok", "n_rays": len(ref.rays), "reference": ref.description,
-            "scene_key": scene.key, "rayset_source": ref.source,
+            "scene_key": scene.key,
             "wall_s": time.perf_counter() - t0}
 
 

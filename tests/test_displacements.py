@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+
 from dispbench.datasets import Scene, grid_barycentrics
 from dispbench.datasets import _displacement as D
 from dispbench.datasets.displacement import _splitmix64, noise_permutation

@@ -142,21 +142,25 @@ def test_crossover_and_out_of_memory():
     assert "N >= 16" in tables.crossover_table(_frame(rows))
 
 
-def test_ray_generator_call_matches_parameter_names():
+def test_ray_generator_calls_the_rayset_contract():
+    from dispbench.datasets.raysets import RaySet
     from dispbench.harness.references import call_generator
 
     seen = {}
 
-    def shadow(scene, hit_points, hit_normals, n_rays=1, seed=0):
-        seen.update(scene=scene, p=hit_points, nrm=hit_normals, n=n_rays, seed=seed)
-        return Rays.make(hit_points, hit_normals)
+    def shadow(scene, points, normals, count=1, seed=0):
+        seen.update(scene=scene, p=points, nrm=normals, count=count, seed=seed)
+        return Rays.make(points, normals)
 
+    rs = RaySet(shadow, "test", needs_hits=True)
     p, nrm = np.zeros((2, 3)), np.tile([0.0, 0.0, 1.0], (2, 1))
-    rays = call_generator(shadow, "S", {"n": 5, "seed": 3, "primary": {"width": 2}}, p, nrm)
-    assert len(rays) == 2 and seen["scene"] == "S" and seen["n"] == 5 and seen["seed"] == 3
+    rays = call_generator(rs, "S", {"count": 5, "seed": 3, "primary": {"width": 2}}, p, nrm)
+    assert len(rays) == 2 and seen["scene"] == "S" and seen["count"] == 5 and seen["seed"] == 3
     assert seen["p"] is p and seen["nrm"] is nrm
-    with pytest.raises(ValueError, match="not accepted"):
-        call_generator(shadow, "S", {"bogus": 1}, p, nrm)
+    with pytest.raises(ValueError, match="bogus"):
+        call_generator(rs, "S", {"bogus": 1}, p, nrm)
+    with pytest.raises(ValueError, match="needs primary hit points"):
+        call_generator(rs, "S", {})
 
 
 def test_direct_pretess_agreement_from_raw_files(tmp_path):

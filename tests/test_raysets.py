@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from dispbench.datasets import RAYSETS, make_rays, make_scene
 from dispbench.datasets.raysets import bounding_sphere
 

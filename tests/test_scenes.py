@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+
 from dispbench.datasets import SCENES, Camera, make_scene
 from dispbench.datasets.scenes import cache
 
