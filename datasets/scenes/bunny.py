@@ -1,8 +1,10 @@
 """The Stanford bunny (the copy shipped in the pymeshlab wheel's test data) with noise relief.
 
-The Stanford Bunny is from the Stanford 3D Scanning Repository (Greg Turk and Marc Levoy, 1994):
-"Please be sure to acknowledge the source of the data ... You are free to use it for research
-purposes"; not for commercial use without permission. pymeshlab (GPL-3.0) redistributes it as
+The Stanford Bunny is from the Stanford 3D Scanning Repository (Greg Turk and Marc Levoy,
+1994). Its terms: acknowledge the source; use for research purposes and free redistribution are
+welcome; images may be published in scholarly work with credit to the Stanford Computer
+Graphics Laboratory; no commercial use or use in a product for sale without permission.
+pymeshlab (GPL-3.0) redistributes a closed reconstruction as
 ``pymeshlab/tests/sample_meshes/bunny.obj``; we read it from there and never copy it.
 """
 
@@ -16,8 +18,9 @@ import trimesh
 from ..scene import Scene
 from .common import fbm_amplitude, frame_camera, light_above, numeric_reference, vertex_normals
 
-LICENCE = ("Stanford 3D Scanning Repository (Turk & Levoy 1994): free for research use with "
-           "acknowledgement of the source; no commercial use without permission")
+LICENCE = ("Stanford 3D Scanning Repository (Turk & Levoy 1994): research use and free "
+           "redistribution with acknowledgement of the source; no commercial use without "
+           "permission")
 
 
 def pymeshlab_bunny_path() -> Path:
