@@ -26,9 +26,18 @@ def primary(scene: Scene, width: int = 640, height: int = 480) -> Rays:
     return Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
 
 
-def _offset(scene: Scene) -> float:
-    # Origins are lifted off the surface by this much so that a ray does not re-hit its start.
-    return 1e-6 * scene.size
+# Secondary-ray origins are lifted off the surface by this fraction of the scene size, so that a
+# ray does not re-hit its start. A renderer tracing its own hits needs little; a benchmark that
+# starts every method's rays from one reference surface needs more than the distance between
+# that surface and the coarser level-N surfaces it scores (the suites set it).
+DEFAULT_OFFSET = 1e-6
+
+
+def _offset(scene: Scene, offset: float) -> float:
+    if not (isinstance(offset, (int, float)) and 0 <= offset < 1):
+        raise ValueError(f"offset: must be a number in [0, 1) (a fraction of the scene size), "
+                         f"got {offset!r}")
+    return float(offset) * scene.size
 
 
 def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -41,14 +50,15 @@ def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
     return p, n / ln[:, None]
 
 
-def shadow(scene: Scene, points: Any, normals: Any, light: Any = None) -> Rays:
+def shadow(scene: Scene, points: Any, normals: Any, light: Any = None,
+           offset: float = DEFAULT_OFFSET) -> Rays:
     """From each hit point (lifted along its normal) toward the light (``meta["light"]`` unless
     given), unit directions, t_max just short of the light."""
     p, n = _points(points, normals)
     L = np.asarray(light if light is not None else scene.meta["light"], np.float64)
     if L.shape != (3,):
         raise ValueError(f"light: expected 3 coordinates, got shape {L.shape}")
-    o = p + _offset(scene) * n
+    o = p + _offset(scene, offset) * n
     d = L - o
     dist = np.linalg.norm(d, axis=1)
     return Rays.make(o, d / dist[:, None], 0.0, dist * (1 - 1e-9), name="shadow")
@@ -63,7 +73,7 @@ def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance: float = 0.0,
-       seed: int = 0) -> Rays:
+       seed: int = 0, offset: float = DEFAULT_OFFSET) -> Rays:
     """Cosine-weighted hemisphere rays about each hit normal (``per_point`` each, grouped by
     point), t_max = ``max_distance`` (0: a tenth of the scene size)."""
     p, n = _points(points, normals)
@@ -76,7 +86,7 @@ def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance
         + np.sqrt(np.maximum(0.0, 1 - u1))[:, None] * n
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     far = max_distance if max_distance > 0 else 0.1 * scene.size
-    return Rays.make(p + _offset(scene) * n, d, 0.0, far, name="ao")
+    return Rays.make(p + _offset(scene, offset) * n, d, 0.0, far, name="ao")
 
 
 def bounding_sphere(scene: Scene) -> tuple[np.ndarray, float]:

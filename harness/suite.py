@@ -37,8 +37,12 @@ _DEFAULTS: dict[str, Any] = {
         "primary": {"width": 64, "height": 64},
         "random": {"count": 4096, "seed": 1},
         "inside": {"count": 4096, "seed": 2},
-        "shadow": {},
-        "ao": {"seed": 3},
+        # Secondary rays start from the reference's primary hits, lifted by this fraction of
+        # the scene size: more than the distance between the reference and the level-N
+        # surfaces scored against it (bumpy: t error p99 of 1.5e-3 at N = 100), so that a
+        # method is not scored on self-shadowing of its coarser surface.
+        "shadow": {"offset": 2e-3},
+        "ao": {"seed": 3, "offset": 2e-3},
         "grazing": {"count": 4096, "seed": 4},
     },
 }
