@@ -61,7 +61,8 @@ BVH_BYTES_PER_TRI = 73
 # Measured peak of prepare() per micro-triangle over the process's resident set before it
 # (tessellation arrays + Embree's copy + BVH build): 115.6-125.9 B/tri; rounded up for safety.
 PEAK_BYTES_PER_TRI = 140
-# Rays per embreex call: large enough to amortise the call, small enough to balance threads.
+# Rays per embreex call at most: large enough to amortise the call, small enough to balance
+# threads; a smaller ray set is split evenly so that every thread gets work.
 CHUNK_RAYS = 16384
 _F32_MAX = float(np.finfo(np.float32).max)
 
@@ -190,7 +191,8 @@ class Pretess(LevelMethod):
                     prim: np.ndarray, u: np.ndarray, v: np.ndarray, ng: np.ndarray) -> None:
         """embreex over ``threads`` Python threads; each takes the next chunk of rays."""
         n = len(tfar)
-        starts = list(range(0, n, CHUNK_RAYS))
+        chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
+        starts = list(range(0, n, chunk))
         lock = threading.Lock()
         cursor = [0]
         errors: list[BaseException] = []
@@ -208,7 +210,7 @@ class Pretess(LevelMethod):
                         return
                     s = starts[cursor[0]]
                     cursor[0] += 1
-                e = min(n, s + CHUNK_RAYS)
+                e = min(n, s + chunk)
                 # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
                 r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
                 prim[s:e] = r["primID"]
