@@ -81,8 +81,8 @@ def _write_runs(tmp_path: Path, minimal: bool = False) -> Path:
                             "memory_bytes": mem, "peak_rss_bytes": mem + 5e7,
                             "micro_triangles": 20 * N * N, "t_err_p50": 0.02 / N ** 2,
                             "t_err_p99": 0.1 / N ** 2, "t_err_max": 0.2 / N ** 2,
-                            "cells_per_ray": 3.0 * N if method == "direct" else "",
-                            "steps_per_ray": 5.0 * N if method == "march" else "",
+                            "mean_cells": 3.0 * N if method == "direct" else "",
+                            "mean_steps": 5.0 * N if method == "march" else "",
                             "status": "ok", "reason": "",
                         })
     rows.append({**rows[-1], "run_key": "pretess-oom", "method": "pretess", "knob_value": 4096,
@@ -90,7 +90,7 @@ def _write_runs(tmp_path: Path, minimal: bool = False) -> Path:
     df = pd.DataFrame(rows)
     if minimal:
         df = df.drop(columns=["peak_rss_bytes", "micro_triangles", "t_err_max",
-                              "steps_per_ray", "t_err_p50", "trace_s_median", "reason"])
+                              "mean_steps", "t_err_p50", "trace_s_median", "reason"])
     out = tmp_path / "results" / "runs.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(out, index=False)
@@ -117,8 +117,8 @@ def test_plot_writes_nonblank_image(tmp_path: Path, name: str, minimal: bool) ->
     _write_runs(tmp_path, minimal)
     ctx = _ctx(tmp_path)
     if minimal and name == "plot_cells_vs_n":
-        # cells_per_ray stays (only steps_per_ray is dropped): the plot must still draw.
-        assert "cells_per_ray" in pd.read_csv(ctx.runs_csv).columns
+        # mean_cells stays (only mean_steps is dropped): the plot must still draw.
+        assert "mean_cells" in pd.read_csv(ctx.runs_csv).columns
     paths = make_figure(name, ctx)
     _assert_nonblank(paths[0])
 

@@ -74,11 +74,11 @@ def require_method(figure: str, name: str) -> None:
 
 def render_scene(ctx: FigureContext, scene: Scene, method: str, N: Any,
                  width: int | None = None, height: int | None = None,
-                 spp: int | None = None) -> tuple[np.ndarray, RenderInfo]:
+                 spp: int | None = None, mode: str = "ao") -> tuple[np.ndarray, RenderInfo]:
     """A cached render at the context's sizes (overridable per figure)."""
     img, info = render_with_info(
         scene, method, N, width or ctx.width, height or ctx.height, spp or ctx.spp, ctx.seed,
-        "ao", ao_rays=ctx.ao_rays, threads=ctx.threads, cache=ctx.cache,
+        mode, ao_rays=ctx.ao_rays, threads=ctx.threads, cache=ctx.cache,
         cache_dir=ctx.cache_dir, progress=ctx.progress)
     ctx.renders.append(info)
     return img, info
@@ -175,12 +175,12 @@ def render_row(ctx: FigureContext, name: str, scene: Scene, method: str,
 
 
 def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, title: str,
-                        width: int, height: int, spp: int) -> list[Path]:
+                        width: int, height: int, spp: int, mode: str = "ao") -> list[Path]:
     """A ``direct`` render with the paper's memory caption: micro-triangles represented,
     the memory ``direct`` used, and the memory storing the micro-triangles would need."""
     from .style import plt, save_figure
 
-    img, info = render_scene(ctx, scene, "direct", N, width, height, spp)
+    img, info = render_scene(ctx, scene, "direct", N, width, height, spp, mode)
     bpt, source = bytes_per_micro_triangle(ctx)
     fig = plt.figure(figsize=(6.4, 6.4 * height / width + 0.6))
     ax = fig.add_axes((0, 0.09, 1, 0.85))

@@ -18,8 +18,10 @@ def make(ctx: FigureContext) -> list[Path]:
     if "N_per_face" not in scene.meta:
         raise ValueError(f"{NAME}: scene {scene.name!r} has no meta['N_per_face']")
     levels = np.asarray(scene.meta["N_per_face"])
-    w = ctx.width * 3 // 2
+    # The eye sits inside the terrain's shells, so its nearly horizontal rays walk about 10^4
+    # cells each (1.7 ms per ray per thread measured): one pass with direct light and shadows,
+    # no ambient occlusion, keeps the figure within the make-figures budget.
     return render_with_caption(
         ctx, NAME, scene, levels,
         f"Terrain, direct, adaptive N = {int(levels.min())}..{int(levels.max()):,}",
-        w, ctx.height, max(1, ctx.spp // 2))
+        ctx.width, ctx.height * 3 // 4, 1, mode="shade")

@@ -2,7 +2,7 @@
 
 Each plot reads results and never runs a benchmark: missing rows raise ``ResultsMissing``
 naming the suite to run. Rows with a status other than ``ok`` are left out; optional columns
-(peak_rss_bytes, micro_triangles, t_err_max, cells_per_ray, steps_per_ray, ...) are drawn
+(peak_rss_bytes, micro_triangles, t_err_max, mean_cells, mean_steps, ...) are drawn
 when present. The x axis "N" is knob_value where the knob is N, else the "N" in params; rows
 with neither (e.g. a step-only march) are left out of the N plots and listed in a note.
 """
@@ -271,9 +271,9 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
     """Mean cells (direct) or steps (march) per ray against N."""
     what = "plot_cells_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset"), what)
-    cols = [c for c in ("cells_per_ray", "steps_per_ray") if c in df.columns]
+    cols = [c for c in ("mean_cells", "mean_steps") if c in df.columns]
     if not cols:
-        raise ResultsMissing(f"{what}: {ctx.runs_csv} has no cells_per_ray or steps_per_ray "
+        raise ResultsMissing(f"{what}: {ctx.runs_csv} has no mean_cells or mean_steps "
                              "column; run `make bench` (or `dispbench bench --suite default`)")
     df = df[df[cols].apply(pd.to_numeric, errors="coerce").gt(0).any(axis=1)]
     if df.empty:
@@ -284,7 +284,7 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
     fig, axes = _grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
         for c, ls in zip(cols, ("-", "--"), strict=False):
-            _series(ax, g, "N", c, f" ({c.split('_')[0]})", ls=ls)
+            _series(ax, g, "N", c, f" ({c.split('_')[1]})", ls=ls)
         _finish(ax, _title(key), "N", "per ray (mean)")
     _legend(fig, axes)
     fig.suptitle("Cells or steps per ray against N")
