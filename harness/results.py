@@ -117,9 +117,11 @@ def upsert(path: Path, row: Mapping[str, Any]) -> None:
     write_rows(path, rows)
 
 
-def finished_keys(path: Path) -> set[str]:
-    """Run keys with a finished status (ok, out of memory, timeout)."""
-    return {r["run_key"] for r in read_rows(path) if r.get("status") in FINISHED}
+def finished_keys(path: Path, git_sha: str | None = None) -> set[str]:
+    """Run keys with a finished status (ok, out of memory, timeout), measured by commit
+    ``git_sha`` when one is given."""
+    return {r["run_key"] for r in read_rows(path) if r.get("status") in FINISHED
+            and (git_sha is None or r.get("git_sha") == git_sha)}
 
 
 def save_npz_atomic(path: Path, **arrays: Any) -> None:

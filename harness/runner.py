@@ -253,10 +253,12 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
     jobs = [j for j in suite.jobs if selection.keep(j)]
     csv_path = Path(opts.results_dir) / "runs.csv"
     prune_stale(Path(opts.results_dir), suite)
-    done = set() if opts.force else results.finished_keys(csv_path)
+    sha, dirty = git_state()
+    # Only rows measured by this commit count as finished: a fresh clone (or new code)
+    # measures again instead of trusting the committed numbers of another revision.
+    done = set() if opts.force else results.finished_keys(csv_path, sha)
     todo = [j for j in jobs if j.run_key not in done]
     executor = make_executor(opts)
-    sha, dirty = git_state()
     env_cols = {"git_sha": sha, "git_dirty": dirty, "suite": suite.name}
 
     groups: dict[str, Job] = {}
