@@ -362,20 +362,22 @@ def claims_table(df: pd.DataFrame) -> str:
         bpt_median = float(sel.median())
         add("pre-tessellation memory grows as N^2 per base triangle", "(stated, not measured)",
             f"{g(bpt_median)} bytes per micro-triangle (median over {which})", "make bench")
-    for c in crossover_rows(df):
-        if c["threads"] != 1:
-            continue
-        if c["crossover"] is not None:
-            found = f"direct faster from N = {c['crossover']}"
-        else:
-            found = "pretess faster at every swept N"
-        if c["oom"] is not None:
-            found += f"; pretess out of memory at N = {c['oom']}"
-        add(f"pre-tessellation is faster when the displaced geometry is small "
-            f"({c['scene']}, {c['rayset']})", "(expected, not measured)", found, "make bench")
+    cross = crossover_rows(df)
+    if cross:
+        faster = [f"{c['scene']} {c['rayset']} at {c['threads']} thread(s) "
+                  f"(from N = {c['crossover']})" for c in cross if c["crossover"] is not None]
+        oom = sorted({f"{c['scene']} at N = {c['oom']}" for c in cross if c["oom"] is not None})
+        add("pre-tessellation is faster when the displaced geometry is small",
+            "(expected, not measured)",
+            f"pretess faster at every N where it fits in {len(cross) - len(faster)} of "
+            f"{len(cross)} (scene, ray set, threads) cases"
+            + (f"; direct faster in {', '.join(faster)}" if faster else "")
+            + (f"; pretess out of memory on {', '.join(oom)}" if oom else ""),
+            "make bench; make bench SUITE=paper")
     pot = _scene_rows(ok, "pottery", "direct")
     if len(pot):
-        r = pot.sort_values("micro_triangles").iloc[-1]
+        at80 = pot[pot["knob_value_num"] == 80]
+        r = (at80 if len(at80) else pot).sort_values("micro_triangles").iloc[-1]
         add("pottery: 4,680 base triangles at N = 80, about 30 million micro-triangles",
             "4,680 x 80^2 = 30.0 M",
             f"{g(r['micro_triangles'])} micro-triangles in {human_bytes(r['memory_bytes'])} "

@@ -23,8 +23,8 @@ public:
     nb::dict trace(In<double> origins, In<double> dirs, In<double> tmin, In<double> tmax,
                    int threads) {
         const int64_t n = int64_t(tmin.size());
-        std::vector<double> t(n), bary(2 * n), normal(3 * n);
-        std::vector<int32_t> prim(n), cells(n), shells(n);
+        bind::HitArrays hits{size_t(n)};
+        std::vector<int32_t> cells(n), shells(n);
         const int nt = resolve_threads(threads);
         std::vector<DirectStats> stats(nt);
         const double* o = origins.data();
@@ -38,13 +38,7 @@ public:
                 for (int64_t i = b; i < e; ++i) {
                     Ray r = make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]);
                     trace_direct_ray(sc_, r, h, stats[tid]);
-                    t[i] = h.t;
-                    prim[i] = h.prim;
-                    bary[2 * i] = h.b;
-                    bary[2 * i + 1] = h.c;
-                    normal[3 * i] = h.normal.x;
-                    normal[3 * i + 1] = h.normal.y;
-                    normal[3 * i + 2] = h.normal.z;
+                    hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
                     cells[i] = h.cells;
                     shells[i] = h.shells;
                 }
@@ -58,10 +52,7 @@ public:
         }
         const size_t N = size_t(n);
         nb::dict r;
-        r["t"] = bind::out(std::move(t), {N});
-        r["prim"] = bind::out(std::move(prim), {N});
-        r["bary"] = bind::out(std::move(bary), {N, 2});
-        r["normal"] = bind::out(std::move(normal), {N, 3});
+        hits.into(r);
         r["cells"] = bind::out(std::move(cells), {N});
         r["shells"] = bind::out(std::move(shells), {N});
         r["overruns"] = total.overruns;

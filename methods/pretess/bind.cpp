@@ -40,8 +40,7 @@ nb::dict map_hits(In<int64_t> face_offset, In<int32_t> levels, In<int32_t> prim_
         int64_t(t0.size()) != n || int64_t(ng.size()) != 3 * n)
         throw std::invalid_argument("map_hits: arrays must all describe the same rays");
     const size_t un = static_cast<size_t>(n);
-    std::vector<double> t(un), bary(2 * un), normal(3 * un);
-    std::vector<int32_t> prim(un);
+    bind::HitArrays hits{un};
     const int64_t* fo = face_offset.data();
     const int32_t* lv = levels.data();
     const int32_t* id = prim_id.data();
@@ -53,31 +52,23 @@ nb::dict map_hits(In<int64_t> face_offset, In<int32_t> levels, In<int32_t> prim_
         parallel_for(n, threads, [&](int64_t b, int64_t e, int) {
             for (int64_t i = b; i < e; ++i) {
                 if (id[i] < 0 || id[i] >= total) {
-                    t[i] = std::numeric_limits<double>::infinity();
-                    prim[i] = -1;
-                    bary[2 * i] = bary[2 * i + 1] = 0.0;
-                    normal[3 * i] = normal[3 * i + 1] = normal[3 * i + 2] = 0.0;
+                    hits.set(size_t(i), std::numeric_limits<double>::infinity(), -1, 0.0, 0.0,
+                             V3(0, 0, 0));
                     continue;
                 }
-                micro_to_base(fo, F, lv, id[i], pu[i], pv[i], prim[i], bary[2 * i],
-                              bary[2 * i + 1]);
-                t[i] = p0[i] + double(pt[i]);
+                int32_t face;
+                double bb, bc;
+                micro_to_base(fo, F, lv, id[i], pu[i], pv[i], face, bb, bc);
                 // Embree's Ng is (v1 - v0) x (v2 - v0), unnormalised: the cell's winding.
                 const V3 g(pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]);
                 const double len = std::sqrt(dot(g, g));
-                const V3 nrm = len > 0 ? (1.0 / len) * g : V3(0, 0, 0);
-                normal[3 * i] = nrm.x;
-                normal[3 * i + 1] = nrm.y;
-                normal[3 * i + 2] = nrm.z;
+                hits.set(size_t(i), p0[i] + double(pt[i]), face, bb, bc,
+                         len > 0 ? (1.0 / len) * g : V3(0, 0, 0));
             }
         }, 4096);
     }
-    const size_t N = size_t(n);
     nb::dict r;
-    r["t"] = bind::out(std::move(t), {N});
-    r["prim"] = bind::out(std::move(prim), {N});
-    r["bary"] = bind::out(std::move(bary), {N, 2});
-    r["normal"] = bind::out(std::move(normal), {N, 3});
+    hits.into(r);
     return r;
 }
 

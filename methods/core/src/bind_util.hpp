@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "dispbench/scene_data.hpp"
+#include "dispbench/vec.hpp"
 
 namespace dispbench::bind {
 
@@ -30,6 +31,33 @@ nb::ndarray<nb::numpy, T> out(std::vector<T>&& v, std::initializer_list<size_t> 
     nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
     return nb::ndarray<nb::numpy, T>(heap->data(), shape, owner);
 }
+
+// The four Hits arrays every tracer returns (t, prim, bary (b, c), unit normal), one row per
+// ray, written by the kernels' threads and handed to numpy without a copy.
+struct HitArrays {
+    std::vector<double> t, bary, normal;
+    std::vector<int32_t> prim;
+    size_t n;
+
+    explicit HitArrays(size_t rays) : t(rays), bary(2 * rays), normal(3 * rays), prim(rays), n(rays) {}
+
+    void set(size_t i, double ti, int32_t p, double b, double c, V3 nrm) {
+        t[i] = ti;
+        prim[i] = p;
+        bary[2 * i] = b;
+        bary[2 * i + 1] = c;
+        normal[3 * i] = nrm.x;
+        normal[3 * i + 1] = nrm.y;
+        normal[3 * i + 2] = nrm.z;
+    }
+
+    void into(nb::dict& r) {
+        r["t"] = out(std::move(t), {n});
+        r["prim"] = out(std::move(prim), {n});
+        r["bary"] = out(std::move(bary), {n, 2});
+        r["normal"] = out(std::move(normal), {n, 3});
+    }
+};
 
 // The scene arrays as compiled by dispbench.datasets (already validated and converted there).
 inline SceneData scene_data(const In<double>& vertices, const In<double>& normals,
