@@ -1,0 +1,34 @@
+"""Every named scene traces with every registered method (issue 4): a handful of primary
+rays at a small level, with hits on valid faces and no walk overruns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dispbench as db
+from dispbench.datasets import SCENES
+from dispbench.datasets.raysets import make_rays
+from dispbench.methods import registry
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {name: db.scene(name) for name in SCENES}
+
+
+@pytest.mark.parametrize("method", registry.names())
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_scene_traces_with_method(scenes, name, method):
+    scene = scenes[name]
+    params = {"threads": 2}
+    if method != "vertexflat":
+        params["N"] = 2
+    m = db.method(method, **params)
+    m.prepare(scene)
+    rays = make_rays("primary", scene, width=16, height=12)
+    h = m.trace(rays)
+    assert h.stats.get("overruns", 0) == 0, h.stats
+    assert h.hit.sum() >= 10, f"{method} on {name}: {h.hit.sum()} of {len(rays)} rays hit"
+    assert np.all((h.prim[h.hit] >= 0) & (h.prim[h.hit] < scene.num_faces))
+    assert np.all(np.isfinite(h.t[h.hit]))
