@@ -141,6 +141,22 @@ class LevelMethod(Method):
         return {"N": self.N if isinstance(self.N, int) else "per-face", "threads": self.threads}
 
 
+def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:
+    """Keyword arguments of the C++ tracers that read a scene: mesh, program, bounds, levels."""
+    return {**scene.core_arrays(), "h_lo": scene.h_lo, "h_hi": scene.h_hi, "N": levels}
+
+
+def micro_triangle_count(levels: np.ndarray) -> int:
+    """Micro-triangles represented at these per-face levels (sum of N^2)."""
+    return int(np.sum(levels.astype(np.int64) ** 2))
+
+
+def core_hits(r: dict[str, Any], counters: tuple[str, ...], stats: tuple[str, ...]) -> Hits:
+    """Hits from a C++ tracer's result dict, with the named per-ray counters and totals."""
+    return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
+                counters={k: r[k] for k in counters}, stats={k: int(r[k]) for k in stats})
+
+
 def check_threads(threads: Any) -> int:
     """Validate a thread count; 0 means all cores."""
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:

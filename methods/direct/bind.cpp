@@ -27,23 +27,13 @@ public:
         std::vector<int32_t> cells(n), shells(n);
         const int nt = resolve_threads(threads);
         std::vector<DirectStats> stats(nt);
-        const double* o = origins.data();
-        const double* d = dirs.data();
-        const double* t0 = tmin.data();
-        const double* t1 = tmax.data();
-        {
-            nb::gil_scoped_release release;
-            parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
-                DirectHit h;
-                for (int64_t i = b; i < e; ++i) {
-                    Ray r = make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]);
-                    trace_direct_ray(sc_, r, h, stats[tid]);
-                    hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
-                    cells[i] = h.cells;
-                    shells[i] = h.shells;
-                }
-            });
-        }
+        bind::for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
+            DirectHit h;
+            trace_direct_ray(sc_, r, h, stats[tid]);
+            hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
+            cells[i] = h.cells;
+            shells[i] = h.shells;
+        });
         DirectStats total;
         for (const auto& s : stats) {
             total.overruns += s.overruns;

@@ -5,10 +5,8 @@ from __future__ import annotations
 import time
 from typing import Any, ClassVar
 
-import numpy as np
-
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod
+from ..base import BuildStats, Hits, LevelMethod, core_hits, core_tracer_args, micro_triangle_count
 from ._direct import DirectTracer
 
 
@@ -27,22 +25,16 @@ class Direct(LevelMethod):
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
         levels = self.levels(scene)
-        self._tracer = DirectTracer(
-            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels
-        )
+        self._tracer = DirectTracer(**core_tracer_args(scene, levels))
         self.scene = scene
-        self._micro = int(np.sum(levels.astype(np.int64) ** 2))
+        self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
 
     def _trace(self, rays: Rays) -> Hits:
         assert self._tracer is not None
         r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
                                self.threads)
-        return Hits(
-            t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
-            counters={"cells": r["cells"], "shells": r["shells"]},
-            stats={k: int(r[k]) for k in ("overruns", "locate_fallbacks", "segment_scans")},
-        )
+        return core_hits(r, ("cells", "shells"), ("overruns", "locate_fallbacks", "segment_scans"))
 
     def memory_bytes(self) -> int:
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())

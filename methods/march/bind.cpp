@@ -27,24 +27,14 @@ public:
         std::vector<int32_t> steps(n), evals(n), shells(n);
         const int nt = resolve_threads(threads);
         std::vector<MarchStats> stats(nt);
-        const double* o = origins.data();
-        const double* d = dirs.data();
-        const double* t0 = tmin.data();
-        const double* t1 = tmax.data();
-        {
-            nb::gil_scoped_release release;
-            parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
-                MarchHit h;
-                for (int64_t i = b; i < e; ++i) {
-                    Ray r = make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]);
-                    trace_march_ray(sc_, mp_, r, uint64_t(i), h, stats[tid]);
-                    hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
-                    steps[i] = h.steps;
-                    evals[i] = h.evals;
-                    shells[i] = h.shells;
-                }
-            });
-        }
+        bind::for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
+            MarchHit h;
+            trace_march_ray(sc_, mp_, r, uint64_t(i), h, stats[tid]);
+            hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
+            steps[i] = h.steps;
+            evals[i] = h.evals;
+            shells[i] = h.shells;
+        });
         MarchStats total;
         for (const auto& s : stats) {
             total.fallbacks += s.fallbacks;

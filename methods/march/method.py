@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod
+from ..base import BuildStats, Hits, LevelMethod, core_hits, core_tracer_args, micro_triangle_count
 from ._march import MarchTracer
 
 
@@ -54,24 +54,20 @@ class March(LevelMethod):
         t0 = time.perf_counter()
         levels = self.levels(scene)
         self._tracer = MarchTracer(
-            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
+            **core_tracer_args(scene, levels),
             step=0.0 if self.step is None else self.step, refine=self.refine,
             jitter=self.jitter, seed=self.seed,
         )
         self.scene = scene
         # Nothing is tessellated; report the level-N count it is matched to, as direct does.
-        self._micro = int(np.sum(levels.astype(np.int64) ** 2))
+        self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
 
     def _trace(self, rays: Rays) -> Hits:
         assert self._tracer is not None
         r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
                                self.threads)
-        return Hits(
-            t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
-            counters={"steps": r["steps"], "evals": r["evals"], "shells": r["shells"]},
-            stats={k: int(r[k]) for k in ("fallbacks", "unbracketed", "rejected")},
-        )
+        return core_hits(r, ("steps", "evals", "shells"), ("fallbacks", "unbracketed", "rejected"))
 
     def memory_bytes(self) -> int:
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())

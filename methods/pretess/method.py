@@ -50,7 +50,7 @@ import embreex.rtcore_scene as _ers
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod
+from ..base import BuildStats, Hits, LevelMethod, core_tracer_args
 from . import _pretess
 
 # Embree's buffers as embreex fills them (its Vertex struct is x, y, z, r floats).
@@ -135,7 +135,7 @@ class Pretess(LevelMethod):
         levels = self.levels(scene)
         need = check_memory(levels, len(scene.vertices))
         tess = _pretess.tessellate(
-            **scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi, N=levels,
+            **core_tracer_args(scene, levels),
             threads=self.threads,
         )
         t_tess = time.perf_counter()

@@ -7,6 +7,8 @@
 #include <initializer_list>
 #include <vector>
 
+#include "dispbench/parallel.hpp"
+#include "dispbench/ray.hpp"
 #include "dispbench/scene_data.hpp"
 #include "dispbench/vec.hpp"
 
@@ -58,6 +60,19 @@ struct HitArrays {
         r["normal"] = out(std::move(normal), {n, 3});
     }
 };
+
+// Runs body(i, ray, thread) for every ray of a trace call, over `threads` threads, with the
+// GIL released.
+template <class F>
+void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
+                  const In<double>& tmax, int threads, F&& body) {
+    const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
+    nb::gil_scoped_release release;
+    parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {
+        for (int64_t i = b; i < e; ++i)
+            body(i, make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]), tid);
+    });
+}
 
 // The scene arrays as compiled by dispbench.datasets (already validated and converted there).
 inline SceneData scene_data(const In<double>& vertices, const In<double>& normals,
