@@ -20,7 +20,7 @@ $(VENV)/.created: pyproject.toml
 	touch $@
 
 $(VENV)/.installed: $(VENV)/.created $(SOURCES)
-	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test]"
+	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test,dask]"
 	touch $@
 
 test: setup
