@@ -19,7 +19,7 @@ $(VENV)/.created: pyproject.toml
 	$(BIN)/python -m pip install -q "scikit-build-core>=0.10" "nanobind>=2.4" cmake ninja
 	touch $@
 
-$(VENV)/.installed: $(VENV)/.created $(SOURCES)
+$(VENV)/.installed: $(VENV)/.created $(SOURCES) Makefile
 	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test,dask]"
 	touch $@
 
