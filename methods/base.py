@@ -141,6 +141,24 @@ class LevelMethod(Method):
         return {"N": self.N if isinstance(self.N, int) else "per-face", "threads": self.threads}
 
 
+class CoreTracerMethod(LevelMethod):
+    """A LevelMethod whose prepared state is one C++ tracer object (``self._tracer``) with
+    ``trace(origins, directions, tmin, tmax, threads)`` and ``memory_bytes()``; subclasses
+    name the per-ray counters and whole-trace stats its result dict carries."""
+
+    counter_names: ClassVar[tuple[str, ...]] = ()
+    stat_names: ClassVar[tuple[str, ...]] = ()
+    _tracer: Any = None
+
+    def _trace(self, rays: Rays) -> Hits:
+        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
+                               self.threads)
+        return core_hits(r, self.counter_names, self.stat_names)
+
+    def memory_bytes(self) -> int:
+        return 0 if self._tracer is None else int(self._tracer.memory_bytes())
+
+
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:
     """Keyword arguments of the C++ tracers that read a scene: mesh, program, bounds, levels."""
     return {**scene.core_arrays(), "h_lo": scene.h_lo, "h_hi": scene.h_hi, "N": levels}

@@ -5,15 +5,17 @@ from __future__ import annotations
 import time
 from typing import Any, ClassVar
 
-from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod, core_hits, core_tracer_args, micro_triangle_count
+from ...datasets import Scene
+from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
 from ._direct import DirectTracer
 
 
-class Direct(LevelMethod):
+class Direct(CoreTracerMethod):
     """Walks each crossed shell's cells and intersects their micro-triangles on the fly."""
 
     name: ClassVar[str] = "direct"
+    counter_names: ClassVar[tuple[str, ...]] = ("cells", "shells")
+    stat_names: ClassVar[tuple[str, ...]] = ("overruns", "locate_fallbacks", "segment_scans")
     description: ClassVar[str] = (
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )
@@ -29,12 +31,3 @@ class Direct(LevelMethod):
         self.scene = scene
         self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
-
-    def _trace(self, rays: Rays) -> Hits:
-        assert self._tracer is not None
-        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
-                               self.threads)
-        return core_hits(r, ("cells", "shells"), ("overruns", "locate_fallbacks", "segment_scans"))
-
-    def memory_bytes(self) -> int:
-        return 0 if self._tracer is None else int(self._tracer.memory_bytes())

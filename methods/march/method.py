@@ -9,15 +9,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod, core_hits, core_tracer_args, micro_triangle_count
+from ...datasets import Scene
+from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
 from ._march import MarchTracer
 
 
-class March(LevelMethod):
+class March(CoreTracerMethod):
     """Steps through each crossed shell and finds the continuous surface's first crossing."""
 
     name: ClassVar[str] = "march"
+    counter_names: ClassVar[tuple[str, ...]] = ("steps", "evals", "shells")
+    stat_names: ClassVar[tuple[str, ...]] = ("fallbacks", "unbracketed", "rejected")
     description: ClassVar[str] = (
         "fixed-step ray march of the continuous displaced surface inside per-face shells"
     )
@@ -62,15 +64,6 @@ class March(LevelMethod):
         # Nothing is tessellated; report the level-N count it is matched to, as direct does.
         self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
-
-    def _trace(self, rays: Rays) -> Hits:
-        assert self._tracer is not None
-        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
-                               self.threads)
-        return core_hits(r, ("steps", "evals", "shells"), ("fallbacks", "unbracketed", "rejected"))
-
-    def memory_bytes(self) -> int:
-        return 0 if self._tracer is None else int(self._tracer.memory_bytes())
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "step": self.step, "refine": self.refine,
