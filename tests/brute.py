@@ -58,8 +58,9 @@ def micro_mesh(scene, N: int):
 
 
 def brute_force(tris: np.ndarray, o: np.ndarray, d: np.ndarray, tmin=None, tmax=None,
-                chunk: int = 64):
-    """First hit of each ray over all triangles (Moller-Trumbore, float64).
+                chunk: int = 64, eps: float = 1e-12):
+    """First hit of each ray over all triangles (Moller-Trumbore, float64). ``eps`` widens
+    (> 0) or narrows (< 0) each triangle by that much in barycentric terms.
 
     Returns t (+inf on a miss) and the index of the triangle hit (-1 on a miss).
     """
@@ -81,7 +82,6 @@ def brute_force(tris: np.ndarray, o: np.ndarray, d: np.ndarray, tmin=None, tmax=
             qv = np.cross(tv, e1[None])
             v = np.einsum("rtk,rtk->rt", np.broadcast_to(dd, qv.shape), qv) * inv
             t = np.einsum("rtk,tk->rt", qv, e2) * inv
-        eps = 1e-12
         ok = (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & np.isfinite(t)
         ok &= (t >= tmin[s:s + chunk, None]) & (t <= tmax[s:s + chunk, None])
         t = np.where(ok, t, np.inf)
@@ -90,3 +90,91 @@ def brute_force(tris: np.ndarray, o: np.ndarray, d: np.ndarray, tmin=None, tmax=
         t_out[s:s + chunk] = tj
         idx_out[s:s + chunk] = np.where(np.isfinite(tj), j, -1)
     return t_out, idx_out
+
+
+def first_hits(scene, N: int, o: np.ndarray, d: np.ndarray):
+    """Brute force over the level-N micro-surface, culled per base face by the box of its six
+    prism corners (every micro-triangle of the face lies in their hull).
+
+    Same answer as ``brute_force`` over ``micro_mesh`` but about F times less work, so 10^5
+    rays at N = 17 stay affordable. Returns t (+inf on a miss) and the base face (-1)."""
+    tris, face_of, _ = micro_mesh(scene, N)
+    o = np.asarray(o, np.float64)
+    d = np.asarray(d, np.float64)
+    n = len(o)
+    t_out = np.full(n, np.inf)
+    f_out = np.full(n, -1)
+    per = N * N
+    lo, hi = scene.h_lo, scene.h_hi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / d
+    for f in range(len(scene.faces)):
+        p = scene.vertices[scene.faces[f]]
+        nr = scene.normals[scene.faces[f]]
+        corners = np.concatenate([p + lo[f] * nr, p + hi[f] * nr])
+        tri = tris[f * per:(f + 1) * per]
+        bmin = np.minimum(corners.min(0), tri.reshape(-1, 3).min(0)) - 1e-9
+        bmax = np.maximum(corners.max(0), tri.reshape(-1, 3).max(0)) + 1e-9
+        with np.errstate(invalid="ignore"):
+            ta, tb = (bmin - o) * inv, (bmax - o) * inv
+        tnear = np.nanmax(np.minimum(ta, tb), axis=1)
+        tfar = np.nanmin(np.maximum(ta, tb), axis=1)
+        inside_slab = np.all((d != 0) | ((o >= bmin) & (o <= bmax)), axis=1)
+        sel = np.flatnonzero(inside_slab & (tfar >= np.maximum(tnear, 0)) & (tnear < t_out))
+        if len(sel) == 0:
+            continue
+        t, _ = brute_force(tri, o[sel], d[sel])
+        better = t < t_out[sel]
+        t_out[sel[better]] = t[better]
+        f_out[sel[better]] = face_of[f * per]
+    return t_out, f_out
+
+
+def micro_mesh_levels(scene, levels):
+    """micro_mesh with one level per face: on an edge towards a coarser neighbour (level Ne),
+    each displaced edge point is snapped to the neighbour's nearest level-Ne point, counted
+    from the edge's lower-index vertex (the conforming rule of the README). Returns (T,3,3)
+    corners and (T,) face ids; the sphere/constant/sum/scale specs only."""
+    V, F, Nrm = scene.vertices, scene.faces, scene.normals
+    levels = np.asarray(levels, np.int64)
+    edge_level: dict[tuple[int, int], int] = {}
+    for f, tri in enumerate(F):
+        for e in range(3):
+            key = tuple(sorted((int(tri[(e + 1) % 3]), int(tri[(e + 2) % 3]))))
+            edge_level[key] = min(edge_level.get(key, levels[f]), levels[f])
+    tris, face_of = [], []
+    for f, tri in enumerate(F):
+        N = int(levels[f])
+
+        def point(g, f=f, tri=tri, N=N):
+            g = list(g)
+            zeros = [q for q in range(3) if g[q] == 0]
+            if len(zeros) == 1:
+                e = zeros[0]
+                a, b = (e + 1) % 3, (e + 2) % 3
+                va, vb = int(tri[a]), int(tri[b])
+                Ne = edge_level[tuple(sorted((va, vb)))]
+                if Ne < N:
+                    lo_c, hi_v = (a, vb) if va < vb else (b, va)
+                    lo_v = min(va, vb)
+                    from_lo = g[b] if va < vb else g[a]
+                    coarse = (2 * from_lo * Ne + N) // (2 * N)
+                    w_lo, w_hi = (Ne - coarse) / Ne, coarse / Ne
+                    P = w_lo * V[lo_v] + w_hi * V[hi_v]
+                    n = w_lo * Nrm[lo_v] + w_hi * Nrm[hi_v]
+                    return P + height(scene.displacement, P[None], n[None])[0] * n
+            w = np.asarray(g, np.float64) / N
+            P = w @ V[tri]
+            n = w @ Nrm[tri]
+            return P + height(scene.displacement, P[None], n[None])[0] * n
+
+        for i in range(N):
+            for j in range(N - i):
+                k = N - 1 - i - j
+                cells = [[(i + 1, j, k), (i, j + 1, k), (i, j, k + 1)]]
+                if k >= 1:
+                    cells.append([(i, j + 1, k), (i + 1, j, k), (i + 1, j + 1, k - 1)])
+                for c in cells:
+                    tris.append([point(g) for g in c])
+                    face_of.append(f)
+    return np.asarray(tris), np.asarray(face_of)

@@ -24,7 +24,7 @@ public:
                    int threads) {
         const int64_t n = int64_t(tmin.size());
         bind::HitArrays hits{size_t(n)};
-        std::vector<int32_t> cells(n), shells(n);
+        std::vector<int32_t> cells(n), shells(n), nodes(n);
         const int nt = resolve_threads(threads);
         std::vector<DirectStats> stats(nt);
         bind::for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
@@ -33,21 +33,25 @@ public:
             hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
             cells[i] = h.cells;
             shells[i] = h.shells;
+            nodes[i] = h.nodes;
         });
         DirectStats total;
         for (const auto& s : stats) {
             total.overruns += s.overruns;
             total.locate_fallbacks += s.locate_fallbacks;
             total.segment_scans += s.segment_scans;
+            total.exact_faces += s.exact_faces;
         }
         const size_t N = size_t(n);
         nb::dict r;
         hits.into(r);
         r["cells"] = bind::out(std::move(cells), {N});
         r["shells"] = bind::out(std::move(shells), {N});
+        r["nodes"] = bind::out(std::move(nodes), {N});
         r["overruns"] = total.overruns;
         r["locate_fallbacks"] = total.locate_fallbacks;
         r["segment_scans"] = total.segment_scans;
+        r["exact_faces"] = total.exact_faces;
         return r;
     }
 

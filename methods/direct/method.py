@@ -14,8 +14,9 @@ class Direct(CoreTracerMethod):
     """Walks each crossed shell's cells and intersects their micro-triangles on the fly."""
 
     name: ClassVar[str] = "direct"
-    counter_names: ClassVar[tuple[str, ...]] = ("cells", "shells")
-    stat_names: ClassVar[tuple[str, ...]] = ("overruns", "locate_fallbacks", "segment_scans")
+    counter_names: ClassVar[tuple[str, ...]] = ("cells", "shells", "nodes")
+    stat_names: ClassVar[tuple[str, ...]] = (
+        "overruns", "locate_fallbacks", "segment_scans", "exact_faces")
     description: ClassVar[str] = (
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )

@@ -7,11 +7,20 @@
 // and normals only (canonically, see grid.hpp), so neighbouring cells and neighbouring faces
 // take the same decision from the same numbers. In a cell with corners in winding order the
 // ray leaves across the edge whose signs go (-, +) and enters across the one going (+, -).
+//
+// Exactness. The walk alone is exact where every cell's column is convex and holds its own
+// micro-triangle: when the face's rulings are all parallel or all meet in one point at the same
+// parameter (radial normals on a sphere); ShellScene::build marks those faces `walkable`. On
+// every other face (any averaged vertex normals twist the walls, and a micro-triangle can then
+// stick out of its column, or out of the face's shell) and wherever the side test carries no
+// information (a ray through the rulings' common point), the face is searched exactly by
+// hull_search.hpp instead. Both are counted in the stats.
 #pragma once
 #include <algorithm>
 #include <cmath>
 
 #include "grid.hpp"
+#include "hull_search.hpp"
 #include "shell_scene.hpp"
 
 namespace dispbench {
@@ -21,13 +30,14 @@ struct DirectHit {
     int32_t prim;
     double b, c;  // base barycentrics of the hit
     V3 normal;    // unit geometric normal of the micro-triangle
-    int32_t cells = 0, shells = 0;
+    int32_t cells = 0, shells = 0, nodes = 0;
 };
 
 struct DirectStats {
     int64_t overruns = 0;         // walks cut by the step cap: a bug to report, never silent
     int64_t locate_fallbacks = 0; // entry cell not on the mixed-sign path: neighbours searched
-    int64_t segment_scans = 0;    // no mixed-sign cell near the entry: interval scanned instead
+    int64_t segment_scans = 0;    // walkable face whose side test was degenerate: searched exactly
+    int64_t exact_faces = 0;      // faces searched exactly because their columns are not convex
 };
 
 namespace detail {
@@ -180,30 +190,6 @@ struct Walker {
         return true;
     }
 
-    // Tests the cell of the neighbouring face across the base edge under this boundary cell's
-    // edge opposite corner m: a micro-triangle can stick out of its own shell into ours.
-    bool test_across(const Cell& c, int m, DirectHit& hit, double& tbest) const {
-        const int32_t f2 = sc.adjacency[3 * f + m];
-        if (f2 < 0 || !sc.twisted[3 * f + m] || sc.mesh.N[f2] != N) return false;
-        int g2[3] = {N, N, N};
-        for (int e = 1; e <= 2; ++e) {
-            const Corner& k = c.c[(m + e) % 3];
-            int h2[3] = {0, 0, 0};
-            for (int q = 0; q < 3; ++q) {
-                if (q == m) continue;
-                const int32_t v = sc.mesh.corner(f, q);
-                for (int q2 = 0; q2 < 3; ++q2)
-                    if (sc.mesh.corner(f2, q2) == v) h2[q2] = k.g[q];
-            }
-            // The lower cell holding both edge points is their componentwise minimum.
-            for (int q = 0; q < 3; ++q) g2[q] = std::min(g2[q], h2[q]);
-        }
-        Walker w2{sc, r, f2, N, inv_dd, dd, sc.mesh.h_lo[f2], sc.mesh.h_hi[f2]};
-        Cell c2;
-        w2.make_cell(c2, g2[0], g2[1], g2[2], false);
-        return w2.test(c2, hit, tbest);
-    }
-
     // On an edge towards a coarser neighbour the strip's edge points are snapped along the edge
     // (grid.hpp), by up to N / (2 Ne) cells: test the strip cells within that reach.
     bool test_strip(const Cell& c, int m, int Ne, DirectHit& hit, double& tbest) const {
@@ -211,11 +197,13 @@ struct Walker {
         bool better = false;
         for (int s = -reach; s <= reach; ++s) {
             for (int up = 0; up < 2; ++up) {
+                // Strip cells have index m = 0 and the others summing to N - 1 (lower) or
+                // N - 2 (upper); a lower and an upper cell of the strip share index a.
                 int g[3];
                 g[m] = 0;
                 g[a] = c.idx[a] + s;
-                g[b] = c.idx[b] - s - up;
-                if (g[a] < 0 || g[b] < 0 || (s == 0 && !up)) continue;
+                g[b] = N - 1 - up - g[a];
+                if (g[a] < 0 || g[b] < 0 || (s == 0 && up == int(c.upper))) continue;
                 Cell k;
                 make_cell(k, g[0], g[1], g[2], up == 1);
                 better |= test(k, hit, tbest);
@@ -224,44 +212,31 @@ struct Walker {
         return better;
     }
 
-    // The cell's own micro-triangle, and what can reach into its column across or along any
-    // base edge it lies on.
+    // The cell's own micro-triangle, and the snapped strip cells that can reach into its column
+    // along a base edge towards a coarser neighbour. True if the cell's own micro-triangle gave
+    // the nearer hit and lies in its column (no snapped corner), so the hit point is in this
+    // column.
     bool test_with_border(const Cell& c, DirectHit& hit, double& tbest) const {
-        bool better = test(c, hit, tbest);
-        if (!c.upper)
-            for (int m = 0; m < 3; ++m) {
-                if (c.idx[m] != 0) continue;
-                better |= test_across(c, m, hit, tbest);
-                const int Ne = sc.mesh.edge_N ? sc.mesh.edge_N[3 * f + m] : N;
-                if (Ne < N) better |= test_strip(c, m, Ne, hit, tbest);
+        bool own = test(c, hit, tbest);
+        for (int m = 0; m < 3; ++m) {
+            if (c.idx[m] != 0) continue;
+            const int Ne = sc.mesh.edge_N ? sc.mesh.edge_N[3 * f + m] : N;
+            if (Ne < N) {
+                own = false;
+                test_strip(c, m, Ne, hit, tbest);
             }
-        return better;
-    }
-
-    void scan(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest) const {
-        double span = 0;
-        for (int q = 0; q < 3; ++q) span = std::max(span, std::fabs(out.bary[q] - in.bary[q]));
-        const int samples = std::min(4 * N + 4, 2 * int(span * N) + 3);
-        int last[3] = {-1, -1, -1};
-        bool last_up = false;
-        for (int s = 0; s <= samples; ++s) {
-            double w = double(s) / samples, b[3];
-            for (int q = 0; q < 3; ++q) b[q] = (1 - w) * in.bary[q] + w * out.bary[q];
-            int g[3];
-            bool up;
-            locate(b, g, up);
-            if (up == last_up && g[0] == last[0] && g[1] == last[1] && g[2] == last[2]) continue;
-            last[0] = g[0], last[1] = g[1], last[2] = g[2], last_up = up;
-            Cell c;
-            make_cell(c, g[0], g[1], g[2], up);
-            test_with_border(c, hit, tbest);
-            for (int m = 0; m < 3; ++m)
-                if (has_neighbor(c, m)) test_with_border(neighbor(c, m), hit, tbest);
         }
+        return own;
     }
 
-    // One inside interval of the shell, from the cell at its entry to one past its exit.
-    void walk(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest,
+    // One inside interval of a walkable face's shell, from the cell at its entry to one past
+    // its exit. Columns are convex and disjoint and each holds its own micro-triangle, so they
+    // are visited in ray order: a hit on the current cell's own micro-triangle lies in its
+    // column, nearer than anything in later columns (snapped strip triangles reaching back in
+    // were tested with it), and ends the walk; so does a cell whose lower bound passes the best
+    // t. Returns false when the side test cannot lead the walk: the caller searches the face
+    // exactly instead.
+    bool walk(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest,
               DirectStats& st) const {
         Cell cell, end;
         int gi[3];
@@ -270,11 +245,7 @@ struct Walker {
         make_cell(cell, gi[0], gi[1], gi[2], up);
         locate(out.bary, end.idx, end.upper);
 
-        if (degenerate(cell)) {
-            ++st.segment_scans;
-            scan(in, out, hit, tbest);
-            return;
-        }
+        if (degenerate(cell)) return false;
         if (!mixed(cell)) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
@@ -294,51 +265,43 @@ struct Walker {
                     if (mixed(nb2)) cell = nb2, found = true;
                 }
             }
-            if (!found) {
-                // Strongly twisted normals: the line passes through the column while all its
-                // corner rulings lie on one side of it. Scan the straight barycentric segment
-                // from entry to exit instead, testing each cell met and its neighbours.
-                ++st.segment_scans;
-                scan(in, out, hit, tbest);
-                return;
-            }
+            if (!found) return false;
         }
-
-        // A neighbour's micro-triangle can stick into this column by a sliver: start one
-        // cell before the entry cell.
-        int back = entry_corner(cell);
-        // Cells tested since the best hit of this walk. The path visits columns in ray order
-        // and a micro-triangle reaches only into its path neighbours' columns, so a nearer hit
-        // than one found in cell k can only come from cells up to k + 2.
-        int since_hit = -1;
-        if (has_neighbor(cell, back) ? test_with_border(neighbor(cell, back), hit, tbest)
-                                     : test_across(cell, back, hit, tbest))
-            since_hit = 0;
+        // The cell before the entry cell: the entry barycentrics are rounded, and the interval
+        // may begin a cell early or late.
+        const int back = entry_corner(cell);
+        if (has_neighbor(cell, back)) test_with_border(neighbor(cell, back), hit, tbest);
 
         const int cap = 2 * N + 8;
         int after_end = -1;
         for (int steps = 0;; ++steps) {
             if (steps > cap) {
-                ++st.overruns;  // reported as a bug; the interval is still searched
-                scan(in, out, hit, tbest);
-                return;
+                ++st.overruns;  // reported as a bug; the face is still searched exactly
+                return false;
             }
-            if (lower_bound(cell) > tbest) return;  // nothing later along the path is nearer
-            if (test_with_border(cell, hit, tbest)) {
-                since_hit = 0;
-            } else if (since_hit >= 0 && ++since_hit >= 2) {
-                return;
-            }
-            if (after_end == 0) return;
+            if (lower_bound(cell) > tbest) return true;  // nothing later along the path is nearer
+            if (test_with_border(cell, hit, tbest)) return true;
+            if (after_end == 0) return true;
             if (same(cell, end)) after_end = 0;  // test one cell past the exit cell, then stop
-            int m = exit_corner(cell);
-            if (!has_neighbor(cell, m)) return;  // the path leaves the base triangle
+            const int m = exit_corner(cell);
+            if (!has_neighbor(cell, m)) return true;  // the path leaves the base triangle
             step(cell, m);
         }
     }
 };
 
 }  // namespace detail
+
+// The exact search of face f (hull_search.hpp), folded into the ray's hit and counters.
+inline void search_face(const ShellScene& sc, const Ray& r, int64_t f, DirectHit& hit,
+                        double& tbest) {
+    HullSearch hs(sc.mesh, sc.prog, r, f);
+    HullHit hh{hit.t, hit.prim, hit.b, hit.c, hit.normal};
+    hs.run(hh, tbest);
+    hit.t = hh.t, hit.prim = hh.prim, hit.b = hh.b, hit.c = hh.c, hit.normal = hh.normal;
+    hit.cells += int32_t(hs.cells);
+    hit.nodes += int32_t(hs.nodes);
+}
 
 // First hit of one ray over all base triangles (front to back through the BVH).
 inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
@@ -347,17 +310,27 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
     hit.prim = -1;
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
-    hit.cells = hit.shells = 0;
+    hit.cells = hit.shells = hit.nodes = 0;
     double tbest = r.tmax;
     const double inv_dd = 1.0 / dot(r.d, r.d);
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+        if (!sc.walkable[f]) {
+            ++st.exact_faces;
+            ++hit.shells;
+            search_face(sc, r, f, hit, tb);
+            return;
+        }
         ShellTri s = shell_tri(sc.mesh, f);
         ShellIntervals iv = line_shell(r, s);
         detail::Walker w{sc, r, f, sc.mesh.N[f], inv_dd, 1.0 / inv_dd, s.h_lo, s.h_hi};
         for (int q = 0; q < iv.count; ++q) {
             if (iv.out[q].t < r.tmin || iv.in[q].t > tb) continue;
             ++hit.shells;
-            w.walk(iv.in[q], iv.out[q], hit, tb, st);
+            if (!w.walk(iv.in[q], iv.out[q], hit, tb, st)) {
+                ++st.segment_scans;
+                search_face(sc, r, f, hit, tb);
+                return;
+            }
         }
     });
 }

@@ -77,9 +77,16 @@ inline GridPoint grid_point(const MeshView& m, const DispProgram& prog, int64_t 
         const bool a_first = v[a] < v[b];
         const int32_t v_lo = a_first ? v[a] : v[b], v_hi = a_first ? v[b] : v[a];
         const int from_lo = a_first ? c[b] : c[a];                // fine steps from v_lo
-        const int coarse = (2 * from_lo * Ne + N) / (2 * N);        // rounded to nearest
+        const int coarse = int((2 * int64_t(from_lo) * Ne + N) / (2 * int64_t(N)));  // nearest
         EvalPoint ec = e;
         detail::edge_point(m, v_lo, v_hi, Ne - coarse, coarse, Ne, ec);
+        // The coarse point's own barycentrics, computed as the coarser face computes its grid
+        // points (steps times 1/Ne): evaluators that read barycentrics (smooth) then give the
+        // neighbour's height bitwise, and the edge has no crack.
+        const double invNe = 1.0 / Ne;
+        ec.bary[edge] = 0.0;
+        ec.bary[a] = (a_first ? Ne - coarse : coarse) * invNe;
+        ec.bary[b] = (a_first ? coarse : Ne - coarse) * invNe;
         g.h = eval_height(prog, ec);
         g.S = ec.P + g.h * ec.n;
         return g;

@@ -3,7 +3,6 @@
 #pragma once
 #include <vector>
 
-#include "adjacency.hpp"
 #include "bvh.hpp"
 #include "displacement.hpp"
 #include "mesh.hpp"
@@ -34,32 +33,47 @@ inline Box shell_box(const ShellTri& s) {
     return b;
 }
 
+// Whether the walk alone is exact on a face: its rulings p_i + s n_i are all parallel, or all
+// pass through one point at one common parameter s (radial normals of a sphere). Then every
+// cell's column is convex with flat caps and planar walls, and the flat micro-triangle through
+// three points on its edges lies inside it (its shell height is the weighted mean of the
+// corners', so the face's bounds hold it too). Rounding-level deviations count as such.
+inline bool columns_convex(const ShellTri& s) {
+    const double tol = 1e-9;
+    bool parallel = true;
+    for (int a = 0; a < 3; ++a) {
+        const V3 na = s.n[a], nb = s.n[(a + 1) % 3];
+        const V3 x = cross(na, nb);
+        parallel &= dot(na, nb) > 0 && dot(x, x) <= tol * tol * dot(na, na) * dot(nb, nb);
+    }
+    if (parallel) return true;
+    // p_0 - p_i = -s (n_0 - n_i) for i = 1, 2 with one s (least squares, then the residual).
+    const V3 D1 = s.p[0] - s.p[1], D2 = s.p[0] - s.p[2];
+    const V3 E1 = s.n[0] - s.n[1], E2 = s.n[0] - s.n[2];
+    const double ee = dot(E1, E1) + dot(E2, E2);
+    if (ee == 0) return false;
+    const double t = -(dot(D1, E1) + dot(D2, E2)) / ee;
+    const V3 r1 = D1 + t * E1, r2 = D2 + t * E2;
+    return dot(r1, r1) + dot(r2, r2) <= tol * tol * (dot(D1, D1) + dot(D2, D2));
+}
+
 struct ShellScene {
     MeshView mesh;
     DispProgram prog;
     Bvh bvh;
-    std::vector<int32_t> adjacency;  // (F,3): face across the edge opposite each corner
-    std::vector<uint8_t> twisted;    // (F,3): that edge's side wall is not planar
+    std::vector<uint8_t> walkable;  // (F,): columns_convex, so the walk alone is exact there
 
     void build() {
-        adjacency = face_adjacency(mesh);
-        // A side wall is planar when the edge and its two normals are coplanar (always so for
-        // radial normals); only a twisted wall lets a micro-triangle poke into the neighbour.
-        twisted.assign(size_t(3 * mesh.num_faces), 0);
-        for (int64_t f = 0; f < mesh.num_faces; ++f)
-            for (int c = 0; c < 3; ++c) {
-                int32_t a = mesh.corner(f, (c + 1) % 3), b = mesh.corner(f, (c + 2) % 3);
-                V3 e = mesh.p(b) - mesh.p(a), na = mesh.n(a), nb = mesh.n(b);
-                double vol = dot(e, cross(na, nb));
-                twisted[3 * f + c] = std::fabs(vol) > 1e-9 * length(e) * length(na) * length(nb);
-            }
+        walkable.assign(size_t(mesh.num_faces), 0);
         std::vector<Box> boxes(size_t(mesh.num_faces));
-        for (int64_t f = 0; f < mesh.num_faces; ++f) boxes[f] = shell_box(shell_tri(mesh, f));
+        for (int64_t f = 0; f < mesh.num_faces; ++f) {
+            const ShellTri s = shell_tri(mesh, f);
+            walkable[f] = columns_convex(s);
+            boxes[f] = shell_box(s);
+        }
         bvh.build(boxes);
     }
-    size_t memory_bytes() const {
-        return bvh.memory_bytes() + adjacency.capacity() * sizeof(int32_t) + twisted.capacity();
-    }
+    size_t memory_bytes() const { return bvh.memory_bytes() + walkable.capacity(); }
 };
 
 }  // namespace dispbench
