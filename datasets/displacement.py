@@ -17,17 +17,11 @@ from typing import Any
 import numpy as np
 
 from . import _displacement
+from .validation import check_number
 
 
 def _number(path: str, v: Any, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{path}: must be a number, got {v!r}")
-    x = float(v)
-    if not math.isfinite(x):
-        raise ValueError(f"{path}: must be finite, got {x}")
-    if positive and x <= 0:
-        raise ValueError(f"{path}: must be > 0, got {x}")
-    return x
+    return check_number(path, v, positive=positive)
 
 
 def _vec3(path: str, v: Any) -> list[float]:

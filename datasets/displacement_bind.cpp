@@ -69,6 +69,7 @@ NB_MODULE(_displacement, m) {
             SceneData s = args(v, n, f, uv, kind, po, co, cc, ch, par);
             MeshView mv = s.mesh();
             DispProgram prog = s.program();
+            check::heights(mv.num_faces, face_ids.data(), face_ids.size(), bary.size());
             const size_t q = face_ids.size();
             std::vector<double> h(q);
             const int32_t* fi = face_ids.data();

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Mapping
 from typing import Any
 
@@ -10,12 +11,22 @@ import numpy as np
 
 from . import _displacement
 from .displacement import Program, compile_spec, link_mesh, node_paths, spec_json
-from .validation import check_finite, check_shape
+from .validation import (
+    MAX_COORD,
+    as_real_array,
+    check_finite,
+    check_int_array,
+    check_points,
+    check_shape,
+    first_bad,
+)
 
-# Level of the barycentric grid on which a user's h_range is checked against the heights.
-_H_RANGE_CHECK_LEVEL = 8
 # Shell padding relative to the scene's size: keeps a constant displacement's shell thick.
 _REL_PAD = 1e-7
+# Accepted vertex-normal lengths. Normals are not renormalised (h is measured along them), but
+# a length far from 1 makes shells absurdly thick or thin against the scene (normals x 1e20:
+# a 1e13-thick shell from a 1e-7 pad) and overflows the kernels' products (x 1e200).
+NORMAL_LENGTH_RANGE = (1e-6, 1e6)
 
 
 class Scene:
@@ -49,14 +60,17 @@ class Scene:
         name: str = "custom",
         meta: Mapping[str, Any] | None = None,
     ) -> None:
-        v = check_finite("vertices", check_shape("vertices", vertices, (None, 3)))
+        v = check_points("vertices", vertices)
         n = check_finite("normals", check_shape("normals", normals, (None, 3)))
         f = _check_faces(faces, len(v))
         if len(n) != len(v):
             raise ValueError(f"normals: expected {len(v)} rows (one per vertex), got {len(n)}")
+        _check_normal_lengths(n)
         uv_arr = None
         if uv is not None:
-            uv_arr = check_finite("uv", check_shape("uv", uv, (len(v), 2)))
+            uv_arr = check_points("uv", uv, len(v), 2)
+        if meta is not None and not isinstance(meta, Mapping):
+            raise ValueError(f"meta: must be a dict, got {type(meta).__name__}")
         _check_orientation(v, f, n)
 
         self.vertices: np.ndarray = v
@@ -75,10 +89,13 @@ class Scene:
         self.name = name
         self.meta: dict[str, Any] = dict(meta or {})
 
-        lo, hi = (self._given_bounds(h_range) if h_range is not None else self._computed_bounds())
+        lo, hi = self._computed_bounds()
+        if h_range is not None:
+            lo, hi = self._given_bounds(h_range, lo, hi)
         pad = _REL_PAD * self.size + 1e-6 * (hi - lo)
         self.h_lo: np.ndarray = lo - pad
         self.h_hi: np.ndarray = hi + pad
+        self._check_shell()
         for a in (self.vertices, self.faces, self.normals, self.h_lo, self.h_hi):
             a.flags.writeable = False
         self.key: str = self._key(h_range is not None)
@@ -115,50 +132,89 @@ class Scene:
 
     def heights(self, face_ids: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """Displacement h of the continuous surface at (face, barycentrics (a, b, c))."""
-        return _displacement.eval_heights(
-            **self.core_arrays(),
-            face_ids=np.ascontiguousarray(face_ids, np.int32),
-            bary=np.ascontiguousarray(bary, np.float64),
-        )
+        fid = check_int_array("face_ids", face_ids, 0, self.num_faces - 1, "face id", (None,))
+        b = check_finite("bary", check_shape("bary", bary, (len(fid), 3)))
+        return _displacement.eval_heights(**self.core_arrays(), face_ids=fid, bary=b)
 
     # -- bounds -------------------------------------------------------------------------
     def _computed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The evaluators' conservative per-face bounds, refused when not finite (a spec whose
+        values overflow double, e.g. a constant 1e308 scaled by 10, or noise gain 1e300)."""
         lo, hi = _displacement.face_bounds(**self.core_arrays(), threads=0)
-        return np.asarray(lo), np.asarray(hi)
+        lo, hi = np.asarray(lo), np.asarray(hi)
+        f = first_bad(~np.isfinite(lo) | ~np.isfinite(hi) | (lo > hi))
+        if f is not None:
+            raise ValueError(
+                f"displacement: the bound on face {f} is [{lo[f]:g}, {hi[f]:g}], not a finite "
+                f"range: the spec's values overflow double ({spec_json(self.displacement)[:200]})"
+            )
+        # The bound covers the heights, but a NaN height has no bound: sample each face.
+        bary = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1 / 3, 1 / 3, 1 / 3]], np.float64)
+        F = self.num_faces
+        h = self.heights(np.repeat(np.arange(F, dtype=np.int32), 4),
+                         np.tile(bary, (F, 1))).reshape(F, 4)
+        f = first_bad(~np.isfinite(h))
+        if f is not None:
+            raise ValueError(f"displacement: the height on face {f} is not finite "
+                             f"({h[f].tolist()} at its corners and centre)")
+        return lo, hi
 
-    def _given_bounds(self, h_range: tuple[Any, Any]) -> tuple[np.ndarray, np.ndarray]:
+    def _given_bounds(self, h_range: tuple[Any, Any], clo: np.ndarray, chi: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """A user's (lo, hi), accepted only where it contains the evaluators' conservative
+        bound (clo, chi): a range checked only on sampled heights can be too small between the
+        samples (noise at frequency 40 passed a level-8 check 20 % too small)."""
         if not isinstance(h_range, (tuple, list)) or len(h_range) != 2:
             raise ValueError(f"h_range: must be a pair (lo, hi), got {h_range!r}")
         F = self.num_faces
-        lo = np.broadcast_to(np.asarray(h_range[0], np.float64), (F,)).copy()
-        hi = np.broadcast_to(np.asarray(h_range[1], np.float64), (F,)).copy()
-        check_finite("h_range", np.stack([lo, hi], axis=1))
+        ends = []
+        for name, x in (("h_range[0]", h_range[0]), ("h_range[1]", h_range[1])):
+            a = as_real_array(name, x).astype(np.float64)
+            if a.ndim > 1 or (a.ndim == 1 and a.shape != (F,)):
+                raise ValueError(f"{name}: expected a scalar or shape ({F},) (one per face), "
+                                 f"got {a.shape}")
+            ends.append(check_finite(name, np.broadcast_to(a, (F,)).copy()))
+        lo, hi = ends
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             raise ValueError(f"h_range: lo > hi at face {bad[0]} ({lo[bad[0]]} > {hi[bad[0]]})")
-        # The heights themselves must lie inside the given range.
-        bary = grid_barycentrics(_H_RANGE_CHECK_LEVEL)
-        fid = np.repeat(np.arange(F, dtype=np.int32), len(bary))
-        h = self.heights(fid, np.tile(bary, (F, 1))).reshape(F, len(bary))
-        tol = 1e-9 * max(1.0, float(np.abs(h).max()))
-        out = (h < lo[:, None] - tol) | (h > hi[:, None] + tol)
+        tol = 1e-12 * np.maximum(1.0, np.maximum(np.abs(clo), np.abs(chi)))
+        out = (clo < lo - tol) | (chi > hi + tol)
         if out.any():
-            fi, si = np.argwhere(out)[0]
+            fi = int(np.flatnonzero(out)[0])
             raise ValueError(
-                f"displacement outside h_range at face {fi}: h = {h[fi, si]:.6g} at barycentrics "
-                f"{np.round(bary[si], 4).tolist()} is not in [{lo[fi]:.6g}, {hi[fi]:.6g}]"
+                f"h_range: at face {fi}, [{lo[fi]:.6g}, {hi[fi]:.6g}] does not contain the "
+                f"displacement's conservative bound [{clo[fi]:.6g}, {chi[fi]:.6g}]; widen it, "
+                "or omit h_range to use the computed bounds"
             )
         return lo, hi
 
+    def _check_shell(self) -> None:
+        """Every shell corner p + h n must be a representable coordinate."""
+        h = np.maximum(np.abs(self.h_lo), np.abs(self.h_hi))
+        nlen = np.linalg.norm(self.normals, axis=1)[self.faces].max(axis=1)
+        reach = np.abs(self.vertices).max(axis=1)[self.faces].max(axis=1) + h * nlen
+        f = first_bad(~np.isfinite(reach) | (reach > MAX_COORD))
+        if f is not None:
+            raise ValueError(
+                f"displacement: the shell of face {f} reaches {reach[f]:g} (bound "
+                f"[{self.h_lo[f]:g}, {self.h_hi[f]:g}] along normals of length {nlen[f]:g}), "
+                f"beyond {MAX_COORD:g}; rescale the displacement"
+            )
+
     def _key(self, user_range: bool) -> str:
+        """Hash of everything that changes what is computed on this scene: the mesh, uv, the
+        spec, a user's bounds and the meta (camera, eye height, image size, per-face levels,
+        reference), which ray sets and references read."""
         h = hashlib.sha256()
         for a in (self.vertices, self.faces, self.normals):
             h.update(np.ascontiguousarray(a).tobytes())
         if self.uv is not None:
-            h.update(self.uv.tobytes())
+            h.update(b"uv" + self.uv.tobytes())
         h.update(spec_json(self.displacement).encode())
         if user_range:
             h.update(self.h_lo.tobytes() + self.h_hi.tobytes())
+        h.update(b"meta" + meta_json(self.meta).encode())
         return h.hexdigest()[:16]
 
     def __repr__(self) -> str:
@@ -166,6 +222,20 @@ class Scene:
             f"Scene({self.name!r}, faces={self.num_faces}, vertices={len(self.vertices)}, "
             f"displacement={self.displacement['type']!r}, key={self.key})"
         )
+
+
+def meta_json(meta: Mapping[str, Any]) -> str:
+    """Canonical JSON of a scene's meta (sorted keys; tuples as lists; arrays by dtype, shape
+    and a content hash), identical before and after a cache round trip."""
+    def enc(o: Any) -> Any:
+        if isinstance(o, np.ndarray):
+            a = np.ascontiguousarray(o)
+            return {"__array__": str(a.dtype), "shape": list(a.shape),
+                    "sha256": hashlib.sha256(a.tobytes()).hexdigest()}
+        if isinstance(o, np.generic):
+            return o.item()
+        return repr(o)
+    return json.dumps(dict(meta), sort_keys=True, separators=(",", ":"), default=enc)
 
 
 def grid_barycentrics(N: int) -> np.ndarray:
@@ -176,21 +246,32 @@ def grid_barycentrics(N: int) -> np.ndarray:
 
 
 def _check_faces(faces: Any, num_vertices: int) -> np.ndarray:
-    a = np.asarray(faces)
+    a = as_real_array("faces", faces)
     if a.ndim != 2 or a.shape[1] != 3:
         raise ValueError(f"faces: expected shape (F, 3), got {a.shape}")
     if len(a) == 0:
         raise ValueError("faces: the mesh has no faces")
-    if not np.issubdtype(a.dtype, np.integer):
-        if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
-            raise ValueError("faces: must hold integer vertex indices")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a) & (a == np.round(a))):
+        raise ValueError("faces: must hold integer vertex indices")
     bad = np.flatnonzero((a < 0).any(axis=1) | (a >= num_vertices).any(axis=1))
     if bad.size:
         raise ValueError(
             f"faces: face {bad[0]} = {a[bad[0]].tolist()} has an index out of range "
             f"[0, {num_vertices})"
         )
-    return np.ascontiguousarray(a, np.int32)
+    return check_int_array("faces", a, 0, num_vertices - 1, "vertex index")
+
+
+def _check_normal_lengths(n: np.ndarray) -> None:
+    lo, hi = NORMAL_LENGTH_RANGE
+    length = np.abs(n).max(axis=1)  # within a factor sqrt(3) of |n|, and never overflows
+    row = first_bad((length < lo) | (length > hi))
+    if row is not None:
+        raise ValueError(
+            f"normals[{row}] = {n[row].tolist()}: its length is outside [{lo:g}, {hi:g}]; "
+            "normals are directions along which h is measured, so scale the displacement "
+            "instead"
+        )
 
 
 def _check_orientation(v: np.ndarray, f: np.ndarray, n: np.ndarray) -> None:

@@ -18,12 +18,18 @@ The reference (documented choice):
 
 Derived ray sets (``shadow``, ``ao``) start from the *reference* primary hits, so they do not
 depend on the method under test.
+
+Every file carries a SHA-256 digest of its arrays (``datasets/scenes/cache.py``), checked on
+load: a truncated, empty, corrupt or edited file is reported with a warning and regenerated,
+never trusted. A derived set also records the digest of the primary file it was made from, so
+a regenerated primary set regenerates its shadow and ao sets.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +38,7 @@ import numpy as np
 
 from ..datasets import Rays, Scene
 from ..datasets.raysets import RAYSETS, RaySet
+from ..datasets.scenes.cache import digest_arrays, read_verified
 from .results import save_npz_atomic
 from .suite import DERIVED, PER_FACE, Named, canonical
 
@@ -47,6 +54,8 @@ class Reference:
     normal: np.ndarray
     description: str
     path: Path
+    digest: str = ""   # of the file's arrays
+    source: str = ""   # a derived set: the digest of the primary file it was made from
 
     @property
     def hit(self) -> np.ndarray:
@@ -154,24 +163,40 @@ def reference_path(cache: Path, scene: Scene, rayset: Named, ref_cfg: dict[str, 
 
 
 def load(path: Path) -> Reference:
-    """Read a cached ray set and reference."""
-    with np.load(path, allow_pickle=False) as z:
+    """Read a cached ray set and reference after checking its digest; ValueError naming the
+    file when it is unreadable, truncated or modified."""
+    z = read_verified(Path(path))
+    try:
         info = json.loads(str(z["info"]))
         rays = Rays(z["origins"], z["directions"], z["t_min"], z["t_max"], info["rayset"])
         return Reference(rays, z["t"], z["prim"], z["bary"], z["normal"],
-                         info["description"], Path(path))
+                         info["description"], Path(path), str(z["digest_of"]),
+                         str(info.get("source_digest", "")))
+    except (KeyError, ValueError, TypeError) as e:
+        raise ValueError(f"{path}: not a valid reference file ({e})") from None
 
 
 def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
            threads: int = 0) -> Reference:
-    """The cached ray set and reference, computing and caching them when missing."""
+    """The cached ray set and reference, computing and caching them when missing, unreadable,
+    modified, or (derived sets) made from another primary file."""
     path = reference_path(cache, scene, rayset, ref_cfg)
-    if path.exists():
-        return load(path)
     fn = ray_generator(rayset.name)
+    base = None
     if rayset.name in DERIVED:
         prim_params = rayset.params.get("primary", {})
         base = ensure(scene, Named("primary", dict(prim_params)), ref_cfg, cache, threads)
+    if path.exists():
+        try:
+            ref = load(path)
+        except ValueError as e:
+            warnings.warn(f"reference cache: {e}; regenerating it", RuntimeWarning, stacklevel=2)
+        else:
+            if base is None or ref.source == base.digest:
+                return ref
+            warnings.warn(f"reference cache: {path} was made from another primary ray set; "
+                          "regenerating it", RuntimeWarning, stacklevel=2)
+    if base is not None:
         hit = base.hit
         points = base.rays.origins[hit] + base.t[hit, None] * base.rays.directions[hit]
         rays = call_generator(fn, scene, rayset.params, points, base.normal[hit])
@@ -192,9 +217,14 @@ def ensure(scene: Scene, rayset: Named, ref_cfg: dict[str, Any], cache: Path,
         h = m.trace(rays)
         t, prim, bary, normal = h.t, h.prim, h.bary, h.normal
     info = {"rayset": rayset.name, "rayset_params": rayset.params, "description": desc,
-            "scene": scene.name, "scene_key": scene.key}
-    save_npz_atomic(path, origins=rays.origins, directions=rays.directions, t_min=rays.t_min,
-                 t_max=rays.t_max, t=t, prim=prim, bary=bary, normal=normal,
-                 info=np.asarray(canonical(info)))
+            "scene": scene.name, "scene_key": scene.key,
+            "source_digest": base.digest if base is not None else ""}
+    arrays: dict[str, Any] = dict(
+        origins=rays.origins, directions=rays.directions, t_min=rays.t_min, t_max=rays.t_max,
+        t=t, prim=prim, bary=bary, normal=normal, info=np.asarray(canonical(info)))
+    # digest_of: the digest of the other arrays, stored beside the verified "digest" so
+    # that a derived set can name the exact primary file it was made from.
+    arrays["digest_of"] = np.asarray(digest_arrays(arrays))
+    arrays["digest"] = np.asarray(digest_arrays(arrays))
+    save_npz_atomic(path, **arrays)
     return load(path)
-

@@ -46,6 +46,14 @@ class Options:
     repeats: int | None = None
     tables: bool = True
 
+    def __post_init__(self) -> None:
+        from ..datasets.validation import check_int, check_number
+
+        if self.time_limit_s is not None:
+            check_number("time_limit_s", self.time_limit_s, positive=True)
+        if self.repeats is not None:
+            check_int("repeats", self.repeats, 1, 10**6)
+
 
 @dataclass
 class Selection:
@@ -316,7 +324,11 @@ def _now() -> str:
 
 def recompute_metrics(results_dir: Path) -> int:
     """Rescore every ok row from its raw per-ray outputs and cached reference (no re-trace);
-    returns the number of rows updated."""
+    returns the number of rows updated. A raw or reference file that cannot be read
+    (truncated, corrupt, modified) leaves its row as it was; each is reported with a warning
+    and the count in a final one."""
+    import warnings
+
     import numpy as np
 
     from . import metrics, references
@@ -324,20 +336,34 @@ def recompute_metrics(results_dir: Path) -> int:
     csv_path = Path(results_dir) / "runs.csv"
     rows = results.read_rows(csv_path)
     n = 0
+    bad: list[str] = []
     for r in rows:
         raw = Path(results_dir) / "raw" / f"{r['run_key']}.npz"
         if r.get("status") != "ok" or not raw.exists():
             continue
-        with np.load(raw) as z:
-            meta = json.loads(str(z["meta"]))
+        try:
+            with np.load(raw, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(str(arrays["meta"]))
             ref_path = Path(meta["reference_path"])
             if not ref_path.exists():
                 continue
             ref = references.load(ref_path)
-            r.update(metrics.accuracy(z["t"], z["normal"], ref.t, ref.normal,
-                                      ref.rays.directions, float(meta["scene_size"])))
-            r.update(metrics.counter_means({k[8:]: z[k] for k in z.files
-                                            if k.startswith("counter_")}))
+            acc = metrics.accuracy(arrays["t"], arrays["normal"], ref.t, ref.normal,
+                                   ref.rays.directions, float(meta["scene_size"]))
+            counters = metrics.counter_means({k[8:]: v for k, v in arrays.items()
+                                              if k.startswith("counter_")})
+        except Exception as e:  # noqa: BLE001 - BadZipFile, EOFError, KeyError, ValueError...
+            msg = f"{raw}: {type(e).__name__}: {' '.join(str(e).split())[:200]}"
+            bad.append(msg)
+            warnings.warn(f"recompute-metrics: skipped {msg}", RuntimeWarning, stacklevel=2)
+            continue
+        r.update(acc)
+        r.update(counters)
         n += 1
+    if bad:
+        warnings.warn(f"recompute-metrics: {len(bad)} row(s) not rescored (unreadable raw or "
+                      "reference files, listed above); rerun them with --force",
+                      RuntimeWarning, stacklevel=2)
     results.write_rows(csv_path, rows)
     return n

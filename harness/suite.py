@@ -16,6 +16,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from ..datasets.validation import MAX_LEVEL
+
 # Ray sets generated from the reference primary hits: they carry the primary set's parameters.
 DERIVED = ("shadow", "ao")
 # Knob value meaning "one level per face, from scene.meta['N_per_face']".
@@ -181,6 +183,33 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _table(where: str, v: Any) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise ValueError(f"{where}: must be a table, got {v!r}")
+    return v
+
+
+def _check_run_settings(where: str, cfg: dict[str, Any]) -> None:
+    """Timing and resource settings of ``[defaults]`` or one ``[[sweep]]``, where present."""
+    from ..datasets.validation import check_int, check_number
+
+    for key, lo in (("repeats", 1), ("warmup", 0)):
+        if key in cfg:
+            check_int(f"{where}{key}", cfg[key], lo, 10**6)
+    for key in ("time_limit_s", "reference_time_limit_s"):
+        if key in cfg:
+            check_number(f"{where}{key}", cfg[key], positive=True)
+    if "memory_limit_gb" in cfg:
+        gb = check_number(f"{where}memory_limit_gb", cfg["memory_limit_gb"])
+        if gb < 0:
+            raise ValueError(f"{where}memory_limit_gb: must be >= 0 (0 = no limit), got {gb}")
+    if "rays" in cfg:
+        for name, params in _table(f"{where}rays", cfg["rays"]).items():
+            _table(f"{where}rays.{name}", params)
+    if "reference" in cfg:
+        _table(f"{where}reference", cfg["reference"])
+
+
 def knob_of(method: str) -> str:
     """The knob name of a registered method ("N" if the method is not registered here)."""
     from ..methods import registry
@@ -201,17 +230,33 @@ def load_suite(name_or_path: str) -> Suite:
     unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
     if unknown:
         raise ValueError(f"suite {path}: unknown top-level key(s) {sorted(unknown)}")
-    defaults = _merge(_DEFAULTS, data.get("defaults", {}))
+    if not isinstance(data.get("description", ""), str):
+        raise ValueError(f"description: must be a string, got {data['description']!r}")
+    user_defaults = _table("defaults", data.get("defaults", {}))
+    bad_defaults = set(user_defaults) - set(_DEFAULTS)
+    if bad_defaults:
+        raise ValueError(f"defaults: unknown key(s) {sorted(bad_defaults)}; "
+                         f"known: {sorted(_DEFAULTS)}")
+    _check_run_settings("defaults.", user_defaults)
+    defaults = _merge(_DEFAULTS, user_defaults)
     sweeps = data.get("sweep", [])
     if not sweeps:
         raise ValueError(f"suite {path}: no [[sweep]] tables")
-    per_scene_ref: dict[str, dict[str, Any]] = data.get("scene_reference", {})
+    if not isinstance(sweeps, list):
+        raise ValueError(f"sweep: must be an array of tables ([[sweep]]), got {sweeps!r}")
+    for i, sw in enumerate(sweeps):
+        _table(f"sweep {i}", sw)
+    per_scene_ref: dict[str, dict[str, Any]] = _table("scene_reference",
+                                                      data.get("scene_reference", {}))
+    for name, ref in per_scene_ref.items():
+        _table(f"scene_reference.{name}", ref)
 
     jobs: list[Job] = []
     for i, sw in enumerate(sweeps):
         bad = set(sw) - _SWEEP_KEYS
         if bad:
             raise ValueError(f"sweep {i}: unknown key(s) {sorted(bad)}")
+        _check_run_settings(f"sweep {i}: ", sw)
         cfg = _merge(defaults, {k: sw[k] for k in ("repeats", "warmup", "time_limit_s",
                                                    "memory_limit_gb", "rays") if k in sw})
         methods = [_named("method", m) for m in _list(sw, "methods", i)]
@@ -233,10 +278,11 @@ def load_suite(name_or_path: str) -> Suite:
                     if not isinstance(levels, list) or not levels:
                         raise ValueError(f"sweep {i}: needs a non-empty '{knob}' list")
                     for lv in levels:
-                        if lv != PER_FACE and (isinstance(lv, bool) or not isinstance(lv, int)):
+                        if lv != PER_FACE and (isinstance(lv, bool) or not isinstance(lv, int)
+                                               or not 1 <= lv <= MAX_LEVEL):
                             raise ValueError(
-                                f"sweep {i}: {knob} values must be integers or "
-                                f"'{PER_FACE}', got {lv!r}")
+                                f"sweep {i}: {knob} values must be integers in "
+                                f"[1, {MAX_LEVEL}] or '{PER_FACE}', got {lv!r}")
                         for th in threads:
                             jobs.append(Job(m, lv, sc, rs_full, th, int(cfg["repeats"]),
                                             int(cfg["warmup"]), float(cfg["time_limit_s"]),

@@ -10,6 +10,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..datasets import Rays, Scene
+from ..datasets.validation import MAX_LEVEL, check_int, check_int_array
+
+# Most threads a method may be asked for (each is a real std::thread / Python thread).
+MAX_THREADS = 1024
 
 
 @dataclass
@@ -133,6 +137,7 @@ class LevelMethod(Method):
 
     def levels(self, scene: Scene) -> np.ndarray:
         """This instance's level for each face of ``scene``, as (F,) int32."""
+        require_scene(self.name, scene)
         if isinstance(self.N, np.ndarray):
             check_level(self.N, scene.num_faces)
         return per_face_level(self.N, scene.num_faces)
@@ -175,34 +180,33 @@ def core_hits(r: dict[str, Any], counters: tuple[str, ...], stats: tuple[str, ..
                 counters={k: r[k] for k in counters}, stats={k: int(r[k]) for k in stats})
 
 
+def require_scene(method: str, scene: Any) -> Scene:
+    """``scene`` if it is a Scene, else a ValueError naming what was passed."""
+    if not isinstance(scene, Scene):
+        raise ValueError(f"{method}.prepare: scene must be a dispbench Scene (db.scene(...) or "
+                         f"db.Scene(...)), got {type(scene).__name__}")
+    return scene
+
+
 def check_threads(threads: Any) -> int:
     """Validate a thread count; 0 means all cores."""
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 0:
-        raise ValueError(f"threads: must be an integer >= 0 (0 = all cores), got {threads!r}")
-    return int(threads) or (os.cpu_count() or 1)
+    try:
+        t = check_int("threads", threads, 0, MAX_THREADS)
+    except ValueError:
+        raise ValueError(f"threads: must be an integer in [0, {MAX_THREADS}] (0 = all cores), "
+                         f"got {threads!r}") from None
+    return t or (os.cpu_count() or 1)
 
 
 def check_level(N: Any, num_faces: int | None = None, name: str = "N") -> int | np.ndarray:
-    """Validate a detail level: an integer >= 1, or (where supported) one per face."""
+    """Validate a detail level: an integer in [1, MAX_LEVEL], or (where supported) one per
+    face; per-face errors name the face (``N[5] = 4294967299 exceeds ...``)."""
     if isinstance(N, (list, tuple, np.ndarray)):
-        a = np.asarray(N)
+        a = check_int_array(name, N, 1, MAX_LEVEL, "level", (None,))
         if num_faces is not None and a.shape != (num_faces,):
             raise ValueError(f"{name}: per-face levels need shape ({num_faces},), got {a.shape}")
-        if not np.issubdtype(a.dtype, np.integer):
-            if not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
-                bad = int(np.flatnonzero(~np.isfinite(a) | (a != np.round(a)))[0])
-                raise ValueError(f"{name}: face {bad} has a non-integer level {a[bad]!r}")
-        bad = np.flatnonzero(a < 1)
-        if bad.size:
-            raise ValueError(f"{name}: face {bad[0]} has level {a[bad[0]]} < 1")
-        return a.astype(np.int32)
-    if isinstance(N, bool) or not isinstance(N, (int, np.integer)):
-        if isinstance(N, float) and N.is_integer():
-            raise ValueError(f"{name}: must be an integer, got the float {N!r}")
-        raise ValueError(f"{name}: must be an integer >= 1, got {N!r}")
-    if N < 1:
-        raise ValueError(f"{name}: must be >= 1, got {N}")
-    return int(N)
+        return a
+    return check_int(name, N, 1, MAX_LEVEL)
 
 
 def per_face_level(N: int | np.ndarray, num_faces: int) -> np.ndarray:

@@ -51,5 +51,5 @@ def test_per_face_level_shape_is_checked():
     m = db.method("direct", N=np.full(7, 4))
     with pytest.raises(ValueError, match=r"N: per-face levels need shape \(20,\)"):
         m.prepare(scene)
-    with pytest.raises(ValueError, match=r"N: face 2 has level 0 < 1"):
+    with pytest.raises(ValueError, match=r"N\[2\] = 0 is below the smallest level 1"):
         db.method("direct", N=[3, 3, 0, 3])

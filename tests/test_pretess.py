@@ -284,7 +284,7 @@ def _rss() -> int:
 
 def test_memory_guard_refuses_quickly_without_allocating():
     scene = db.scene("icosphere", subdivisions=2)
-    m = db.method("pretess", N=1_000_000)  # 3.2e14 micro-triangles
+    m = db.method("pretess", N=32_767)  # 3.4e11 micro-triangles (N's largest valid level)
     rss0, peak0 = _rss(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     t0 = time.perf_counter()
     with pytest.raises(PretessMemoryError) as err:
@@ -293,7 +293,7 @@ def test_memory_guard_refuses_quickly_without_allocating():
     msg = str(err.value)
     assert isinstance(err.value, MemoryError)
     assert "direct" in msg and "available" in msg
-    need = pretess_method.estimate_bytes(np.full(scene.num_faces, 1_000_000, np.int32),
+    need = pretess_method.estimate_bytes(np.full(scene.num_faces, 32_767, np.int32),
                                          len(scene.vertices))
     assert f"{need:,} bytes" in msg
     assert elapsed < 0.5, elapsed  # a generous bound on an O(F) check, not a benchmark

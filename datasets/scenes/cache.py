@@ -1,6 +1,11 @@
 """The on-disk scene cache: ``$DISPBENCH_CACHE/scenes/<scene>-<key>.npz`` (default
-``./.cache``), keyed by the scene family, its full parameter set (defaults filled in) and
-``CACHE_VERSION``, so that any parameter change misses the cache."""
+``./.cache``), keyed by the scene family, its full parameter set (defaults filled in), the
+content of any file a parameter names, the generator's source and ``CACHE_VERSION``, so that
+any change of input misses the cache.
+
+Every cached file carries a SHA-256 digest of its arrays (``digest_arrays``); a file that is
+truncated, empty, corrupt or edited fails the check on load, is reported with a warning and
+rebuilt. The harness's reference cache uses the same digest."""
 
 from __future__ import annotations
 
@@ -8,7 +13,8 @@ import hashlib
 import inspect
 import json
 import os
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,10 +53,26 @@ def source_hash(fn: Callable[..., Scene]) -> str:
     return h.hexdigest()[:16]
 
 
+def file_digests(params: Mapping[str, Any]) -> dict[str, str]:
+    """SHA-256 of the content of every parameter that names an existing file (a
+    bring-your-own mesh): an edited file must miss the cache even though its path is the same."""
+    out: dict[str, str] = {}
+    for k, v in sorted(params.items()):
+        if isinstance(v, (str, os.PathLike)) and str(v) and Path(v).is_file():
+            h = hashlib.sha256()
+            with open(v, "rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    h.update(block)
+            out[k] = h.hexdigest()
+    return out
+
+
 def params_key(family: str, params: dict[str, Any], source: str = "") -> str:
-    """The cache key of a family, its full parameters and its generator's source hash."""
+    """The cache key of a family, its full parameters, the content of the files they name and
+    its generator's source hash."""
     text = json.dumps({"scene": family, "params": params, "version": CACHE_VERSION,
-                       "source": source}, sort_keys=True, default=repr)
+                       "source": source, "files": file_digests(params)},
+                      sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -58,6 +80,32 @@ def cache_path(family: str, params: dict[str, Any], fn: Callable[..., Scene] | N
     """Where the scene of ``family`` with ``params`` (full) made by ``fn`` is cached."""
     src = source_hash(fn) if fn is not None else ""
     return cache_dir() / f"{family}-{params_key(family, params, src)}.npz"
+
+
+def digest_arrays(arrays: Mapping[str, Any]) -> str:
+    """SHA-256 over the names, dtypes, shapes and bytes of ``arrays`` (sorted by name)."""
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def read_verified(path: Path) -> dict[str, np.ndarray]:
+    """All arrays of an npz written with a ``digest`` member, after checking the digest;
+    raises ValueError (naming the file) when it is unreadable, truncated or modified."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, OSError, ...
+        raise ValueError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
+    stored = arrays.pop("digest", None)
+    if stored is None:
+        raise ValueError(f"{path}: no digest (written by an older version, or not by dispbench)")
+    if str(stored) != digest_arrays(arrays):
+        raise ValueError(f"{path}: digest mismatch (the file was modified or corrupted)")
+    return arrays
 
 
 def save(path: Path, scene: Scene) -> None:
@@ -73,26 +121,33 @@ def save(path: Path, scene: Scene) -> None:
     }
     if scene.uv is not None:
         arrays["uv"] = scene.uv
+    arrays["digest"] = np.array(digest_arrays(arrays))
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, path)
 
 
 def load(path: Path) -> Scene | None:
-    """The cached scene at ``path``, or None when it is missing, unreadable or stale (its
-    rebuilt key differs from the stored one)."""
+    """The cached scene at ``path``, or None when it is missing; a file that is unreadable,
+    fails its digest or is stale (its rebuilt key differs from the stored one) gives a
+    warning and None, so that the caller rebuilds and overwrites it."""
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            for k in z.files:
-                if k.startswith("meta_array."):
-                    meta[k.removeprefix("meta_array.")] = z[k]
-            sc = Scene(z["vertices"], z["faces"], z["normals"],
-                       displacement=json.loads(str(z["spec"])),
-                       uv=z["uv"] if "uv" in z.files else None, name=str(z["name"]), meta=meta)
-            key = str(z["key"])
-    except (OSError, ValueError, KeyError):
+        z = read_verified(path)
+        meta = json.loads(str(z["meta"]))
+        for k in z:
+            if k.startswith("meta_array."):
+                meta[k.removeprefix("meta_array.")] = z[k]
+        sc = Scene(z["vertices"], z["faces"], z["normals"],
+                   displacement=json.loads(str(z["spec"])),
+                   uv=z.get("uv"), name=str(z["name"]), meta=meta)
+        key = str(z["key"])
+    except (ValueError, KeyError) as e:
+        warnings.warn(f"scene cache: {e}; rebuilding it", RuntimeWarning, stacklevel=2)
         return None
-    return sc if sc.key == key else None
+    if sc.key != key:
+        warnings.warn(f"scene cache: {path}: stale (key {key}, rebuilt {sc.key}); rebuilding it",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    return sc

@@ -14,6 +14,7 @@ namespace {
 class DirectTracer {
 public:
     DirectTracer(SceneData data) : data_(std::move(data)) {
+        check::scene(data_, true);
         sc_.mesh = data_.mesh();
         sc_.prog = data_.program();
         nb::gil_scoped_release release;

@@ -14,6 +14,7 @@ namespace {
 class MarchTracer {
 public:
     MarchTracer(SceneData data, MarchParams mp) : data_(std::move(data)), mp_(mp) {
+        check::scene(data_, true);
         sc_.mesh = data_.mesh();
         sc_.prog = data_.program();
         nb::gil_scoped_release release;
@@ -37,6 +38,7 @@ public:
         });
         MarchStats total;
         for (const auto& s : stats) {
+            total.capped += s.capped;
             total.fallbacks += s.fallbacks;
             total.unbracketed += s.unbracketed;
             total.rejected += s.rejected;
@@ -47,6 +49,7 @@ public:
         r["steps"] = bind::out(std::move(steps), {N});
         r["evals"] = bind::out(std::move(evals), {N});
         r["shells"] = bind::out(std::move(shells), {N});
+        r["capped"] = total.capped;
         r["fallbacks"] = total.fallbacks;
         r["unbracketed"] = total.unbracketed;
         r["rejected"] = total.rejected;

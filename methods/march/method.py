@@ -13,13 +13,17 @@ from ...datasets import Scene
 from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
 from ._march import MarchTracer
 
+# Smallest step accepted, relative to the scene's size. Any step is bounded in C++ too
+# (march.hpp: kMaxSteps samples per interval, counted in stats["capped"]).
+MIN_REL_STEP = 1e-9
+
 
 class March(CoreTracerMethod):
     """Steps through each crossed shell and finds the continuous surface's first crossing."""
 
     name: ClassVar[str] = "march"
     counter_names: ClassVar[tuple[str, ...]] = ("steps", "evals", "shells")
-    stat_names: ClassVar[tuple[str, ...]] = ("fallbacks", "unbracketed", "rejected")
+    stat_names: ClassVar[tuple[str, ...]] = ("fallbacks", "unbracketed", "rejected", "capped")
     description: ClassVar[str] = (
         "fixed-step ray march of the continuous displaced surface inside per-face shells"
     )
@@ -55,6 +59,11 @@ class March(CoreTracerMethod):
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
         levels = self.levels(scene)
+        if self.step is not None and self.step < MIN_REL_STEP * scene.size:
+            raise ValueError(
+                f"step: {self.step:g} is below {MIN_REL_STEP:g} of the scene's size "
+                f"({scene.size:g}); such a march would take more than 1e9 samples per ray"
+            )
         self._tracer = MarchTracer(
             **core_tracer_args(scene, levels),
             step=0.0 if self.step is None else self.step, refine=self.refine,

@@ -14,6 +14,7 @@ using bind::In;
 namespace {
 
 nb::dict tessellate_py(const SceneData& data, int threads) {
+    check::scene(data, true);
     Tessellation T;
     {
         nb::gil_scoped_release release;
@@ -34,8 +35,7 @@ nb::dict map_hits(In<int64_t> face_offset, In<int32_t> levels, In<int32_t> prim_
                   int threads) {
     const int64_t n = int64_t(prim_id.size());
     const int64_t F = int64_t(levels.size());
-    if (int64_t(face_offset.size()) != F + 1)
-        throw std::invalid_argument("map_hits: face_offset needs one entry per face plus one");
+    check::face_offsets(face_offset.data(), face_offset.size(), levels.data(), size_t(F));
     if (int64_t(u.size()) != n || int64_t(v.size()) != n || int64_t(tfar.size()) != n ||
         int64_t(t0.size()) != n || int64_t(ng.size()) != 3 * n)
         throw std::invalid_argument("map_hits: arrays must all describe the same rays");

@@ -175,17 +175,25 @@ class Pretess(LevelMethod):
         # No per-ray tnear in embreex: start each ray at t_min instead (module docstring).
         shifted = np.any(t0 != 0)
         o = rays.origins + t0[:, None] * rays.directions if shifted else rays.origins
+        bad = np.flatnonzero(np.abs(o).max(axis=1) > _F32_MAX) if n else np.zeros(0, int)
+        if bad.size:
+            raise ValueError(f"origins[{bad[0]}]: pretess traces in float32 (Embree), which "
+                             f"cannot hold {o[bad[0]].tolist()}")
+        # Unit directions for Embree (a float32 |d| of 1e-18 or 1e39 under- or overflows);
+        # t is traced in world units and divided back by |d| below.
+        dlen = np.linalg.norm(rays.directions, axis=1)
         o32 = np.ascontiguousarray(o, np.float32)
-        d32 = np.ascontiguousarray(rays.directions, np.float32)
-        tfar = np.minimum(rays.t_max - t0, _F32_MAX).astype(np.float32)
+        d32 = np.ascontiguousarray(rays.directions / dlen[:, None], np.float32)
+        tfar = np.minimum((rays.t_max - t0) * dlen, _F32_MAX).astype(np.float32)
         prim = np.empty(n, np.int32)
         u = np.empty(n, np.float32)
         v = np.empty(n, np.float32)
         ng = np.empty((n, 3), np.float32)
         self._run_chunks(o32, d32, tfar, prim, u, v, ng)
-        r = _pretess.map_hits(self._face_offset, self._levels, prim, u, v, ng, tfar, t0,
-                              self.threads)
-        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"])
+        r = _pretess.map_hits(self._face_offset, self._levels, prim, u, v, ng, tfar,
+                              np.zeros(n), self.threads)
+        t = np.where(r["prim"] >= 0, t0 + r["t"] / dlen, np.inf)
+        return Hits(t=t, prim=r["prim"], bary=r["bary"], normal=r["normal"])
 
     def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
                     prim: np.ndarray, u: np.ndarray, v: np.ndarray, ng: np.ndarray) -> None:

@@ -11,6 +11,7 @@
 #include "dispbench/ray.hpp"
 #include "dispbench/scene_data.hpp"
 #include "dispbench/vec.hpp"
+#include "checks.hpp"
 
 namespace dispbench::bind {
 
@@ -66,6 +67,8 @@ struct HitArrays {
 template <class F>
 void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
                   const In<double>& tmax, int threads, F&& body) {
+    check::rays(origins.data(), origins.size(), dirs.data(), dirs.size(), tmin.data(),
+                tmin.size(), tmax.data(), tmax.size());
     const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
     nb::gil_scoped_release release;
     parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {
@@ -95,6 +98,7 @@ inline SceneData scene_data(const In<double>& vertices, const In<double>& normal
     s.child_count = copy(child_count);
     s.children = copy(children);
     s.params = copy(params);
+    check::scene(s);
     s.finish();
     return s;
 }

@@ -31,8 +31,18 @@ struct BvhNode {
 
 class Bvh {
 public:
+    // Depth bound. Below kSahDepth levels the split is binned SAH, which can peel off a few
+    // primitives per level (exponentially spaced boxes: depth ~ n); from there on it is the
+    // median split, which halves every node, so the depth never exceeds
+    // kSahDepth + ceil(log2(n)) <= 40 + 31. Traversal pushes at most one node per level
+    // plus one, so kStack entries always suffice (and the build's recursion is as deep).
+    static constexpr int kSahDepth = 40;
+    static constexpr int kStack = 128;
+    static_assert(kSahDepth + 32 + 1 <= kStack, "the traversal stack must hold the deepest path");
+
     std::vector<BvhNode> nodes;
     std::vector<int32_t> prims;
+    int depth = 0;  // of the deepest leaf (root = 0)
 
     void build(const std::vector<Box>& boxes) {
         const int32_t n = int32_t(boxes.size());
@@ -42,13 +52,14 @@ public:
         nodes.reserve(2 * size_t(std::max(n, 1)));
         nodes.push_back({});
         boxes_ = &boxes;
+        depth = 0;
         if (n == 0) {
             set_box(nodes[0], Box{});
             nodes[0].first = 0;
             nodes[0].count = 0;
             return;
         }
-        split(0, 0, n);
+        split(0, 0, n, 0);
         boxes_ = nullptr;
     }
 
@@ -61,7 +72,7 @@ public:
     template <class F>
     void traverse(const Ray& r, double& tbest, F&& visit) const {
         if (prims.empty()) return;
-        int32_t stack[128];
+        int32_t stack[kStack];
         int sp = 0;
         double t0, t1;
         if (!slab(nodes[0], r, tbest, t0, t1)) return;
@@ -117,7 +128,7 @@ private:
         return true;
     }
 
-    void split(int32_t node, int32_t begin, int32_t end) {
+    void split(int32_t node, int32_t begin, int32_t end, int level) {
         const std::vector<Box>& boxes = *boxes_;
         Box bounds, cbounds;
         for (int32_t i = begin; i < end; ++i) {
@@ -126,6 +137,7 @@ private:
         }
         set_box(nodes[node], bounds);
         const int32_t n = end - begin;
+        depth = std::max(depth, level);
         if (n <= 2) {
             nodes[node].first = begin;
             nodes[node].count = n;
@@ -137,7 +149,7 @@ private:
         int axis = (ext.x > ext.y) ? (ext.x > ext.z ? 0 : 2) : (ext.y > ext.z ? 1 : 2);
         double lo = cbounds.lo[axis], span = ext[axis];
         int32_t mid = begin + n / 2;
-        if (span > 0) {
+        if (span > 0 && level < kSahDepth) {
             Box bin[B];
             int cnt[B] = {0};
             auto bin_of = [&](int32_t p) {
@@ -167,7 +179,8 @@ private:
                 mid = int32_t(part - prims.data());
             }
         }
-        if (mid == begin || mid == end) {
+        // The median split: when SAH found no split, and below kSahDepth (see above).
+        if (mid == begin || mid == end || level >= kSahDepth) {
             std::nth_element(prims.data() + begin, prims.data() + begin + n / 2,
                              prims.data() + end, [&](int32_t a, int32_t b) {
                                  return boxes[a].center()[axis] < boxes[b].center()[axis];
@@ -179,8 +192,8 @@ private:
         nodes.push_back({});
         nodes[node].first = left;
         nodes[node].count = 0;
-        split(left, begin, mid);
-        split(left + 1, mid, end);
+        split(left, begin, mid, level + 1);
+        split(left + 1, mid, end, level + 1);
     }
 };
 

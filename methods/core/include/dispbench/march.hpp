@@ -48,7 +48,14 @@ struct MarchHit {
     int32_t shells = 0;  // shell intervals entered
 };
 
+// Bounded work: at most this many samples per inside interval. A step that would take more
+// (a tiny user step, an absurdly thick shell) is lengthened to interval / kMaxSteps, and the
+// interval counted in MarchStats::capped, so a march is never silently unbounded nor
+// silently coarser. At the default step (one level-N cell) an interval takes ~N samples.
+inline constexpr int64_t kMaxSteps = int64_t(1) << 20;
+
 struct MarchStats {
+    int64_t capped = 0;       // intervals whose step was lengthened to respect kMaxSteps
     int64_t fallbacks = 0;    // solves where the fast Newton path failed (safeguarded instead)
     int64_t unbracketed = 0;  // samples whose h was not bracketed by the face's bounds
     int64_t rejected = 0;     // sign changes outside the face's domain (bary < 0 or h out)
@@ -262,20 +269,29 @@ struct Marcher {
                x.h <= map.hi;
     }
 
-    // One inside interval: samples at the entry, entry + (u + k) dt, and the exit.
+    // One inside interval: samples at the entry, entry + (u + k) dt, and the exit; at most
+    // kMaxSteps + 2 of them, and every sample strictly after the previous one.
     void march(double t_in, double t_out, double& tbest) const {
         const double ta = std::max(t_in, r.tmin);
         if (!(ta <= std::min(t_out, tbest))) return;
+        double step = dt;
+        const double span = std::min(t_out, tbest) - ta;
+        if (span > step * double(kMaxSteps)) {
+            step = span / double(kMaxSteps);
+            ++st.capped;
+        }
         Sample A = sample(ta, 0.5 * (s.h_lo + s.h_hi));
         ++hit.steps;
         double slope = 0;  // dh_x/dt from the last two samples: the next Newton start
         for (int64_t k = 0;; ++k) {
             const double tend = std::min(t_out, tbest);
-            double tb = ta + (u + double(k)) * dt;
-            if (tb > tend) tb = tend;
-            if (!(tb > A.t)) {  // a first step rounded to nothing (jitter near 0): skip it
-                if (tb >= tend) return;
-                continue;
+            double tb = ta + (u + double(k)) * step;
+            if (tb > tend || k >= kMaxSteps) tb = tend;
+            if (!(tb > A.t)) {
+                if (A.t >= tend) return;
+                // The step rounds to nothing at this t (|t| >> step, e.g. an origin at 1e30):
+                // advance by one ulp instead of looping until k * step becomes visible.
+                tb = std::min(tend, std::nextafter(A.t, INFINITY));
             }
             const Sample B = sample(tb, A.x.h + slope * (tb - A.t));
             ++hit.steps;
@@ -318,17 +334,27 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
     const double inv_len = 1.0 / length(r.d);
     const double u = mp.jitter ? march_jitter(mp.seed, ray) : 1.0;
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
-        detail::Marcher m{sc, r, mp, f, {}, shell_tri(sc.mesh, f), {}, 0, u, 0, hit, st};
-        const ShellIntervals iv = line_shell(r, m.s);
+        const ShellTri s = shell_tri(sc.mesh, f);
+        const double edge = detail::mean_edge(s);
+        // Far from the face (|o - centroid| > 1e3 edges), march a copy of the ray whose origin
+        // is moved to the point nearest the centroid, t measured from there (tc): the shell
+        // intervals and the cubic's coefficients then carry no cancellation of |o| (an origin
+        // at 1e10 against a unit scene left every sample unbracketed, and the ray missed).
+        const V3 oc = r.o - (1.0 / 3) * (s.p[0] + s.p[1] + s.p[2]);
+        const double tc = dot(oc, oc) > 1e6 * edge * edge ? -dot(oc, r.d) / dot(r.d, r.d) : 0.0;
+        const Ray rl = tc == 0 ? r : make_ray(r.o + tc * r.d, r.d, r.tmin - tc, r.tmax - tc);
+        detail::Marcher m{sc, rl, mp, f, {}, s, {}, 0, u, 0, hit, st};
+        const ShellIntervals iv = line_shell(rl, m.s);
         if (iv.count == 0) return;
         m.tri = tri_ctx(sc.mesh, f);
-        m.map.init(r, m.s);
-        const double edge = detail::mean_edge(m.s);
+        m.map.init(rl, m.s);
         const double step = mp.step > 0 ? mp.step : edge / sc.mesh.N[f];
         m.dt = step * inv_len;
         if (!(m.dt > 0)) return;  // a face with no extent (zero edges) has nothing to hit
         m.map.widen(1e-9 * edge);
         m.g_tol = 1e-15 * (m.s.h_hi - m.s.h_lo + std::fabs(m.s.h_lo) + std::fabs(m.s.h_hi));
+        double tbl = tb - tc;
+        const double tbl0 = tbl;
         for (int q = 0; q < iv.count; ++q) {
             // Neighbouring faces compute their shared side patch's crossing independently, so
             // their intervals can leave a gap of a few ulps, and a surface crossing exactly on
@@ -337,9 +363,13 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
             // face's edge plus 1e-13 of t, in bary far inside in_domain's 1e-9 tolerance.
             const double pad = 1e-10 * edge * inv_len + 1e-13 * std::fabs(iv.in[q].t);
             const double t_in = iv.in[q].t - pad, t_out = iv.out[q].t + pad;
-            if (t_out < r.tmin || t_in > tb) continue;
+            if (t_out < rl.tmin || t_in > tbl) continue;
             ++hit.shells;
-            m.march(t_in, t_out, tb);
+            m.march(t_in, t_out, tbl);
+        }
+        if (tbl < tbl0) {  // a hit on this face, in rl's t
+            tb = tc + tbl;
+            hit.t = tb;
         }
     });
 }
