@@ -7,9 +7,26 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
+# DISPBENCH_PYTHON=OFF builds no extension (no Python or nanobind needed): with
+# DISPBENCH_CPP_TESTS=ON that is the sanitizer build of the C++ unit tests (.ci/run).
+option(DISPBENCH_PYTHON "build the Python extensions" ON)
+option(DISPBENCH_CPP_TESTS "build the C++ unit tests (ctest)" OFF)
+find_package(Threads REQUIRED)
+
+if(DISPBENCH_CPP_TESTS)
+  enable_testing()
+  add_executable(dispbench_core_tests tests/cpp/test_core.cpp)
+  target_include_directories(dispbench_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
+  target_link_libraries(dispbench_core_tests PRIVATE Threads::Threads)
+  target_compile_options(dispbench_core_tests PRIVATE -O1 -g -ffp-contract=off -Wall -Wextra)
+  add_test(NAME core COMMAND dispbench_core_tests)
+endif()
+
+if(NOT DISPBENCH_PYTHON)
+  return()
+endif()
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(nanobind CONFIG REQUIRED)
-find_package(Threads REQUIRED)
 
 # One extension per method folder, all built from the header-only core in methods/core.
 # -O2 with neither -ffast-math nor FMA contraction: shared edges must be decided from

@@ -98,7 +98,8 @@ class Scene:
         self._check_shell()
         for a in (self.vertices, self.faces, self.normals, self.h_lo, self.h_hi):
             a.flags.writeable = False
-        self.key: str = self._key(h_range is not None)
+        self._base_hash = self._hash(h_range is not None)
+        self._key_cache: tuple[str, str] | None = None
 
     # -- sizes ---------------------------------------------------------------------------
     @property
@@ -202,10 +203,20 @@ class Scene:
                 f"beyond {MAX_COORD:g}; rescale the displacement"
             )
 
-    def _key(self, user_range: bool) -> str:
+    @property
+    def key(self) -> str:
         """Hash of everything that changes what is computed on this scene: the mesh, uv, the
         spec, a user's bounds and the meta (camera, eye height, image size, per-face levels,
-        reference), which ray sets and references read."""
+        reference), which ray sets and references read. A property, so that meta set after
+        construction (as the generators do) is covered."""
+        mj = meta_json(self.meta)
+        if self._key_cache is None or self._key_cache[0] != mj:
+            h = self._base_hash.copy()
+            h.update(b"meta" + mj.encode())
+            self._key_cache = (mj, h.hexdigest()[:16])
+        return self._key_cache[1]
+
+    def _hash(self, user_range: bool) -> Any:
         h = hashlib.sha256()
         for a in (self.vertices, self.faces, self.normals):
             h.update(np.ascontiguousarray(a).tobytes())
@@ -214,8 +225,7 @@ class Scene:
         h.update(spec_json(self.displacement).encode())
         if user_range:
             h.update(self.h_lo.tobytes() + self.h_hi.tobytes())
-        h.update(b"meta" + meta_json(self.meta).encode())
-        return h.hexdigest()[:16]
+        return h
 
     def __repr__(self) -> str:
         return (

@@ -459,19 +459,9 @@ add(C("bind-map-hits-offsets", """
     _pretess.map_hits(np.array([0, 5, 9], np.int64), np.array([2, 2], np.int32), np.zeros(1, np.int32),
                       z, z, np.zeros(3, np.float32), z, np.zeros(1), 1)""",
       r"map_hits: face_offset\[1\] is not face_offset\[0\] \+ levels\[0\]\^2", sub=True))
-add(C("bvh-deep-exponential-boxes", """
-    k = np.arange(300.0)
-    x = 1.5 ** k
-    v = np.concatenate([np.stack([x, np.zeros_like(x), np.zeros_like(x)], 1),
-                        np.stack([x + 0.3 * x, np.zeros_like(x), np.zeros_like(x)], 1),
-                        np.stack([x, 0.3 * x, np.zeros_like(x)], 1)]) * 1e-60
-    f = np.stack([k, k + 300, k + 600], 1).astype(np.int32)
-    n = np.tile([0.0, 0.0, 1.0], (900, 1))
-    s = Scene(v, f, n, displacement={'type': 'constant', 'value': 0.0})
-    m = db.method('direct', N=1, threads=1); m.prepare(s)
-    c = (v[f[:, 0]] + v[f[:, 1]] + v[f[:, 2]]) / 3
-    h = m.trace(c + [0, 0, 1e-61], np.tile([0.0, 0.0, -1.0], (300, 1)))
-    assert (h.prim == np.arange(300)).all(), (h.prim != np.arange(300)).sum()""", OK, sub=True))
+# (The BVH's depth bound is tested in C++, tests/cpp/test_core.cpp: a mesh that drives the
+# SAH build deep fails Scene's degenerate-face check long before.)
+
 
 # -- suite files --------------------------------------------------------------------------------
 SUITES = [
@@ -645,9 +635,11 @@ def test_in_subprocess(case: Case) -> None:
     _check_sub(case, exc, outcome)
 
 
-def _table(all_subprocess: bool) -> None:
-    """Print one line per case: id, PASS/FAIL, what happened (the before/after table)."""
-    for case in CASES:
+def _table(all_subprocess: bool, start: str | None = None) -> None:
+    """Print one line per case: id, PASS/FAIL, what happened (the before/after table);
+    ``start``: resume at that case id (after an interpreter crash)."""
+    ids = [c.id for c in CASES]
+    for case in CASES[ids.index(start) if start else 0:]:
         if case.sub or all_subprocess:
             outcome, exc = run_subprocess(case, timeout=30)
             check = lambda c=case, e=exc, o=outcome: _check_sub(c, e, o)  # noqa: E731
@@ -669,4 +661,5 @@ def _table(all_subprocess: bool) -> None:
 
 
 if __name__ == "__main__":
-    _table("--all-subprocess" in sys.argv)
+    _table("--all-subprocess" in sys.argv,
+           sys.argv[sys.argv.index("--start") + 1] if "--start" in sys.argv else None)

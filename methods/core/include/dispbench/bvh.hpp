@@ -44,7 +44,9 @@ public:
     std::vector<int32_t> prims;
     int depth = 0;  // of the deepest leaf (root = 0)
 
-    void build(const std::vector<Box>& boxes) {
+    // sah_depth: levels split by SAH before the median split takes over (tests lower it).
+    void build(const std::vector<Box>& boxes, int sah_depth = kSahDepth) {
+        sah_depth_ = std::clamp(sah_depth, 0, kSahDepth);
         const int32_t n = int32_t(boxes.size());
         prims.resize(n);
         for (int32_t i = 0; i < n; ++i) prims[i] = i;
@@ -105,6 +107,7 @@ public:
 
 private:
     const std::vector<Box>* boxes_ = nullptr;
+    int sah_depth_ = kSahDepth;
 
     static void set_box(BvhNode& nd, const Box& b) {
         for (int a = 0; a < 3; ++a) {
@@ -149,7 +152,7 @@ private:
         int axis = (ext.x > ext.y) ? (ext.x > ext.z ? 0 : 2) : (ext.y > ext.z ? 1 : 2);
         double lo = cbounds.lo[axis], span = ext[axis];
         int32_t mid = begin + n / 2;
-        if (span > 0 && level < kSahDepth) {
+        if (span > 0 && level < sah_depth_) {
             Box bin[B];
             int cnt[B] = {0};
             auto bin_of = [&](int32_t p) {
@@ -180,7 +183,7 @@ private:
             }
         }
         // The median split: when SAH found no split, and below kSahDepth (see above).
-        if (mid == begin || mid == end || level >= kSahDepth) {
+        if (mid == begin || mid == end || level >= sah_depth_) {
             std::nth_element(prims.data() + begin, prims.data() + begin + n / 2,
                              prims.data() + end, [&](int32_t a, int32_t b) {
                                  return boxes[a].center()[axis] < boxes[b].center()[axis];

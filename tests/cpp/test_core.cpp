@@ -1,0 +1,303 @@
+// Unit tests of the C++ core without Python: the binding checks (methods/core/src/checks.hpp),
+// the BVH's depth bound and traversal, and the march's termination at extreme inputs. Built by
+// `cmake -DDISPBENCH_CPP_TESTS=ON` (ctest target `core`); CI runs it under AddressSanitizer and
+// UndefinedBehaviorSanitizer (.ci/run), so an out-of-bounds read or an overflow fails it.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <functional>
+#include <random>
+#include <set>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "../../methods/core/src/checks.hpp"
+#include "dispbench/bvh.hpp"
+#include "dispbench/direct.hpp"
+#include "dispbench/march.hpp"
+
+using namespace dispbench;
+
+static int failures = 0, checks = 0;
+
+#define EXPECT(cond)                                                                      \
+    do {                                                                                  \
+        ++checks;                                                                         \
+        if (!(cond)) {                                                                    \
+            ++failures;                                                                   \
+            std::fprintf(stderr, "%s:%d: EXPECT(%s) failed\n", __FILE__, __LINE__, #cond); \
+        }                                                                                 \
+    } while (0)
+
+// Expects fn() to throw std::invalid_argument whose message contains `what`.
+static void expect_refused(const char* what, const std::function<void()>& fn, int line) {
+    ++checks;
+    try {
+        fn();
+    } catch (const std::invalid_argument& e) {
+        if (std::strstr(e.what(), what)) return;
+        std::fprintf(stderr, "line %d: message '%s' lacks '%s'\n", line, e.what(), what);
+        ++failures;
+        return;
+    }
+    std::fprintf(stderr, "line %d: accepted, expected a refusal naming '%s'\n", line, what);
+    ++failures;
+}
+#define REFUSED(what, ...) expect_refused(what, [&] { __VA_ARGS__; }, __LINE__)
+
+static int kind_of(const char* name) {
+    for (int k = 0; k < kNumTypes; ++k)
+        if (std::strcmp(kTypes[k].name, name) == 0) return k;
+    return -1;
+}
+
+// The unit octahedron with radial normals, a constant displacement h, levels N, bounds set.
+static SceneData octahedron(double h = 0.1, int32_t N = 4) {
+    SceneData s;
+    s.vertices = {1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1};
+    s.normals = s.vertices;
+    s.faces = {0, 2, 4, 2, 1, 4, 1, 3, 4, 3, 0, 4, 2, 0, 5, 1, 2, 5, 3, 1, 5, 0, 3, 5};
+    s.kind = {kind_of("constant")};
+    s.param_off = {0};
+    s.child_off = {0};
+    s.child_count = {0};
+    s.children = {0};
+    s.params = {h};
+    s.h_lo.assign(8, h - 1e-6);
+    s.h_hi.assign(8, h + 1e-6);
+    s.N.assign(8, N);
+    s.finish();
+    return s;
+}
+
+static void test_ray_checks() {
+    std::vector<double> o(9, 0.0), d = {1, 0, 0, 0, 1, 0, 0, 0, 1}, t0(3, 0.0), t1(3, INFINITY);
+    check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 3);  // valid: no throw
+    std::vector<double> t_long(200000, 0.0), t_long1(200000, INFINITY);
+    REFUSED("need shape (200000, 3)", check::rays(o.data(), 9, d.data(), 9, t_long.data(), 200000,
+                                                  t_long1.data(), 200000));
+    REFUSED("t_max has 2 entries", check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 2));
+    d[4] = NAN;
+    REFUSED("directions[1] is not finite", check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 3));
+    d[4] = 0;
+    d[3] = d[5] = 0;
+    REFUSED("directions[1] has zero length", check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 3));
+    d[4] = 1;
+    o[6] = INFINITY;
+    REFUSED("origins[2] is not finite", check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 3));
+    o[6] = 0;
+    t0[1] = NAN;
+    REFUSED("ray 1", check::rays(o.data(), 9, d.data(), 9, t0.data(), 3, t1.data(), 3));
+}
+
+static void test_scene_checks() {
+    SceneData ok = octahedron();
+    check::scene(ok, true);  // valid: no throw
+    SceneData s = ok;
+    s.faces[7] = 6;
+    REFUSED("faces[2] has vertex index 6", check::scene(s));
+    s = ok;
+    s.faces[0] = -1;
+    REFUSED("faces[0] has vertex index -1", check::scene(s));
+    s = ok;
+    s.N.clear();
+    REFUSED("N needs one level per face", check::scene(s, true));
+    s = ok;
+    s.N[3] = 0;
+    REFUSED("N[3] = 0 is outside", check::scene(s));
+    s.N[3] = check::kMaxLevel + 1;
+    REFUSED("N[3] = 32768 is outside", check::scene(s));
+    s = ok;
+    s.h_lo.clear();
+    REFUSED("h_lo and h_hi need one entry per face", check::scene(s, true));
+    s = ok;
+    s.h_hi[2] = NAN;
+    REFUSED("face 2 has a non-finite", check::scene(s));
+    s = ok;
+    s.normals.pop_back();
+    REFUSED("normals need one row per vertex", check::scene(s));
+    s = ok;
+    s.uv = {0, 0, 1};
+    REFUSED("uv needs shape (6, 2)", check::scene(s));
+    s = ok;
+    s.kind[0] = kNumTypes;
+    REFUSED("kind[0] is not a known type", check::scene(s));
+    s = ok;
+    s.param_off[0] = 5;
+    REFUSED("param_off[0] is outside params", check::scene(s));
+    s = ok;  // a sum node that is its own child: evaluation would recurse without end
+    s.kind = {kind_of("sum")};
+    s.child_count = {1};
+    s.children = {0};
+    REFUSED("node 0 has child 0, not a later node", check::scene(s));
+    s = ok;  // noise needs 262 parameters
+    s.kind = {kind_of("noise")};
+    s.params.assign(10, 1.0);
+    REFUSED("node 0 (noise) reads past the end of params", check::scene(s));
+    s = ok;  // a 1000 x 1000 texture with 7 parameters
+    s.kind = {kind_of("texture")};
+    s.params = {1000, 1000, 1, 1, 1, 1, 0};
+    REFUSED("(texture) reads past the end of params", check::scene(s));
+    s = ok;  // smooth's mesh tables must lie inside params and hold valid vertex indices
+    s.kind = {kind_of("smooth")};
+    s.params = {3, 3 + 18, 3 + 36};
+    s.params.insert(s.params.end(), ok.vertices.begin(), ok.vertices.end());
+    s.params.insert(s.params.end(), ok.normals.begin(), ok.normals.end());
+    for (int32_t f : ok.faces) s.params.push_back(double(f));
+    check::scene(s);
+    s.params.back() = 99;
+    REFUSED("face table holds a vertex index outside", check::scene(s));
+    s.params.resize(30);
+    REFUSED("mesh tables outside params", check::scene(s));
+
+    std::vector<int32_t> ids = {0, 7, 8};
+    REFUSED("face_ids[2] = 8 is outside [0, 8)", check::heights(8, ids.data(), 3, 9));
+    REFUSED("bary needs shape (3, 3)", check::heights(8, ids.data(), 3, 6));
+    ids[2] = 1;
+    check::heights(8, ids.data(), 3, 9);
+
+    std::vector<int64_t> fo = {0, 4, 13};
+    std::vector<int32_t> lv = {2, 3};
+    check::face_offsets(fo.data(), 3, lv.data(), 2);
+    fo[2] = 12;
+    REFUSED("face_offset[2] is not face_offset[1] + levels[1]^2", check::face_offsets(fo.data(), 3, lv.data(), 2));
+    REFUSED("one entry per face plus one", check::face_offsets(fo.data(), 2, lv.data(), 2));
+}
+
+// The boxes a ray's slab test admits, by brute force over all of them.
+static std::set<int32_t> brute_hits(const std::vector<Box>& boxes, const Ray& r) {
+    std::set<int32_t> out;
+    for (size_t i = 0; i < boxes.size(); ++i) {
+        double t0 = r.tmin, t1 = r.tmax;
+        bool in = true;
+        for (int a = 0; a < 3 && in; ++a) {
+            // The BVH rounds its boxes outward to float: a brute hit is a BVH hit.
+            double ta = (boxes[i].lo[a] - r.o[a]) * r.inv_d[a], tb = (boxes[i].hi[a] - r.o[a]) * r.inv_d[a];
+            if (ta > tb) std::swap(ta, tb);
+            if (ta > t0) t0 = ta;
+            if (tb < t1) t1 = tb;
+            in = t0 <= t1;
+        }
+        if (in) out.insert(int32_t(i));
+    }
+    return out;
+}
+
+static void check_bvh(const std::vector<Box>& boxes, int sah_depth, std::mt19937_64& rng) {
+    Bvh bvh;
+    bvh.build(boxes, sah_depth);
+    const int bound = sah_depth + int(std::ceil(std::log2(double(boxes.size())))) + 1;
+    EXPECT(bvh.depth <= bound);
+    EXPECT(bvh.depth < Bvh::kStack);
+    Box all;
+    for (const Box& b : boxes) all.grow(b);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::normal_distribution<double> G;
+    for (int k = 0; k < 200; ++k) {
+        V3 o = all.lo + V3(U(rng), U(rng), U(rng)) * 1.0;
+        o = V3(all.lo.x + U(rng) * (all.hi.x - all.lo.x), all.lo.y + U(rng) * (all.hi.y - all.lo.y),
+               all.lo.z + U(rng) * (all.hi.z - all.lo.z));
+        const Ray r = make_ray(o, V3(G(rng), G(rng), G(rng)), 0.0, INFINITY);
+        std::set<int32_t> seen;
+        double tbest = INFINITY;
+        bvh.traverse(r, tbest, [&](int32_t p, double&) { seen.insert(p); });
+        const std::set<int32_t> want = brute_hits(boxes, r);
+        bool superset = true;
+        for (int32_t p : want) superset = superset && seen.count(p);
+        EXPECT(superset);
+    }
+}
+
+static void test_bvh() {
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::vector<Box> random(5000);
+    for (Box& b : random) {
+        V3 c(U(rng), U(rng), U(rng));
+        b.grow(c);
+        b.grow(c + V3(0.01, 0.01, 0.01) * U(rng));
+    }
+    check_bvh(random, Bvh::kSahDepth, rng);
+    check_bvh(random, 0, rng);  // the median split alone: depth <= ceil(log2 n) + 1
+    // Geometrically spaced boxes (SAH peels a few per level), thousands of identical boxes
+    // (zero centroid span) and a mixture: the depth stays bounded and traversal complete.
+    std::vector<Box> geometric;
+    for (int k = 0; k < 80; ++k) {
+        Box b;
+        const double x = std::pow(3.0, k);
+        b.grow(V3(x, 0, 0));
+        b.grow(V3(1.5 * x, 0.5 * x, 0.5 * x));
+        geometric.push_back(b);
+    }
+    check_bvh(geometric, Bvh::kSahDepth, rng);
+    check_bvh(geometric, 2, rng);
+    std::vector<Box> same(3000);
+    for (Box& b : same) {
+        b.grow(V3(0, 0, 0));
+        b.grow(V3(1, 1, 1));
+    }
+    check_bvh(same, Bvh::kSahDepth, rng);
+    std::vector<Box> mixed = random;
+    mixed.insert(mixed.end(), geometric.begin(), geometric.end());
+    mixed.insert(mixed.end(), same.begin(), same.end());
+    check_bvh(mixed, Bvh::kSahDepth, rng);
+}
+
+struct Traced {
+    MarchHit hit;
+    MarchStats st;
+    double seconds;
+};
+
+static Traced march_one(const ShellScene& sc, MarchParams mp, V3 o, V3 d) {
+    Traced r;
+    const auto t0 = std::chrono::steady_clock::now();
+    trace_march_ray(sc, mp, make_ray(o, d, 0.0, INFINITY), 0, r.hit, r.st);
+    r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return r;
+}
+
+static void test_march_bounded() {
+    SceneData data = octahedron();
+    ShellScene sc;
+    sc.mesh = data.mesh();
+    sc.prog = data.program();
+    sc.build();
+    MarchParams mp;
+    // Sanity: from the centre every ray hits the displaced octahedron at |x|_1 = 1 + h.
+    const Traced c = march_one(sc, mp, V3(0, 0, 0), normalize(V3(0.3, 0.5, 0.7)));
+    EXPECT(c.hit.prim >= 0);
+    // Far origins: 1e10 and 1e14 hit at about t = R - (1 + h / |n|...), 1e30 terminates (its
+    // hit is below the ulp of t, 1.4e14).
+    for (double R : {1e10, 1e14}) {
+        const Traced f = march_one(sc, mp, V3(R, 0.01, 0.02), V3(-1, 0, 0));
+        EXPECT(f.hit.prim >= 0);
+        EXPECT(std::fabs((R - f.hit.t) - 1.08) < 0.05 + 4 * R * 1e-16);
+        EXPECT(f.st.unbracketed == 0);
+    }
+    const Traced huge = march_one(sc, mp, V3(1e30, 0.01, 0.02), V3(-1, 0, 0));
+    EXPECT(huge.seconds < 5);
+    EXPECT(huge.hit.steps <= 4 * (kMaxSteps + 2));
+    // A step far below the cell width: lengthened to interval / kMaxSteps and counted.
+    mp.step = 1e-13;
+    const Traced tiny = march_one(sc, mp, V3(0, 0, 0), normalize(V3(0.3, 0.5, 0.7)));
+    EXPECT(tiny.st.capped >= 1);
+    EXPECT(tiny.hit.prim >= 0);
+    EXPECT(tiny.hit.steps <= tiny.hit.shells * (kMaxSteps + 2));
+    // direct from far away terminates too.
+    DirectHit dh;
+    DirectStats ds;
+    trace_direct_ray(sc, make_ray(V3(1e30, 0.01, 0.02), V3(-1, 0, 0), 0.0, INFINITY), dh, ds);
+    EXPECT(ds.overruns == 0);
+}
+
+int main() {
+    test_ray_checks();
+    test_scene_checks();
+    test_bvh();
+    test_march_bounded();
+    std::printf("%d checks, %d failures\n", checks, failures);
+    return failures ? 1 : 0;
+}
