@@ -27,6 +27,8 @@ _REL_PAD = 1e-7
 # a length far from 1 makes shells absurdly thick or thin against the scene (normals x 1e20:
 # a 1e13-thick shell from a 1e-7 pad) and overflows the kernels' products (x 1e200).
 NORMAL_LENGTH_RANGE = (1e-6, 1e6)
+# Thickest shell accepted, relative to the mesh's size (see Scene._check_shell).
+MAX_REL_SHELL = 1e6
 
 
 class Scene:
@@ -201,6 +203,15 @@ class Scene:
                 f"displacement: the shell of face {f} reaches {reach[f]:g} (bound "
                 f"[{self.h_lo[f]:g}, {self.h_hi[f]:g}] along normals of length {nlen[f]:g}), "
                 f"beyond {MAX_COORD:g}; rescale the displacement"
+            )
+        # A shell millions of times thicker than the mesh makes every method's work per ray
+        # (cells walked, march samples) absurd without being wrong: refuse it.
+        thick = (self.h_hi - self.h_lo) * nlen
+        f = first_bad(thick > MAX_REL_SHELL * self.size)
+        if f is not None:
+            raise ValueError(
+                f"displacement: the shell of face {f} is {thick[f]:g} thick, more than "
+                f"{MAX_REL_SHELL:g} x the mesh's size ({self.size:g}); rescale the displacement"
             )
 
     @property

@@ -252,6 +252,8 @@ SPECS = [
      r"displacement: the bound on face 0 .*not a finite"),
     ("noise-amplitude-1e300", {"type": "noise", "amplitude": 1e300, "frequency": 1},
      r"displacement: the shell of face 0 reaches"),
+    ("noise-amplitude-1e7", {"type": "noise", "amplitude": 1e7, "frequency": 1},
+     r"displacement: the shell of face 0 is .* thick, more than 1e\+06 x the mesh's size"),
     ("sphere-radius-1e200", {"type": "sphere", "radius": 1e200},
      r"displacement: the (bound on|shell of) face 0"),
     ("texture-image-1d", {"type": "texture", "image": [1.0, 2.0]},
@@ -428,6 +430,9 @@ add(C("bind-trace-zero-direction", """
 add(C("bind-trace-nan-t", """
     m = prepared(); o, d = centre_rays(3)
     m._tracer.trace(o, d, np.array([0, np.nan, 0]), np.full(3, np.inf), 1)""", r"trace: ray 1 has an empty or NaN", sub=True))
+add(C("bind-trace-threads-1e6", """
+    m = prepared(); o, d = centre_rays(3)
+    m._tracer.trace(o, d, np.zeros(3), np.full(3, np.inf), 10**6)""", r"threads: must be in \[0, 1024\]", sub=True))
 add(C("bind-heights-face-out-of-range", """
     from dispbench.datasets import _displacement
     _displacement.eval_heights(**ICO.core_arrays(), face_ids=np.array([0, 99], np.int32), bary=np.ones((2, 3)) / 3)""",

@@ -69,6 +69,7 @@ void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<do
                   const In<double>& tmax, int threads, F&& body) {
     check::rays(origins.data(), origins.size(), dirs.data(), dirs.size(), tmin.data(),
                 tmin.size(), tmax.data(), tmax.size());
+    check::threads(threads);
     const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
     nb::gil_scoped_release release;
     parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {

@@ -50,6 +50,14 @@ inline void rays(const double* o, size_t o_size, const double* d, size_t d_size,
     }
 }
 
+// A thread count: 0 (all cores) to kMaxThreads, each a real std::thread (methods/base.py).
+inline constexpr int kMaxThreads = 1024;
+inline void threads(int t) {
+    if (t < 0 || t > kMaxThreads)
+        fail("threads: must be in [0, " + std::to_string(kMaxThreads) + "] (0 = all cores), got " +
+             std::to_string(t));
+}
+
 // How many parameters node kind `name` reads at p (p[0..avail)); -1 if p is too short to tell.
 inline int64_t param_count(const char* name, const double* p, int64_t avail) {
     auto is = [&](const char* s) { return std::strcmp(name, s) == 0; };
