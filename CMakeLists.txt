@@ -14,11 +14,19 @@ find_package(Threads REQUIRED)
 # One extension per method folder, all built from the header-only core in methods/core.
 # -O2 with neither -ffast-math nor FMA contraction: shared edges must be decided from
 # bitwise-identical numbers on both sides, so every expression is evaluated as written.
+set(DISPBENCH_CXX_OPTIONS -O2 -ffp-contract=off -Wall -Wextra)
+# The compiler and its flags, compiled in so that every results row can record them.
+string(TOUPPER "${CMAKE_BUILD_TYPE}" _build_type)
+string(JOIN " " DISPBENCH_FLAGS_TEXT ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_build_type}}
+       ${DISPBENCH_CXX_OPTIONS})
 function(dispbench_module name dest)
   nanobind_add_module(${name} NB_STATIC ${ARGN})
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
   target_link_libraries(${name} PRIVATE Threads::Threads)
-  target_compile_options(${name} PRIVATE -O2 -ffp-contract=off -Wall -Wextra)
+  target_compile_options(${name} PRIVATE ${DISPBENCH_CXX_OPTIONS})
+  target_compile_definitions(${name} PRIVATE
+    "DISPBENCH_CXX_COMPILER=\"${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION}\""
+    "DISPBENCH_CXX_FLAGS=\"${DISPBENCH_FLAGS_TEXT}\"")
   install(TARGETS ${name} LIBRARY DESTINATION ${dest})
 endfunction()
 

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from . import _displacement
+from .images import is_image_path, load_height_image
 
 
 def _number(path: str, v: Any, positive: bool = False) -> float:
@@ -249,6 +250,8 @@ def normalize_spec(spec: Mapping[str, Any], path: str = "displacement") -> dict[
     if extra:
         raise ValueError(f"{path}: unknown field(s) {extra} for type {t!r}")
     spec = {**st.defaults, **spec}
+    if t == "texture" and is_image_path(spec.get("image")):  # a file: its texels, so keys see content
+        spec["image"] = load_height_image(spec["image"], f"{path}.image")
     st.params(path, spec)  # validates
     out: dict[str, Any] = {k: spec[k] for k in spec if k not in st.children}
     for key in st.children:

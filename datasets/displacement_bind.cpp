@@ -27,6 +27,14 @@ SceneData args(const In<double>& v, const In<double>& n, const In<int32_t>& f, c
 NB_MODULE(_displacement, m) {
     m.doc() = "Displacement evaluators and level-N grids shared by every method.";
 
+    // How the C++ core was compiled (recorded in every results row).
+    m.def("build_info", [] {
+        nb::dict d;
+        d["compiler"] = DISPBENCH_CXX_COMPILER;
+        d["flags"] = DISPBENCH_CXX_FLAGS;
+        d["cplusplus"] = long(__cplusplus);
+        return d;
+    });
     m.def("type_names", [] {
         std::vector<std::string> names;
         for (const auto& t : kTypes) names.emplace_back(t.name);
@@ -47,7 +55,7 @@ NB_MODULE(_displacement, m) {
                 nb::gil_scoped_release release;
                 parallel_for(mv.num_faces, threads, [&](int64_t b, int64_t e, int) {
                     for (int64_t i = b; i < e; ++i) {
-                        Interval r = bound_node(prog, 0, tri_ctx(mv, i));
+                        Interval r = face_bound(mv, prog, i);
                         lo[i] = r.lo;
                         hi[i] = r.hi;
                     }

@@ -33,7 +33,10 @@ class Scene:
         ``(lo, hi)`` scalars or per-face arrays bounding the displacement. When omitted,
         conservative per-face bounds are computed by the C++ evaluators.
     uv
-        Optional (V,2) per-vertex texture coordinates.
+        Optional texture coordinates: (V,2) per vertex, or (F,3,2) per face corner (face-varying,
+        as OBJ and glTF carry them). Across a uv seam, grid points on an edge take the uv of the
+        edge's lowest-index face and base vertices that of the vertex's lowest-index face, so the
+        micro-surface stays closed (``grid.hpp``).
     name, meta
         A name that encodes the scene's parameters, and free metadata (camera, light, ...).
     """
@@ -56,7 +59,7 @@ class Scene:
             raise ValueError(f"normals: expected {len(v)} rows (one per vertex), got {len(n)}")
         uv_arr = None
         if uv is not None:
-            uv_arr = check_finite("uv", check_shape("uv", uv, (len(v), 2)))
+            uv_arr = _check_uv(uv, len(v), len(f))
         _check_orientation(v, f, n)
 
         self.vertices: np.ndarray = v
@@ -67,8 +70,8 @@ class Scene:
         textures = [path for t, path in node_paths(program) if t == "texture"]
         if textures and uv_arr is None:
             raise ValueError(
-                f"uv: {textures[0]} is a texture, which needs per-vertex uv, but the scene has "
-                "none (pass uv=(V, 2))"
+                f"uv: {textures[0]} is a texture, which needs uv, but the scene has "
+                "none (pass uv=(V, 2) or (F, 3, 2))"
             )
         self.program: Program = link_mesh(program, v, f, n)
         self.displacement: dict[str, Any] = self.program.spec
@@ -82,6 +85,16 @@ class Scene:
         for a in (self.vertices, self.faces, self.normals, self.h_lo, self.h_hi):
             a.flags.writeable = False
         self.key: str = self._key(h_range is not None)
+
+    @classmethod
+    def from_trimesh(cls, mesh: Any, displacement: Mapping[str, Any] | None = None,
+                     uv: Any = None, name: str | None = None) -> Scene:
+        """A scene from a ``trimesh.Trimesh``: welded by position, normals from the mesh or
+        area-weighted, uv (per vertex or (F,3,2) per corner) from ``uv`` or the mesh's own
+        (``dispbench.datasets.mesh_io``)."""
+        from .mesh_io import scene_from_trimesh
+
+        return scene_from_trimesh(mesh, displacement=displacement, uv=uv, name=name)
 
     # -- sizes ---------------------------------------------------------------------------
     @property
@@ -109,9 +122,17 @@ class Scene:
             "vertices": self.vertices,
             "normals": self.normals,
             "faces": self.faces,
-            "uv": self.uv if self.uv is not None else np.zeros((0, 2)),
+            "uv": self.corner_uv() if self.uv is not None else np.zeros((0, 2)),
             **self.program.arrays(),
         }
+
+    def corner_uv(self) -> np.ndarray:
+        """The uv per face corner, (F,3,2) (per-vertex uv gathered through the faces)."""
+        if self.uv is None:
+            raise ValueError(f"uv: scene {self.name!r} has none")
+        if self.uv.ndim == 3:
+            return self.uv
+        return np.ascontiguousarray(self.uv[self.faces])
 
     def heights(self, face_ids: np.ndarray, bary: np.ndarray) -> np.ndarray:
         """Displacement h of the continuous surface at (face, barycentrics (a, b, c))."""
@@ -173,6 +194,13 @@ def grid_barycentrics(N: int) -> np.ndarray:
     ij = [(i, j) for i in range(N + 1) for j in range(N + 1 - i)]
     g = np.array([(i, j, N - i - j) for i, j in ij], np.float64)
     return g / N
+
+
+def _check_uv(uv: Any, num_vertices: int, num_faces: int) -> np.ndarray:
+    a = np.asarray(uv)
+    if a.ndim == 3:
+        return check_finite("uv", check_shape("uv", a, (num_faces, 3, 2)))
+    return check_finite("uv", check_shape("uv", a, (num_vertices, 2)))
 
 
 def _check_faces(faces: Any, num_vertices: int) -> np.ndarray:

@@ -13,6 +13,7 @@ from ..scene import Scene
 from . import cache
 from .bunny import bunny
 from .icosphere import icosphere
+from .mesh import mesh
 from .pottery import pottery
 from .smoothed import bumpy, icosphere_smooth
 from .terrain import terrain
@@ -26,6 +27,7 @@ SCENES: dict[str, Callable[..., Scene]] = {
     "terrain": terrain,
     "bunny": bunny,
     "texture-plane": texture_plane,
+    "mesh": mesh,
 }
 
 
@@ -39,7 +41,10 @@ def make_scene(name: str, use_cache: bool = True, **params: Any) -> Scene:
         full = cache.full_params(fn, params)
     except TypeError as e:
         raise ValueError(f"scene {name!r}: {e}") from None
-    path = cache.cache_path(name, full, fn) if use_cache else None
+    from ..mesh_io import file_fingerprints
+
+    # Files (a mesh, a height map) enter the key by content, so editing one misses the cache.
+    path = cache.cache_path(name, file_fingerprints(full), fn) if use_cache else None
     if path is not None:
         sc = cache.load(path)
         if sc is not None:

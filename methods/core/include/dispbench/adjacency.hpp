@@ -38,4 +38,30 @@ inline std::vector<int32_t> face_adjacency(const MeshView& m) {
     return adj;
 }
 
+// low[3 f + m] is the lowest-index face sharing the edge opposite corner m of face f (f itself
+// on a border; the lowest of all on a non-manifold edge): the face whose uv the edge's grid
+// points take, so that all faces of the edge agree across a uv seam (grid.hpp).
+inline std::vector<int32_t> lowest_face_per_edge(const MeshView& m) {
+    const int64_t F = m.num_faces;
+    std::vector<std::tuple<int32_t, int32_t, int64_t>> edges;  // (lo vertex, hi vertex, 3f+m)
+    edges.reserve(size_t(3 * F));
+    for (int64_t f = 0; f < F; ++f)
+        for (int c = 0; c < 3; ++c) {
+            int32_t a = m.corner(f, (c + 1) % 3), b = m.corner(f, (c + 2) % 3);
+            edges.emplace_back(std::min(a, b), std::max(a, b), 3 * f + c);
+        }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int32_t> low(size_t(3 * F));
+    for (size_t i = 0; i < edges.size();) {
+        size_t j = i;
+        while (j < edges.size() && std::get<0>(edges[j]) == std::get<0>(edges[i]) &&
+               std::get<1>(edges[j]) == std::get<1>(edges[i]))
+            ++j;
+        const int32_t lowest = int32_t(std::get<2>(edges[i]) / 3);  // sorted: first is lowest
+        for (size_t q = i; q < j; ++q) low[size_t(std::get<2>(edges[q]))] = lowest;
+        i = j;
+    }
+    return low;
+}
+
 }  // namespace dispbench

@@ -2,6 +2,7 @@
 // To add a type: write its two functions in displacement/<type>.hpp, add one row to kTypes
 // below, and one entry to dispbench/datasets/displacement.py (SPEC_TYPES).
 #pragma once
+#include <algorithm>
 #include <cstring>
 
 #include "displacement/combinators.hpp"
@@ -47,12 +48,43 @@ inline TriCtx tri_ctx(const MeshView& m, int64_t f) {
         int32_t v = m.corner(f, c);
         t.p[c] = m.p(v);
         t.n[c] = m.n(v);
-        t.uv[c][0] = m.uv ? m.uv[2 * int64_t(v)] : 0.0;
-        t.uv[c][1] = m.uv ? m.uv[2 * int64_t(v) + 1] : 0.0;
+        t.uv[c][0] = m.uv ? m.uv[6 * f + 2 * c] : 0.0;
+        t.uv[c][1] = m.uv ? m.uv[6 * f + 2 * c + 1] : 0.0;
     }
     t.has_uv = m.uv != nullptr;
     t.face = f;
     return t;
+}
+
+// Bound of face f's displacement over every uv its grid points take: its own corner uvs inside,
+// and on its edges and vertices those of the lowest-index face there (grid.hpp), which differ
+// from its own across a uv seam.
+inline Interval face_bound(const MeshView& m, const DispProgram& prog, int64_t f) {
+    const TriCtx own = tri_ctx(m, f);
+    Interval r = bound_node(prog, 0, own);
+    if (!m.uv) return r;
+    auto widen = [&](const TriCtx& t) {
+        for (int c = 0; c < 3; ++c)
+            if (t.uv[c][0] != own.uv[c][0] || t.uv[c][1] != own.uv[c][1]) {
+                Interval b = bound_node(prog, 0, t);
+                r = {std::min(r.lo, b.lo), std::max(r.hi, b.hi)};
+                return;
+            }
+    };
+    auto set_uv = [&](TriCtx& t, int c, int64_t g) {
+        const double* u = m.corner_uv(g, m.corner(f, c));
+        t.uv[c][0] = u[0], t.uv[c][1] = u[1];
+    };
+    for (int edge = 0; edge < 3; ++edge) {
+        TriCtx t = own;
+        for (int c = 0; c < 3; ++c)
+            if (c != edge) set_uv(t, c, m.uv_edge_face[3 * f + edge]);
+        widen(t);
+    }
+    TriCtx t = own;
+    for (int c = 0; c < 3; ++c) set_uv(t, c, m.uv_vertex_face[m.corner(f, c)]);
+    widen(t);
+    return r;
 }
 
 }  // namespace dispbench

@@ -20,15 +20,28 @@ namespace detail {
 
 // A point on the base edge between mesh vertices va and vb, `steps` of `level` from the lower
 // index: both faces sharing the edge compute it from the same numbers in the same order, so
-// they get bitwise-identical P, n, uv and h, and the micro-surface has no cracks.
+// they get bitwise-identical P, n, uv and h, and the micro-surface has no cracks. The uv is
+// that of `uv_face`, the edge's lowest-index face (MeshView::uv_edge_face), or at a base
+// vertex that of the vertex's lowest-index face, so a uv seam does not open the surface.
 inline void edge_point(const MeshView& m, int32_t va, int32_t vb, int ca, int cb, int level,
-                       EvalPoint& e) {
+                       int64_t uv_face, EvalPoint& e) {
     if (va > vb) std::swap(va, vb), std::swap(ca, cb);
     const double wa = double(ca) / level, wb = double(cb) / level;
     e.P = wa * m.p(va) + wb * m.p(vb);
     e.n = wa * m.n(va) + wb * m.n(vb);
-    e.uv[0] = m.uv ? wa * m.uv[2 * va] + wb * m.uv[2 * vb] : 0.0;
-    e.uv[1] = m.uv ? wa * m.uv[2 * va + 1] + wb * m.uv[2 * vb + 1] : 0.0;
+    e.uv[0] = e.uv[1] = 0.0;
+    if (m.uv) {
+        if (cb == 0) uv_face = m.uv_vertex_face[va];
+        if (ca == 0) uv_face = m.uv_vertex_face[vb];
+        const double *ua = m.corner_uv(uv_face, va), *ub = m.corner_uv(uv_face, vb);
+        e.uv[0] = wa * ua[0] + wb * ub[0];
+        e.uv[1] = wa * ua[1] + wb * ub[1];
+    }
+}
+
+// The face whose uv the points of face f's edge opposite corner `edge` take.
+inline int64_t uv_edge_face(const MeshView& m, int64_t f, int edge) {
+    return m.uv_edge_face ? m.uv_edge_face[3 * f + edge] : f;
 }
 
 }  // namespace detail
@@ -49,19 +62,18 @@ inline GridPoint grid_point(const MeshView& m, const DispProgram& prog, int64_t 
     int edge = -1;  // the corner opposite the edge the point lies on, if only on one edge
     if (zeros == 2) {
         const int a = (i != 0) ? 0 : (j != 0 ? 1 : 2);
-        detail::edge_point(m, v[a], v[a], N, 0, N, e);
+        detail::edge_point(m, v[a], v[a], N, 0, N, f, e);
     } else if (zeros == 1) {
         edge = (i == 0) ? 0 : (j == 0 ? 1 : 2);
         const int a = (edge + 1) % 3, b = (edge + 2) % 3;
-        detail::edge_point(m, v[a], v[b], c[a], c[b], N, e);
+        detail::edge_point(m, v[a], v[b], c[a], c[b], N, detail::uv_edge_face(m, f, edge), e);
     } else {
         double w[3] = {i * invN, j * invN, k * invN};
         e.P = w[0] * m.p(v[0]) + w[1] * m.p(v[1]) + w[2] * m.p(v[2]);
         e.n = w[0] * m.n(v[0]) + w[1] * m.n(v[1]) + w[2] * m.n(v[2]);
-        e.uv[0] = m.uv ? w[0] * m.uv[2 * v[0]] + w[1] * m.uv[2 * v[1]] + w[2] * m.uv[2 * v[2]] : 0.0;
-        e.uv[1] = m.uv ? w[0] * m.uv[2 * v[0] + 1] + w[1] * m.uv[2 * v[1] + 1] +
-                             w[2] * m.uv[2 * v[2] + 1]
-                       : 0.0;
+        const double* u = m.uv ? m.uv + 6 * f : nullptr;  // interior: the face's own uv
+        e.uv[0] = u ? w[0] * u[0] + w[1] * u[2] + w[2] * u[4] : 0.0;
+        e.uv[1] = u ? w[0] * u[1] + w[1] * u[3] + w[2] * u[5] : 0.0;
     }
     GridPoint g;
     g.P = e.P;
@@ -79,7 +91,7 @@ inline GridPoint grid_point(const MeshView& m, const DispProgram& prog, int64_t 
         const int from_lo = a_first ? c[b] : c[a];                // fine steps from v_lo
         const int coarse = (2 * from_lo * Ne + N) / (2 * N);        // rounded to nearest
         EvalPoint ec = e;
-        detail::edge_point(m, v_lo, v_hi, Ne - coarse, coarse, Ne, ec);
+        detail::edge_point(m, v_lo, v_hi, Ne - coarse, coarse, Ne, detail::uv_edge_face(m, f, edge), ec);
         g.h = eval_height(prog, ec);
         g.S = ec.P + g.h * ec.n;
         return g;

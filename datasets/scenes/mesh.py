@@ -1,0 +1,24 @@
+"""``mesh``: your own triangle mesh from a file, optionally displaced."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from ..scene import Scene
+
+
+def mesh(path: str = "", displacement: dict[str, Any] | None = None) -> Scene:
+    """A mesh file trimesh reads (OBJ, PLY, STL, glTF, ...), welded, with its uv; no displacement
+    unless ``displacement`` (a spec dict; a texture's ``image`` may be a PNG/TIFF/EXR path).
+
+    Named after the file. Cached by the file's content (and the image's), not its path.
+    """
+    from ..mesh_io import read_trimesh, scene_from_trimesh
+
+    if not path:
+        raise ValueError("scene 'mesh': needs path=FILE (dispbench trace --mesh FILE)")
+    sc = scene_from_trimesh(read_trimesh(path), displacement=displacement,
+                            name=Path(path).stem)
+    sc.meta["source"] = str(path)
+    return sc
