@@ -250,7 +250,7 @@ def normalize_spec(spec: Mapping[str, Any], path: str = "displacement") -> dict[
     if extra:
         raise ValueError(f"{path}: unknown field(s) {extra} for type {t!r}")
     spec = {**st.defaults, **spec}
-    if t == "texture" and is_image_path(spec.get("image")):  # a file: its texels, so keys see content
+    if t == "texture" and is_image_path(spec.get("image")):  # a file: keys see its texels
         spec["image"] = load_height_image(spec["image"], f"{path}.image")
     st.params(path, spec)  # validates
     out: dict[str, Any] = {k: spec[k] for k in spec if k not in st.children}

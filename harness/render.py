@@ -1,10 +1,11 @@
 """A small seeded renderer that shades any method's hits.
 
-Each sample pass traces jittered primary rays through the method, then from every hit one
-shadow ray towards the scene's point light (``scene.meta["light"]``) and ``ao_rays``
-cosine-weighted ambient-occlusion rays, all through the SAME method, so a picture shows
-exactly the surface that method intersects. Secondary rays start on the hit point offset along
-the (viewer-facing) normal by a distance relative to the scene's size. Everything random comes
+Each sample pass traces jittered primary rays through the method (``Camera.rays``), then from
+every hit one shadow ray towards the point light (``scene.meta["light"]`` unless given) and
+``ao_rays`` cosine-weighted ambient-occlusion rays (``raysets.shadow`` and ``raysets.ao``, the
+same generators the benchmarks use), all through the SAME method, so a picture shows exactly
+the surface that method intersects. Secondary rays start on the hit point offset along the
+(viewer-facing) normal by a distance relative to the scene's size. Everything random comes
 from ``numpy.random.default_rng(seed)``, so an image is a pure function of its parameters and
 is cached under ``.cache/renders/`` by them (and the scene's key).
 """
@@ -23,11 +24,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ..datasets import Camera, Rays, Scene, make_scene
+from ..datasets import Camera, Scene, make_scene, raysets
 from ..methods import registry
 
 # Bump when the shading changes, so that stale cached images are not reused.
-RENDER_VERSION = 2
+RENDER_VERSION = 3
 MODES = ("ao", "shade", "normals")
 # Secondary-ray origin offset along the normal, relative to the scene's size. Large enough to
 # clear the float error of a hit point, small against the finest micro-triangle we render.
@@ -99,17 +100,23 @@ def render_with_info(
     cache_dir: str | Path | None = None,
     out: str | Path | None = None,
     progress: bool = True,
+    camera: Camera | Mapping[str, Any] | None = None,
+    light: Any = None,
 ) -> tuple[np.ndarray, RenderInfo]:
-    """``render`` plus a ``RenderInfo``; the image and info are cached together."""
+    """``render`` plus a ``RenderInfo``; the image and info are cached together. ``camera``
+    (a Camera or its dict) and ``light`` (a point) replace the scene's own."""
     sc = make_scene(scene) if isinstance(scene, str) else scene
-    _check_args(sc, width, height, spp, seed, mode, ao_rays)
+    cam_dict = _camera_dict(camera if camera is not None else sc.meta.get("camera"), sc)
+    light_pt = None if light is None and "light" not in sc.meta else \
+        _light(light if light is not None else sc.meta["light"])
+    _check_args(sc, width, height, spp, seed, mode, ao_rays, light_pt)
     levels = _levels(sc, N)
     params = {
         "version": RENDER_VERSION, "scene": sc.name, "scene_key": sc.key,
         "method": method_name, "N": _level_tag(levels), "method_params": dict(method_params or {}),
         "width": int(width), "height": int(height), "spp": int(spp), "seed": int(seed),
         "mode": mode, "ao_rays": int(ao_rays) if mode == "ao" else 0,
-        "camera": sc.meta.get("camera"), "light": sc.meta.get("light"),
+        "camera": cam_dict, "light": light_pt,
         "albedo": sc.meta.get("albedo"),
     }
     key = hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:20]
@@ -122,8 +129,9 @@ def render_with_info(
         t0 = time.perf_counter()
         method = _make_method(method_name, levels, threads, method_params)
         stats = method.prepare(sc)
-        img, trace_s, n_rays = _render_passes(sc, method, int(width), int(height), int(spp),
-                                              int(seed), mode, int(ao_rays), progress)
+        img, trace_s, n_rays = _render_passes(sc, method, Camera(**cam_dict), light_pt,
+                                              int(width), int(height), int(spp), int(seed),
+                                              mode, int(ao_rays), progress)
         info = RenderInfo(key, int(method.memory_bytes()), int(stats.micro_triangles),
                           float(stats.build_s), trace_s, n_rays, time.perf_counter() - t0,
                           False, params)
@@ -150,8 +158,28 @@ def save_png(img: np.ndarray, path: str | Path) -> Path:
 
 
 # -- parameters ----------------------------------------------------------------------------
+def _camera_dict(camera: Any, sc: Scene) -> dict[str, Any]:
+    if camera is None:
+        raise ValueError(f"render: scene {sc.name!r} has no meta['camera'] (pass camera=)")
+    if isinstance(camera, Camera):
+        return camera.as_dict()
+    if not isinstance(camera, Mapping):
+        raise ValueError(f"camera: expected a Camera or a dict of its fields, got {camera!r}")
+    try:
+        return Camera(**camera).as_dict()
+    except TypeError as e:
+        raise ValueError(f"camera: {e}") from None
+
+
+def _light(light: Any) -> list[float]:
+    a = np.asarray(light, np.float64)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"light: expected a finite point (x, y, z), got {light!r}")
+    return a.tolist()
+
+
 def _check_args(sc: Scene, width: int, height: int, spp: int, seed: int, mode: str,
-                ao_rays: int) -> None:
+                ao_rays: int, light: Any) -> None:
     for name, v in (("width", width), ("height", height), ("spp", spp)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise ValueError(f"render: {name} must be an integer >= 1, got {v!r}")
@@ -161,10 +189,8 @@ def _check_args(sc: Scene, width: int, height: int, spp: int, seed: int, mode: s
         raise ValueError(f"render: mode must be one of {', '.join(MODES)}, got {mode!r}")
     if isinstance(ao_rays, bool) or not isinstance(ao_rays, (int, np.integer)) or ao_rays < 1:
         raise ValueError(f"render: ao_rays must be an integer >= 1, got {ao_rays!r}")
-    if "camera" not in sc.meta:
-        raise ValueError(f"render: scene {sc.name!r} has no meta['camera']")
-    if mode != "normals" and "light" not in sc.meta:
-        raise ValueError(f"render: scene {sc.name!r} has no meta['light'] (a point light)")
+    if mode != "normals" and light is None:
+        raise ValueError(f"render: scene {sc.name!r} has no meta['light'] (pass light=)")
 
 
 def _levels(sc: Scene, N: Any) -> int | np.ndarray:
@@ -206,18 +232,17 @@ def _make_method(name: str, levels: int | np.ndarray, threads: int,
 
 
 # -- the passes ----------------------------------------------------------------------------
-def _render_passes(sc: Scene, method: Any, W: int, H: int, spp: int, seed: int, mode: str,
-                   ao_rays: int, progress: bool) -> tuple[np.ndarray, float, int]:
+def _render_passes(sc: Scene, method: Any, cam: Camera, light: Any, W: int, H: int, spp: int,
+                   seed: int, mode: str, ao_rays: int,
+                   progress: bool) -> tuple[np.ndarray, float, int]:
     rng = np.random.default_rng(seed)
-    cam = Camera(**sc.meta["camera"])
     albedo = np.asarray(sc.meta.get("albedo", _ALBEDO), np.float64)
     acc = np.zeros((H * W, 3))
     trace_s, n_rays = 0.0, 0
     bar = tqdm(range(spp), desc=f"render {sc.name} {method.name}", unit="spp",
                disable=not progress, leave=False)
     for _ in bar:
-        jitter = rng.random((H * W, 2))
-        rays = _camera_rays(cam, W, H, jitter)
+        rays = cam.rays(W, H, name="render", jitter=rng.random((H * W, 2)))
         t0 = time.perf_counter()
         hits = method.trace(rays)
         trace_s += time.perf_counter() - t0
@@ -232,8 +257,7 @@ def _render_passes(sc: Scene, method: Any, W: int, H: int, spp: int, seed: int, 
                 color[hit] = 0.5 * (n + 1.0)
             else:
                 p = rays.origins[hit] + hits.t[hit, None] * d
-                p = p + (_OFFSET_REL * sc.size) * n
-                direct, s1, k1 = _direct_light(method, sc, p, n)
+                direct, s1, k1 = _direct_light(method, sc, light, p, n)
                 ambient = np.full(hit.size, 1.0)
                 if mode == "ao":
                     ambient, s2, k2 = _occlusion(method, sc, p, n, ao_rays, rng)
@@ -247,58 +271,30 @@ def _render_passes(sc: Scene, method: Any, W: int, H: int, spp: int, seed: int, 
     return np.clip(img, 0.0, 1.0) ** (1 / 2.2), trace_s, n_rays
 
 
-def _camera_rays(cam: Camera, W: int, H: int, jitter: np.ndarray) -> Rays:
-    # Camera.rays shoots through pixel centres; shift each ray inside its pixel by the jitter,
-    # with the same basis Camera.rays uses.
-    base = cam.rays(W, H)
-    eye = np.asarray(cam.eye, np.float64)
-    fwd = np.asarray(cam.target, np.float64) - eye
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, np.asarray(cam.up, np.float64))
-    right /= np.linalg.norm(right)
-    up = np.cross(right, fwd)
-    half = np.tan(np.radians(cam.fov_deg) / 2)
-    px = 2 * half / H   # pixel size on the image plane at distance 1
-    # Back to the un-normalised image-plane direction, shift, renormalise.
-    d = base.directions / np.einsum("ij,j->i", base.directions, fwd)[:, None]
-    d = d + ((jitter[:, :1] - 0.5) * px) * right - ((jitter[:, 1:] - 0.5) * px) * up
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return Rays.make(base.origins, d, name="render")
+def _timed_hits(method: Any, rays: Any) -> tuple[np.ndarray, float]:
+    t0 = time.perf_counter()
+    blocked = method.trace(rays).hit
+    return blocked, time.perf_counter() - t0
 
 
-def _direct_light(method: Any, sc: Scene, p: np.ndarray,
+def _direct_light(method: Any, sc: Scene, light: Any, p: np.ndarray,
                   n: np.ndarray) -> tuple[np.ndarray, float, int]:
-    light = np.asarray(sc.meta["light"], np.float64)
-    to_l = light - p
+    L = np.asarray(light, np.float64)
+    to_l = L - p
     cos = np.einsum("ij,ij->i", n, to_l) / np.linalg.norm(to_l, axis=1)
     lit = np.flatnonzero(cos > 0)
     out = np.zeros(len(p))
     if lit.size == 0:
         return out, 0.0, 0
-    # Unnormalised direction: the light sits at t = 1; stop just short of it.
-    rays = Rays.make(p[lit], to_l[lit], 0.0, 1.0 - 1e-9, name="shadow")
-    t0 = time.perf_counter()
-    blocked = method.trace(rays).hit
-    dt = time.perf_counter() - t0
+    rays = raysets.shadow(sc, p[lit], n[lit], light=L, offset=_OFFSET_REL)
+    blocked, dt = _timed_hits(method, rays)
     out[lit] = np.where(blocked, 0.0, cos[lit])
     return out, dt, int(lit.size)
 
 
 def _occlusion(method: Any, sc: Scene, p: np.ndarray, n: np.ndarray, k: int,
                rng: np.random.Generator) -> tuple[np.ndarray, float, int]:
-    m = len(p)
-    # Cosine-weighted directions about n: a uniform disc sample lifted to the hemisphere.
-    u = rng.random((m * k, 2))
-    r, phi = np.sqrt(u[:, 0]), 2 * np.pi * u[:, 1]
-    nn = np.repeat(n, k, axis=0)
-    a = np.where(np.abs(nn[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    t1 = np.cross(nn, a)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(nn, t1)
-    z = np.sqrt(np.maximum(0.0, 1 - u[:, 0]))
-    d = (r * np.cos(phi))[:, None] * t1 + (r * np.sin(phi))[:, None] * t2 + z[:, None] * nn
-    rays = Rays.make(np.repeat(p, k, axis=0), d, 0.0, _AO_REACH_REL * sc.size, name="ao")
-    t0 = time.perf_counter()
-    blocked = method.trace(rays).hit.reshape(m, k)
-    dt = time.perf_counter() - t0
-    return 1.0 - blocked.mean(axis=1), dt, m * k
+    rays = raysets.ao(sc, p, n, per_point=k, max_distance=_AO_REACH_REL * sc.size,
+                      seed=int(rng.integers(2**63)), offset=_OFFSET_REL)
+    blocked, dt = _timed_hits(method, rays)
+    return 1.0 - blocked.reshape(len(p), k).mean(axis=1), dt, len(p) * k

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from .render import MODES, render_with_info
+from .render import MODES
 
 
 def _level(v: str) -> int | str:
@@ -18,18 +18,18 @@ def _level(v: str) -> int | str:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .api import scene
-    from .cli import _parse_params
+    from .api import render
+    from .cli import _parse_params, scene_from_args
 
-    sc = scene(args.scene, **_parse_params(args.scene_param))
-    _, info = render_with_info(
-        sc, args.method, args.N, args.width, args.height, args.spp, args.seed, args.mode,
-        ao_rays=args.ao_rays, threads=args.threads,
-        method_params=_parse_params(args.param), cache=not args.no_cache, out=args.out,
-    )
+    sc = scene_from_args(args)
+    width, height = args.size
+    _, info = render(sc, args.method, width, height, spp=args.spp, seed=args.seed,
+                     mode=args.mode, ao_rays=args.ao_rays, threads=args.threads,
+                     out=args.out, cache=not args.no_cache, return_info=True, N=args.N,
+                     **_parse_params(args.param))
     print(json.dumps({
         "out": args.out, "scene": sc.name, "method": args.method, "N": info.params.get("N"),
-        "size": f"{args.width}x{args.height}", "spp": args.spp, "seed": args.seed,
+        "size": f"{width}x{height}", "spp": args.spp, "seed": args.seed,
         "cached": info.cached, "seconds": round(info.seconds, 3),
         "trace_s": round(info.trace_s, 3), "rays_traced": info.rays_traced,
         "memory_bytes": info.memory_bytes, "micro_triangles": info.micro_triangles,
@@ -39,21 +39,24 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``dispbench render``."""
+    from .cli import add_scene_options, image_size
+
     s = sub.add_parser("render", help="render a scene through one method (seeded, cached)")
-    s.add_argument("--scene", default="icosphere")
-    s.add_argument("--scene-param", action="append", default=[], metavar="KEY=VALUE")
-    s.add_argument("--method", default="direct")
+    add_scene_options(s)
+    s.add_argument("--method", default="direct", help="method name (see dispbench list)")
     s.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="extra method parameter (e.g. step=0.01 for a method without N)")
     s.add_argument("--N", type=_level, default=16,
                    help="detail level, or 'adaptive' for the scene's meta['N_per_face']")
     s.add_argument("--out", default="render.png", help="PNG to write")
-    s.add_argument("--width", type=int, default=320)
-    s.add_argument("--height", type=int, default=320)
+    s.add_argument("--size", type=image_size, default="320x320", metavar="WxH",
+                   help="image width x height in pixels")
     s.add_argument("--spp", type=int, default=4, help="sample passes per pixel")
     s.add_argument("--ao-rays", type=int, default=2, help="occlusion rays per sample")
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--mode", choices=MODES, default="ao")
-    s.add_argument("--threads", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="seed of all random samples")
+    s.add_argument("--mode", choices=MODES, default="ao",
+                   help="ao: light, shadows and ambient occlusion; shade: no occlusion; "
+                        "normals: the hit normals as colours")
+    s.add_argument("--threads", type=int, default=0, help="threads (0: all cores)")
     s.add_argument("--no-cache", action="store_true", help="render even if cached")
     s.set_defaults(fn=_cmd_render)

@@ -21,7 +21,8 @@ import numpy as np
 # Column groups of the results contract (architecture.md, "Results").
 IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
             "scene_key", "rayset", "rayset_params", "n_rays", "threads", "thread_env")
-ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite")
+ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite",
+               "environment")
 TIMING = ("build_s", "trace_s_median", "trace_s_min", "repeats", "warmup", "mrays_per_s")
 SIZE = ("memory_bytes", "peak_rss_bytes", "rss_before_prepare_bytes", "micro_triangles")
 ACCURACY = ("reference", "hit_agreement", "false_hits", "false_misses", "n_common_hits",

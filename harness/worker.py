@@ -13,9 +13,7 @@ import importlib
 import importlib.util
 import json
 import os
-import platform
 import resource
-import socket
 import statistics
 import sys
 import tempfile
@@ -32,17 +30,6 @@ THREAD_ENV_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                    "TBB_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
-def cpu_model() -> str:
-    """The CPU model name (Linux /proc/cpuinfo, else platform)."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def peak_rss_bytes() -> int:
     """Peak resident set size of this process so far."""
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -50,11 +37,15 @@ def peak_rss_bytes() -> int:
 
 
 def machine() -> dict[str, Any]:
-    """Where the worker runs."""
-    return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count() or 1,
-            "python": platform.python_version(),
+    """Where the worker runs: host, CPU, cores, Python, the thread variables, and the full
+    ``environment`` record (JSON: versions, compiler flags, OS, RAM, CPU flags)."""
+    from .environment import environment
+    from .environment import machine as identity
+
+    return {**identity(),
             "thread_env": ";".join(f"{v}={os.environ[v]}" for v in THREAD_ENV_VARS
-                                   if v in os.environ)}
+                                   if v in os.environ),
+            "environment": json.dumps(environment(), sort_keys=True)}
 
 
 def import_plugins(plugins: list[str]) -> None:

@@ -42,6 +42,22 @@ class Hits:
     def __len__(self) -> int:
         return int(len(self.t))
 
+    def to_pandas(self, rays: Rays | None = None) -> Any:
+        """A tidy ``pandas.DataFrame``, one row per ray: ``hit``, ``t``, ``prim``, ``b``, ``c``,
+        ``nx``/``ny``/``nz``, one column per counter, and with ``rays`` the hit point
+        ``x``/``y``/``z`` (NaN for a miss)."""
+        import pandas as pd
+
+        cols: dict[str, Any] = {"hit": self.hit, "t": self.t, "prim": self.prim,
+                                "b": self.bary[:, 0], "c": self.bary[:, 1],
+                                "nx": self.normal[:, 0], "ny": self.normal[:, 1],
+                                "nz": self.normal[:, 2]}
+        if rays is not None:
+            p = self.points(rays)
+            cols.update(x=p[:, 0], y=p[:, 1], z=p[:, 2])
+        cols.update({k: np.asarray(v) for k, v in self.counters.items()})
+        return pd.DataFrame(cols)
+
 
 @dataclass
 class BuildStats:

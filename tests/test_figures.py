@@ -302,7 +302,7 @@ def test_render_cli_writes_png(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     monkeypatch.setenv("DISPBENCH_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "img.png"
     rc = main(["render", "--scene", "icosphere", "--method", "direct", "--N", "4", "--out",
-               str(out), "--width", "24", "--height", "20", "--spp", "1", "--seed", "0",
+               str(out), "--size", "24x20", "--spp", "1", "--seed", "0",
                "--threads", "1"])
     assert rc == 0
     _assert_nonblank(out)

@@ -9,8 +9,10 @@ from ..scene import Scene
 
 
 def mesh(path: str = "", displacement: dict[str, Any] | None = None) -> Scene:
-    """A mesh file trimesh reads (OBJ, PLY, STL, glTF, ...), welded, with its uv; no displacement
-    unless ``displacement`` (a spec dict; a texture's ``image`` may be a PNG/TIFF/EXR path).
+    """Your mesh file (OBJ, PLY, STL, glTF, ... as trimesh reads it), optionally displaced.
+
+    Welded by position, with the file's uv; no displacement unless ``displacement`` (a spec
+    dict; a texture's ``image`` may be a PNG/TIFF/EXR path).
 
     Named after the file. Cached by the file's content (and the image's), not its path.
     """
