@@ -47,7 +47,7 @@ _DEFAULTS: dict[str, Any] = {
     },
 }
 _SWEEP_KEYS = {"methods", "scenes", "raysets", "threads", "N", "levels", "repeats", "warmup",
-               "time_limit_s", "memory_limit_gb", "rays", "note"}
+               "time_limit_s", "memory_limit_gb", "rays", "note", "params"}
 
 
 @dataclass(frozen=True)
@@ -167,6 +167,22 @@ def _named(kind: str, item: Any) -> Named:
     raise ValueError(f"{kind}: expected a name or a table with 'name', got {item!r}")
 
 
+def _sweep_params(params: Any, i: int, *groups: list[Named]) -> list[list[Named]]:
+    """A sweep's ``[sweep.params.NAME]`` tables merged under the parameters of the methods,
+    scenes and ray sets called NAME (their own inline ``params`` win)."""
+    if not isinstance(params, dict):
+        raise ValueError(f"sweep {i}: params must be a table of [sweep.params.NAME] tables")
+    names = {n.name for g in groups for n in g}
+    for k, v in params.items():
+        if not isinstance(v, dict):
+            raise ValueError(f"sweep {i}: params.{k} must be a table ([sweep.params.{k}]) of "
+                             "the parameters of the method, scene or ray set named so")
+        if k not in names:
+            raise ValueError(f"sweep {i}: params.{k} names no method, scene or ray set of the "
+                             f"sweep (they are {sorted(names)})")
+    return [[Named(n.name, {**params.get(n.name, {}), **n.params}) for n in g] for g in groups]
+
+
 def _list(sweep: dict[str, Any], key: str, i: int) -> list[Any]:
     v = sweep.get(key)
     if not isinstance(v, list) or not v:
@@ -217,6 +233,8 @@ def load_suite(name_or_path: str) -> Suite:
         methods = [_named("method", m) for m in _list(sw, "methods", i)]
         scenes = [_named("scene", s) for s in _list(sw, "scenes", i)]
         raysets = [_named("rayset", r) for r in _list(sw, "raysets", i)]
+        methods, scenes, raysets = _sweep_params(sw.get("params", {}), i, methods, scenes,
+                                                 raysets)
         threads = _list(sw, "threads", i)
         for th in threads:
             if isinstance(th, bool) or not isinstance(th, int) or th < 1:
