@@ -30,6 +30,62 @@ def height(spec: dict, P: np.ndarray, n: np.ndarray) -> np.ndarray:
     raise KeyError(t)
 
 
+def texture_h(spec: dict, uv: np.ndarray) -> np.ndarray:
+    """The texture spec at uv (M,2): offset + amplitude * bilinear image, texel centres at
+    ((c + 0.5) / W, (r + 0.5) / H), repeat or clamp addressing."""
+    img = np.asarray(spec["image"], np.float64)
+    H, W = img.shape
+    su, sv = spec["scale"] if isinstance(spec["scale"], list) else (spec["scale"],) * 2
+    x, y = su * uv[:, 0] * W - 0.5, sv * uv[:, 1] * H - 0.5
+    c0, r0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    tx, ty = x - c0, y - r0
+
+    def at(r, c):
+        if spec["wrap"] == "repeat":
+            return img[r % H, c % W]
+        return img[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+
+    top = (1 - tx) * at(r0, c0) + tx * at(r0, c0 + 1)
+    bot = (1 - tx) * at(r0 + 1, c0) + tx * at(r0 + 1, c0 + 1)
+    return spec["offset"] + spec["amplitude"] * ((1 - ty) * top + ty * bot)
+
+
+class _SeamUV:
+    """uv of grid points under the seam rule: a point on a base edge takes the uv of the
+    lowest-index face holding that edge, a base vertex that of the lowest-index face holding
+    the vertex, an interior point its own face's."""
+
+    def __init__(self, scene) -> None:
+        self.F = np.asarray(scene.faces)
+        self.corner_uv = np.asarray(scene.uv, np.float64)
+        if self.corner_uv.ndim == 2:
+            self.corner_uv = self.corner_uv[self.F]
+        self.edge_face: dict[tuple[int, int], int] = {}
+        self.vertex_face: dict[int, int] = {}
+        for f, tri in enumerate(self.F.tolist()):
+            for c in range(3):
+                self.vertex_face.setdefault(tri[c], f)
+                e = tuple(sorted((tri[(c + 1) % 3], tri[(c + 2) % 3])))
+                self.edge_face.setdefault(e, f)
+
+    def corner(self, g: int, v: int) -> np.ndarray:
+        return self.corner_uv[g, list(self.F[g]).index(v)]
+
+    def at(self, f: int, bary: np.ndarray) -> np.ndarray:
+        tri = self.F[f].tolist()
+        out = bary @ self.corner_uv[f]
+        for m, b in enumerate(bary):
+            nz = np.flatnonzero(b > 0)
+            if len(nz) == 1:
+                v = tri[nz[0]]
+                out[m] = self.corner(self.vertex_face[v], v)
+            elif len(nz) == 2:
+                va, vb = tri[nz[0]], tri[nz[1]]
+                g = self.edge_face[tuple(sorted((va, vb)))]
+                out[m] = b[nz[0]] * self.corner(g, va) + b[nz[1]] * self.corner(g, vb)
+        return out
+
+
 def micro_mesh(scene, N: int):
     """All level-N micro-triangles: (T,3,3) corners, (T,) face id, (T,3,3) corner barycentrics."""
     V, F, Nrm = scene.vertices, scene.faces, scene.normals
@@ -44,12 +100,16 @@ def micro_mesh(scene, N: int):
                 cells.append([(i, j + 1, kk + 1), (i + 1, j, kk + 1), (i + 1, j + 1, kk)])
     g = np.asarray(cells, np.float64) / N  # (N^2, 3 corners, 3 bary)
     assert len(g) == N * N
+    seam = _SeamUV(scene) if scene.displacement["type"] == "texture" else None
     for f in range(len(F)):
         p = V[F[f]]
         n = Nrm[F[f]]
         P = np.einsum("cq,qd->cd", g.reshape(-1, 3), p)
         nn = np.einsum("cq,qd->cd", g.reshape(-1, 3), n)
-        h = height(scene.displacement, P, nn)
+        if seam is not None:
+            h = texture_h(scene.displacement, seam.at(f, g.reshape(-1, 3)))
+        else:
+            h = height(scene.displacement, P, nn)
         S = (P + h[:, None] * nn).reshape(-1, 3, 3)
         tris.append(S)
         face_of.append(np.full(len(S), f))
