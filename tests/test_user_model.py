@@ -359,3 +359,35 @@ def test_every_option_has_help_with_its_default(capsys: pytest.CaptureFixture[st
     assert main(["list"]) == 0
     listing = capsys.readouterr().out
     assert "path='', displacement=None" in listing and "subdivisions=0, radius=1.0" in listing
+
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+
+
+@pytest.mark.skipif(not README.exists(), reason="README.md is not beside the tests")
+def test_readme_your_own_model_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's "Your own model" code and its suite example run as written."""
+    import re
+
+    from dispbench.harness.suite import load_suite
+
+    text = README.read_text()
+    code = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if '"mesh"' in b)
+    toml = next(b for b in re.findall(r"```toml\n(.*?)```", text, re.S) if '"mesh"' in b)
+    monkeypatch.chdir(tmp_path)
+    m, uv = torus_uv()
+    write_soup_obj(tmp_path / "model.obj", m, uv)
+    write_png(tmp_path / "heights.png", random_image(5))
+    exec(compile(code.replace("N=16", "N=2").replace("320", "32").replace("240", "24"),
+                 "README", "exec"), {})
+    assert (tmp_path / "model.png").is_file() and (tmp_path / "model-micro.ply").is_file()
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "model.obj").write_bytes((tmp_path / "model.obj").read_bytes())
+    (tmp_path / "models" / "heights.png").write_bytes((tmp_path / "heights.png").read_bytes())
+    (tmp_path / "my_model.toml").write_text(toml)
+    suite = load_suite(str(tmp_path / "my_model.toml"))
+    assert len(suite.jobs) == 2 * 3 * 2
+    job = suite.jobs[0]
+    assert job.scene.name == "mesh" and job.scene.params["path"] == "models/model.obj"
+    sc = db.scene("mesh", **job.scene.params)
+    assert sc.name == "model" and sc.displacement["type"] == "texture"
