@@ -35,7 +35,10 @@ def read_trimesh(path: str | os.PathLike[str]) -> trimesh.Trimesh:
     if not p.is_file():
         raise ValueError(f"path: no such mesh file {str(p)!r}")
     try:
-        mesh = trimesh.load(p, force="mesh", process=False)
+        # Not force="mesh": that path drops the normals a single-mesh file carries.
+        mesh = trimesh.load(p, process=False)
+        if isinstance(mesh, trimesh.Scene):  # glTF and other multi-geometry files
+            mesh = mesh.to_mesh()
     except Exception as e:  # trimesh raises many types for malformed files
         raise ValueError(f"path: mesh file {str(p)!r} cannot be read "
                          f"({type(e).__name__}: {e})") from None

@@ -116,6 +116,26 @@ def test_obj_with_seams_is_welded_and_keeps_face_varying_uv(tmp_path: Path) -> N
     np.testing.assert_allclose(sc.uv, uv, atol=1e-6)
 
 
+def test_file_normals_are_kept_and_missing_ones_computed(tmp_path: Path) -> None:
+    m = trimesh.creation.icosphere(1)
+    tilted = m.vertex_normals + 0.3 * np.array([1.0, 0.0, 0.0])
+    tilted /= np.linalg.norm(tilted, axis=1, keepdims=True)
+    m.vertex_normals = tilted
+    (tmp_path / "n.ply").write_bytes(m.export(file_type="ply", include_attributes=True))
+    sc = db.scene("mesh", path=str(tmp_path / "n.ply"))
+    np.testing.assert_allclose(sc.normals[sc.faces], tilted[m.faces], atol=1e-6)
+    plain = trimesh.creation.icosphere(1)
+    plain.export(tmp_path / "plain.stl")  # STL has no vertex normals
+    sc = db.scene("mesh", path=str(tmp_path / "plain.stl"))
+    assert len(sc.vertices) == 42  # STL repeats each corner: welded back
+    assert (np.einsum("ij,ij->i", sc.normals, sc.vertices) > 0.98).all()
+    # glTF: a multi-geometry file, concatenated.
+    trimesh.Scene([trimesh.creation.icosphere(1),
+                   trimesh.creation.box().apply_translation([3, 0, 0])]).export(
+        tmp_path / "two.glb")
+    assert db.scene("mesh", path=str(tmp_path / "two.glb")).num_faces == 80 + 12
+
+
 def test_editing_the_file_gives_the_new_mesh(tmp_path: Path) -> None:
     path = tmp_path / "m.ply"
     trimesh.creation.icosphere(1).export(path)
