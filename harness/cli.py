@@ -34,7 +34,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("scenes (parameters with their defaults; set them with --scene-param KEY=VALUE):")
     for name, fn in sorted(SCENES.items()):
         doc = (fn.__doc__ or "").strip().splitlines()[0] if fn.__doc__ else ""
-        print(f"  {name:<16} {doc}")
+        print(f"  {name:<16} {doc.replace('``', '')}")
         params = inspect.signature(fn).parameters.values()
         if params:
             print("      " + ", ".join(f"{p.name}={p.default!r}" for p in params))
