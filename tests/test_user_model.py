@@ -378,7 +378,7 @@ def test_every_option_has_help_with_its_default(capsys: pytest.CaptureFixture[st
     assert "``" not in top
     assert main(["list"]) == 0
     listing = capsys.readouterr().out
-    assert "path='', displacement=None" in listing and "subdivisions=0, radius=1.0" in listing
+    assert "path=None, displacement=None" in listing and "subdivisions=0, radius=1.0" in listing
 
 
 README = Path(__file__).resolve().parent.parent / "README.md"

@@ -7,19 +7,21 @@ from typing import Any
 
 from ..scene import Scene
 
+DEMO = Path(__file__).parent / "data" / "torus.obj"
 
-def mesh(path: str = "", displacement: dict[str, Any] | None = None) -> Scene:
+
+def mesh(path: str | None = None, displacement: dict[str, Any] | None = None) -> Scene:
     """Your mesh file (OBJ, PLY, STL, glTF, ... as trimesh reads it), optionally displaced.
 
     Welded by position, with the file's uv; no displacement unless ``displacement`` (a spec
-    dict; a texture's ``image`` may be a PNG/TIFF/EXR path).
+    dict; a texture's ``image`` may be a PNG/TIFF/EXR path). Without ``path``, a shipped demo:
+    a 256-face torus whose OBJ uv has seams (``data/torus.obj``).
 
     Named after the file. Cached by the file's content (and the image's), not its path.
     """
     from ..mesh_io import read_trimesh, scene_from_trimesh
 
-    if not path:
-        raise ValueError("scene 'mesh': needs path=FILE (dispbench trace --mesh FILE)")
+    path = path or str(DEMO)
     sc = scene_from_trimesh(read_trimesh(path), displacement=displacement,
                             name=Path(path).stem)
     sc.meta["source"] = str(path)
