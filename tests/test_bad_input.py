@@ -447,7 +447,7 @@ add(C("bind-tracer-no-bounds", "raw_tracer(h_lo=np.zeros(0), h_hi=np.zeros(0))",
 add(C("bind-tracer-nan-bound", "raw_tracer(h_lo=np.full(20, np.nan))", r"scene: face 0 has a non-finite", sub=True))
 add(C("bind-tracer-face-index", "f = F.copy(); f[3, 1] = 500; raw_tracer(faces=f)", r"scene: faces\[3\] has vertex index 500", sub=True))
 add(C("bind-tracer-normals-short", "raw_tracer(normals=NRM[:5].copy())", r"scene: normals need one row per vertex", sub=True))
-add(C("bind-tracer-uv-short", "raw_tracer(uv=np.zeros((3, 2)))", r"scene: uv needs shape \(12, 2\)", sub=True))
+add(C("bind-tracer-uv-short", "raw_tracer(uv=np.zeros((3, 2)))", r"scene: uv needs shape \(\d+, 3, 2\)", sub=True))
 add(C("bind-tracer-kind-bogus", "raw_tracer(kind=np.array([99], np.int32))", r"program: kind\[0\] is not a known type", sub=True))
 add(C("bind-tracer-param-off", "raw_tracer(param_off=np.array([10**6], np.int32))", r"program: param_off\[0\] is outside params", sub=True))
 add(C("bind-tracer-self-child", """
@@ -520,11 +520,12 @@ add(C("suite-good-loads", "s = suite('[[sweep]]\\n' + GOOD_SWEEP); assert len(s.
 
 # -- CLI arguments ------------------------------------------------------------------------------
 CLIS = [
-    ("trace-N-0", ("trace", "--N", "0", "--width", "4", "--height", "4"), r"exit 2: .*N: must be an integer in \[1, "),
+    ("trace-N-0", ("trace", "--N", "0", "--size", "4x4"), r"exit 2: .*N: must be an integer in \[1, "),
     ("trace-N-text", ("trace", "--N", "abc"), r"exit 2: .*--N"),
-    ("trace-width-0", ("trace", "--N", "2", "--width", "0", "--height", "4"), r"exit 2: .*width"),
-    ("trace-height-negative", ("trace", "--N", "2", "--width", "4", "--height", "-3"), r"exit 2: .*height"),
-    ("trace-threads-negative", ("trace", "--N", "2", "--threads", "-1", "--width", "4", "--height", "4"),
+    ("trace-width-0", ("trace", "--N", "2", "--size", "0x4"), r"exit 2: .*--size: both sides"),
+    ("trace-height-negative", ("trace", "--N", "2", "--size", "4x-3"), r"exit 2: .*--size"),
+    ("trace-size-text", ("trace", "--N", "2", "--size", "big"), r"exit 2: .*--size: expected WxH"),
+    ("trace-threads-negative", ("trace", "--N", "2", "--threads", "-1", "--size", "4x4"),
      r"exit 2: .*threads: must be an integer"),
     ("trace-unknown-method", ("trace", "--method", "nonesuch"), r"exit 2: .*unknown method 'nonesuch'"),
     ("trace-unknown-scene", ("trace", "--scene", "nonesuch"), r"exit 2: .*unknown scene 'nonesuch'"),

@@ -82,8 +82,10 @@ inline void scene(const SceneData& s, bool tracer = false) {
     if (F == 0) fail("scene: the mesh has no faces");
     if (s.normals.size() != s.vertices.size())
         fail("scene: normals need one row per vertex (" + std::to_string(V) + ")");
-    if (!s.uv.empty() && int64_t(s.uv.size()) != 2 * V)
-        fail("scene: uv needs shape (" + std::to_string(V) + ", 2) or none");
+    if (!s.uv.empty() && int64_t(s.uv.size()) != 6 * F)
+        fail("scene: uv needs shape (" + std::to_string(F) + ", 3, 2) (one per face corner) or none");
+    for (size_t i = 0; i < s.uv.size(); ++i)
+        if (!std::isfinite(s.uv[i])) fail("scene: " + at("uv", int64_t(i / 6)) + " is not finite");
     for (size_t i = 0; i < s.vertices.size(); ++i) {
         if (!std::isfinite(s.vertices[i])) fail("scene: " + at("vertices", int64_t(i / 3)) + " is not finite");
         if (!std::isfinite(s.normals[i])) fail("scene: " + at("normals", int64_t(i / 3)) + " is not finite");
