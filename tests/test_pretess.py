@@ -270,7 +270,9 @@ def test_memory_bytes_and_build_stats():
     assert st.micro_triangles == nt and st.extra["micro_vertices"] == nv
     expect = (nv * pretess_method.EMBREE_VERTEX_BYTES
               + nt * (pretess_method.EMBREE_TRIANGLE_BYTES + pretess_method.BVH_BYTES_PER_TRI)
-              + 21 * 8 + 20 * 4)
+              + 21 * 8 + 20 * 4 + m._mapper.memory_bytes())
+    # The hit mapper holds the base scene (for the double-precision t) and face_offset.
+    assert 21 * 8 < m._mapper.memory_bytes() < 10_000
     assert m.memory_bytes() == st.memory_bytes == expect
     assert st.extra["bvh_build_s"] >= 0 and st.build_s >= st.extra["tessellate_s"]
     # The lazy BVH build happened inside prepare, not in the first trace.

@@ -28,49 +28,74 @@ nb::dict tessellate_py(const SceneData& data, int threads) {
     return r;
 }
 
-// Embree's (primID, u, v, Ng, tfar) -> Hits arrays; t is shifted back by the origin offset t0.
-nb::dict map_hits(In<int64_t> face_offset, In<int32_t> levels, In<int32_t> prim_id,
-                  In<float> u, In<float> v, In<float> ng, In<float> tfar, In<double> t0,
-                  int threads) {
-    const int64_t n = int64_t(prim_id.size());
-    const int64_t F = int64_t(levels.size());
-    if (int64_t(face_offset.size()) != F + 1)
-        throw std::invalid_argument("map_hits: face_offset needs one entry per face plus one");
-    if (int64_t(u.size()) != n || int64_t(v.size()) != n || int64_t(tfar.size()) != n ||
-        int64_t(t0.size()) != n || int64_t(ng.size()) != 3 * n)
-        throw std::invalid_argument("map_hits: arrays must all describe the same rays");
-    const size_t un = static_cast<size_t>(n);
-    bind::HitArrays hits{un};
-    const int64_t* fo = face_offset.data();
-    const int32_t* lv = levels.data();
-    const int32_t* id = prim_id.data();
-    const float *pu = u.data(), *pv = v.data(), *pn = ng.data(), *pt = tfar.data();
-    const double* p0 = t0.data();
-    const int64_t total = fo[F];
-    {
-        nb::gil_scoped_release release;
-        parallel_for(n, threads, [&](int64_t b, int64_t e, int) {
-            for (int64_t i = b; i < e; ++i) {
-                if (id[i] < 0 || id[i] >= total) {
-                    hits.set(size_t(i), std::numeric_limits<double>::infinity(), -1, 0.0, 0.0,
-                             V3(0, 0, 0));
-                    continue;
-                }
-                int32_t face;
-                double bb, bc;
-                micro_to_base(fo, F, lv, id[i], pu[i], pv[i], face, bb, bc);
-                // Embree's Ng is (v1 - v0) x (v2 - v0), unnormalised: the cell's winding.
-                const V3 g(pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]);
-                const double len = std::sqrt(dot(g, g));
-                hits.set(size_t(i), p0[i] + double(pt[i]), face, bb, bc,
-                         len > 0 ? (1.0 / len) * g : V3(0, 0, 0));
-            }
-        }, 4096);
+// Embree's hits (micro primID) -> Hits arrays, each hit recomputed in double on the micro-
+// triangle it names (micro_hit in tessellate.hpp) and kept only if its t lies in the closed
+// interval [tmin, tmax]. A hit before tmin (Embree's float32 origin and surface put it at
+// t >= 0 from the shifted origin, the double triangle puts it before tmin) is flagged in
+// `below` for the caller to retrace from past it.
+class HitMapper {
+public:
+    HitMapper(SceneData data, In<int64_t> face_offset)
+        : data_(std::move(data)), face_offset_(bind::copy(face_offset)) {
+        if (int64_t(face_offset_.size()) != int64_t(data_.faces.size() / 3) + 1)
+            throw std::invalid_argument("face_offset: needs one entry per face plus one");
+        mesh_ = data_.mesh();
+        prog_ = data_.program();
     }
-    nb::dict r;
-    hits.into(r);
-    return r;
-}
+
+    nb::dict map(In<int32_t> prim_id, In<double> origins, In<double> dirs, In<double> tmin,
+                 In<double> tmax, int threads) {
+        const int64_t n = int64_t(prim_id.size());
+        if (int64_t(origins.size()) != 3 * n || int64_t(dirs.size()) != 3 * n ||
+            int64_t(tmin.size()) != n || int64_t(tmax.size()) != n)
+            throw std::invalid_argument("map: arrays must all describe the same rays");
+        const size_t un = static_cast<size_t>(n);
+        bind::HitArrays hits{un};
+        std::vector<int32_t> below(un, 0);
+        const int32_t* id = prim_id.data();
+        const int64_t total = face_offset_.back();
+        std::vector<int64_t> degenerate(size_t(resolve_threads(threads)), 0);
+        bind::for_each_ray(origins, dirs, tmin, tmax, int(degenerate.size()),
+                           [&](int64_t i, const Ray& r, int tid) {
+            const V3 zero(0, 0, 0);
+            MicroHit h;
+            if (id[i] < 0 || id[i] >= total) {
+                hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
+                return;
+            }
+            if (!micro_hit(mesh_, prog_, face_offset_.data(), r, id[i], h)) {
+                ++degenerate[size_t(tid)];
+                hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
+                return;
+            }
+            if (h.t < r.tmin) {
+                below[size_t(i)] = 1;
+                hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
+            } else if (!(h.t <= r.tmax)) {
+                hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
+            } else {
+                hits.set(size_t(i), h.t, h.face, h.b, h.c, h.normal);
+            }
+        });
+        int64_t deg = 0;
+        for (int64_t d : degenerate) deg += d;
+        nb::dict r;
+        hits.into(r);
+        r["below"] = bind::out(std::move(below), {un});
+        r["degenerate"] = deg;
+        return r;
+    }
+
+    size_t memory_bytes() const {
+        return data_.memory_bytes() + face_offset_.size() * sizeof(int64_t);
+    }
+
+private:
+    SceneData data_;
+    std::vector<int64_t> face_offset_;
+    MeshView mesh_;
+    DispProgram prog_;
+};
 
 }  // namespace
 
@@ -87,8 +112,22 @@ NB_MODULE(_pretess, m) {
         DISPBENCH_SCENE_ARGS, nb::arg("threads") = 0,
         "Welded level-N micro-surface: float32 vertices (nv,3), int32 indices (nt,3), and "
         "int64 face_offset (F+1,) (face f owns micro-triangles face_offset[f]..[f+1]).");
-    m.def("map_hits", &map_hits, nb::arg("face_offset"), nb::arg("levels"), nb::arg("prim_id"),
-          nb::arg("u"), nb::arg("v"), nb::arg("ng"), nb::arg("tfar"), nb::arg("t0"),
-          nb::arg("threads") = 0,
-          "Embree hits (micro primID, u, v, Ng, tfar) -> dict t, prim, bary (b, c), normal.");
+    nb::class_<HitMapper>(m, "HitMapper")
+        .def(
+            "__init__",
+            [](HitMapper* self, In<double> v, In<double> n, In<int32_t> f, In<double> uv,
+               In<double> lo, In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po,
+               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par,
+               In<int64_t> face_offset) {
+                new (self) HitMapper(
+                    bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc, ch, par),
+                    face_offset);
+            },
+            DISPBENCH_SCENE_ARGS, nb::arg("face_offset"))
+        .def("map", &HitMapper::map, nb::arg("prim_id"), nb::arg("origins"),
+             nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0,
+             "Embree micro primIDs -> dict t, prim, bary (b, c), normal (double, on the named "
+             "micro-triangle; hits outside [tmin, tmax] dropped), below (int32: hit before "
+             "tmin) and degenerate (count).")
+        .def("memory_bytes", &HitMapper::memory_bytes);
 }

@@ -65,6 +65,17 @@ PEAK_BYTES_PER_TRI = 140
 # threads; a smaller ray set is split evenly so that every thread gets work.
 CHUNK_RAYS = 16384
 _F32_MAX = float(np.finfo(np.float32).max)
+# Embree's tfar reaches this fraction of (t span + origin magnitude / |d|) past t_max:
+# 64 float32 ulps, far above the rounding of Embree's float32 t.
+TFAR_MARGIN = 2.0 ** -17
+# Rounds of retracing the rays whose first Embree hit lies before t_min in double.
+RETRACE_ROUNDS = 4
+
+
+def _reach(o: np.ndarray, d: np.ndarray, t: Any) -> np.ndarray:
+    """|o + t d|_inf / |d| per ray: the float32 rounding of a point there, in units of t."""
+    p = o + np.asarray(t, np.float64).reshape(-1, 1) * d
+    return np.abs(p).max(axis=1) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
 
 
 class PretessMemoryError(MemoryError):
@@ -125,6 +136,7 @@ class Pretess(LevelMethod):
         super().__init__(N=N, threads=threads, **unknown)
         self._embree: Any = None
         self._face_offset: np.ndarray | None = None
+        self._mapper: Any = None
         self._levels: np.ndarray | None = None
         self._num_vertices = 0
         self._num_triangles = 0
@@ -140,7 +152,11 @@ class Pretess(LevelMethod):
         )
         t_tess = time.perf_counter()
         vertices, indices = tess.pop("vertices"), tess.pop("indices")
-        embree = _ers.EmbreeScene()
+        # The robust flag (embreex's default, set explicitly): without it, 1,264 of the 5,292
+        # rays from the centre through the vertices of the level-23 icosphere miss; with it, 24
+        # still do (Embree's test is not watertight at vertices; harness/tools/
+        # embree_leak_repro.py shows one standalone).
+        embree = _ers.EmbreeScene(robust=True)
         _emc.TriangleMesh(embree, vertices, indices)
         self._num_vertices, self._num_triangles = len(vertices), len(indices)
         # Embree now holds its own copies.
@@ -151,6 +167,8 @@ class Pretess(LevelMethod):
         t_end = time.perf_counter()
         self._embree = embree
         self._face_offset = np.ascontiguousarray(tess["face_offset"], np.int64)
+        self._mapper = _pretess.HitMapper(**core_tracer_args(scene, levels),
+                                          face_offset=self._face_offset)
         self._levels = levels
         self.scene = scene
         return BuildStats(
@@ -163,8 +181,7 @@ class Pretess(LevelMethod):
         )
 
     def _trace(self, rays: Rays) -> Hits:
-        assert self._embree is not None and self._face_offset is not None
-        n = len(rays.t_min)
+        assert self._embree is not None and self._mapper is not None
         t0 = np.ascontiguousarray(rays.t_min, np.float64)
         bad = np.flatnonzero(~np.isfinite(t0))
         if bad.size:
@@ -172,23 +189,54 @@ class Pretess(LevelMethod):
                 f"t_min: pretess needs a finite t_min (it moves the origin there), ray {bad[0]} "
                 f"has {t0[bad[0]]}"
             )
-        # No per-ray tnear in embreex: start each ray at t_min instead (module docstring).
-        shifted = np.any(t0 != 0)
-        o = rays.origins + t0[:, None] * rays.directions if shifted else rays.origins
-        o32 = np.ascontiguousarray(o, np.float32)
-        d32 = np.ascontiguousarray(rays.directions, np.float32)
-        tfar = np.minimum(rays.t_max - t0, _F32_MAX).astype(np.float32)
+        o, d, t1 = rays.origins, rays.directions, rays.t_max
+        # Start a little before t_min, so that a hit at exactly t_min (closed interval) is not
+        # lost to float32 rounding; the double check drops what lies before t_min.
+        prim = self._embree_first(o, d, t0 - TFAR_MARGIN * (np.abs(t0) + _reach(o, d, t0)), t1)
+        r = self._mapper.map(prim, o, d, t0, t1, self.threads)
+        retraced = dropped = 0
+        below = np.flatnonzero(r["below"])
+        # Hits the double triangle puts before t_min: retrace from a little further on.
+        for k in range(RETRACE_ROUNDS):
+            if below.size == 0:
+                break
+            retraced += int(below.size)
+            ob, db_ = o[below], d[below]
+            skip = 0.0 if k == 0 else \
+                2.0 ** (k - 21) * (np.abs(t0[below]) + _reach(ob, db_, t0[below]))
+            pb = self._embree_first(ob, db_, t0[below] + skip, t1[below])
+            rb = self._mapper.map(pb, ob, db_, t0[below], t1[below], self.threads)
+            for key in ("t", "prim", "bary", "normal"):
+                r[key][below] = rb[key]
+            below = below[rb["below"] != 0]
+        dropped = int(below.size)
+        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
+                    stats={"retraced": retraced, "dropped_below_t_min": dropped,
+                           "degenerate": int(r["degenerate"])})
+
+    def _embree_first(self, o: np.ndarray, d: np.ndarray, start: np.ndarray,
+                      t_max: np.ndarray) -> np.ndarray:
+        """Embree's first micro-triangle (primID, -1 for none) of each ray from o + start d,
+        out to a little beyond t_max (the double check in HitMapper decides the bound)."""
+        shifted = np.any(start != 0)
+        os_ = o + start[:, None] * d if shifted else o
+        o32 = np.ascontiguousarray(os_, np.float32)
+        d32 = np.ascontiguousarray(d, np.float32)
+        # Reach past t_max by more than float32 rounding of t, so that a hit exactly at t_max
+        # (closed interval) is not lost to rounding; HitMapper drops what lies beyond.
+        span = t_max - start
+        with np.errstate(over="ignore", invalid="ignore"):
+            far = np.minimum(span + TFAR_MARGIN * (np.abs(span) + _reach(os_, d, 0.0)),
+                             _F32_MAX).astype(np.float32)
+            tfar = np.where(far < _F32_MAX, np.nextafter(far, np.float32(np.inf)), far)
+        tfar = np.ascontiguousarray(tfar, np.float32)
+        n = len(tfar)
         prim = np.empty(n, np.int32)
-        u = np.empty(n, np.float32)
-        v = np.empty(n, np.float32)
-        ng = np.empty((n, 3), np.float32)
-        self._run_chunks(o32, d32, tfar, prim, u, v, ng)
-        r = _pretess.map_hits(self._face_offset, self._levels, prim, u, v, ng, tfar, t0,
-                              self.threads)
-        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"])
+        self._run_chunks(o32, d32, tfar, prim)
+        return prim
 
     def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
-                    prim: np.ndarray, u: np.ndarray, v: np.ndarray, ng: np.ndarray) -> None:
+                    prim: np.ndarray) -> None:
         """embreex over ``threads`` Python threads; each takes the next chunk of rays."""
         n = len(tfar)
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
@@ -214,9 +262,6 @@ class Pretess(LevelMethod):
                 # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
                 r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
                 prim[s:e] = r["primID"]
-                u[s:e] = r["u"]
-                v[s:e] = r["v"]
-                ng[s:e] = r["Ng"]
 
         nt = max(1, min(self.threads, len(starts)))
         pool = [threading.Thread(target=worker) for _ in range(nt - 1)]
@@ -236,5 +281,5 @@ class Pretess(LevelMethod):
         return int(
             self._num_vertices * EMBREE_VERTEX_BYTES
             + self._num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
-            + self._face_offset.nbytes + self._levels.nbytes
+            + self._face_offset.nbytes + self._levels.nbytes + self._mapper.memory_bytes()
         )

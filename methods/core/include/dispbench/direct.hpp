@@ -348,7 +348,8 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
     hit.cells = hit.shells = 0;
-    double tbest = r.tmax;
+    // Hits in the closed interval [t_min, t_max] (README): the tests below are t < t_best.
+    double tbest = std::nextafter(r.tmax, INFINITY);
     const double inv_dd = 1.0 / dot(r.d, r.d);
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
         ShellTri s = shell_tri(sc.mesh, f);

@@ -270,7 +270,9 @@ struct Marcher {
         ++hit.steps;
         double slope = 0;  // dh_x/dt from the last two samples: the next Newton start
         for (int64_t k = 0;; ++k) {
-            const double tend = std::min(t_out, tbest);
+            // Sample one step past t_best: the crossing's bracket is then the same whatever
+            // t_max is, so t_max = t* returns the hit t* bitwise (the interval is closed).
+            const double tend = std::min(t_out, tbest + dt);
             double tb = ta + (u + double(k)) * dt;
             if (tb > tend) tb = tend;
             if (!(tb > A.t)) {  // a first step rounded to nothing (jitter near 0): skip it
@@ -314,7 +316,8 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
     hit.steps = hit.evals = hit.shells = 0;
-    double tbest = r.tmax;
+    // Hits in the closed interval [t_min, t_max]: accepted below t_best, strictly.
+    double tbest = std::nextafter(r.tmax, INFINITY);
     const double inv_len = 1.0 / length(r.d);
     const double u = mp.jitter ? march_jitter(mp.seed, ray) : 1.0;
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {

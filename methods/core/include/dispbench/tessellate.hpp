@@ -25,6 +25,7 @@
 #include "grid.hpp"
 #include "mesh.hpp"
 #include "parallel.hpp"
+#include "ray.hpp"
 
 namespace dispbench {
 
@@ -84,6 +85,55 @@ inline void micro_to_base(const int64_t* face_offset, int64_t num_faces, const i
     face = int32_t(f);
     b = s1 / N;
     c = s2 / N;
+}
+
+// The double-precision hit of a ray on the micro-triangle that Embree named (id): the cell's
+// three corners are rebuilt with grid_point (so this is the very triangle `direct` tests, not
+// its float32 rounding) and intersected with the shear transform of the watertight test. Embree
+// decides hit or miss on the float32 surface; this gives t, barycentrics and normal to double
+// precision. A ray that passed inside the float32 triangle but, by its rounding, just outside
+// the double one gets the double plane's t and its weights clamped into the triangle.
+// False only for a triangle that is degenerate as seen along the ray (det == 0).
+struct MicroHit {
+    double t;
+    int32_t face;
+    double b, c;
+    V3 normal;
+};
+
+inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t* face_offset,
+                      const Ray& r, int64_t id, MicroHit& out) {
+    const int64_t F = m.num_faces;
+    const int64_t f =
+        int64_t(std::upper_bound(face_offset, face_offset + F + 1, id) - face_offset) - 1;
+    const int N = m.N[f];
+    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    GridPoint g[3];
+    for (int q = 0; q < 3; ++q) g[q] = grid_point(m, prog, f, N, cc.g[q][0], cc.g[q][1], cc.g[q][2]);
+    // The watertight test's sheared edge functions, without its inside check.
+    const V3 a = g[0].S - r.o, b = g[1].S - r.o, c = g[2].S - r.o;
+    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
+    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
+    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
+    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
+    const double det = w[0] + w[1] + w[2];
+    if (det == 0) return false;
+    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
+    out.t = T / det;
+    // Weights of the corners; outside by rounding: clamp and renormalise.
+    double s = 0;
+    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
+    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    double bb = 0, bc = 0;
+    for (int q = 0; q < 3; ++q) {
+        bb += w[q] * g[q].bary[1];
+        bc += w[q] * g[q].bary[2];
+    }
+    out.face = int32_t(f);
+    out.b = bb / s;
+    out.c = bc / s;
+    out.normal = normalize(cross(g[1].S - g[0].S, g[2].S - g[0].S));
+    return true;
 }
 
 // Micro-triangles and welded vertices of a mesh at the levels in m.N (sizes before allocation).
