@@ -16,6 +16,7 @@ import numpy as np
 from .camera import Camera
 from .rays import Rays
 from .scene import Scene
+from .secondary import offset_extent, spawn
 from .validation import check_finite, check_shape
 
 
@@ -26,14 +27,17 @@ def primary(scene: Scene, width: int = 640, height: int = 480) -> Rays:
     return Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
 
 
-# Secondary-ray origins are lifted off the surface by this fraction of the scene size, so that a
-# ray does not re-hit its start. A renderer tracing its own hits needs little; a benchmark that
-# starts every method's rays from one reference surface needs more than the distance between
-# that surface and the coarser level-N surfaces it scores (the suites set it).
-DEFAULT_OFFSET = 1e-6
+# Secondary-ray origins follow the one rule of ``secondary.py`` (offset along the geometric
+# normal to the side the ray leaves by, t_min = 0). ``offset`` overrides its distance with a
+# fraction of the scene size: a benchmark that starts every method's rays from one reference
+# surface needs more than the distance between that surface and the coarser level-N surfaces
+# it scores (the suites set it).
+DEFAULT_OFFSET = None
 
 
-def _offset(scene: Scene, offset: float) -> float:
+def _offset(scene: Scene, offset: float | None) -> float | None:
+    if offset is None:
+        return None
     if not (isinstance(offset, (int, float)) and 0 <= offset < 1):
         raise ValueError(f"offset: must be a number in [0, 1) (a fraction of the scene size), "
                          f"got {offset!r}")
@@ -51,17 +55,17 @@ def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def shadow(scene: Scene, points: Any, normals: Any, light: Any = None,
-           offset: float = DEFAULT_OFFSET) -> Rays:
-    """From each hit point (lifted along its normal) toward the light (``meta["light"]`` unless
-    given), unit directions, t_max just short of the light."""
+           offset: float | None = DEFAULT_OFFSET) -> Rays:
+    """From each hit point (offset by the secondary-ray rule, ``secondary.py``) toward the
+    light (``meta["light"]`` unless given), unit directions, t_max just short of the light."""
     p, n = _points(points, normals)
     L = np.asarray(light if light is not None else scene.meta["light"], np.float64)
     if L.shape != (3,):
         raise ValueError(f"light: expected 3 coordinates, got shape {L.shape}")
-    o = p + _offset(scene, offset) * n
+    o, t0 = spawn(p, n, L - p, offset_extent(scene), _offset(scene, offset))
     d = L - o
     dist = np.linalg.norm(d, axis=1)
-    return Rays.make(o, d / dist[:, None], 0.0, dist * (1 - 1e-9), name="shadow")
+    return Rays.make(o, d / dist[:, None], t0, dist * (1 - 1e-9), name="shadow")
 
 
 def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +77,7 @@ def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance: float = 0.0,
-       seed: int = 0, offset: float = DEFAULT_OFFSET) -> Rays:
+       seed: int = 0, offset: float | None = DEFAULT_OFFSET) -> Rays:
     """Cosine-weighted hemisphere rays about each hit normal (``per_point`` each, grouped by
     point), t_max = ``max_distance`` (0: a tenth of the scene size)."""
     p, n = _points(points, normals)
@@ -86,7 +90,8 @@ def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance
         + np.sqrt(np.maximum(0.0, 1 - u1))[:, None] * n
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     far = max_distance if max_distance > 0 else 0.1 * scene.size
-    return Rays.make(p + _offset(scene, offset) * n, d, 0.0, far, name="ao")
+    o, t0 = spawn(p, n, d, offset_extent(scene), _offset(scene, offset))
+    return Rays.make(o, d, t0, far, name="ao")
 
 
 def bounding_sphere(scene: Scene) -> tuple[np.ndarray, float]:

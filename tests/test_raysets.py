@@ -61,8 +61,12 @@ def test_ao_cosine_weighted(scene) -> None:
     assert abs(cos.mean() - 2 / 3) < 0.007
     # and E[cos^2] = 1/2 (a uniform hemisphere would give 1/3)
     assert abs((cos**2).mean() - 0.5) < 0.007
-    # Origins lifted off the surface along the normal by the documented offset.
-    np.testing.assert_allclose(np.einsum("ij,ij->i", r.origins - p, n), 1e-6 * scene.size)
+    # Origins lifted off the surface along the normal by the secondary-ray rule.
+    from dispbench.datasets.secondary import offset_distance, offset_extent
+    np.testing.assert_allclose(np.einsum("ij,ij->i", r.origins - p, n),
+                               offset_distance(p, offset_extent(scene)))
+    r2 = make_rays("ao", scene, points=p, normals=n, seed=1, offset=1e-6)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", r2.origins - p, n), 1e-6 * scene.size)
 
 
 def test_shadow_rays_reach_the_light(scene) -> None:

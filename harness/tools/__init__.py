@@ -1,0 +1,1 @@
+"""Standalone tools: reproductions and one-off measurements."""
