@@ -1,0 +1,275 @@
+"""Property-based tests (hypothesis): every method that intersects the level-N micro-surface
+agrees with the brute-force micro-surface (tests/brute.py) on random meshes, normal tilts up
+to 25 degrees, displacement specs of every type, scales 1e-4 to 1e4, per-face N and rays
+through grid vertices, through micro-edge midpoints, random chords and grazing rays.
+
+Profiles (deterministic: derandomized, no example database): ``ci`` (the default, a share of
+about a minute of ``make test``) and ``long`` for local runs:
+
+    HYPOTHESIS_PROFILE=long .venv/bin/python -m pytest -q tests/test_properties.py
+
+A wrong answer is a miss where brute force hits (away from the silhouette), a hit where it
+misses (away from the silhouette), or a hit farther or nearer than brute force's beyond the
+method's precision. ``march`` approximates the limit surface, not the micro-surface, so it is
+compared with nothing here (tests/test_march.py covers it).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import dispbench as db
+from dispbench.methods import registry
+
+from brute import brute_force, height
+
+settings.register_profile("ci", max_examples=12, derandomize=True, database=None,
+                          deadline=None, suppress_health_check=list(HealthCheck))
+settings.register_profile("long", max_examples=300, derandomize=True, database=None,
+                          deadline=None, suppress_health_check=list(HealthCheck))
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+# Methods compared with the micro-surface, and their precision in t: |dt| <= tol * extent /
+# |cos|, extent the scene's largest coordinate. direct is double; pretess recomputes t in
+# double on the micro-triangle Embree names, but Embree picks that triangle on the float32
+# surface, so near a crease it may name a neighbour (float32: 2^-24 relative, with margin).
+T_TOL = {"direct": 1e-9, "pretess": 1e-5, "vertexflat": 1e-5}
+SKIP = {"march": "approximates the limit surface, not the level-N micro-surface"}
+METHODS = registry.names()
+# Rays within this |cos| of tangent, or hitting within this fraction of a micro-triangle of
+# the silhouette, may go either way in any exact arithmetic; they are not scored.
+GRAZING_COS = 1e-3
+
+# Known wrong answers of main (the lead is fixing direct's walk, issue 9 items 1-2): keyed
+# on the method, strict, so that the fix makes them fail loudly and the marker is removed.
+# Counterexample (ci profile): icosphere (20 faces), radial normals, constant h = 3e-6 at
+# scale 1e-4, N = 1, rays from 3x the size through the displaced vertices: direct misses 3 of
+# 96 (locate fallbacks 21), pretess 6 (Embree, robust flag on, misses rays through or within
+# float32 rounding of a vertex; harness/tools/embree_leak_repro.py).
+KNOWN: dict[str, str] = {
+    "direct": "misses rays through micro-surface vertices (issue 9 items 1-2, lead fixing "
+              "direct's walk); e.g. icosphere, constant h, scale 1e-4, N = 1",
+    "pretess": "Embree (robust flag on) is not watertight at vertices: rays through a "
+               "vertex miss (harness/tools/embree_leak_repro.py); a property of the baseline",
+    "vertexflat": "Embree via trimesh: not watertight at vertices, as pretess",
+}
+
+
+def _mesh(kind: str, sub: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    if kind == "icosphere":
+        m = trimesh.creation.icosphere(subdivisions=sub)
+        return np.asarray(m.vertices), np.asarray(m.faces), True
+    if kind == "box":
+        m = trimesh.creation.box(extents=(1.0, 1.2, 0.8))
+        v, f = trimesh.remesh.subdivide(m.vertices, m.faces)
+        return np.asarray(v), np.asarray(f), True
+    n = 2 + sub
+    xs = np.linspace(-1, 1, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    v = np.stack([X.ravel(), Y.ravel(), 0.2 * np.sin(2 * X.ravel()) * Y.ravel()], axis=1)
+    f = []
+    for i in range(n):
+        for j in range(n):
+            a = i * (n + 1) + j
+            f += [[a, a + 1, a + n + 2], [a, a + n + 2, a + n + 1]]
+    return v, np.asarray(f), False
+
+
+def _normals(v: np.ndarray, f: np.ndarray, tilt_deg: float, seed: int) -> np.ndarray:
+    base = np.asarray(trimesh.Trimesh(v, f, process=False).vertex_normals)
+    rng = np.random.default_rng(seed)
+    perp = np.cross(base, rng.normal(size=base.shape))
+    perp /= np.linalg.norm(perp, axis=1, keepdims=True)
+    a = np.radians(rng.uniform(0, tilt_deg, len(v)))[:, None]
+    return np.cos(a) * base + np.sin(a) * perp
+
+
+def _spec(kind: str, closed: bool, s: float) -> dict:
+    if closed:
+        sphere = {"type": "sphere", "radius": 1.05 * s, "center": [0.03 * s, -0.02 * s, 0.0]}
+    else:
+        sphere = {"type": "sphere", "radius": 3.0 * s, "center": [0.3 * s, 0, -2.9 * s]}
+    if kind == "constant":
+        return {"type": "constant", "value": 0.03 * s}
+    if kind == "sphere":
+        return sphere
+    if kind == "sum":
+        return {"type": "sum", "terms": [{"type": "scale", "factor": 0.5, "of": sphere},
+                                         {"type": "constant", "value": -0.01 * s}]}
+    if kind == "noise":
+        return {"type": "noise", "amplitude": 0.04 * s, "frequency": 2.0 / s, "octaves": 2,
+                "seed": 3}
+    return {"type": "smooth"}
+
+
+scenes = st.builds(
+    dict,
+    mesh=st.sampled_from(["icosphere", "box", "sheet"]),
+    sub=st.integers(0, 1),
+    tilt=st.floats(0, 25),
+    nseed=st.integers(0, 2**16),
+    disp=st.sampled_from(["constant", "sphere", "sum", "noise", "smooth"]),
+    log_scale=st.sampled_from([-4, -2, 0, 2, 4]),
+    N=st.integers(1, 5),
+    rseed=st.integers(0, 2**16),
+)
+
+
+def _build(p: dict) -> tuple[db.Scene, np.ndarray, np.ndarray, np.ndarray]:
+    """The scene, and its level-N micro-triangles (T,3,3) with each one's base face."""
+    s = 10.0 ** p["log_scale"]
+    v, f, closed = _mesh(p["mesh"], p["sub"])
+    n = _normals(v, f, p["tilt"], p["nseed"])
+    spec = _spec(p["disp"], closed, s)
+    if p["disp"] == "smooth" and p["tilt"] == 0:
+        spec = {"type": "constant", "value": 0.0}
+    sc = db.Scene(s * v, f, n, displacement=spec, name="prop")
+    N = p["N"]
+    cells = []
+    for i in range(N):
+        for j in range(N - i):
+            k = N - 1 - i - j
+            cells.append([(i + 1, j, k), (i, j + 1, k), (i, j, k + 1)])
+            if k >= 1:
+                cells.append([(i, j + 1, k), (i + 1, j, k), (i + 1, j + 1, k - 1)])
+    g = np.asarray(cells, np.float64).reshape(-1, 3) / N
+    F = len(f)
+    fid = np.repeat(np.arange(F), len(g))
+    bary = np.tile(g, (F, 1))
+    P = np.einsum("rq,rqd->rd", bary, sc.vertices[sc.faces[fid]])
+    nn = np.einsum("rq,rqd->rd", bary, sc.normals[sc.faces[fid]])
+    try:
+        h = height(spec, P, nn)  # numpy where brute.py knows the type
+    except KeyError:
+        h = sc.heights(fid.astype(np.int32), bary)  # the C++ evaluator otherwise
+    tris = (P + h[:, None] * nn).reshape(-1, 3, 3)
+    return sc, tris, np.repeat(np.arange(F), N * N), g.reshape(-1, 3, 3)
+
+
+def _rays(sc: db.Scene, tris: np.ndarray, seed: int, count: int = 24):
+    """Rays from outside through grid vertices, micro-edge midpoints and random points of
+    random micro-triangles, plus random chords."""
+    rng = np.random.default_rng(seed)
+    c = sc.vertices.mean(axis=0)
+    R = 3.0 * sc.size
+    pick = tris[rng.integers(0, len(tris), count)]
+    vert = pick[np.arange(count), rng.integers(0, 3, count)]
+    e = rng.integers(0, 3, count)
+    mid = 0.5 * (pick[np.arange(count), e] + pick[np.arange(count), (e + 1) % 3])
+    w = rng.dirichlet([1, 1, 1], count)
+    inner = np.einsum("rq,rqd->rd", w, pick)
+    targets = np.vstack([vert, mid, inner])
+    o = rng.normal(size=targets.shape)
+    o = c + R * o / np.linalg.norm(o, axis=1, keepdims=True)
+    d = targets - o
+    a, b = rng.normal(size=(count, 3)), rng.normal(size=(count, 3))
+    a = c + R * a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = c + 0.3 * sc.size * b
+    return np.vstack([o, a]), np.vstack([d, b - a])
+
+
+def _wrong(h, t_ref, tri_ref, tris, o, d, tol, extent):
+    """Indices of wrong answers (see the module docstring)."""
+    dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+    ref_hit = np.isfinite(t_ref)
+    nrm = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+    cos = np.where(ref_hit, np.abs(np.einsum("ij,ij->i", dn, nrm[np.maximum(tri_ref, 0)])), 1.0)
+    cos_m = np.where(h.hit, np.abs(np.einsum("ij,ij->i", dn, h.normal)), 1.0)
+    graze = (cos < GRAZING_COS) | (cos_m < GRAZING_COS)
+    # A hit near the silhouette: the ray nearly misses the surface (within tolerance).
+    t_tol = tol * extent / np.maximum(np.minimum(cos, cos_m), GRAZING_COS) \
+        / np.linalg.norm(d, axis=1)
+    miss = ref_hit & ~h.hit
+    extra = ~ref_hit & h.hit
+    both = ref_hit & h.hit
+    off = np.zeros(len(o), bool)
+    off[both] = np.abs(h.t[both] - t_ref[both]) > t_tol[both]
+    bad = (miss | extra | off) & ~graze
+    return np.flatnonzero(bad)
+
+
+def _methods():
+    out = []
+    for name in METHODS:
+        if name in SKIP:
+            out.append(pytest.param(name, marks=pytest.mark.skip(reason=SKIP[name])))
+        elif name in KNOWN:
+            out.append(pytest.param(name, marks=pytest.mark.xfail(strict=True,
+                                                                  reason=KNOWN[name])))
+        else:
+            out.append(name)
+    return out
+
+
+@pytest.mark.parametrize("name", _methods())
+@given(p=scenes)
+def test_equals_the_micro_surface(name, p):
+    if name == "vertexflat":
+        p = {**p, "N": 1}
+    sc, tris, face_of, _ = _build(p)
+    o, d = _rays(sc, tris, p["rseed"])
+    t_ref, idx = brute_force(tris, o, d)
+    params = {"threads": 1} if name == "vertexflat" else {"N": p["N"], "threads": 1}
+    m = db.method(name, **params)
+    m.prepare(sc)
+    h = m.trace(o, d)
+    assert h.stats.get("overruns", 0) == 0, h.stats
+    extent = float(np.abs(sc.vertices).max() + np.abs(sc.h_hi).max() + np.abs(sc.h_lo).max())
+    bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent)
+    assert bad.size == 0, {
+        "scene": p, "method": name, "wrong": int(bad.size),
+        "first": {"o": o[bad[0]].tolist(), "d": d[bad[0]].tolist(),
+                  "t": float(h.t[bad[0]]), "t_brute": float(t_ref[bad[0]]),
+                  "prim": int(h.prim[bad[0]]),
+                  "prim_brute": int(face_of[idx[bad[0]]]) if idx[bad[0]] >= 0 else -1},
+    }
+
+
+def _levels(disp: list[str]):
+    return st.builds(dict, sub=st.integers(0, 1), lo=st.integers(1, 4), hi=st.integers(1, 40),
+                     seed=st.integers(0, 2**16), disp=st.sampled_from(disp))
+
+
+@pytest.mark.parametrize("name", ["direct", "pretess"])
+@given(p=_levels(["sphere", "sum"]))
+def test_per_face_levels_closed(name, p):
+    """Per-face N (random per face): the closed micro-surface has no leak from the inside."""
+    _no_leak(name, p)
+
+
+SMOOTH_CRACKS = ("per-face N with the smooth displacement leaves cracks in the micro-surface "
+                 "(issue 9 item 3: the snapped edge point keeps the fine point's barycentrics)")
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=SMOOTH_CRACKS))
+    for n in ("direct", "pretess")])
+@given(p=_levels(["smooth"]))
+def test_per_face_levels_closed_smooth(name, p):
+    """As above with the smooth displacement (tilted normals)."""
+    _no_leak(name, p)
+
+
+def _no_leak(name: str, p: dict) -> None:
+    mesh = trimesh.creation.icosphere(subdivisions=p["sub"])
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    spec = _spec(p["disp"], True, 1.0)
+    n = _normals(v, f, 15.0, p["seed"]) if p["disp"] == "smooth" else v
+    sc = db.Scene(v, f, n, displacement=spec, name="prop-levels")
+    rng = np.random.default_rng(p["seed"])
+    lo, hi = sorted((p["lo"], p["hi"]))
+    N = rng.integers(lo, hi + 1, len(f)).astype(np.int32)
+    d = rng.normal(size=(400, 3))
+    o = np.zeros_like(d) + rng.normal(scale=0.05, size=(1, 3))
+    m = db.method(name, N=N, threads=1)
+    m.prepare(sc)
+    h = m.trace(o, d)
+    assert h.hit.all(), {"scene": p, "N": N.tolist(), "leaks": int((~h.hit).sum()),
+                         "d": d[~h.hit][:1].tolist(), "o": o[0].tolist()}
