@@ -80,6 +80,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     ".bench_cli",
     ".render_cli",
     ".figures_cli",
+    ".leaks",
 )
 
 

@@ -1,0 +1,157 @@
+"""The leak benchmark (``dispbench leaks``): rays from inside each closed scene must all hit.
+
+For every closed scene (icosphere, icosphere-smooth, bumpy, pottery), level (N in 1, 4, 37,
+100, 1000, and random per-face N) and method, it traces ``--rays`` (default 10^7) uniform
+directions from the scene's ``meta["inside_point"]`` and counts the misses; the expected
+figure is 0 everywhere. Not a test: at 10^7 rays per row it runs for hours on two cores.
+
+Resumable: rays go in seeded chunks (chunk k of a row always holds the same rays) and each
+row's running totals are written atomically to ``<results>/leaks/<row>.json`` after every
+chunk, so a killed run loses at most one chunk and a rerun continues where it stopped.
+``<results>/leaks.md`` is rewritten from those files after every row. A configuration that
+cannot be built (pretess's memory guard) becomes a row saying so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
+LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
+METHODS = ("direct", "pretess", "march")
+CHUNK = 100_000
+# Random per-face levels: uniform in [1, RANDOM_N_MAX], seeded by the scene name.
+RANDOM_N_MAX = 64
+
+
+def row_key(scene: str, level: int | str, method: str) -> str:
+    """File stem of one row."""
+    return f"{scene}-N{level}-{method}"
+
+
+def _levels(level: int | str, num_faces: int, scene: str) -> Any:
+    if level != "random":
+        return int(level)
+    seed = sum(map(ord, scene))
+    return np.random.default_rng(seed).integers(1, RANDOM_N_MAX + 1, num_faces).astype(np.int32)
+
+
+def _chunk_rays(origin: np.ndarray, k: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    d = np.random.default_rng([7, k]).normal(size=(n, 3))
+    return np.broadcast_to(origin, (n, 3)).copy(), d
+
+
+def _write(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def run_row(scene_name: str, level: int | str, method_name: str, rays: int, threads: int,
+            out: Path, bar: tqdm) -> dict[str, Any]:
+    """Trace one row to ``rays`` rays (resuming from its file) and return its totals."""
+    from ..methods.pretess import PretessMemoryError
+    from .api import method, scene
+
+    path = out / f"{row_key(scene_name, level, method_name)}.json"
+    row = json.loads(path.read_text()) if path.exists() else {}
+    base = {"scene": scene_name, "N": str(level), "method": method_name, "rays": 0,
+            "misses": 0, "chunks": 0, "trace_s": 0.0, "build_s": 0.0, "status": "ok",
+            "threads": threads, "chunk": CHUNK}
+    row = {**base, **row}
+    if row["status"] != "ok" or row["rays"] >= rays:
+        bar.update(rays)
+        return row
+    sc = scene(scene_name)
+    m = method(method_name, N=_levels(level, sc.num_faces, scene_name), threads=threads)
+    t0 = time.perf_counter()
+    try:
+        m.prepare(sc)
+    except PretessMemoryError as e:
+        row.update(status="refused", reason=f"memory guard: {e}")
+        _write(path, row)
+        bar.update(rays)
+        return row
+    row["build_s"] = time.perf_counter() - t0
+    origin = np.asarray(sc.meta["inside_point"], np.float64)
+    bar.update(row["rays"])
+    while row["rays"] < rays:
+        n = min(CHUNK, rays - row["rays"])
+        o, d = _chunk_rays(origin, row["chunks"], n)
+        t1 = time.perf_counter()
+        h = m.trace(o, d)
+        row["trace_s"] += time.perf_counter() - t1
+        row["misses"] += int((~h.hit).sum())
+        row["rays"] += n
+        row["chunks"] += 1
+        _write(path, row)
+        bar.update(n)
+    return row
+
+
+def write_table(out: Path, md: Path) -> None:
+    """``leaks.md`` from the row files in ``out``."""
+    rows = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
+    order = {s: i for i, s in enumerate(SCENES)}
+    lv = {str(x): i for i, x in enumerate(LEVELS)}
+    rows.sort(key=lambda r: (order.get(r["scene"], 99), lv.get(r["N"], 99), r["method"]))
+    lines = [
+        "# Leaks: rays from inside closed scenes that miss",
+        "",
+        "Written by `dispbench leaks` (harness/leaks.py): uniform directions from each scene's "
+        "inside point, seeded chunks of "
+        f"{CHUNK:,} rays; `random` is per-face N uniform in [1, {RANDOM_N_MAX}]. Expected: 0 "
+        "misses everywhere. `pretess` is Embree (robust flag on), whose triangle test is not "
+        "watertight at vertices (harness/tools/embree_leak_repro.py): its misses are a "
+        "measured property of the baseline.",
+        "",
+        "| scene | N | method | rays | misses | status | build s | trace s | threads |",
+        "|---|---|---|---:|---:|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        status = r["status"] if r["status"] == "ok" else r.get("reason", r["status"])[:60]
+        lines.append(f"| {r['scene']} | {r['N']} | {r['method']} | {r['rays']:,} | "
+                     f"{r['misses']:,} | {status} | {r['build_s']:.1f} | {r['trace_s']:.1f} | "
+                     f"{r['threads']} |")
+    md.write_text("\n".join(lines) + "\n")
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    results = Path(args.results)
+    out = results / "leaks"
+    out.mkdir(parents=True, exist_ok=True)
+    combos = [(s, lv, m) for s in args.scene for lv in args.N for m in args.method]
+    with tqdm(total=len(combos) * args.rays, unit="ray", unit_scale=True,
+              disable=args.quiet) as bar:
+        for s, lv, m in combos:
+            bar.set_description(row_key(s, lv, m))
+            run_row(s, lv, m, args.rays, args.threads, out, bar)
+            write_table(out, results / "leaks.md")
+    return 0
+
+
+def _level(x: str) -> int | str:
+    return x if x == "random" else int(x)
+
+
+def add_parser(sub: Any) -> None:
+    """Register ``dispbench leaks``."""
+    s = sub.add_parser("leaks", help="count rays from inside closed scenes that miss "
+                                     "(resumable; writes results/leaks.md)")
+    s.add_argument("--rays", type=int, default=10_000_000, help="rays per row (10^7)")
+    s.add_argument("--scene", nargs="+", default=list(SCENES))
+    s.add_argument("--N", nargs="+", type=_level, default=list(LEVELS),
+                   help="levels (ints, or 'random' for random per-face N)")
+    s.add_argument("--method", nargs="+", default=list(METHODS))
+    s.add_argument("--threads", type=int, default=2)
+    s.add_argument("--results", default="results")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(fn=_cmd)
