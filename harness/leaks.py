@@ -32,9 +32,31 @@ CHUNK = 100_000
 RANDOM_N_MAX = 64
 
 
-def row_key(scene: str, level: int | str, method: str) -> str:
+FAMILIES = ("uniform", "vertices")
+# The vertices family tessellates the scene (float32 points, int32 triangles): not above this.
+VERTEX_FAMILY_MAX_TRIANGLES = 50_000_000
+
+
+def row_key(scene: str, level: int | str, method: str, family: str = "uniform") -> str:
     """File stem of one row."""
-    return f"{scene}-N{level}-{method}"
+    suffix = "" if family == "uniform" else f"-{family}"
+    return f"{scene}-N{level}-{method}{suffix}"
+
+
+def _vertex_targets(sc: Any, levels: Any, limit: int) -> np.ndarray | None:
+    """Up to ``limit`` vertices of the welded level-N tessellation (pretess's float32 points,
+    seeded sample), or None when the tessellation would exceed the cap."""
+    from ..methods.base import core_tracer_args, per_face_level
+    from ..methods.pretess import _pretess
+
+    lv = per_face_level(levels, sc.num_faces)
+    if int(np.sum(lv.astype(np.int64) ** 2)) > VERTEX_FAMILY_MAX_TRIANGLES:
+        return None
+    v = _pretess.tessellate(**core_tracer_args(sc, lv), threads=2)["vertices"]
+    v = v.astype(np.float64)
+    if len(v) > limit:
+        v = v[np.random.default_rng(11).choice(len(v), limit, replace=False)]
+    return v
 
 
 def _levels(level: int | str, num_faces: int, scene: str) -> Any:
@@ -56,22 +78,35 @@ def _write(path: Path, data: dict[str, Any]) -> None:
 
 
 def run_row(scene_name: str, level: int | str, method_name: str, rays: int, threads: int,
-            out: Path, bar: tqdm) -> dict[str, Any]:
-    """Trace one row to ``rays`` rays (resuming from its file) and return its totals."""
+            out: Path, bar: tqdm, family: str = "uniform") -> dict[str, Any]:
+    """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
+    ``family``: uniform directions, or rays through the level-N grid vertices."""
     from ..methods.pretess import PretessMemoryError
     from .api import method, scene
 
-    path = out / f"{row_key(scene_name, level, method_name)}.json"
+    path = out / f"{row_key(scene_name, level, method_name, family)}.json"
     row = json.loads(path.read_text()) if path.exists() else {}
     base = {"scene": scene_name, "N": str(level), "method": method_name, "rays": 0,
             "misses": 0, "chunks": 0, "trace_s": 0.0, "build_s": 0.0, "status": "ok",
-            "threads": threads, "chunk": CHUNK}
+            "threads": threads, "chunk": CHUNK, "family": family, "target": rays}
     row = {**base, **row}
-    if row["status"] != "ok" or row["rays"] >= rays:
+    if row["status"] != "ok" or row["rays"] >= rays or row.get("complete_for") == rays:
         bar.update(rays)
         return row
+    requested = rays
     sc = scene(scene_name)
-    m = method(method_name, N=_levels(level, sc.num_faces, scene_name), threads=threads)
+    levels = _levels(level, sc.num_faces, scene_name)
+    targets = None
+    if family == "vertices":
+        targets = _vertex_targets(sc, levels, rays)
+        if targets is None:
+            row.update(status="skipped", reason="vertices: tessellation above "
+                       f"{VERTEX_FAMILY_MAX_TRIANGLES:,} micro-triangles")
+            _write(path, row)
+            bar.update(rays)
+            return row
+        rays = row["target"] = len(targets)
+    m = method(method_name, N=levels, threads=threads)
     t0 = time.perf_counter()
     try:
         m.prepare(sc)
@@ -85,13 +120,19 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     bar.update(row["rays"])
     while row["rays"] < rays:
         n = min(CHUNK, rays - row["rays"])
-        o, d = _chunk_rays(origin, row["chunks"], n)
+        if targets is None:
+            o, d = _chunk_rays(origin, row["chunks"], n)
+        else:
+            d = targets[row["rays"]:row["rays"] + n] - origin
+            o = np.broadcast_to(origin, d.shape).copy()
         t1 = time.perf_counter()
         h = m.trace(o, d)
         row["trace_s"] += time.perf_counter() - t1
         row["misses"] += int((~h.hit).sum())
         row["rays"] += n
         row["chunks"] += 1
+        if row["rays"] >= rays:
+            row["complete_for"] = requested
         _write(path, row)
         bar.update(n)
     return row
@@ -102,23 +143,27 @@ def write_table(out: Path, md: Path) -> None:
     rows = [json.loads(p.read_text()) for p in sorted(out.glob("*.json"))]
     order = {s: i for i, s in enumerate(SCENES)}
     lv = {str(x): i for i, x in enumerate(LEVELS)}
-    rows.sort(key=lambda r: (order.get(r["scene"], 99), lv.get(r["N"], 99), r["method"]))
+    rows.sort(key=lambda r: (r.get("family", "uniform") != "uniform", order.get(r["scene"], 99),
+                             lv.get(r["N"], 99), r["method"]))
     lines = [
         "# Leaks: rays from inside closed scenes that miss",
         "",
-        "Written by `dispbench leaks` (harness/leaks.py): uniform directions from each scene's "
-        "inside point, seeded chunks of "
-        f"{CHUNK:,} rays; `random` is per-face N uniform in [1, {RANDOM_N_MAX}]. Expected: 0 "
+        "Written by `dispbench leaks` (harness/leaks.py): rays from each scene's inside point, "
+        "in uniform directions (seeded chunks of "
+        f"{CHUNK:,}) or through the float32 vertices of the welded level-N tessellation "
+        "(`vertices`: all of them, or a seeded sample of `--rays`); `random` is per-face N "
+        f"uniform in [1, {RANDOM_N_MAX}]. Expected: 0 "
         "misses everywhere. `pretess` is Embree (robust flag on), whose triangle test is not "
         "watertight at vertices (harness/tools/embree_leak_repro.py): its misses are a "
         "measured property of the baseline.",
         "",
-        "| scene | N | method | rays | misses | status | build s | trace s | threads |",
-        "|---|---|---|---:|---:|---|---:|---:|---:|",
+        "| rays | scene | N | method | traced | misses | status | build s | trace s | threads |",
+        "|---|---|---|---|---:|---:|---|---:|---:|---:|",
     ]
     for r in rows:
         status = r["status"] if r["status"] == "ok" else r.get("reason", r["status"])[:60]
-        lines.append(f"| {r['scene']} | {r['N']} | {r['method']} | {r['rays']:,} | "
+        lines.append(f"| {r.get('family', 'uniform')} | {r['scene']} | {r['N']} | "
+                     f"{r['method']} | {r['rays']:,} | "
                      f"{r['misses']:,} | {status} | {r['build_s']:.1f} | {r['trace_s']:.1f} | "
                      f"{r['threads']} |")
     md.write_text("\n".join(lines) + "\n")
@@ -128,12 +173,13 @@ def _cmd(args: argparse.Namespace) -> int:
     results = Path(args.results)
     out = results / "leaks"
     out.mkdir(parents=True, exist_ok=True)
-    combos = [(s, lv, m) for s in args.scene for lv in args.N for m in args.method]
+    combos = [(s, lv, m, f) for f in args.family for s in args.scene for lv in args.N
+              for m in args.method]
     with tqdm(total=len(combos) * args.rays, unit="ray", unit_scale=True,
               disable=args.quiet) as bar:
-        for s, lv, m in combos:
-            bar.set_description(row_key(s, lv, m))
-            run_row(s, lv, m, args.rays, args.threads, out, bar)
+        for s, lv, m, f in combos:
+            bar.set_description(row_key(s, lv, m, f))
+            run_row(s, lv, m, args.rays, args.threads, out, bar, f)
             write_table(out, results / "leaks.md")
     return 0
 
@@ -151,6 +197,8 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--N", nargs="+", type=_level, default=list(LEVELS),
                    help="levels (ints, or 'random' for random per-face N)")
     s.add_argument("--method", nargs="+", default=list(METHODS))
+    s.add_argument("--family", nargs="+", default=list(FAMILIES), choices=FAMILIES,
+                   help="uniform directions, and/or rays through the grid vertices")
     s.add_argument("--threads", type=int, default=2)
     s.add_argument("--results", default="results")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

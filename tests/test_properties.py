@@ -42,22 +42,28 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 T_TOL = {"direct": 1e-9, "pretess": 1e-5, "vertexflat": 1e-5}
 SKIP = {"march": "approximates the limit surface, not the level-N micro-surface"}
 METHODS = registry.names()
-# Rays within this |cos| of tangent, or hitting within this fraction of a micro-triangle of
-# the silhouette, may go either way in any exact arithmetic; they are not scored.
+# Rays within this |cos| of tangent may go either way in any exact arithmetic; they are not
+# scored (nor rays that only touch a silhouette vertex or edge: see _ambiguous).
 GRAZING_COS = 1e-3
 
 # Known wrong answers of main (the lead is fixing direct's walk, issue 9 items 1-2): keyed
 # on the method, strict, so that the fix makes them fail loudly and the marker is removed.
-# Counterexample (ci profile): icosphere (20 faces), radial normals, constant h = 3e-6 at
-# scale 1e-4, N = 1, rays from 3x the size through the displaced vertices: direct misses 3 of
-# 96 (locate fallbacks 21), pretess 6 (Embree, robust flag on, misses rays through or within
-# float32 rounding of a vertex; harness/tools/embree_leak_repro.py).
+# Counterexamples found by the ci profile (scale 1e-4; the scene dicts are in the failures):
+# - direct: icosphere (20 faces, radial normals), constant h = 3e-6, N = 2, a ray from
+#   outside through a micro-grid vertex, o = (6.993785210659787e-4, 3.7147605830837303e-4,
+#   3.9290019590885425e-4), d = (-6.555700044358487e-4, -3.444009060342376e-4,
+#   -3.220165270045888e-4): direct t = 1.1801 (the far side), brute force 1.0.
+# - pretess, vertexflat: box (48 faces, vertex normals), sphere h (radius 1.05e-4), N = 1, a
+#   ray through a base-edge midpoint, o = (-3.127281062244659e-4, 2.5567684352750537e-4,
+#   3.3768399911910367e-4), d = (3.127281062244659e-4, -2.980109310009314e-4,
+#   -2.5288087315629806e-4): t = 1.0897, brute force 1.0; the watertight test on Embree's own
+#   float32 triangles and ray hits the triangle at t = 1.0 that Embree skips.
 KNOWN: dict[str, str] = {
-    "direct": "misses rays through micro-surface vertices (issue 9 items 1-2, lead fixing "
-              "direct's walk); e.g. icosphere, constant h, scale 1e-4, N = 1",
-    "pretess": "Embree (robust flag on) is not watertight at vertices: rays through a "
-               "vertex miss (harness/tools/embree_leak_repro.py); a property of the baseline",
-    "vertexflat": "Embree via trimesh: not watertight at vertices, as pretess",
+    "direct": "misses rays through micro-grid vertices (issue 9 items 1-2, the lead is fixing "
+              "direct's walk): icosphere, constant h, scale 1e-4, N = 2 (see above)",
+    "pretess": "Embree (robust flag on) is not watertight at edges and vertices "
+               "(harness/tools/embree_leak_repro.py): a property of the baseline (see above)",
+    "vertexflat": "Embree through trimesh: not watertight at edges and vertices, as pretess",
 }
 
 
@@ -152,7 +158,10 @@ def _build(p: dict) -> tuple[db.Scene, np.ndarray, np.ndarray, np.ndarray]:
     return sc, tris, np.repeat(np.arange(F), N * N), g.reshape(-1, 3, 3)
 
 
-def _rays(sc: db.Scene, tris: np.ndarray, seed: int, count: int = 24):
+RAYS_PER_KIND = 24
+
+
+def _rays(sc: db.Scene, tris: np.ndarray, seed: int, count: int = RAYS_PER_KIND):
     """Rays from outside through grid vertices, micro-edge midpoints and random points of
     random micro-triangles, plus random chords."""
     rng = np.random.default_rng(seed)
@@ -174,7 +183,24 @@ def _rays(sc: db.Scene, tris: np.ndarray, seed: int, count: int = 24):
     return np.vstack([o, a]), np.vstack([d, b - a])
 
 
-def _wrong(h, t_ref, tri_ref, tris, o, d, tol, extent):
+def _ambiguous(tris, o, d, t_ref, extent, seed, copies: int = 4):
+    """Rays whose brute-force hit or miss flips, or whose first hit jumps, when the ray is
+    moved by 1e-6 of the extent (a few copies, seeded): lines that only touch the surface at
+    a silhouette vertex or edge, where any rounding may go either way. Not scored."""
+    rng = np.random.default_rng(seed)
+    flip = np.zeros(len(o), bool)
+    for _ in range(copies):
+        shift = rng.normal(size=o.shape)
+        shift *= 1e-6 * extent / np.linalg.norm(shift, axis=1, keepdims=True)
+        t, _ = brute_force(tris, o + shift, d)
+        flip |= np.isfinite(t) != np.isfinite(t_ref)
+        # The first hit jumps (the line touches a fold at a vertex or edge, then enters on).
+        with np.errstate(invalid="ignore"):
+            flip |= np.abs(t - t_ref) * np.linalg.norm(d, axis=1) > 1e-3 * extent
+    return flip
+
+
+def _wrong(h, t_ref, tri_ref, tris, o, d, tol, extent, ambiguous=None):
     """Indices of wrong answers (see the module docstring)."""
     dn = d / np.linalg.norm(d, axis=1, keepdims=True)
     ref_hit = np.isfinite(t_ref)
@@ -192,6 +218,8 @@ def _wrong(h, t_ref, tri_ref, tris, o, d, tol, extent):
     off = np.zeros(len(o), bool)
     off[both] = np.abs(h.t[both] - t_ref[both]) > t_tol[both]
     bad = (miss | extra | off) & ~graze
+    if ambiguous is not None:
+        bad &= ~ambiguous
     return np.flatnonzero(bad)
 
 
@@ -211,10 +239,27 @@ def _methods():
 @pytest.mark.parametrize("name", _methods())
 @given(p=scenes)
 def test_equals_the_micro_surface(name, p):
+    """All rays, including those exactly through grid vertices and micro-edge midpoints."""
+    _check_method(name, p, through_grid=True)
+
+
+@pytest.mark.parametrize("name", [n if n not in SKIP else pytest.param(
+    n, marks=pytest.mark.skip(reason=SKIP[n])) for n in METHODS])
+@given(p=scenes)
+def test_equals_the_micro_surface_off_the_grid(name, p):
+    """Rays through random points of micro-triangles and random chords only: no known
+    failure, for any method (Embree's leaks need a ray through an edge or a vertex)."""
+    _check_method(name, p, through_grid=False)
+
+
+def _check_method(name: str, p: dict, through_grid: bool) -> None:
     if name == "vertexflat":
         p = {**p, "N": 1}
     sc, tris, face_of, _ = _build(p)
     o, d = _rays(sc, tris, p["rseed"])
+    if not through_grid:
+        # The first two groups aim at grid vertices and micro-edge midpoints.
+        o, d = o[2 * RAYS_PER_KIND:], d[2 * RAYS_PER_KIND:]
     t_ref, idx = brute_force(tris, o, d)
     params = {"threads": 1} if name == "vertexflat" else {"N": p["N"], "threads": 1}
     m = db.method(name, **params)
@@ -222,7 +267,8 @@ def test_equals_the_micro_surface(name, p):
     h = m.trace(o, d)
     assert h.stats.get("overruns", 0) == 0, h.stats
     extent = float(np.abs(sc.vertices).max() + np.abs(sc.h_hi).max() + np.abs(sc.h_lo).max())
-    bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent)
+    amb = _ambiguous(tris, o, d, t_ref, extent, p["rseed"])
+    bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent, amb)
     assert bad.size == 0, {
         "scene": p, "method": name, "wrong": int(bad.size),
         "first": {"o": o[bad[0]].tolist(), "d": d[bad[0]].tolist(),

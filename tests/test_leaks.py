@@ -1,0 +1,42 @@
+"""The leak benchmark's machinery (harness/leaks.py): rows resume chunk by chunk, the table
+is written, unbuildable rows say so. The benchmark itself is run by ``dispbench leaks``."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from tqdm import tqdm
+
+from dispbench.harness import leaks
+from dispbench.methods.pretess import method as pretess_method
+
+
+def test_rows_resume_and_the_table_is_written(tmp_path, monkeypatch):
+    monkeypatch.setattr(leaks, "CHUNK", 500)
+    out = tmp_path / "leaks"
+    out.mkdir()
+    with tqdm(disable=True) as bar:
+        row = leaks.run_row("icosphere", 4, "direct", 1000, 1, out, bar)
+        assert row["rays"] == 1000 and row["chunks"] == 2 and row["misses"] == 0
+        # A longer request resumes after the two chunks done, with the same first chunks.
+        row = leaks.run_row("icosphere", 4, "direct", 1500, 1, out, bar)
+        assert row["rays"] == 1500 and row["chunks"] == 3
+        v = leaks.run_row("icosphere", 23, "pretess", 10**6, 1, out, bar, "vertices")
+        assert v["rays"] == v["target"] == 5292
+    # Chunk k always holds the same rays.
+    a = leaks._chunk_rays(np.zeros(3), 1, 10)[1]
+    np.testing.assert_array_equal(a, leaks._chunk_rays(np.zeros(3), 1, 10)[1])
+    leaks.write_table(out, tmp_path / "leaks.md")
+    text = (tmp_path / "leaks.md").read_text()
+    assert "| uniform | icosphere | 4 | direct | 1,500 | 0 | ok |" in text
+    assert "| vertices | icosphere | 23 | pretess | 5,292 |" in text
+    saved = json.loads((out / "icosphere-N4-direct.json").read_text())
+    assert saved["chunks"] == 3
+
+
+def test_memory_guard_becomes_a_row(tmp_path, monkeypatch):
+    monkeypatch.setattr(pretess_method, "available_bytes", lambda: 1000)
+    with tqdm(disable=True) as bar:
+        row = leaks.run_row("icosphere", 37, "pretess", 100, 1, tmp_path, bar)
+    assert row["status"] == "refused" and "memory guard" in row["reason"]
