@@ -97,6 +97,32 @@ private:
     DispProgram prog_;
 };
 
+// Float32 Embree rays for double rays over [t_start, t_max] (embree_ray in tessellate.hpp).
+nb::dict embree_rays(In<double> origins, In<double> dirs, In<double> t_start, In<double> t_max,
+                     double margin, bool back_off, int threads) {
+    const int64_t n = int64_t(t_start.size());
+    if (int64_t(origins.size()) != 3 * n || int64_t(dirs.size()) != 3 * n ||
+        int64_t(t_max.size()) != n)
+        throw std::invalid_argument("embree_rays: arrays must all describe the same rays");
+    const size_t un = size_t(n);
+    std::vector<float> o32(3 * un), d32(3 * un), tfar(un);
+    const double *o = origins.data(), *d = dirs.data(), *ts = t_start.data(),
+                 *tm = t_max.data();
+    {
+        nb::gil_scoped_release release;
+        parallel_for(n, threads, [&](int64_t b, int64_t e, int) {
+            for (int64_t i = b; i < e; ++i)
+                embree_ray(load3(o + 3 * i), load3(d + 3 * i), ts[i], tm[i], margin, back_off,
+                           &o32[size_t(3 * i)], &d32[size_t(3 * i)], tfar[size_t(i)]);
+        }, 8192);
+    }
+    nb::dict r;
+    r["origins"] = bind::out(std::move(o32), {un, 3});
+    r["directions"] = bind::out(std::move(d32), {un, 3});
+    r["tfar"] = bind::out(std::move(tfar), {un});
+    return r;
+}
+
 }  // namespace
 
 NB_MODULE(_pretess, m) {
@@ -112,6 +138,11 @@ NB_MODULE(_pretess, m) {
         DISPBENCH_SCENE_ARGS, nb::arg("threads") = 0,
         "Welded level-N micro-surface: float32 vertices (nv,3), int32 indices (nt,3), and "
         "int64 face_offset (F+1,) (face f owns micro-triangles face_offset[f]..[f+1]).");
+    m.def("embree_rays", &embree_rays, nb::arg("origins"), nb::arg("directions"),
+          nb::arg("t_start"), nb::arg("t_max"), nb::arg("margin"), nb::arg("back_off"),
+          nb::arg("threads") = 0,
+          "float32 origins, directions and tfar of Embree rays over [t_start, t_max], "
+          "reaching a margin past t_max (and before t_start with back_off).");
     nb::class_<HitMapper>(m, "HitMapper")
         .def(
             "__init__",

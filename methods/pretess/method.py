@@ -64,7 +64,6 @@ PEAK_BYTES_PER_TRI = 140
 # Rays per embreex call at most: large enough to amortise the call, small enough to balance
 # threads; a smaller ray set is split evenly so that every thread gets work.
 CHUNK_RAYS = 16384
-_F32_MAX = float(np.finfo(np.float32).max)
 # Embree's tfar reaches this fraction of (t span + origin magnitude / |d|) past t_max:
 # 64 float32 ulps, far above the rounding of Embree's float32 t.
 TFAR_MARGIN = 2.0 ** -17
@@ -189,10 +188,10 @@ class Pretess(LevelMethod):
                 f"t_min: pretess needs a finite t_min (it moves the origin there), ray {bad[0]} "
                 f"has {t0[bad[0]]}"
             )
-        o, d, t1 = rays.origins, rays.directions, rays.t_max
+        o, d, t1 = rays.origins, rays.directions, np.ascontiguousarray(rays.t_max, np.float64)
         # Start a little before t_min, so that a hit at exactly t_min (closed interval) is not
         # lost to float32 rounding; the double check drops what lies before t_min.
-        prim = self._embree_first(o, d, t0 - TFAR_MARGIN * (np.abs(t0) + _reach(o, d, t0)), t1)
+        prim = self._embree_first(o, d, t0, t1, back_off=True)
         r = self._mapper.map(prim, o, d, t0, t1, self.threads)
         retraced = dropped = 0
         below = np.flatnonzero(r["below"])
@@ -215,24 +214,15 @@ class Pretess(LevelMethod):
                            "degenerate": int(r["degenerate"])})
 
     def _embree_first(self, o: np.ndarray, d: np.ndarray, start: np.ndarray,
-                      t_max: np.ndarray) -> np.ndarray:
-        """Embree's first micro-triangle (primID, -1 for none) of each ray from o + start d,
-        out to a little beyond t_max (the double check in HitMapper decides the bound)."""
-        shifted = np.any(start != 0)
-        os_ = o + start[:, None] * d if shifted else o
-        o32 = np.ascontiguousarray(os_, np.float32)
-        d32 = np.ascontiguousarray(d, np.float32)
-        # Reach past t_max by more than float32 rounding of t, so that a hit exactly at t_max
-        # (closed interval) is not lost to rounding; HitMapper drops what lies beyond.
-        span = t_max - start
-        with np.errstate(over="ignore", invalid="ignore"):
-            far = np.minimum(span + TFAR_MARGIN * (np.abs(span) + _reach(os_, d, 0.0)),
-                             _F32_MAX).astype(np.float32)
-            tfar = np.where(far < _F32_MAX, np.nextafter(far, np.float32(np.inf)), far)
-        tfar = np.ascontiguousarray(tfar, np.float32)
-        n = len(tfar)
-        prim = np.empty(n, np.int32)
-        self._run_chunks(o32, d32, tfar, prim)
+                      t_max: np.ndarray, back_off: bool = False) -> np.ndarray:
+        """Embree's first micro-triangle (primID, -1 for none) of each ray from o + start d
+        (from a little before it with ``back_off``) out to a little beyond t_max; the double
+        check in HitMapper decides the bounds (``embree_ray`` in tessellate.hpp)."""
+        r = _pretess.embree_rays(o, d, np.ascontiguousarray(start, np.float64),
+                                 np.ascontiguousarray(t_max, np.float64), TFAR_MARGIN,
+                                 back_off, self.threads)
+        prim = np.empty(len(start), np.int32)
+        self._run_chunks(r["origins"], r["directions"], r["tfar"], prim)
         return prim
 
     def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,

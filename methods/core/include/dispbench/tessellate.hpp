@@ -136,6 +136,33 @@ inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t*
     return true;
 }
 
+// Embree's float32 ray for one double ray traced over [t_start, t_max]: the origin moved to
+// o + s d, the direction, and tfar = t_max - s reaching past t_max by `margin` of
+// (|t span| + |o + s d|_inf / |d|), then rounded up, so that a hit at exactly t_max is not lost
+// to float32 rounding (the double check drops what lies beyond). With back_off, s also starts
+// that margin before t_start (a hit at exactly t_start is kept likewise).
+inline void embree_ray(V3 o, V3 d, double t_start, double t_max, double margin, bool back_off,
+                       float o32[3], float d32[3], float& tfar) {
+    const double inv_len = 1.0 / std::max(std::sqrt(dot(d, d)), 1e-300);
+    auto reach = [&](double t) {
+        const V3 p = o + t * d;
+        return std::max({std::fabs(p.x), std::fabs(p.y), std::fabs(p.z)}) * inv_len;
+    };
+    double s = t_start;
+    if (back_off) s -= margin * (std::fabs(t_start) + reach(t_start));
+    const V3 p = o + s * d;
+    o32[0] = float(p.x), o32[1] = float(p.y), o32[2] = float(p.z);
+    d32[0] = float(d.x), d32[1] = float(d.y), d32[2] = float(d.z);
+    const double span = t_max - s;
+    const double far = span + margin * (std::fabs(span) + reach(s));
+    const double fmax = double(std::numeric_limits<float>::max());
+    if (!(far < fmax)) {
+        tfar = std::numeric_limits<float>::max();
+        return;
+    }
+    tfar = std::nextafter(float(far), std::numeric_limits<float>::infinity());
+}
+
 // Micro-triangles and welded vertices of a mesh at the levels in m.N (sizes before allocation).
 struct TessSize {
     int64_t vertices = 0, triangles = 0;
