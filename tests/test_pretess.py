@@ -329,3 +329,47 @@ def test_bad_parameters():
         db.method("pretess", N=np.full(3, 2)).prepare(db.scene("icosphere"))
     with pytest.raises(RuntimeError, match="prepare"):
         db.method("pretess").trace(np.zeros((1, 3)), np.ones((1, 3)))
+
+
+@pytest.mark.parametrize("name", ["ico1", "tilted-box"])
+def test_refined_hits_equal_direct_bitwise(name):
+    """refine_t (the default): each hit is recomputed in double on the micro-triangle Embree
+    names, with the watertight test's arithmetic, so on common hits t and the normal are
+    direct's bit for bit and the barycentrics to rounding (measured max 2.2e-16)."""
+    scene = SCENES[name]()
+    rays = rays_for(scene, n_random=3000, seed=9)
+    p = db.method("pretess", N=8, threads=2)
+    p.prepare(scene)
+    d = db.method("direct", N=8, threads=2)
+    d.prepare(scene)
+    a, b = p.trace(rays), d.trace(rays)
+    both = a.hit & b.hit & (a.prim == b.prim)
+    assert both.sum() > 0.3 * len(rays)
+    np.testing.assert_array_equal(a.t[both], b.t[both])
+    np.testing.assert_array_equal(a.normal[both], b.normal[both])
+    assert np.abs(a.bary[both] - b.bary[both]).max() <= 1e-14
+
+
+def test_refine_t_false_keeps_embree_t_and_the_interval():
+    scene = SCENES["tilted-box"]()
+    rays = rays_for(scene, n_random=2000, seed=4)
+    exact = db.method("pretess", N=6, threads=2)
+    exact.prepare(scene)
+    fast = db.method("pretess", N=6, threads=2, refine_t=False)
+    fast.prepare(scene)
+    assert fast.config()["refine_t"] is False
+    a, b = exact.trace(rays), fast.trace(rays)
+    c = compare(b, a, rays, scene.size)
+    assert c["hit"] >= AGREE and c["prim"] >= AGREE, c
+    check_close(c)
+    assert (a.t[a.hit & b.hit] != b.t[a.hit & b.hit]).any()  # float32 t really is kept
+    # The closed interval holds bitwise on Embree's t too: t_max = t* keeps the hit, t_max
+    # just below drops it.
+    hit = b.hit
+    same = fast.trace(rays.origins, rays.directions, None, np.where(hit, b.t, np.inf))
+    np.testing.assert_array_equal(same.t, b.t)
+    below = fast.trace(rays.origins, rays.directions, None,
+                       np.where(hit, b.t * (1 - 1e-12), np.inf))
+    assert not below.hit[hit].any()
+    with pytest.raises(ValueError, match="refine_t"):
+        db.method("pretess", refine_t=1)

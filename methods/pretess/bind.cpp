@@ -43,12 +43,23 @@ public:
         prog_ = data_.program();
     }
 
+    // With Embree's own (u, v, Ng, tfar) and the start of each Embree ray (all n long), the
+    // hits keep Embree's float32 t = start + tfar instead (refine_t=False); the interval
+    // check is the same.
     nb::dict map(In<int32_t> prim_id, In<double> origins, In<double> dirs, In<double> tmin,
-                 In<double> tmax, int threads) {
+                 In<double> tmax, int threads, In<float> u, In<float> v, In<float> ng,
+                 In<float> tfar, In<double> start) {
         const int64_t n = int64_t(prim_id.size());
         if (int64_t(origins.size()) != 3 * n || int64_t(dirs.size()) != 3 * n ||
             int64_t(tmin.size()) != n || int64_t(tmax.size()) != n)
             throw std::invalid_argument("map: arrays must all describe the same rays");
+        const bool embree_t = tfar.size() != 0;
+        if (embree_t && (int64_t(u.size()) != n || int64_t(v.size()) != n ||
+                         int64_t(ng.size()) != 3 * n || int64_t(tfar.size()) != n ||
+                         int64_t(start.size()) != n))
+            throw std::invalid_argument("map: u, v, ng, tfar and start must describe the rays");
+        const float *pu = u.data(), *pv = v.data(), *pn = ng.data(), *pt = tfar.data();
+        const double* ps = start.data();
         const size_t un = static_cast<size_t>(n);
         bind::HitArrays hits{un};
         std::vector<int32_t> below(un, 0);
@@ -63,7 +74,14 @@ public:
                 hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
                 return;
             }
-            if (!micro_hit(mesh_, prog_, face_offset_.data(), r, id[i], h)) {
+            if (embree_t) {
+                micro_to_base(face_offset_.data(), mesh_.num_faces, mesh_.N, id[i], pu[i],
+                              pv[i], h.face, h.b, h.c);
+                const V3 g(pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]);
+                const double len = std::sqrt(dot(g, g));
+                h.normal = len > 0 ? (1.0 / len) * g : zero;
+                h.t = ps[i] + double(pt[i]);
+            } else if (!micro_hit(mesh_, prog_, face_offset_.data(), r, id[i], h)) {
                 ++degenerate[size_t(tid)];
                 hits.set(size_t(i), INFINITY, -1, 0.0, 0.0, zero);
                 return;
@@ -106,6 +124,7 @@ nb::dict embree_rays(In<double> origins, In<double> dirs, In<double> t_start, In
         throw std::invalid_argument("embree_rays: arrays must all describe the same rays");
     const size_t un = size_t(n);
     std::vector<float> o32(3 * un), d32(3 * un), tfar(un);
+    std::vector<double> start(un);
     const double *o = origins.data(), *d = dirs.data(), *ts = t_start.data(),
                  *tm = t_max.data();
     {
@@ -113,13 +132,15 @@ nb::dict embree_rays(In<double> origins, In<double> dirs, In<double> t_start, In
         parallel_for(n, threads, [&](int64_t b, int64_t e, int) {
             for (int64_t i = b; i < e; ++i)
                 embree_ray(load3(o + 3 * i), load3(d + 3 * i), ts[i], tm[i], margin, back_off,
-                           &o32[size_t(3 * i)], &d32[size_t(3 * i)], tfar[size_t(i)]);
+                           &o32[size_t(3 * i)], &d32[size_t(3 * i)], tfar[size_t(i)],
+                           start[size_t(i)]);
         }, 8192);
     }
     nb::dict r;
     r["origins"] = bind::out(std::move(o32), {un, 3});
     r["directions"] = bind::out(std::move(d32), {un, 3});
     r["tfar"] = bind::out(std::move(tfar), {un});
+    r["start"] = bind::out(std::move(start), {un});
     return r;
 }
 
@@ -156,7 +177,8 @@ NB_MODULE(_pretess, m) {
             },
             DISPBENCH_SCENE_ARGS, nb::arg("face_offset"))
         .def("map", &HitMapper::map, nb::arg("prim_id"), nb::arg("origins"),
-             nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0,
+             nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads"),
+             nb::arg("u"), nb::arg("v"), nb::arg("ng"), nb::arg("tfar"), nb::arg("start"),
              "Embree micro primIDs -> dict t, prim, bary (b, c), normal (double, on the named "
              "micro-triangle; hits outside [tmin, tmax] dropped), below (int32: hit before "
              "tmin) and degenerate (count).")

@@ -29,9 +29,15 @@ per triangle than a welded fine grid's 0.5, e.g. unwelded level changes). It ref
 ``PretessMemoryError`` when that exceeds the available memory (``MemAvailable`` of
 /proc/meminfo). It reads only the (F,) levels, so it is O(F) and allocates nothing else.
 
-Rays with t_min != 0. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does take
-per-ray tfar (``dists``); so each ray is traced from o + t_min d (in float64, then rounded to
-float32) over [0, t_max - t_min], and t_min is added back to Embree's t.
+Rays and the interval. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does
+take per-ray tfar (``dists``); so each ray is traced from o + s d with s a little before t_min,
+over [0, t_max - s] reaching a little past t_max (``embree_ray`` in tessellate.hpp: 2^-17 of the
+span plus the origin's magnitude, far above float32 rounding), and HitMapper keeps a hit only if
+its double t lies in the closed interval [t_min, t_max]. With ``refine_t`` (the default) that t
+is recomputed in double on the micro-triangle Embree names (``micro_hit``), so it is direct's t
+bit for bit on the same triangle; without it, t = s + Embree's float32 t. A hit before t_min is
+retraced from t_min, then from a little further on (at most RETRACE_ROUNDS rounds; the rays
+that still end before t_min are dropped and counted in ``stats``).
 
 Threads. embreex's ``run`` traces on the calling thread and releases the GIL, so ``threads``
 Python threads trace chunks of the rays concurrently. Embree's own BVH build uses its internal
@@ -131,8 +137,18 @@ class Pretess(LevelMethod):
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
 
-    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+    params: ClassVar[dict[str, str]] = {
+        **LevelMethod.params,
+        "refine_t": "recompute each hit in double on the micro-triangle Embree names (bool; "
+                    "False keeps Embree's float32 t, u, v and normal)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, refine_t: Any = True,
+                 **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)
+        if not isinstance(refine_t, (bool, np.bool_)):
+            raise ValueError(f"refine_t: must be a bool, got {refine_t!r}")
+        self.refine_t = bool(refine_t)
         self._embree: Any = None
         self._face_offset: np.ndarray | None = None
         self._mapper: Any = None
@@ -191,8 +207,7 @@ class Pretess(LevelMethod):
         o, d, t1 = rays.origins, rays.directions, np.ascontiguousarray(rays.t_max, np.float64)
         # Start a little before t_min, so that a hit at exactly t_min (closed interval) is not
         # lost to float32 rounding; the double check drops what lies before t_min.
-        prim = self._embree_first(o, d, t0, t1, back_off=True)
-        r = self._mapper.map(prim, o, d, t0, t1, self.threads)
+        r = self._first_hits(o, d, t0, t0, t1, back_off=True)
         retraced = dropped = 0
         below = np.flatnonzero(r["below"])
         # Hits the double triangle puts before t_min: retrace from a little further on.
@@ -203,8 +218,7 @@ class Pretess(LevelMethod):
             ob, db_ = o[below], d[below]
             skip = 0.0 if k == 0 else \
                 2.0 ** (k - 21) * (np.abs(t0[below]) + _reach(ob, db_, t0[below]))
-            pb = self._embree_first(ob, db_, t0[below] + skip, t1[below])
-            rb = self._mapper.map(pb, ob, db_, t0[below], t1[below], self.threads)
+            rb = self._first_hits(ob, db_, t0[below] + skip, t0[below], t1[below])
             for key in ("t", "prim", "bary", "normal"):
                 r[key][below] = rb[key]
             below = below[rb["below"] != 0]
@@ -213,21 +227,30 @@ class Pretess(LevelMethod):
                     stats={"retraced": retraced, "dropped_below_t_min": dropped,
                            "degenerate": int(r["degenerate"])})
 
-    def _embree_first(self, o: np.ndarray, d: np.ndarray, start: np.ndarray,
-                      t_max: np.ndarray, back_off: bool = False) -> np.ndarray:
-        """Embree's first micro-triangle (primID, -1 for none) of each ray from o + start d
-        (from a little before it with ``back_off``) out to a little beyond t_max; the double
-        check in HitMapper decides the bounds (``embree_ray`` in tessellate.hpp)."""
-        r = _pretess.embree_rays(o, d, np.ascontiguousarray(start, np.float64),
-                                 np.ascontiguousarray(t_max, np.float64), TFAR_MARGIN,
-                                 back_off, self.threads)
-        prim = np.empty(len(start), np.int32)
-        self._run_chunks(r["origins"], r["directions"], r["tfar"], prim)
-        return prim
+    def _first_hits(self, o: np.ndarray, d: np.ndarray, start: np.ndarray, t_min: np.ndarray,
+                    t_max: np.ndarray, back_off: bool = False) -> dict[str, Any]:
+        """Embree's first hit of each ray from o + start d (from a little before it with
+        ``back_off``) out to a little beyond t_max (``embree_ray`` in tessellate.hpp), mapped
+        by HitMapper, which keeps it only inside [t_min, t_max]."""
+        r = _pretess.embree_rays(o, d, np.ascontiguousarray(start, np.float64), t_max,
+                                 TFAR_MARGIN, back_off, self.threads)
+        n = len(start)
+        prim = np.empty(n, np.int32)
+        if self.refine_t:
+            self._run_chunks(r["origins"], r["directions"], r["tfar"], prim)
+            e32 = np.empty(0, np.float32)
+            return self._mapper.map(prim, o, d, t_min, t_max, self.threads, e32, e32, e32, e32,
+                                    np.empty(0))
+        u, v, ng = np.empty(n, np.float32), np.empty(n, np.float32), np.empty((n, 3), np.float32)
+        self._run_chunks(r["origins"], r["directions"], r["tfar"], prim, (u, v, ng))
+        return self._mapper.map(prim, o, d, t_min, t_max, self.threads, u, v, ng, r["tfar"],
+                                r["start"])
 
     def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
-                    prim: np.ndarray) -> None:
-        """embreex over ``threads`` Python threads; each takes the next chunk of rays."""
+                    prim: np.ndarray, uvn: tuple[np.ndarray, ...] | None = None) -> None:
+        """embreex over ``threads`` Python threads; each takes the next chunk of rays.
+        Writes primID into ``prim``, the hit distance into ``tfar`` and, if given, u, v and
+        Ng into ``uvn``."""
         n = len(tfar)
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
         starts = list(range(0, n, chunk))
@@ -252,6 +275,8 @@ class Pretess(LevelMethod):
                 # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
                 r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
                 prim[s:e] = r["primID"]
+                if uvn is not None:
+                    uvn[0][s:e], uvn[1][s:e], uvn[2][s:e] = r["u"], r["v"], r["Ng"]
 
         nt = max(1, min(self.threads, len(starts)))
         pool = [threading.Thread(target=worker) for _ in range(nt - 1)]
@@ -262,6 +287,9 @@ class Pretess(LevelMethod):
             th.join()
         if errors:
             raise errors[0]
+
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "refine_t": self.refine_t}
 
     def memory_bytes(self) -> int:
         """Embree's vertex and index buffers + the BVH estimate + the mapping arrays."""

@@ -142,7 +142,7 @@ inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t*
 // to float32 rounding (the double check drops what lies beyond). With back_off, s also starts
 // that margin before t_start (a hit at exactly t_start is kept likewise).
 inline void embree_ray(V3 o, V3 d, double t_start, double t_max, double margin, bool back_off,
-                       float o32[3], float d32[3], float& tfar) {
+                       float o32[3], float d32[3], float& tfar, double& start) {
     const double inv_len = 1.0 / std::max(std::sqrt(dot(d, d)), 1e-300);
     auto reach = [&](double t) {
         const V3 p = o + t * d;
@@ -150,6 +150,7 @@ inline void embree_ray(V3 o, V3 d, double t_start, double t_max, double margin, 
     };
     double s = t_start;
     if (back_off) s -= margin * (std::fabs(t_start) + reach(t_start));
+    start = s;
     const V3 p = o + s * d;
     o32[0] = float(p.x), o32[1] = float(p.y), o32[2] = float(p.z);
     d32[0] = float(d.x), d32[1] = float(d.y), d32[2] = float(d.z);
