@@ -373,3 +373,39 @@ def test_refine_t_false_keeps_embree_t_and_the_interval():
     assert not below.hit[hit].any()
     with pytest.raises(ValueError, match="refine_t"):
         db.method("pretess", refine_t=1)
+
+
+@pytest.mark.xfail(strict=True, reason="Embree 4 (embreex 4.4, robust flag on) misses a ray "
+                   "through the shared vertex of a closed welded fan: its triangle test is not "
+                   "watertight (harness/tools/embree_leak_repro.py); a property of the baseline, "
+                   "measured by `dispbench leaks` (rays through the grid vertices)")
+def test_embree_is_watertight_at_a_shared_vertex():
+    from dispbench.harness.tools import embree_leak_repro as repro
+
+    v, tri = repro.fan()
+    o, d = np.zeros(3), v[repro.CENTRE].astype(np.float64)
+    assert len(repro.watertight_hits(v, tri, o, d)) == 6  # the ray does meet the fan
+    assert repro.embree_hit(v, tri, o, d) >= 0
+
+
+def test_centre_rays_through_the_welded_grid_points():
+    """The level-23 icosphere: every shared grid point is one welded vertex (shared index,
+    bitwise one float32 point), so rays from the centre through base-edge grid points and
+    micro-edge midpoints all hit; through all vertices, Embree misses a few (the xfail above),
+    and the count is what the leak benchmark reports."""
+    scene = db.scene("icosphere")
+    N = 23
+    tess = _pretess.tessellate(**scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi,
+                               N=np.full(20, N, np.int32), threads=2)
+    V, idx = tess["vertices"], tess["indices"]
+    n_edge = 12 + 30 * (N - 1)
+    edges = np.unique(np.sort(np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [2, 0]]]),
+                              axis=1), axis=0)
+    on_base = edges[(edges < n_edge).all(axis=1)]
+    mid = 0.5 * (V[on_base[:, 0]].astype(np.float64) + V[on_base[:, 1]])
+    m = db.method("pretess", N=N, threads=2)
+    m.prepare(scene)
+    for targets in (V[:n_edge].astype(np.float64), mid):
+        assert m.trace(np.zeros_like(targets), targets).hit.all()
+    misses = int((~m.trace(np.zeros((len(V), 3)), V.astype(np.float64)).hit).sum())
+    assert misses <= 0.01 * len(V), misses  # measured: 24 of 5,292 (Embree; see above)
