@@ -3,8 +3,9 @@ agrees with the brute-force micro-surface (tests/brute.py) on random meshes, nor
 to 25 degrees, displacement specs of every type, scales 1e-4 to 1e4, per-face N and rays
 through grid vertices, through micro-edge midpoints, random chords and grazing rays.
 
-Profiles (deterministic: derandomized, no example database): ``ci`` (the default, a share of
-about a minute of ``make test``) and ``long`` for local runs:
+Profiles (deterministic: derandomized, no example database): ``ci`` (the default: 40
+examples per property, no shrinking, about 10 s of CPU in ``make test``) and ``long`` (300
+examples, shrinking failures to a minimal counterexample) for local runs:
 
     HYPOTHESIS_PROFILE=long .venv/bin/python -m pytest -q tests/test_properties.py
 
@@ -21,7 +22,7 @@ import os
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 import dispbench as db
@@ -29,8 +30,10 @@ from dispbench.methods import registry
 
 from brute import brute_force, height
 
-settings.register_profile("ci", max_examples=12, derandomize=True, database=None,
-                          deadline=None, suppress_health_check=list(HealthCheck))
+# ci does not shrink: a known (xfail) failure then costs one example, not a search.
+settings.register_profile("ci", max_examples=40, derandomize=True, database=None,
+                          deadline=None, suppress_health_check=list(HealthCheck),
+                          phases=[Phase.explicit, Phase.reuse, Phase.generate])
 settings.register_profile("long", max_examples=300, derandomize=True, database=None,
                           deadline=None, suppress_health_check=list(HealthCheck))
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
@@ -268,6 +271,8 @@ def _check_method(name: str, p: dict, through_grid: bool) -> None:
     assert h.stats.get("overruns", 0) == 0, h.stats
     extent = float(np.abs(sc.vertices).max() + np.abs(sc.h_hi).max() + np.abs(sc.h_lo).max())
     amb = _ambiguous(tris, o, d, t_ref, extent, p["rseed"])
+    # Most rays are scored, and many of them hit (the test has teeth).
+    assert amb.mean() <= 0.5 and (np.isfinite(t_ref) & ~amb).sum() >= 0.25 * len(o), p
     bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent, amb)
     assert bad.size == 0, {
         "scene": p, "method": name, "wrong": int(bad.size),
