@@ -17,6 +17,7 @@ compared with nothing here (tests/test_march.py covers it).
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -51,16 +52,22 @@ GRAZING_COS = 1e-3
 
 # Known wrong answers of main (the lead is fixing direct's walk, issue 9 items 1-2): keyed
 # on the method, strict, so that the fix makes them fail loudly and the marker is removed.
-# Counterexamples found by the ci profile (scale 1e-4; the scene dicts are in the failures):
-# - direct: icosphere (20 faces, radial normals), constant h = 3e-6, N = 2, a ray from
-#   outside through a micro-grid vertex, o = (6.993785210659787e-4, 3.7147605830837303e-4,
-#   3.9290019590885425e-4), d = (-6.555700044358487e-4, -3.444009060342376e-4,
-#   -3.220165270045888e-4): direct t = 1.1801 (the far side), brute force 1.0.
-# - pretess, vertexflat: box (48 faces, vertex normals), sphere h (radius 1.05e-4), N = 1, a
-#   ray through a base-edge midpoint, o = (-3.127281062244659e-4, 2.5567684352750537e-4,
-#   3.3768399911910367e-4), d = (3.127281062244659e-4, -2.980109310009314e-4,
-#   -2.5288087315629806e-4): t = 1.0897, brute force 1.0; the watertight test on Embree's own
-#   float32 triangles and ray hits the triangle at t = 1.0 that Embree skips.
+# Counterexamples: each failure prints the example's parameters, the ray and both answers
+# (``pytest tests/test_properties.py --runxfail -k micro_surface``). The ci profile's first:
+# - direct: sheet (8 faces), tilt up to 1.9 deg (nseed 2375), noise, scale 1e4, N = 5, a ray
+#   through a grid vertex: o = (-18761.365220097046, -9656.180243018236, -82908.57433881405),
+#   d = (20751.821252060054, 15656.108378913448, 83416.59954293999): direct misses, brute force
+#   hits face 7 at t = 1. Shrunk (12 examples): icosphere, radial normals, constant h, scale
+#   1e-4, N = 2, o = (6.993785210659787e-4, 3.7147605830837303e-4, 3.9290019590885425e-4),
+#   d = (-6.555700044358487e-4, -3.444009060342376e-4, -3.220165270045888e-4): direct t = 1.18
+#   (the far side), brute force 1.0.
+# - pretess: icosphere (20 faces), tilt 1e-5 deg (nseed 386), constant h, scale 1e-2, N = 1,
+#   o = (0.07993469346536287, -0.026958808075337713, -0.026431437029706788),
+#   d = (-0.07993469345318686, 0.021543777627645234, 0.03519314036014222): a miss, brute force
+#   hits face 6 at t = 1. Another (box, sphere h, scale 1e-4, N = 1, through a base-edge
+#   midpoint): the watertight test on Embree's own float32 triangles and ray hits the
+#   triangle Embree skips.
+# - vertexflat: sheet, tilt 11 deg, noise, scale 1e-2, N = 1: t = 1.274 for brute force's 1.0.
 KNOWN: dict[str, str] = {
     "direct": "misses rays through micro-grid vertices (issue 9 items 1-2, the lead is fixing "
               "direct's walk): icosphere, constant h, scale 1e-4, N = 2 (see above)",
@@ -274,13 +281,13 @@ def _check_method(name: str, p: dict, through_grid: bool) -> None:
     # Most rays are scored, and many of them hit (the test has teeth).
     assert amb.mean() <= 0.5 and (np.isfinite(t_ref) & ~amb).sum() >= 0.25 * len(o), p
     bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent, amb)
-    assert bad.size == 0, {
-        "scene": p, "method": name, "wrong": int(bad.size),
-        "first": {"o": o[bad[0]].tolist(), "d": d[bad[0]].tolist(),
-                  "t": float(h.t[bad[0]]), "t_brute": float(t_ref[bad[0]]),
-                  "prim": int(h.prim[bad[0]]),
-                  "prim_brute": int(face_of[idx[bad[0]]]) if idx[bad[0]] >= 0 else -1},
-    }
+    if bad.size:
+        i = int(bad[0])
+        pytest.fail("wrong answer: " + json.dumps({
+            "scene": p, "method": name, "wrong": int(bad.size), "of": len(o),
+            "o": o[i].tolist(), "d": d[i].tolist(), "t": float(h.t[i]),
+            "t_brute": float(t_ref[i]), "prim": int(h.prim[i]),
+            "prim_brute": int(face_of[idx[i]]) if idx[i] >= 0 else -1}))
 
 
 def _levels(disp: list[str]):
