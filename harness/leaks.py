@@ -154,7 +154,7 @@ def write_table(out: Path, md: Path) -> None:
         "(`vertices`: all of them, or a seeded sample of `--rays`); `random` is per-face N "
         f"uniform in [1, {RANDOM_N_MAX}]. Expected: 0 "
         "misses everywhere. `pretess` is Embree (robust flag on), whose triangle test is not "
-        "watertight at vertices (harness/tools/embree_leak_repro.py): its misses are a "
+        "watertight at vertices and edges (harness/tools/embree_leak_repro.py): its misses are a "
         "measured property of the baseline.",
         "",
         "| rays | scene | N | method | traced | misses | status | build s | trace s | threads |",
