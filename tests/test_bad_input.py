@@ -458,12 +458,14 @@ add(C("bind-tracer-self-child", """
 add(C("bind-tracer-noise-params-short", """
     raw_tracer(kind=np.array([4], np.int32), param_off=np.zeros(1, np.int32), params=np.ones(10))""",
       r"program: node 0 \(noise\) reads past the end of params", sub=True))
-add(C("bind-map-hits-offsets", """
+add(C("bind-hit-mapper-offsets", """
+    from dispbench.methods.base import core_tracer_args
     from dispbench.methods.pretess import _pretess
-    z = np.zeros(1, np.float32)
-    _pretess.map_hits(np.array([0, 5, 9], np.int64), np.array([2, 2], np.int32), np.zeros(1, np.int32),
-                      z, z, np.zeros(3, np.float32), z, np.zeros(1), 1)""",
-      r"map_hits: face_offset\[1\] is not face_offset\[0\] \+ levels\[0\]\^2", sub=True))
+    args = core_tracer_args(ICO, np.full(ICO.num_faces, 2, np.int32))
+    off = np.arange(ICO.num_faces + 1, dtype=np.int64) * 4
+    off[1] = 5
+    _pretess.HitMapper(**args, face_offset=off)""",
+      r"face_offset\[1\] is not face_offset\[0\] \+ levels\[0\]\^2", sub=True))
 # (The BVH's depth bound is tested in C++, tests/cpp/test_core.cpp: a mesh that drives the
 # SAH build deep fails Scene's degenerate-face check long before.)
 

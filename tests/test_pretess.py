@@ -270,7 +270,9 @@ def test_memory_bytes_and_build_stats():
     assert st.micro_triangles == nt and st.extra["micro_vertices"] == nv
     expect = (nv * pretess_method.EMBREE_VERTEX_BYTES
               + nt * (pretess_method.EMBREE_TRIANGLE_BYTES + pretess_method.BVH_BYTES_PER_TRI)
-              + 21 * 8 + 20 * 4)
+              + 21 * 8 + 20 * 4 + m._mapper.memory_bytes())
+    # The hit mapper holds the base scene (for the double-precision t) and face_offset.
+    assert 21 * 8 < m._mapper.memory_bytes() < 10_000
     assert m.memory_bytes() == st.memory_bytes == expect
     assert st.extra["bvh_build_s"] >= 0 and st.build_s >= st.extra["tessellate_s"]
     # The lazy BVH build happened inside prepare, not in the first trace.
@@ -327,3 +329,83 @@ def test_bad_parameters():
         db.method("pretess", N=np.full(3, 2)).prepare(db.scene("icosphere"))
     with pytest.raises(RuntimeError, match="prepare"):
         db.method("pretess").trace(np.zeros((1, 3)), np.ones((1, 3)))
+
+
+@pytest.mark.parametrize("name", ["ico1", "tilted-box"])
+def test_refined_hits_equal_direct_bitwise(name):
+    """refine_t (the default): each hit is recomputed in double on the micro-triangle Embree
+    names, with the watertight test's arithmetic, so on common hits t and the normal are
+    direct's bit for bit and the barycentrics to rounding (measured max 2.2e-16)."""
+    scene = SCENES[name]()
+    rays = rays_for(scene, n_random=3000, seed=9)
+    p = db.method("pretess", N=8, threads=2)
+    p.prepare(scene)
+    d = db.method("direct", N=8, threads=2)
+    d.prepare(scene)
+    a, b = p.trace(rays), d.trace(rays)
+    both = a.hit & b.hit & (a.prim == b.prim)
+    assert both.sum() > 0.3 * len(rays)
+    np.testing.assert_array_equal(a.t[both], b.t[both])
+    np.testing.assert_array_equal(a.normal[both], b.normal[both])
+    assert np.abs(a.bary[both] - b.bary[both]).max() <= 1e-14
+
+
+def test_refine_t_false_keeps_embree_t_and_the_interval():
+    scene = SCENES["tilted-box"]()
+    rays = rays_for(scene, n_random=2000, seed=4)
+    exact = db.method("pretess", N=6, threads=2)
+    exact.prepare(scene)
+    fast = db.method("pretess", N=6, threads=2, refine_t=False)
+    fast.prepare(scene)
+    assert fast.config()["refine_t"] is False
+    a, b = exact.trace(rays), fast.trace(rays)
+    c = compare(b, a, rays, scene.size)
+    assert c["hit"] >= AGREE and c["prim"] >= AGREE, c
+    check_close(c)
+    assert (a.t[a.hit & b.hit] != b.t[a.hit & b.hit]).any()  # float32 t really is kept
+    # The closed interval holds bitwise on Embree's t too: t_max = t* keeps the hit, t_max
+    # just below drops it.
+    hit = b.hit
+    same = fast.trace(rays.origins, rays.directions, None, np.where(hit, b.t, np.inf))
+    np.testing.assert_array_equal(same.t, b.t)
+    below = fast.trace(rays.origins, rays.directions, None,
+                       np.where(hit, b.t * (1 - 1e-12), np.inf))
+    assert not below.hit[hit].any()
+    with pytest.raises(ValueError, match="refine_t"):
+        db.method("pretess", refine_t=1)
+
+
+@pytest.mark.xfail(strict=True, reason="Embree 4 (embreex 4.4, robust flag on) misses a ray "
+                   "through the shared vertex of a closed welded fan: its triangle test is not "
+                   "watertight (harness/tools/embree_leak_repro.py); a property of the baseline, "
+                   "measured by `dispbench leaks` (rays through the grid vertices)")
+def test_embree_is_watertight_at_a_shared_vertex():
+    from dispbench.harness.tools import embree_leak_repro as repro
+
+    v, tri = repro.fan()
+    o, d = np.zeros(3), v[repro.CENTRE].astype(np.float64)
+    assert len(repro.watertight_hits(v, tri, o, d)) == 6  # the ray does meet the fan
+    assert repro.embree_hit(v, tri, o, d) >= 0
+
+
+def test_centre_rays_through_the_welded_grid_points():
+    """The level-23 icosphere: every shared grid point is one welded vertex (shared index,
+    bitwise one float32 point), so rays from the centre through base-edge grid points and
+    micro-edge midpoints all hit; through all vertices, Embree misses a few (the xfail above),
+    and the count is what the leak benchmark reports."""
+    scene = db.scene("icosphere")
+    N = 23
+    tess = _pretess.tessellate(**scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi,
+                               N=np.full(20, N, np.int32), threads=2)
+    V, idx = tess["vertices"], tess["indices"]
+    n_edge = 12 + 30 * (N - 1)
+    edges = np.unique(np.sort(np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [2, 0]]]),
+                              axis=1), axis=0)
+    on_base = edges[(edges < n_edge).all(axis=1)]
+    mid = 0.5 * (V[on_base[:, 0]].astype(np.float64) + V[on_base[:, 1]])
+    m = db.method("pretess", N=N, threads=2)
+    m.prepare(scene)
+    for targets in (V[:n_edge].astype(np.float64), mid):
+        assert m.trace(np.zeros_like(targets), targets).hit.all()
+    misses = int((~m.trace(np.zeros((len(V), 3)), V.astype(np.float64)).hit).sum())
+    assert misses <= 0.01 * len(V), misses  # measured: 24 of 5,292 (Embree; see above)

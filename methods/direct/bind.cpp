@@ -13,10 +13,11 @@ namespace {
 
 class DirectTracer {
 public:
-    DirectTracer(SceneData data) : data_(std::move(data)) {
+    DirectTracer(SceneData data, bool walk) : data_(std::move(data)) {
         check::scene(data_, true);
         sc_.mesh = data_.mesh();
         sc_.prog = data_.program();
+        sc_.walk = walk;
         nb::gil_scoped_release release;
         sc_.build();
     }
@@ -72,11 +73,11 @@ NB_MODULE(_direct, m) {
             "__init__",
             [](DirectTracer* self, In<double> v, In<double> n, In<int32_t> f, In<double> uv,
                In<double> lo, In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po,
-               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par) {
+               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par, bool walk) {
                 new (self) DirectTracer(bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc,
-                                                         ch, par));
+                                                         ch, par), walk);
             },
-            DISPBENCH_SCENE_ARGS)
+            DISPBENCH_SCENE_ARGS, nb::arg("walk") = true)
         .def("trace", &DirectTracer::trace, nb::arg("origins"), nb::arg("directions"),
              nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0)
         .def("memory_bytes", &DirectTracer::memory_bytes);

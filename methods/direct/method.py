@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 from typing import Any, ClassVar
 
+import numpy as np
+
 from ...datasets import Scene
 from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
 from ._direct import DirectTracer
@@ -21,14 +23,23 @@ class Direct(CoreTracerMethod):
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )
 
-    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+    params: ClassVar[dict[str, str]] = {
+        **CoreTracerMethod.params,
+        "walk": "walk the cells of faces whose columns are convex (bool; False searches every "
+                "face exactly, hull_search.hpp: same hits, for comparing the two)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, walk: Any = True, **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)
+        if not isinstance(walk, (bool, np.bool_)):
+            raise ValueError(f"walk: must be a bool, got {walk!r}")
+        self.walk = bool(walk)
         self._tracer: DirectTracer | None = None
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
         levels = self.levels(scene)
-        self._tracer = DirectTracer(**core_tracer_args(scene, levels))
+        self._tracer = DirectTracer(**core_tracer_args(scene, levels), walk=self.walk)
         self.scene = scene
         self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)

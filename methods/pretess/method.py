@@ -29,9 +29,15 @@ per triangle than a welded fine grid's 0.5, e.g. unwelded level changes). It ref
 ``PretessMemoryError`` when that exceeds the available memory (``MemAvailable`` of
 /proc/meminfo). It reads only the (F,) levels, so it is O(F) and allocates nothing else.
 
-Rays with t_min != 0. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does take
-per-ray tfar (``dists``); so each ray is traced from o + t_min d (in float64, then rounded to
-float32) over [0, t_max - t_min], and t_min is added back to Embree's t.
+Rays and the interval. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does
+take per-ray tfar (``dists``); so each ray is traced from o + s d with s a little before t_min,
+over [0, t_max - s] reaching a little past t_max (``embree_ray`` in tessellate.hpp: 2^-17 of the
+span plus the origin's magnitude, far above float32 rounding), and HitMapper keeps a hit only if
+its double t lies in the closed interval [t_min, t_max]. With ``refine_t`` (the default) that t
+is recomputed in double on the micro-triangle Embree names (``micro_hit``), so it is direct's t
+bit for bit on the same triangle; without it, t = s + Embree's float32 t. A hit before t_min is
+retraced from t_min, then from a little further on (at most RETRACE_ROUNDS rounds; the rays
+that still end before t_min are dropped and counted in ``stats``).
 
 Threads. embreex's ``run`` traces on the calling thread and releases the GIL, so ``threads``
 Python threads trace chunks of the rays concurrently. Embree's own BVH build uses its internal
@@ -64,7 +70,17 @@ PEAK_BYTES_PER_TRI = 140
 # Rays per embreex call at most: large enough to amortise the call, small enough to balance
 # threads; a smaller ray set is split evenly so that every thread gets work.
 CHUNK_RAYS = 16384
-_F32_MAX = float(np.finfo(np.float32).max)
+# Embree's tfar reaches this fraction of (t span + origin magnitude / |d|) past t_max:
+# 64 float32 ulps, far above the rounding of Embree's float32 t.
+TFAR_MARGIN = 2.0 ** -17
+# Rounds of retracing the rays whose first Embree hit lies before t_min in double.
+RETRACE_ROUNDS = 4
+
+
+def _reach(o: np.ndarray, d: np.ndarray, t: Any) -> np.ndarray:
+    """|o + t d|_inf / |d| per ray: the float32 rounding of a point there, in units of t."""
+    p = o + np.asarray(t, np.float64).reshape(-1, 1) * d
+    return np.abs(p).max(axis=1) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
 
 
 class PretessMemoryError(MemoryError):
@@ -121,10 +137,21 @@ class Pretess(LevelMethod):
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
 
-    def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
+    params: ClassVar[dict[str, str]] = {
+        **LevelMethod.params,
+        "refine_t": "recompute each hit in double on the micro-triangle Embree names (bool; "
+                    "False keeps Embree's float32 t, u, v and normal)",
+    }
+
+    def __init__(self, N: Any = 16, threads: int = 0, refine_t: Any = True,
+                 **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)
+        if not isinstance(refine_t, (bool, np.bool_)):
+            raise ValueError(f"refine_t: must be a bool, got {refine_t!r}")
+        self.refine_t = bool(refine_t)
         self._embree: Any = None
         self._face_offset: np.ndarray | None = None
+        self._mapper: Any = None
         self._levels: np.ndarray | None = None
         self._num_vertices = 0
         self._num_triangles = 0
@@ -140,7 +167,11 @@ class Pretess(LevelMethod):
         )
         t_tess = time.perf_counter()
         vertices, indices = tess.pop("vertices"), tess.pop("indices")
-        embree = _ers.EmbreeScene()
+        # The robust flag (embreex's default, set explicitly): without it, 1,264 of the 5,292
+        # rays from the centre through the vertices of the level-23 icosphere miss; with it, 24
+        # still do (Embree's test is not watertight at vertices; harness/tools/
+        # embree_leak_repro.py shows one standalone).
+        embree = _ers.EmbreeScene(robust=True)
         _emc.TriangleMesh(embree, vertices, indices)
         self._num_vertices, self._num_triangles = len(vertices), len(indices)
         # Embree now holds its own copies.
@@ -151,6 +182,8 @@ class Pretess(LevelMethod):
         t_end = time.perf_counter()
         self._embree = embree
         self._face_offset = np.ascontiguousarray(tess["face_offset"], np.int64)
+        self._mapper = _pretess.HitMapper(**core_tracer_args(scene, levels),
+                                          face_offset=self._face_offset)
         self._levels = levels
         self.scene = scene
         return BuildStats(
@@ -163,8 +196,7 @@ class Pretess(LevelMethod):
         )
 
     def _trace(self, rays: Rays) -> Hits:
-        assert self._embree is not None and self._face_offset is not None
-        n = len(rays.t_min)
+        assert self._embree is not None and self._mapper is not None
         t0 = np.ascontiguousarray(rays.t_min, np.float64)
         bad = np.flatnonzero(~np.isfinite(t0))
         if bad.size:
@@ -172,32 +204,53 @@ class Pretess(LevelMethod):
                 f"t_min: pretess needs a finite t_min (it moves the origin there), ray {bad[0]} "
                 f"has {t0[bad[0]]}"
             )
-        # No per-ray tnear in embreex: start each ray at t_min instead (module docstring).
-        shifted = np.any(t0 != 0)
-        o = rays.origins + t0[:, None] * rays.directions if shifted else rays.origins
-        bad = np.flatnonzero(np.abs(o).max(axis=1) > _F32_MAX) if n else np.zeros(0, int)
-        if bad.size:
-            raise ValueError(f"origins[{bad[0]}]: pretess traces in float32 (Embree), which "
-                             f"cannot hold {o[bad[0]].tolist()}")
-        # Unit directions for Embree (a float32 |d| of 1e-18 or 1e39 under- or overflows);
-        # t is traced in world units and divided back by |d| below.
-        dlen = np.linalg.norm(rays.directions, axis=1)
-        o32 = np.ascontiguousarray(o, np.float32)
-        d32 = np.ascontiguousarray(rays.directions / dlen[:, None], np.float32)
-        tfar = np.minimum((rays.t_max - t0) * dlen, _F32_MAX).astype(np.float32)
+        o, d, t1 = rays.origins, rays.directions, np.ascontiguousarray(rays.t_max, np.float64)
+        # Start a little before t_min, so that a hit at exactly t_min (closed interval) is not
+        # lost to float32 rounding; the double check drops what lies before t_min.
+        r = self._first_hits(o, d, t0, t0, t1, back_off=True)
+        retraced = dropped = 0
+        below = np.flatnonzero(r["below"])
+        # Hits the double triangle puts before t_min: retrace from a little further on.
+        for k in range(RETRACE_ROUNDS):
+            if below.size == 0:
+                break
+            retraced += int(below.size)
+            ob, db_ = o[below], d[below]
+            skip = 0.0 if k == 0 else \
+                2.0 ** (k - 21) * (np.abs(t0[below]) + _reach(ob, db_, t0[below]))
+            rb = self._first_hits(ob, db_, t0[below] + skip, t0[below], t1[below])
+            for key in ("t", "prim", "bary", "normal"):
+                r[key][below] = rb[key]
+            below = below[rb["below"] != 0]
+        dropped = int(below.size)
+        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
+                    stats={"retraced": retraced, "dropped_below_t_min": dropped,
+                           "degenerate": int(r["degenerate"])})
+
+    def _first_hits(self, o: np.ndarray, d: np.ndarray, start: np.ndarray, t_min: np.ndarray,
+                    t_max: np.ndarray, back_off: bool = False) -> dict[str, Any]:
+        """Embree's first hit of each ray from o + start d (from a little before it with
+        ``back_off``) out to a little beyond t_max (``embree_ray`` in tessellate.hpp), mapped
+        by HitMapper, which keeps it only inside [t_min, t_max]."""
+        r = _pretess.embree_rays(o, d, np.ascontiguousarray(start, np.float64), t_max,
+                                 TFAR_MARGIN, back_off, self.threads)
+        n = len(start)
         prim = np.empty(n, np.int32)
-        u = np.empty(n, np.float32)
-        v = np.empty(n, np.float32)
-        ng = np.empty((n, 3), np.float32)
-        self._run_chunks(o32, d32, tfar, prim, u, v, ng)
-        r = _pretess.map_hits(self._face_offset, self._levels, prim, u, v, ng, tfar,
-                              np.zeros(n), self.threads)
-        t = np.where(r["prim"] >= 0, t0 + r["t"] / dlen, np.inf)
-        return Hits(t=t, prim=r["prim"], bary=r["bary"], normal=r["normal"])
+        if self.refine_t:
+            self._run_chunks(r["origins"], r["directions"], r["tfar"], prim)
+            e32 = np.empty(0, np.float32)
+            return self._mapper.map(prim, o, d, t_min, t_max, self.threads, e32, e32, e32, e32,
+                                    np.empty(0))
+        u, v, ng = np.empty(n, np.float32), np.empty(n, np.float32), np.empty((n, 3), np.float32)
+        self._run_chunks(r["origins"], r["directions"], r["tfar"], prim, (u, v, ng))
+        return self._mapper.map(prim, o, d, t_min, t_max, self.threads, u, v, ng, r["tfar"],
+                                r["start"])
 
     def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
-                    prim: np.ndarray, u: np.ndarray, v: np.ndarray, ng: np.ndarray) -> None:
-        """embreex over ``threads`` Python threads; each takes the next chunk of rays."""
+                    prim: np.ndarray, uvn: tuple[np.ndarray, ...] | None = None) -> None:
+        """embreex over ``threads`` Python threads; each takes the next chunk of rays.
+        Writes primID into ``prim``, the hit distance into ``tfar`` and, if given, u, v and
+        Ng into ``uvn``."""
         n = len(tfar)
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
         starts = list(range(0, n, chunk))
@@ -222,9 +275,8 @@ class Pretess(LevelMethod):
                 # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
                 r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
                 prim[s:e] = r["primID"]
-                u[s:e] = r["u"]
-                v[s:e] = r["v"]
-                ng[s:e] = r["Ng"]
+                if uvn is not None:
+                    uvn[0][s:e], uvn[1][s:e], uvn[2][s:e] = r["u"], r["v"], r["Ng"]
 
         nt = max(1, min(self.threads, len(starts)))
         pool = [threading.Thread(target=worker) for _ in range(nt - 1)]
@@ -236,6 +288,9 @@ class Pretess(LevelMethod):
         if errors:
             raise errors[0]
 
+    def config(self) -> dict[str, Any]:
+        return {**super().config(), "refine_t": self.refine_t}
+
     def memory_bytes(self) -> int:
         """Embree's vertex and index buffers + the BVH estimate + the mapping arrays."""
         if self._embree is None:
@@ -244,5 +299,5 @@ class Pretess(LevelMethod):
         return int(
             self._num_vertices * EMBREE_VERTEX_BYTES
             + self._num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
-            + self._face_offset.nbytes + self._levels.nbytes
+            + self._face_offset.nbytes + self._levels.nbytes + self._mapper.memory_bytes()
         )

@@ -164,13 +164,13 @@ inline void heights(int64_t num_faces, const int32_t* face_ids, size_t n_ids, si
 
 // pretess's hit mapping: face_offset must be the prefix sum of N^2 over the faces.
 inline void face_offsets(const int64_t* fo, size_t fo_size, const int32_t* levels, size_t F) {
-    if (fo_size != F + 1) fail("map_hits: face_offset needs one entry per face plus one");
-    if (fo[0] != 0) fail("map_hits: face_offset[0] must be 0");
+    if (fo_size != F + 1) fail("pretess: face_offset needs one entry per face plus one");
+    if (fo[0] != 0) fail("pretess: face_offset[0] must be 0");
     for (size_t f = 0; f < F; ++f) {
         if (levels[f] < 1 || levels[f] > kMaxLevel)
-            fail("map_hits: " + at("levels", int64_t(f)) + " is outside [1, " + std::to_string(kMaxLevel) + "]");
+            fail("pretess: " + at("levels", int64_t(f)) + " is outside [1, " + std::to_string(kMaxLevel) + "]");
         if (fo[f + 1] - fo[f] != int64_t(levels[f]) * levels[f])
-            fail("map_hits: face_offset[" + std::to_string(f + 1) + "] is not face_offset[" +
+            fail("pretess: face_offset[" + std::to_string(f + 1) + "] is not face_offset[" +
                  std::to_string(f) + "] + levels[" + std::to_string(f) + "]^2");
     }
 }

@@ -62,13 +62,14 @@ struct ShellScene {
     DispProgram prog;
     Bvh bvh;
     std::vector<uint8_t> walkable;  // (F,): columns_convex, so the walk alone is exact there
+    bool walk = true;                // false: every face is searched exactly (direct's `walk`)
 
     void build() {
         walkable.assign(size_t(mesh.num_faces), 0);
         std::vector<Box> boxes(size_t(mesh.num_faces));
         for (int64_t f = 0; f < mesh.num_faces; ++f) {
             const ShellTri s = shell_tri(mesh, f);
-            walkable[f] = columns_convex(s);
+            walkable[f] = walk && columns_convex(s);
             boxes[f] = shell_box(s);
         }
         bvh.build(boxes);
