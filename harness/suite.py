@@ -182,13 +182,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def knob_of(method: str) -> str:
-    """The knob name of a registered method ("N" if the method is not registered here)."""
+    """The knob name of a registered method (ValueError listing the known names otherwise)."""
     from ..methods import registry
 
-    try:
-        return registry.get(method).knob
-    except ValueError:
-        return "N"
+    return registry.get(method).knob
 
 
 def load_suite(name_or_path: str) -> Suite:

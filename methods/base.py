@@ -58,13 +58,34 @@ class Method(abc.ABC):
 
     Subclasses set ``name`` (the registry key, equal to the folder name), ``knob`` (the detail
     parameter), ``description`` and ``params`` (parameter -> help text), validate their
-    parameters in ``__init__``, do all build work in ``prepare`` and trace in ``_trace``.
+    parameters in ``__init__`` (ValueError naming the parameter), do all build work in
+    ``prepare`` and trace in ``_trace``.
+
+    Three more class attributes tell the testing kit (``dispbench.testing.check_method``,
+    run on every registered method by ``tests/test_contract.py``) how to test the method, so
+    that no test names it:
+
+    - ``smoke_params``: parameters (without ``threads``) of a small instance the method
+      accepts, traced on the kit's 20-face icosphere; e.g. ``{"N": 4}``, or ``{"N": 8}`` for a
+      method that accepts only N = 8. Every key must be documented in ``params``.
+    - ``bad_params``: parameter sets ``__init__`` must reject with a ValueError, e.g.
+      ``({"N": 0},)``.
+    - ``direct_agreement``: how closely the hits follow ``direct``'s on the kit's rays, a dict
+      with ``direct_params`` (``direct``'s parameters; None = ``direct`` at the smoke
+      ``N``), ``hit_agreement`` (the least fraction of rays agreeing on hit or miss) and
+      ``t_rel_p99`` (the largest p99 of |dt| |d| / scene size on rays both hit). A method
+      that intersects the level-N micro-surface states tight values; one that approximates
+      another surface names the ``direct`` level it is closest to and a looser bound.
     """
 
     name: ClassVar[str]
     knob: ClassVar[str]
     description: ClassVar[str]
     params: ClassVar[dict[str, str]]
+    smoke_params: ClassVar[dict[str, Any]] = {}
+    bad_params: ClassVar[tuple[dict[str, Any], ...]] = ()
+    direct_agreement: ClassVar[dict[str, Any]] = {
+        "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 1e-5}
 
     def __init__(self, threads: int = 0, **unknown: Any) -> None:
         if unknown:
@@ -126,6 +147,8 @@ class LevelMethod(Method):
         "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
         "threads": "worker threads (0 = all cores)",
     }
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
+    bad_params: ClassVar[tuple[dict[str, Any], ...]] = ({"N": 0}, {"N": 2.5}, {"N": "4"})
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(threads=threads, **unknown)

@@ -30,8 +30,11 @@ def register(cls: type[Method]) -> type[Method]:
 
 
 def unregister(name: str) -> None:
-    """Remove a method registered at run time."""
-    _registered.pop(name, None)
+    """Remove a method registered at run time (ValueError for any other name)."""
+    if name not in _registered:
+        raise ValueError(f"unknown method {name!r}; known: {', '.join(names())} "
+                         f"(registered at run time: {', '.join(_registered) or 'none'})")
+    del _registered[name]
 
 
 def _external() -> dict[str, Any]:

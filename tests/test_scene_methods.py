@@ -1,5 +1,5 @@
-"""Every named scene traces with every registered method (issue 4): a handful of primary
-rays at a small level, with hits on valid faces and no walk overruns."""
+"""Every named scene traces with every registered method: a handful of primary rays at the
+method's ``smoke_params``, with hits on valid faces and no walk overruns."""
 
 from __future__ import annotations
 
@@ -21,10 +21,7 @@ def scenes():
 @pytest.mark.parametrize("name", sorted(SCENES))
 def test_scene_traces_with_method(scenes, name, method):
     scene = scenes[name]
-    params = {"threads": 2}
-    if method != "vertexflat":
-        params["N"] = 2
-    m = db.method(method, **params)
+    m = db.method(method, **{**registry.get(method).smoke_params, "threads": 2})
     m.prepare(scene)
     rays = make_rays("primary", scene, width=16, height=12)
     h = m.trace(rays)

@@ -19,6 +19,7 @@ class Direct(CoreTracerMethod):
     description: ClassVar[str] = (
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)

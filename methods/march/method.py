@@ -32,6 +32,13 @@ class March(CoreTracerMethod):
         "seed": "seed of the jitter hash (int >= 0)",
         "threads": "worker threads (0 = all cores)",
     }
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
+    bad_params: ClassVar[tuple[dict[str, Any], ...]] = (
+        {"N": 0}, {"step": -1.0}, {"refine": -1}, {"jitter": "yes"}, {"seed": -1})
+    # The limit surface, not the level-N one: closest to direct at a fine level (measured on
+    # the kit's rays: hit/miss 0.9983, t p99 5.7e-6 of the scene size against N = 256).
+    direct_agreement: ClassVar[dict[str, Any]] = {
+        "direct_params": {"N": 256}, "hit_agreement": 0.995, "t_rel_p99": 5e-5}
 
     def __init__(
         self,

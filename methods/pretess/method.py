@@ -120,6 +120,10 @@ class Pretess(LevelMethod):
     description: ClassVar[str] = (
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
+    # Embree is float32 (measured on the kit's rays: hit/miss 1.0, t p99 2.3e-7).
+    direct_agreement: ClassVar[dict[str, Any]] = {
+        "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 2e-6}
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)

@@ -25,6 +25,8 @@ class VertexFlat(Method):
     knob: ClassVar[str] = "N"
     description: ClassVar[str] = "example plug-in: level-1 micro-surface via trimesh + Embree"
     params: ClassVar[dict[str, str]] = {"N": "must be 1", "threads": "ignored (one Embree call)"}
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 1}         # the one level it accepts
+    bad_params: ClassVar[tuple[dict[str, Any], ...]] = ({"N": 2},)
 
     def __init__(self, N: int = 1, threads: int = 0, **unknown: Any) -> None:
         super().__init__(threads=threads, **unknown)
