@@ -67,13 +67,6 @@ def _cmd_trace(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
-
-    run_demo(tuple(args.N), args.size, tuple(args.threads))
-    return 0
-
-
 # Harness modules that add subcommands: each defines ``add_parser(subparsers)`` that registers
 # its subcommand with ``set_defaults(fn=handler)``. One line per module.
 SUBCOMMAND_MODULES: tuple[str, ...] = (
@@ -101,12 +94,6 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--height", type=int, default=256)
     s.add_argument("--out", help="write the hits to this .npz")
     s.set_defaults(fn=_cmd_trace)
-
-    s = sub.add_parser("demo", help="time direct on the icosphere at a few N")
-    s.add_argument("--N", type=int, nargs="+", default=[1, 16, 64, 256])
-    s.add_argument("--size", type=int, default=256, help="image side in pixels")
-    s.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    s.set_defaults(fn=_cmd_demo)
 
     for mod in SUBCOMMAND_MODULES:
         importlib.import_module(mod, __package__).add_parser(sub)

@@ -1,7 +1,7 @@
 """``results/runs.csv``: one row per run, upserted by run key, sorted, fixed significant digits.
 
-Rows are written as each run ends, through a temporary file and ``os.replace``, so that an
-interrupted sweep never leaves a half-written table.
+Rows are written as each run ends, through the atomic writer (datasets/atomic.py), so that
+an interrupted sweep never leaves a half-written table.
 """
 
 from __future__ import annotations
@@ -10,13 +10,11 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from ..datasets.atomic import write_npz_atomic, write_text_atomic
 
 # Column groups of the results contract (architecture.md, "Results").
 IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
@@ -97,16 +95,7 @@ def write_rows(path: Path, rows: list[Mapping[str, Any]]) -> None:
     w.writeheader()
     for r in formatted:
         w.writerow({c: r.get(c, "") for c in cols})
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(p, buf.getvalue())
 
 
 def upsert(path: Path, row: Mapping[str, Any]) -> None:
@@ -125,22 +114,10 @@ def finished_keys(path: Path, git_sha: str | None = None) -> set[str]:
 
 
 def save_npz_atomic(path: Path, **arrays: Any) -> None:
-    """Write an npz via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write a compressed npz atomically."""
+    write_npz_atomic(path, **arrays)
 
 
 def save_text_atomic(path: Path, text: str) -> None:
-    """Write text via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    """Write text atomically."""
+    write_text_atomic(path, text)

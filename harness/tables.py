@@ -14,6 +14,7 @@ import pandas as pd
 
 from . import metrics
 from .results import read_rows, save_text_atomic
+from .units import bytes_per_micro_triangle, human_bytes
 
 NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_median",
            "trace_s_min", "repeats", "mrays_per_s", "memory_bytes", "peak_rss_bytes",
@@ -83,18 +84,6 @@ def g(x: Any, digits: int = 3) -> str:
     if isinstance(x, (int, np.integer)):
         return str(int(x))
     return f"{float(x):.{digits}g}"
-
-
-def human_bytes(x: Any) -> str:
-    """Bytes with a binary unit, 3 significant digits (empty for NaN)."""
-    if x is None or pd.isna(x):
-        return ""
-    v = float(x)
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
-        if abs(v) < 1024 or unit == "TiB":
-            return f"{v:.3g} {unit}"
-        v /= 1024
-    return ""
 
 
 def md_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
@@ -353,15 +342,10 @@ def claims_table(df: pd.DataFrame) -> str:
     if per_scene:
         add("direct stores nothing per micro-triangle", "zero storage beyond the base mesh",
             "; ".join(per_scene), "make bench")
-    pt = ok[(ok["method"] == "pretess") & (ok["micro_triangles"] > 0)]
-    bpt_median = 75.0  # field.md's measured Embree figure, until pretess rows exist
-    if len(pt):
-        bpt = pt["memory_bytes"] / pt["micro_triangles"]
-        big = pt["micro_triangles"] >= 1e5
-        sel, which = (bpt[big], "runs with >= 1e5 triangles") if big.any() else (bpt, "all runs")
-        bpt_median = float(sel.median())
+    bpt_median, bpt_source = bytes_per_micro_triangle(df)
+    if (ok["method"] == "pretess").any():
         add("pre-tessellation memory grows as N^2 per base triangle", "(stated, not measured)",
-            f"{g(bpt_median)} bytes per micro-triangle (median over {which})", "make bench")
+            bpt_source, "make bench")
     cross = crossover_rows(df)
     if cross:
         faster = [f"{c['scene']} {c['rayset']} at {c['threads']} thread(s) "
@@ -388,9 +372,9 @@ def claims_table(df: pd.DataFrame) -> str:
         add("terrain: about 110,000 base triangles, N up to 3,162, about 10^12 potential "
             "micro-triangles (100 TB if stored)", "110,000 triangles; N <= 3,162",
             f"{g(r['micro_triangles'])} micro-triangles represented in "
-            f"{human_bytes(r['memory_bytes'])} (direct, per-face N); storing them at "
-            f"{g(bpt_median)} B/triangle would need "
-            f"{human_bytes(r['micro_triangles'] * bpt_median)}", "make bench SUITE=paper")
+            f"{human_bytes(r['memory_bytes'])} (direct, per-face N); storing them would need "
+            f"{human_bytes(r['micro_triangles'] * bpt_median)} ({bpt_source})",
+            "make bench SUITE=paper")
     head = "## The paper's claims beside ours\n\n"
     if not rows:
         return head + "No ok rows yet.\n"

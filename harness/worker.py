@@ -9,8 +9,6 @@ MemoryError) and the reason; a crash or a kill leaves no OUT and the runner writ
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import json
 import os
 import platform
@@ -18,7 +16,6 @@ import resource
 import socket
 import statistics
 import sys
-import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -58,17 +55,11 @@ def machine() -> dict[str, Any]:
 
 
 def import_plugins(plugins: list[str]) -> None:
-    """Import modules (dotted names or .py paths) that register extra methods."""
-    for i, p in enumerate(plugins):
-        if p.endswith(".py"):
-            spec = importlib.util.spec_from_file_location(f"_dispbench_plugin_{i}", p)
-            if spec is None or spec.loader is None:
-                raise ValueError(f"plugin: cannot load {p!r}")
-            mod = importlib.util.module_from_spec(spec)
-            sys.modules[spec.name] = mod
-            spec.loader.exec_module(mod)
-        else:
-            importlib.import_module(p)
+    """Import modules (dotted names or .py paths) that register extra methods, each once per
+    process (methods/registry.py, ``load_plugins``)."""
+    from ..methods.registry import load_plugins
+
+    load_plugins(plugins)
 
 
 def _die_with_parent() -> None:
@@ -84,11 +75,9 @@ def _die_with_parent() -> None:
 
 def write_json_atomic(path: Path, obj: dict[str, Any]) -> None:
     """Write JSON via a temporary file and os.replace (never a half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, default=_jsonable)
-    os.replace(tmp, path)
+    from ..datasets.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(obj, default=_jsonable))
 
 
 def _jsonable(o: Any) -> Any:

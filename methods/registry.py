@@ -4,7 +4,10 @@ entry-point group for external packages, plus ``register`` at run time."""
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import sys
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Any
 
 from .base import Method
@@ -19,6 +22,7 @@ BUILTIN: dict[str, str] = {
 ENTRY_POINT_GROUP = "dispbench.methods"
 
 _registered: dict[str, type[Method]] = {}
+_plugins: set[str] = set()  # plugin modules imported by this process (load_plugins)
 
 
 def register(cls: type[Method]) -> type[Method]:
@@ -27,6 +31,26 @@ def register(cls: type[Method]) -> type[Method]:
         raise TypeError(f"register: {cls!r} is not a Method subclass")
     _registered[cls.name] = cls
     return cls
+
+
+def load_plugins(plugins: list[str]) -> None:
+    """Import modules (dotted names or .py paths) that register extra methods; a plugin
+    already imported by this process is not imported again (the CLI, the runner and each
+    worker all ask for the same list)."""
+    for p in plugins:
+        key = str(Path(p).resolve()) if p.endswith(".py") else p
+        if key in _plugins:
+            continue
+        if p.endswith(".py"):
+            spec = importlib.util.spec_from_file_location(f"_dispbench_plugin_{len(_plugins)}", p)
+            if spec is None or spec.loader is None:
+                raise ValueError(f"plugin: cannot load {p!r}")
+            mod = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = mod
+            spec.loader.exec_module(mod)
+        else:
+            importlib.import_module(p)
+        _plugins.add(key)
 
 
 def unregister(name: str) -> None:

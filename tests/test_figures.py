@@ -23,7 +23,6 @@ from dispbench.harness.figures import (
     run_figures,
 )
 from dispbench.harness.figures.common import (
-    human_bytes,
     level_column,
     render_with_caption,
     require_scene,
@@ -32,6 +31,7 @@ from dispbench.harness.figures.fig06_cell_indexing import cell_corners
 from dispbench.harness.figures.fig07_exit_test import exit_edge
 from dispbench.harness.figures.plots import PLOTS, machine_ram_bytes, pareto_front
 from dispbench.harness.render import render, render_with_info
+from dispbench.harness.units import human_bytes, model_bytes_per_micro_triangle
 
 DIAGRAMS = ["fig02_cells2d", "fig03_displacement1d", "fig05_shell3d", "fig06_cell_indexing",
             "fig07_exit_test"]
@@ -176,8 +176,9 @@ def test_caption_gives_micro_triangles_and_both_memories(tmp_path: Path) -> None
     m = db.method("direct", N=8, threads=1)
     m.prepare(sc)
     assert f"direct used {human_bytes(m.memory_bytes())};" in note
-    # No pretess rows in the (absent) results: field.md's 75 B per stored micro-triangle.
-    assert f"storing them would need {human_bytes(micro * 75)} (~75 B/tri" in note
+    # No pretess rows in the (absent) results: pretess's own memory model per micro-triangle.
+    bpt = model_bytes_per_micro_triangle()
+    assert f"storing them would need {human_bytes(micro * bpt)} (~{bpt:.0f} B/tri" in note
 
 
 # -- geometry helpers behind the diagrams ---------------------------------------------------

@@ -181,3 +181,64 @@ def test_direct_pretess_agreement_from_raw_files(tmp_path):
     (row,) = tables.agreement_rows(_frame(rows), tmp_path)
     assert row[:5] == ["s", "primary", "16", "100", "100"]
     assert float(row[6]) == pytest.approx(0.1)  # t differs by 0.2 on a scene of size 2
+
+
+def test_one_byte_convention_everywhere():
+    """Tables, figures and captions all print bytes in IEC units from harness/units.py."""
+    from dispbench.harness import tables
+    from dispbench.harness.figures import common
+    from dispbench.harness.units import human_bytes
+
+    assert tables.human_bytes is human_bytes and common.human_bytes is human_bytes
+    assert human_bytes(1536) == "1.5 KiB"
+    assert human_bytes(912 * 1024) == "912 KiB"
+    assert human_bytes(3 * 2**30) == "3 GiB"
+    assert human_bytes(17) == "17 B"
+    assert human_bytes(float("nan")) == ""
+
+
+def test_bytes_per_micro_triangle_measured_or_modelled():
+    import pandas as pd
+
+    from dispbench.harness.units import bytes_per_micro_triangle, model_bytes_per_micro_triangle
+
+    bpt, src = bytes_per_micro_triangle(None)
+    assert bpt == model_bytes_per_micro_triangle() and "memory model" in src
+    df = pd.DataFrame({"method": ["pretess", "pretess", "pretess", "direct"],
+                       "status": ["ok", "ok", "out of memory", "ok"],
+                       "memory_bytes": ["9000000", "4000", "", "1"],
+                       "micro_triangles": ["100000", "40", "", "1e9"]})
+    bpt, src = bytes_per_micro_triangle(df)  # the small run and the failure do not count
+    assert bpt == 90.0 and "median of 1 pretess run" in src
+
+
+def test_atomic_writer_leaves_no_temporary_and_keeps_the_old_file(tmp_path):
+    import pytest
+
+    from dispbench.datasets.atomic import write_atomic, write_text_atomic
+
+    p = tmp_path / "a" / "x.txt"
+    write_text_atomic(p, "one")
+
+    def boom(f):
+        f.write(b"half")
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        write_atomic(p, boom)
+    assert p.read_text() == "one"
+    assert [q.name for q in p.parent.iterdir()] == ["x.txt"]
+
+
+def test_plugins_are_imported_once_per_process(tmp_path):
+    from dispbench.methods import registry
+
+    p = tmp_path / "count_plugin.py"
+    p.write_text("import builtins\nbuiltins._dispbench_count = "
+                 "getattr(builtins, '_dispbench_count', 0) + 1\n")
+    import builtins
+
+    for _ in range(3):
+        registry.load_plugins([str(p)])
+    assert builtins._dispbench_count == 1
+    del builtins._dispbench_count

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..atomic import write_npz_atomic
 from ..scene import Scene
 
 # Bump when a generator's output changes for the same parameters in a way the source hash
@@ -73,9 +74,7 @@ def save(path: Path, scene: Scene) -> None:
     }
     if scene.uv is not None:
         arrays["uv"] = scene.uv
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    write_npz_atomic(path, compressed=False, **arrays)
 
 
 def load(path: Path) -> Scene | None:

@@ -14,11 +14,10 @@ import pandas as pd
 from ...datasets import SCENES, Scene, make_scene
 from ...methods import registry
 from ..render import RenderInfo, render_with_info
+from ..units import bytes_per_micro_triangle as _bytes_per_tri
+from ..units import human_bytes
 
 SUITE_HINT = "run `make bench` (or `dispbench bench --suite default`) first"
-# Bytes per stored micro-triangle in Embree, measured through embreex (field.md:
-# 71 B at 1.3 M triangles, 78 B at 5.2 M); used when runs.csv has no pretess rows to measure it.
-EMBREE_BYTES_PER_TRI = 75.0
 
 
 class ResultsMissing(RuntimeError):
@@ -127,28 +126,10 @@ def level_column(df: pd.DataFrame) -> pd.Series:
 
 
 def bytes_per_micro_triangle(ctx: FigureContext) -> tuple[float, str]:
-    """Stored bytes per micro-triangle: measured from pretess rows if any, else field.md's."""
+    """Stored bytes per micro-triangle and its source (harness/units.py), from the results."""
     path = ctx.runs_csv
-    if path.exists():
-        df = pd.read_csv(path)
-        if {"method", "memory_bytes", "micro_triangles"} <= set(df.columns):
-            ok = df[(df["method"] == "pretess")
-                    & (pd.to_numeric(df["micro_triangles"], errors="coerce") > 1e5)]
-            if "status" in ok.columns:
-                ok = ok[ok["status"].astype(str) == "ok"]
-            if not ok.empty:
-                bpt = float((ok["memory_bytes"] / ok["micro_triangles"]).median())
-                return bpt, f"{bpt:.0f} B/tri, pretess median in {path}"
-    return EMBREE_BYTES_PER_TRI, f"~{EMBREE_BYTES_PER_TRI:.0f} B/tri, Embree (field.md)"
-
-
-def human_bytes(n: float) -> str:
-    """1536 -> '1.5 kB' (decimal units)."""
-    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
-        if abs(n) < 1000 or unit == "PB":
-            return f"{n:.3g} {unit}" if unit != "B" else f"{n:.0f} B"
-        n /= 1000.0
-    return f"{n:.3g} PB"
+    df = pd.read_csv(path, dtype=str) if path.exists() else None
+    return _bytes_per_tri(df, str(path))
 
 
 def human_count(n: float) -> str:

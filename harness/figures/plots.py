@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..units import human_bytes
 from .common import (
     FigureContext,
     ResultsMissing,
@@ -156,7 +157,7 @@ def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
             ax.plot(s.index, s.values * bpt, ls="--", color="0.5", lw=1.0,
                     label=f"stored micro-triangles x {bpt:.0f} B")
         if ram:
-            ax.axhline(ram, color="k", lw=1.2, ls="-.", label=f"RAM {ram / 1e9:.1f} GB")
+            ax.axhline(ram, color="k", lw=1.2, ls="-.", label=f"RAM {human_bytes(ram)}")
         _finish(ax, _title(key), "N", "bytes")
     _legend(fig, axes)
     fig.suptitle("Memory against N")

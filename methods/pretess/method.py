@@ -18,7 +18,7 @@ copied, our arrays freed) to just after the forced build, in a fresh process per
 icosphere, three repeats each: 72.5-72.7 B/tri at 0.33 M, 63.3-64.9 B/tri at 1.3 M and
 64.7 B/tri at 5.2 M triangles (Embree's buffers added 20-22 B/tri on top, as computed above).
 The constant takes the largest (73 B/tri), so the estimate errs high on big scenes by about
-13 %. The script is ``methods/pretess/measure_bvh.py``.
+13 %. The script is ``harness/measure_bvh.py``.
 
 Memory guard. Before anything is allocated, ``estimate_bytes`` predicts the PEAK of ``prepare``
 (our tessellation arrays, 12 B per vertex + 12 B per triangle, live while embreex copies them,

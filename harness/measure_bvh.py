@@ -1,8 +1,9 @@
-"""Measure Embree's bytes per micro-triangle (the BVH share of ``Pretess.memory_bytes``).
+"""Measure Embree's bytes per micro-triangle (the BVH share of ``Pretess.memory_bytes``,
+``BVH_BYTES_PER_TRI`` in methods/pretess/method.py).
 
 Run one size per fresh process, so that the resident set is this build's alone::
 
-    python -m dispbench.methods.pretess.measure_bvh SUBDIVISIONS N
+    python -m dispbench.harness.measure_bvh SUBDIVISIONS N
 
 It tessellates the icosphere, hands the arrays to embreex, frees them, forces the BVH build and
 prints resident-set growth per triangle at each stage, plus the peak (``ru_maxrss``).
@@ -18,8 +19,8 @@ import embreex.mesh_construction as emc
 import embreex.rtcore_scene as ers
 import numpy as np
 
-from ...datasets.scenes import SCENES
-from . import _pretess
+from ..datasets.scenes import SCENES
+from ..methods.pretess import _pretess
 
 
 def rss_bytes() -> int:
