@@ -30,12 +30,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.recompute_metrics:
         from .runner import recompute_metrics
 
-        n = recompute_metrics(opts.results_dir)
-        tables.write_all(opts.results_dir)
+        n, skipped = recompute_metrics(opts.results_dir, opts.cache_dir)
+        tables.write_all(opts.results_dir, opts.cache_dir)
         print(f"rescored {n} row(s) from {opts.results_dir / 'raw'}")
+        for why, k in sorted(skipped.items()):
+            print(f"not rescored: {k} ok row(s), {why} (cache {opts.cache_dir})",
+                  file=sys.stderr)
         return 0
     if args.tables_only:
-        for p in tables.write_all(opts.results_dir):
+        for p in tables.write_all(opts.results_dir, opts.cache_dir):
             print(p)
         return 0
     import_plugins(opts.plugins)  # plugin methods decide their knob names

@@ -113,6 +113,14 @@ def finished_keys(path: Path, git_sha: str | None = None) -> set[str]:
             and (git_sha is None or r.get("git_sha") == git_sha)}
 
 
+def reference_of_raw(meta: Mapping[str, Any], cache_dir: Path) -> Path:
+    """The cached reference a raw output was scored against. Raw files store its location
+    relative to the cache folder (``<cache>/references/...``), so they stay valid in any
+    checkout; an absolute path (raw files written before that) is returned unchanged."""
+    p = Path(meta["reference_path"])
+    return p if p.is_absolute() else Path(cache_dir) / p
+
+
 def save_npz_atomic(path: Path, **arrays: Any) -> None:
     """Write a compressed npz atomically."""
     write_npz_atomic(path, **arrays)

@@ -306,7 +306,7 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
         if opts.tables and csv_path.exists():
             from .tables import write_all
 
-            write_all(Path(opts.results_dir))
+            write_all(Path(opts.results_dir), Path(opts.cache_dir))
     return written
 
 
@@ -314,9 +314,10 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def recompute_metrics(results_dir: Path) -> int:
+def recompute_metrics(results_dir: Path, cache_dir: Path = Path(".cache")
+                      ) -> tuple[int, dict[str, int]]:
     """Rescore every ok row from its raw per-ray outputs and cached reference (no re-trace);
-    returns the number of rows updated."""
+    returns the number of rows updated and, by reason, the ok rows that could not be."""
     import numpy as np
 
     from . import metrics, references
@@ -324,14 +325,19 @@ def recompute_metrics(results_dir: Path) -> int:
     csv_path = Path(results_dir) / "runs.csv"
     rows = results.read_rows(csv_path)
     n = 0
+    skipped: dict[str, int] = {}
     for r in rows:
         raw = Path(results_dir) / "raw" / f"{r['run_key']}.npz"
-        if r.get("status") != "ok" or not raw.exists():
+        if r.get("status") != "ok":
+            continue
+        if not raw.exists():
+            skipped["raw output missing"] = skipped.get("raw output missing", 0) + 1
             continue
         with np.load(raw) as z:
             meta = json.loads(str(z["meta"]))
-            ref_path = Path(meta["reference_path"])
+            ref_path = results.reference_of_raw(meta, cache_dir)
             if not ref_path.exists():
+                skipped["reference missing"] = skipped.get("reference missing", 0) + 1
                 continue
             ref = references.load(ref_path)
             r.update(metrics.accuracy(z["t"], z["normal"], ref.t, ref.normal,
@@ -340,4 +346,4 @@ def recompute_metrics(results_dir: Path) -> int:
                                             if k.startswith("counter_")}))
         n += 1
     results.write_rows(csv_path, rows)
-    return n
+    return n, skipped

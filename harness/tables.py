@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from . import metrics
-from .results import read_rows, save_text_atomic
+from .results import read_rows, reference_of_raw, save_text_atomic
 from .units import bytes_per_micro_triangle, human_bytes
 
 NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_median",
@@ -279,9 +279,13 @@ def crossover_table(df: pd.DataFrame) -> str:
 
 
 def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
-                   b: str = "pretess") -> list[list[Any]]:
-    """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs."""
+                   b: str = "pretess", cache_dir: Path = Path(".cache"),
+                   skipped: dict[str, int] | None = None) -> list[list[Any]]:
+    """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs. Pairs that
+    cannot be compared (a raw output or the cached reference missing) are counted by reason
+    into ``skipped``."""
     rows = []
+    skipped = {} if skipped is None else skipped
     ok = df[df["status"] == "ok"]
     for (sc, rs, lv), sub in ok.groupby(["scene_label", "rayset_label", "knob_value"], sort=True):
         ra, rb = sub[sub["method_label"] == a], sub[sub["method_label"] == b]
@@ -291,11 +295,13 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
         kb = rb.sort_values("threads")["run_key"].iloc[0]
         pa, pb = (Path(results_dir) / "raw" / f"{k}.npz" for k in (ka, kb))
         if not (pa.exists() and pb.exists()):
+            skipped["raw output missing"] = skipped.get("raw output missing", 0) + 1
             continue
         with np.load(pa) as za, np.load(pb) as zb:
             meta = json.loads(str(za["meta"]))
-            ref_path = Path(meta["reference_path"])
+            ref_path = reference_of_raw(meta, cache_dir)
             if not ref_path.exists():
+                skipped["reference missing"] = skipped.get("reference missing", 0) + 1
                 continue
             with np.load(ref_path) as zr:
                 dirs = zr["directions"]
@@ -306,16 +312,24 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
     return rows
 
 
-def agreement_table(df: pd.DataFrame, results_dir: Path) -> str:
-    """direct vs pretess at equal N, ray by ray."""
+def agreement_table(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(".cache")
+                    ) -> str:
+    """direct vs pretess at equal N, ray by ray; pairs that cannot be compared are counted."""
     head = ("# Agreement of direct with pretess at equal N (raw per-ray outputs)\n\n"
             "Both intersect the same level-N micro-surface, so they should agree ray by ray. "
             "t diff relative to scene size, on rays both hit.\n\n")
-    rows = agreement_rows(df, results_dir)
+    skipped: dict[str, int] = {}
+    rows = agreement_rows(df, results_dir, cache_dir=cache_dir, skipped=skipped)
+    note = ""
+    if skipped:
+        note = ("\nNot compared: " + "; ".join(f"{k} (scene, ray set, N) pair(s), {why}"
+                                               for why, k in sorted(skipped.items()))
+                + f" (raw outputs in `{Path(results_dir) / 'raw'}`, references under "
+                f"`{cache_dir}`; `make bench` writes both).\n")
     if not rows:
-        return head + "No (scene, ray set, N) has ok rows of both methods yet.\n"
+        return head + "No (scene, ray set, N) has ok rows of both methods compared.\n" + note
     return head + md_table(["scene", "rays", "N", "hit/miss agree %", "same triangle %",
-                            "t diff p99", "t diff max", "normal diff p99 deg"], rows)
+                            "t diff p99", "t diff max", "normal diff p99 deg"], rows) + note
 
 
 def _scene_rows(ok: pd.DataFrame, scene: str, method: str) -> pd.DataFrame:
@@ -440,7 +454,8 @@ def readme(df: pd.DataFrame) -> str:
               "[memory](tables/memory.md), [accuracy](tables/accuracy.md), "
               "[crossover](tables/crossover.md), [direct vs pretess](tables/agreement.md)",
               "- every row with its environment: [runs.csv](runs.csv); raw per-ray outputs in "
-              "`raw/` (git-ignored)", ""]
+              "`raw/` (git-ignored: `make bench` writes them; `dispbench bench "
+              "--recompute-metrics` rescores from them)", ""]
     return "\n".join(lines)
 
 
@@ -456,8 +471,9 @@ def gallery(results_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def write_all(results_dir: Path) -> list[Path]:
-    """Regenerate every table and the README from runs.csv; returns the files written."""
+def write_all(results_dir: Path, cache_dir: Path = Path(".cache")) -> list[Path]:
+    """Regenerate every table and the README from runs.csv (and, for the agreement table,
+    the raw outputs and the references cached under ``cache_dir``); returns the files."""
     results_dir = Path(results_dir)
     df = load_frame(results_dir)
     if df.empty:
@@ -466,7 +482,7 @@ def write_all(results_dir: Path) -> list[Path]:
         "tables/speed.md": speed_table(df), "tables/build.md": build_table(df),
         "tables/memory.md": memory_table(df), "tables/accuracy.md": accuracy_table(df),
         "tables/crossover.md": crossover_table(df),
-        "tables/agreement.md": agreement_table(df, results_dir),
+        "tables/agreement.md": agreement_table(df, results_dir, cache_dir),
         "README.md": readme(df) + gallery(results_dir),
     }
     out = []

@@ -176,7 +176,9 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     out["stats"] = json.dumps(dict(sorted(hits.stats.items())), separators=(",", ":"))
     save_raw(Path(job["raw_path"]), hits, times, {
         "run_key": job["run_key"], "scene_key": scene.key, "scene_size": scene.size,
-        "reference_path": str(path), "method": job["method"], "params": job["params"],
+        # Relative to the cache folder, so that the raw file is valid in any checkout.
+        "reference_path": str(path.relative_to(Path(job["cache"]))),
+        "method": job["method"], "params": job["params"],
     })
     out["status"] = "ok"
     out["reason"] = ""

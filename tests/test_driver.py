@@ -205,7 +205,8 @@ def test_quick_suite_end_to_end(tmp_path, capsys):
     for r in rows:
         with np.load(tmp_path / "res" / "raw" / f"{r['run_key']}.npz") as z:
             meta = json.loads(str(z["meta"]))
-            ref = references.load(Path(meta["reference_path"]))
+            assert not Path(meta["reference_path"]).is_absolute()  # valid in any checkout
+            ref = references.load(results.reference_of_raw(meta, tmp_path / "cache"))
             m = metrics.accuracy(z["t"], z["normal"], ref.t, ref.normal, ref.rays.directions,
                                  meta["scene_size"])
         for k in ("hit_agreement", "false_misses", "t_err_p99", "normal_err_p99_deg"):
@@ -213,7 +214,15 @@ def test_quick_suite_end_to_end(tmp_path, capsys):
             assert float(r[k]) == pytest.approx(m[k], rel=1e-3, abs=1e-12), k
     print(f"quick suite: {len(rows)} runs in {elapsed:.1f} s")
     # ... and the CLI does it for the whole table, leaving it unchanged.
-    assert cli.main(["bench", "--recompute-metrics", "--results", str(tmp_path / "res")]) == 0
+    assert cli.main(["bench", "--recompute-metrics", "--results", str(tmp_path / "res"),
+                     "--cache", str(tmp_path / "cache")]) == 0
+    n_ok = sum(r["status"] == "ok" for r in rows)
+    assert f"rescored {n_ok} row(s)" in capsys.readouterr().out
+    assert results.read_rows(csv_path) == rows
+    # Without the cache the rows stay as they were, and the CLI says how many and why.
+    assert cli.main(["bench", "--recompute-metrics", "--results", str(tmp_path / "res"),
+                     "--cache", str(tmp_path / "nowhere")]) == 0
+    assert f"not rescored: {n_ok} ok row(s), reference missing" in capsys.readouterr().err
     assert results.read_rows(csv_path) == rows
 
     # A rerun skips every finished row; --force reruns the selected ones.

@@ -3,6 +3,8 @@ inputs (no tracing)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -242,3 +244,19 @@ def test_plugins_are_imported_once_per_process(tmp_path):
         registry.load_plugins([str(p)])
     assert builtins._dispbench_count == 1
     del builtins._dispbench_count
+
+
+def test_agreement_pairs_that_cannot_be_compared_are_counted(tmp_path):
+    rows = [{"method": m, "run_key": k, "knob_value": "16", "status": "ok", "threads": 1,
+             "scene": "s", "rayset": "primary", "trace_s_median": 1.0}
+            for m, k in (("direct", "ka"), ("pretess", "kb"))]
+    text = tables.agreement_table(_frame(rows), tmp_path, tmp_path / "cache")
+    assert "Not compared: 1 (scene, ray set, N) pair(s), raw output missing" in text
+
+
+def test_raw_reference_paths_resolve_against_the_cache(tmp_path):
+    from dispbench.harness.results import reference_of_raw
+
+    assert reference_of_raw({"reference_path": "references/k/a.npz"}, tmp_path) == (
+        tmp_path / "references" / "k" / "a.npz")
+    assert reference_of_raw({"reference_path": "/abs/a.npz"}, tmp_path) == Path("/abs/a.npz")
