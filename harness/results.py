@@ -20,7 +20,10 @@ from ..datasets.atomic import write_npz_atomic, write_text_atomic
 IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
             "scene_key", "rayset", "rayset_params", "n_rays", "threads", "thread_env")
 ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite")
-TIMING = ("build_s", "trace_s_median", "trace_s_min", "repeats", "warmup", "mrays_per_s")
+# trace_s_min and trace_s_max: the fastest and slowest of the timed repeats (the spread a
+# speed claim must exceed, harness/tables.py ``speed_verdict``).
+TIMING = ("build_s", "trace_s_median", "trace_s_min", "trace_s_max", "repeats", "warmup",
+          "mrays_per_s")
 SIZE = ("memory_bytes", "peak_rss_bytes", "rss_before_prepare_bytes", "micro_triangles")
 ACCURACY = ("reference", "hit_agreement", "false_hits", "false_misses", "n_common_hits",
             "t_err_p50", "t_err_p99", "t_err_max", "normal_err_p50_deg", "normal_err_p99_deg")

@@ -17,7 +17,8 @@ from .results import read_rows, reference_of_raw, save_text_atomic
 from .units import bytes_per_micro_triangle, human_bytes
 
 NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_median",
-           "trace_s_min", "repeats", "mrays_per_s", "memory_bytes", "peak_rss_bytes",
+           "trace_s_min", "trace_s_max", "repeats", "n_common_hits", "mrays_per_s",
+           "memory_bytes", "peak_rss_bytes",
            "micro_triangles", "hit_agreement", "false_hits", "false_misses", "t_err_p50",
            "t_err_p99", "t_err_max", "normal_err_p50_deg", "normal_err_p99_deg", "mean_cells",
            "mean_steps", "mean_shells")
@@ -25,6 +26,10 @@ _SHORT = {"ok": None, "out of memory": "OOM", "timeout": "timeout", "error": "er
           "crashed": "crashed"}
 # Speed ratios quoted in the README (direct vs pretess, 1 thread, primary rays).
 HEADLINE_N = (16, 64, 256)
+# A sentence may call one method faster only from rows with at least this many rays.
+MIN_RAYS_FOR_SPEED_CLAIM = 10_000
+# Verdicts of ``speed_verdict``.
+FIRST, SECOND, NO_DIFFERENCE, NO_CLAIM = "first", "second", "no measurable difference", None
 
 
 def load_frame(results_dir: Path) -> pd.DataFrame:
@@ -222,11 +227,48 @@ def accuracy_table(df: pd.DataFrame) -> str:
     return "".join(out)
 
 
+def _num_of(row: pd.Series, col: str) -> float:
+    v = pd.to_numeric(pd.Series([row.get(col)]), errors="coerce").iloc[0]
+    return float(v)
+
+
+def speed_verdict(a: pd.Series, b: pd.Series) -> tuple[str | None, str]:
+    """Whether row ``a`` or ``b`` traced measurably faster, and why (or why no claim).
+
+    A claim needs both rows ok on the same rays (same scene, ray set and ray count) with
+    hits (n_common_hits > 0 in each: rays that hit nothing measure no traversal), at least
+    MIN_RAYS_FOR_SPEED_CLAIM rays, at least two timed repeats each, and repeat ranges [trace_s_min, trace_s_max] that do not
+    overlap; overlapping ranges are "no measurable difference". Returns (FIRST | SECOND |
+    NO_DIFFERENCE | NO_CLAIM, reason)."""
+    if a.get("status") != "ok" or b.get("status") != "ok":
+        return NO_CLAIM, "not both ok"
+    if (a.get("scene_label"), a.get("rayset_label")) != (b.get("scene_label"),
+                                                         b.get("rayset_label")):
+        return NO_CLAIM, "different rays"
+    na, nb = _num_of(a, "n_rays"), _num_of(b, "n_rays")
+    if not (na == nb and na >= MIN_RAYS_FOR_SPEED_CLAIM):
+        return NO_CLAIM, f"fewer than {MIN_RAYS_FOR_SPEED_CLAIM:,} rays"
+    if not (_num_of(a, "n_common_hits") > 0 and _num_of(b, "n_common_hits") > 0):
+        return NO_CLAIM, "no ray hit (nothing traversed)"
+    if not (_num_of(a, "repeats") >= 2 and _num_of(b, "repeats") >= 2):
+        return NO_CLAIM, "a single repeat has no spread"
+    lo_a, hi_a = _num_of(a, "trace_s_min"), _num_of(a, "trace_s_max")
+    lo_b, hi_b = _num_of(b, "trace_s_min"), _num_of(b, "trace_s_max")
+    if any(math.isnan(x) for x in (lo_a, hi_a, lo_b, hi_b)):
+        return NO_CLAIM, "spread of repeats not recorded"
+    if hi_a < lo_b:
+        return FIRST, "repeat ranges apart"
+    if hi_b < lo_a:
+        return SECOND, "repeat ranges apart"
+    return NO_DIFFERENCE, "repeat ranges overlap"
+
+
 def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
                    ) -> list[dict[str, Any]]:
-    """Per scene, ray set and thread count: the smallest swept N from which ``fast`` traces
-    faster than ``slow`` at every larger swept N where both ran, the N at which ``slow``
-    first ran out of memory, and the speed ratios."""
+    """Per scene, ray set and thread count: the speed verdict (``speed_verdict``) of ``fast``
+    against ``slow`` at each swept N where both ran, the smallest swept N from which ``fast``
+    is measurably faster at every larger such N, the N at which ``slow`` first ran out of
+    memory, and the ratios of median trace times."""
     out = []
     for (sc, rs, th), sub in df.groupby(["scene_label", "rayset_label", "threads"], sort=True):
         a = sub[sub["method_label"] == fast].drop_duplicates("knob_value").set_index("knob_value")
@@ -237,9 +279,10 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
         both = [lv for lv in levels
                 if a.loc[lv, "status"] == "ok" and b.loc[lv, "status"] == "ok"]
         ratio = {lv: b.loc[lv, "trace_s_median"] / a.loc[lv, "trace_s_median"] for lv in both}
+        verdict = {lv: speed_verdict(a.loc[lv], b.loc[lv]) for lv in both}
         cross = None
         for i, lv in enumerate(both):
-            if all(ratio[x] > 1 for x in both[i:]):
+            if all(verdict[x][0] == FIRST for x in both[i:]):
                 cross = lv
                 break
         sc_rows = df[(df["scene_label"] == sc) & (df["method_label"] == slow)]
@@ -251,7 +294,7 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
         if not both and oom_n is None:
             continue
         out.append({"scene": sc, "rayset": rs, "threads": int(th), "crossover": cross,
-                    "levels": both, "ratio": ratio, "oom": oom_n,
+                    "levels": both, "ratio": ratio, "verdict": verdict, "oom": oom_n,
                     "max_fit": fits["knob_value"].iloc[-1] if len(fits) else None,
                     "max_n": levels[-1] if levels else None})
     return out
@@ -262,20 +305,58 @@ def crossover_table(df: pd.DataFrame) -> str:
     rows = []
     for c in crossover_rows(df):
         cross = (f"N >= {c['crossover']}" if c["crossover"] is not None
-                 else f"never (swept to N={c['levels'][-1]})" if c["levels"] else "n/a")
+                 else "at no swept N" if c["levels"] else "n/a")
         oom = (f"N = {c['oom']}" if c["oom"] is not None
                else f"fits to N = {c['max_fit']}" if c["max_fit"] is not None else "n/a")
         ratios = ", ".join(f"N={lv}: {g(r)}" for lv, r in c["ratio"].items())
-        rows.append([c["scene"], c["rayset"], c["threads"], cross, oom, ratios])
+        verdicts = "; ".join(f"N={lv}: {_verdict_word(v)}" for lv, v in c["verdict"].items())
+        rows.append([c["scene"], c["rayset"], c["threads"], cross, oom, ratios, verdicts])
     head = ("# Crossover: direct vs pretess\n\n"
-            "direct beats pretess = smallest swept N from which direct's median trace time is "
-            "below pretess's at every larger swept N where both ran (same threads). "
-            "ratio = pretess time / direct time (> 1: direct faster). pretess out of memory = "
-            "smallest N where pretess refused or was killed for memory.\n\n")
+            "verdict = which method traced measurably faster at that N: both rows ok on the "
+            f"same >= {MIN_RAYS_FOR_SPEED_CLAIM:,} rays with hits, and the ranges of their "
+            "repeat times (trace_s_min to trace_s_max) apart; overlapping ranges = no "
+            "measurable difference; otherwise no claim, with the reason. direct beats pretess "
+            "= smallest swept N from which direct is measurably faster at every larger swept "
+            "N where both ran (same threads). ratio = pretess median time / direct median "
+            "time. pretess out of memory = smallest N where pretess refused or was killed for "
+            "memory.\n\n")
     if not rows:
         return head + "No scene has both direct and pretess rows yet.\n"
     return head + md_table(["scene", "rays", "threads", "direct beats pretess",
-                            "pretess out of memory", "ratio by N"], rows)
+                            "pretess out of memory", "ratio by N", "verdict by N"], rows)
+
+
+def _verdict_word(v: tuple[str | None, str], first: str = "direct",
+                  second: str = "pretess") -> str:
+    kind, why = v
+    if kind == FIRST:
+        return f"{first} faster"
+    if kind == SECOND:
+        return f"{second} faster"
+    if kind == NO_DIFFERENCE:
+        return NO_DIFFERENCE
+    return f"no claim ({why})"
+
+
+def speed_sentence(c: dict[str, Any], first: str = "direct", second: str = "pretess") -> str:
+    """One evidence-backed sentence about a crossover row: which method is measurably faster
+    at which N, or that there is no measurable difference, or why nothing is claimed."""
+    by: dict[str, list[str]] = {}
+    for lv, v in c["verdict"].items():
+        by.setdefault(_verdict_word(v, first, second), []).append(str(lv))
+    parts = []
+    if c["crossover"] is not None:
+        parts.append(f"{first} measurably faster from N = {c['crossover']}")
+    for word in (f"{first} faster", f"{second} faster", NO_DIFFERENCE):
+        if word in by and not (word == f"{first} faster" and c["crossover"] is not None):
+            parts.append(f"{'measurably ' + word if word != NO_DIFFERENCE else word} at "
+                         f"N = {', '.join(by[word])}")
+    claimless = {w: lv for w, lv in by.items() if w.startswith("no claim")}
+    for word, lv in claimless.items():
+        parts.append(f"{word} at N = {', '.join(lv)}")
+    if c["oom"] is not None:
+        parts.append(f"{second} out of memory from N = {c['oom']}")
+    return "; ".join(parts) if parts else "no comparable rows"
 
 
 def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
@@ -362,16 +443,32 @@ def claims_table(df: pd.DataFrame) -> str:
             bpt_source, "make bench")
     cross = crossover_rows(df)
     if cross:
+        def kinds(c: dict[str, Any]) -> set[str | None]:
+            return {v[0] for v in c["verdict"].values()}
+
+        claimed = [c for c in cross if kinds(c) - {NO_CLAIM}]
+        pt_all = [c for c in claimed if kinds(c) == {SECOND}]
         faster = [f"{c['scene']} {c['rayset']} at {c['threads']} thread(s) "
-                  f"(from N = {c['crossover']})" for c in cross if c["crossover"] is not None]
+                  f"(from N = {c['crossover']})" for c in claimed if c["crossover"] is not None]
+        same = [c for c in claimed if NO_DIFFERENCE in kinds(c)]
         oom = sorted({f"{c['scene']} at N = {c['oom']}" for c in cross if c["oom"] is not None})
+        parts = []
+        if claimed:
+            parts.append(f"of {len(claimed)} (scene, ray set, threads) cases with evidence, "
+                         f"pretess measurably faster at every compared N in {len(pt_all)}")
+        if faster:
+            parts.append(f"direct measurably faster in {', '.join(faster)}")
+        if same:
+            parts.append(f"no measurable difference at some N in {len(same)}")
+        if len(cross) > len(claimed):
+            parts.append(f"no speed claim in {len(cross) - len(claimed)} of {len(cross)} "
+                         f"cases (fewer than {MIN_RAYS_FOR_SPEED_CLAIM:,} rays, no hits, a "
+                         "single repeat or no recorded spread; see tables/crossover.md)")
+        if oom:
+            parts.append(f"pretess out of memory on {', '.join(oom)}")
+        text = "; ".join(parts)
         add("pre-tessellation is faster when the displaced geometry is small",
-            "(expected, not measured)",
-            f"pretess faster at every N where it fits in {len(cross) - len(faster)} of "
-            f"{len(cross)} (scene, ray set, threads) cases"
-            + (f"; direct faster in {', '.join(faster)}" if faster else "")
-            + (f"; pretess out of memory on {', '.join(oom)}" if oom else ""),
-            "make bench; make bench SUITE=paper")
+            "(expected, not measured)", text, "make bench; make bench SUITE=paper")
     pot = _scene_rows(ok, "pottery", "direct")
     if len(pot):
         at80 = pot[pot["knob_value_num"] == 80]
@@ -443,10 +540,8 @@ def readme(df: pd.DataFrame) -> str:
         for c in cr:
             rat = ", ".join(f"N={lv}: {g(c['ratio'][lv])}" for lv in c["ratio"]
                             if str(lv).isdigit() and int(lv) in HEADLINE_N)
-            cross = f"N = {c['crossover']}" if c["crossover"] is not None else "no swept N"
-            oom = f"N = {c['oom']}" if c["oom"] is not None else "no swept N"
-            lines.append(f"- {c['scene']}, {c['rayset']}: direct faster from {cross}; "
-                         f"pretess out of memory at {oom}; pretess/direct time {rat or 'n/a'}")
+            lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c)}"
+                         + (f"; pretess/direct median time {rat}" if rat else ""))
     lines += ["", claims_table(df), "",
               "Figures (paper and comparison plots): [figures/README.md](figures/README.md), "
               "regenerated by `make figures`.", "", "## Tables\n",

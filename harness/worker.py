@@ -166,7 +166,8 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     assert hits is not None
     out["peak_rss_bytes"] = peak_rss_bytes()
     med = statistics.median(times)
-    out.update(trace_s_median=med, trace_s_min=min(times), repeats=len(times),
+    out.update(trace_s_median=med, trace_s_min=min(times), trace_s_max=max(times),
+               repeats=len(times),
                warmup=int(job["warmup"]),
                mrays_per_s=len(rays) / med / 1e6 if med > 0 else float("nan"))
 

@@ -124,24 +124,63 @@ def _frame(rows):
     return df
 
 
+def _timed(method, n, median, spread=0.05, **kw):
+    """An ok row on 10^4 rays with hits, its repeats within +-spread of the median."""
+    return {"method": method, "knob_value": str(n), "status": "ok", "trace_s_median": median,
+            "trace_s_min": median * (1 - spread), "trace_s_max": median * (1 + spread),
+            "repeats": 5, "n_rays": 10_000, "n_common_hits": 5000, "scene": "s",
+            "rayset": "primary", "threads": 1, **kw}
+
+
 def test_crossover_and_out_of_memory():
     rows = []
     # pretess is 2x faster at N=1, equal at 4, then slower; it refuses N=1024.
     for n, td, tp in [(1, 2.0, 1.0), (4, 1.0, 1.0), (16, 1.0, 2.0), (64, 1.0, 4.0)]:
-        rows.append({"method": "direct", "knob_value": str(n), "status": "ok",
-                     "trace_s_median": td})
-        rows.append({"method": "pretess", "knob_value": str(n), "status": "ok",
-                     "trace_s_median": tp})
-    rows.append({"method": "direct", "knob_value": "1024", "status": "ok", "trace_s_median": 9})
-    rows.append({"method": "pretess", "knob_value": "1024", "status": "out of memory",
-                 "trace_s_median": float("nan")})
-    for r in rows:
-        r.update(scene="s", rayset="primary", threads=1)
+        rows += [_timed("direct", n, td), _timed("pretess", n, tp)]
+    rows.append(_timed("direct", 1024, 9.0))
+    rows.append({**_timed("pretess", 1024, float("nan")), "status": "out of memory"})
     (c,) = tables.crossover_rows(_frame(rows))
     assert c["crossover"] == "16"
     assert c["oom"] == "1024" and c["max_fit"] == "64"
     assert c["ratio"]["64"] == pytest.approx(4.0)
     assert "N >= 16" in tables.crossover_table(_frame(rows))
+    s = tables.speed_sentence(c)
+    assert s == ("direct measurably faster from N = 16; measurably pretess faster at N = 1; "
+                 "no measurable difference at N = 4; pretess out of memory from N = 1024")
+
+
+@pytest.mark.parametrize("change, why", [
+    ({"n_common_hits": 0}, "no ray hit"),          # rays that hit nothing measure nothing
+    ({"n_rays": 576}, "fewer than 10,000 rays"),
+    ({"repeats": 1}, "a single repeat"),
+    ({"trace_s_max": float("nan")}, "spread of repeats not recorded"),
+])
+def test_no_speed_claim_without_evidence(change, why):
+    a = pd.Series(_timed("direct", 16, 1.0, scene_label="s", rayset_label="p"))
+    b = pd.Series(_timed("pretess", 16, 3.0, scene_label="s", rayset_label="p"))
+    assert tables.speed_verdict(a, b) == (tables.FIRST, "repeat ranges apart")
+    kind, reason = tables.speed_verdict(pd.Series({**a.to_dict(), **change}), b)
+    assert kind is tables.NO_CLAIM and why in reason
+
+
+def test_overlapping_repeats_are_no_measurable_difference():
+    a = pd.Series(_timed("direct", 16, 1.0, spread=0.3, scene_label="s", rayset_label="p"))
+    b = pd.Series(_timed("pretess", 16, 1.2, spread=0.3, scene_label="s", rayset_label="p"))
+    assert tables.speed_verdict(a, b)[0] == tables.NO_DIFFERENCE
+
+
+def test_readme_sentences_never_claim_from_rays_that_hit_nothing():
+    rows = [_timed("direct", 4, 1.0, n_common_hits=0), _timed("pretess", 4, 1.5,
+                                                                 n_common_hits=0)]
+    for r in rows:
+        r.update(rayset="shadow", cpu="c", cores=2, host="h", git_sha="x", date="d", suite="s",
+                 memory_bytes=1, micro_triangles=1, build_s=0.1, hit_agreement=1.0,
+                 t_err_p99=0.0, mrays_per_s=0.01, knob="N", params="{}", scene_params="",
+                 rayset_params="", reference="r")
+    text = tables.readme(_frame(rows))
+    assert "faster" not in text.replace("is faster when", "")
+    assert "no speed claim in 1" in text
+    assert "no swept N" not in text
 
 
 def test_ray_generator_calls_the_rayset_contract():
