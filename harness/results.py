@@ -16,7 +16,7 @@ from typing import Any
 
 from ..datasets.atomic import write_npz_atomic, write_text_atomic
 
-# Column groups of the results contract (architecture.md, "Results").
+# Column groups of the results contract (docs/architecture.md, "Results").
 IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
             "scene_key", "rayset", "rayset_params", "n_rays", "threads", "thread_env")
 ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite")

@@ -237,8 +237,9 @@ def speed_verdict(a: pd.Series, b: pd.Series) -> tuple[str | None, str]:
 
     A claim needs both rows ok on the same rays (same scene, ray set and ray count) with
     hits (n_common_hits > 0 in each: rays that hit nothing measure no traversal), at least
-    MIN_RAYS_FOR_SPEED_CLAIM rays, at least two timed repeats each, and repeat ranges [trace_s_min, trace_s_max] that do not
-    overlap; overlapping ranges are "no measurable difference". Returns (FIRST | SECOND |
+    MIN_RAYS_FOR_SPEED_CLAIM rays, at least two timed repeats each, and repeat ranges
+    [trace_s_min, trace_s_max] that do not overlap; overlapping ranges are "no measurable
+    difference". Returns (FIRST | SECOND |
     NO_DIFFERENCE | NO_CLAIM, reason)."""
     if a.get("status") != "ok" or b.get("status") != "ok":
         return NO_CLAIM, "not both ok"

@@ -1,5 +1,5 @@
 """Per-face detail levels: edges between faces of different N are made conforming, so the
-displaced surface stays closed (issue 4)."""
+displaced surface stays closed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The direct column traversal against independent references (issue 2)."""
+"""The direct column traversal against independent references."""
 
 from __future__ import annotations
 

@@ -373,7 +373,7 @@ def test_a_broken_figure_does_not_stop_the_others(tmp_path: Path,
     ("fig09_pottery", "pottery"), ("fig10_terrain", "terrain")])
 def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                name: str, scene_name: str) -> None:
-    # The real scenes come from the datasets work; a small icosphere stands in for each so the
+    # The real scenes are large; a small icosphere stands in for each so the
     # figure code runs here too (levels kept small: meta N, per-face N).
     from dispbench.datasets.scenes import SCENES
 

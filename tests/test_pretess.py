@@ -30,7 +30,7 @@ NORMAL_TOL = 2e-6
 T_REL_TOL = 2e-5
 BARY_TOL = 1e-4
 GRAZING_COS = 0.05
-# Fraction of rays that must agree on hit/miss and base triangle (issue 3): float32 rounding
+# Fraction of rays that must agree on hit/miss and base triangle: float32 rounding
 # may flip rays that pass within ~1e-7 of a base edge or of the silhouette.
 AGREE = 0.999
 

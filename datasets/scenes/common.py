@@ -50,7 +50,7 @@ def numeric_reference(note: str) -> dict[str, Any]:
     """The reference of a scene without an analytic surface: a documented high-detail trace."""
     return {
         "type": "numeric",
-        "how": "pretess (or direct) at 4x the largest N swept, or march with a tiny step",
+        "how": "direct at 4x the largest N swept (capped), as harness/references.py makes it",
         "note": note,
     }
 

@@ -52,8 +52,8 @@ def bumpy(
     """Smoothed icosahedron plus high-frequency fBm bumps bounded by ``relief`` x radius.
 
     With unit radial vertex normals the interpolated normal is P / radius, so every normal line
-    is a ray from the centre and the shell condition (algorithm.md section 1) is h > -radius:
-    relief 0.5 keeps it at subdivision 0. ``frequency`` is in cycles per radius.
+    is a ray from the centre and the shell condition (docs/algorithm.md, section 1) is
+    h > -radius: relief 0.5 keeps it at subdivision 0. ``frequency`` is in cycles per radius.
     """
     _check("bumpy", subdivisions, radius)
     if not 0 < relief < 0.9:

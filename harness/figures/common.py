@@ -59,7 +59,7 @@ def require_scene(figure: str, name: str, **params: Any) -> Scene:
     if name not in SCENES:
         raise FigureUnavailable(
             f"{figure} needs the scene {name!r}, which is not registered here (known: "
-            f"{', '.join(sorted(SCENES))}); it comes with the datasets work (issue 4)")
+            f"{', '.join(sorted(SCENES))})")
     return make_scene(name, **params)
 
 

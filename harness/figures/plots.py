@@ -1,4 +1,4 @@
-"""The comparison plots, read from ``results/runs.csv`` (architecture.md "Results").
+"""The comparison plots, read from ``results/runs.csv`` (docs/architecture.md, "Results").
 
 Each plot reads results and never runs a benchmark: missing rows raise ``ResultsMissing``
 naming the suite to run. Rows with a status other than ``ok`` are left out; optional columns

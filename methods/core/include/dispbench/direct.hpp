@@ -2,7 +2,7 @@
 // triangle whose shell the ray's line crosses, walk the level-N cells from the interval's
 // entry to its exit and intersect each cell's one micro-triangle. No micro-triangle is stored.
 //
-// The walk follows the mixed-sign formulation of design/algorithm.md section 3: every grid
+// The walk follows the mixed-sign formulation of docs/algorithm.md, section 3: every grid
 // point x has the side sign sigma(x) = n_x . (d x (P_x - o)) >= 0, computed from base points
 // and normals only (canonically, see grid.hpp), so neighbouring cells and neighbouring faces
 // take the same decision from the same numbers. In a cell with corners in winding order the

@@ -1,4 +1,4 @@
-// Strategy C, a fair fixed-step ray march (design/algorithm.md section 5). Per base triangle
+// Strategy C, a fair fixed-step ray march (docs/algorithm.md, section 5). Per base triangle
 // whose shell the ray's line crosses (the same BVH and shell intervals as `direct`), sample t
 // with a fixed step inside each inside interval only, map each sample x to shell coordinates
 // (a, b, c, h_x), and find the first sign change of g = h_x - h(a, b, c), where h is the

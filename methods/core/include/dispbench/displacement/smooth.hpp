@@ -1,5 +1,5 @@
-// {"type": "smooth"}: the paper's smoothing displacement (algorithm.md section 6), built from one
-// triangle's vertices p_i and vertex normals n_i only.
+// {"type": "smooth"}: the paper's smoothing displacement (docs/algorithm.md, section 6), built
+// from one triangle's vertices p_i and vertex normals n_i only.
 //
 // Edges: on edge (lo, hi), with weights (w_lo, w_hi) and t = w_hi, the cubic Hermite
 //   h(t) = g0 t (1-t)^2 - g1 t^2 (1-t),  g0 = (p_lo - p_hi).n_lo / |n_lo|^2,
