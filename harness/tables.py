@@ -42,7 +42,7 @@ def load_frame(results_dir: Path) -> pd.DataFrame:
             df[c + "_num" if c == "knob_value" else c] = pd.to_numeric(df[c], errors="coerce")
     df["scene_label"] = [s if p in ("", "{}") else f"{s} {p}"
                          for s, p in zip(df["scene"], df["scene_params"], strict=True)]
-    df["rayset_label"] = [_rayset_label(r, p)
+    df["rayset_label"] = [rayset_label(r, p)
                           for r, p in zip(df["rayset"], df["rayset_params"], strict=True)]
     df["method_label"] = [_method_label(m, k, p) for m, k, p in
                           zip(df["method"], df["knob"], df["params"], strict=True)]
@@ -52,7 +52,7 @@ def load_frame(results_dir: Path) -> pd.DataFrame:
     return df.drop(columns="_bad")
 
 
-def _rayset_label(name: str, params: str) -> str:
+def rayset_label(name: str, params: str) -> str:
     """``primary 96x96``, ``random n=8192 seed=1``, ``shadow of primary 96x96``."""
     try:
         p = json.loads(params) if params else {}

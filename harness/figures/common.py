@@ -4,6 +4,7 @@ the errors that name what is missing, the results loader and the render helper."
 from __future__ import annotations
 
 import json
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +47,10 @@ class FigureContext:
     formats: tuple[str, ...] = ("png", "pdf")
     dpi: int | None = None        # PNG resolution; None: the pinned style's savefig.dpi
     notes: list[str] = field(default_factory=list)
+    # Per plot: rows of runs.csv read, and the rows not drawn by reason (shown on the figure).
+    rows_read: dict[str, int] = field(default_factory=dict)
+    not_drawn: dict[str, Counter[str]] = field(default_factory=dict)
+    merged: dict[str, int] = field(default_factory=dict)
     renders: list[RenderInfo] = field(default_factory=list)   # every render made, in order
 
     @property
@@ -96,11 +101,18 @@ def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFr
     if missing:
         raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing)}; "
                              f"{SUITE_HINT}")
+    ctx.rows_read[what] = len(df)
+    dropped = ctx.not_drawn.setdefault(what, Counter())
     if "status" in df.columns:
-        df = df[df["status"].astype(str) == "ok"]
+        bad = df["status"].astype(str) != "ok"
+        dropped.update(df.loc[bad, "status"].astype(str))
+        df = df[~bad]
     for c in need:
         if c not in ("method", "knob", "scene", "rayset", "params", "status", "reason"):
-            df = df[pd.to_numeric(df[c], errors="coerce").notna()]
+            has = pd.to_numeric(df[c], errors="coerce").notna()
+            if (~has).any():
+                dropped[f"no {c}"] += int((~has).sum())
+            df = df[has]
     if df.empty:
         raise ResultsMissing(f"{what}: {path} has no ok rows with {', '.join(need)}; "
                              f"{SUITE_HINT}")

@@ -1,21 +1,25 @@
 """The comparison plots, read from ``results/runs.csv`` (docs/architecture.md, "Results").
 
 Each plot reads results and never runs a benchmark: missing rows raise ``ResultsMissing``
-naming the suite to run. Rows with a status other than ``ok`` are left out; optional columns
-(peak_rss_bytes, micro_triangles, t_err_max, mean_cells, mean_steps, ...) are drawn
-when present. The x axis "N" is knob_value where the knob is N, else the "N" in params; rows
-with neither (e.g. a step-only march) are left out of the N plots and listed in a note.
+naming the suite to run. Optional columns (peak_rss_bytes, micro_triangles, t_err_max,
+mean_cells, mean_steps, ...) are drawn when present. The x axis "N" is knob_value where the
+knob is N, else the "N" in params. No row is left out silently: every plot says under it how
+many rows of runs.csv it draws and why any others are not (not ok, no level N, ...).
 """
 
 from __future__ import annotations
 
 import re
+import textwrap
+from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 
+import matplotlib.ticker as mticker
 import numpy as np
 import pandas as pd
 
+from ..tables import rayset_label
 from ..units import human_bytes
 from .common import (
     FigureContext,
@@ -24,7 +28,7 @@ from .common import (
     level_column,
     load_runs,
 )
-from .style import method_color, plt, save_figure
+from .style import method_style, plt, save_figure
 
 # The scenes whose reference is the analytic sphere: icosphere's names (icosphere-s0-r1, ...).
 SPHERE_SCENES = re.compile(r"^icosphere(-s\d+-r[0-9.e+-]+)?$")
@@ -42,30 +46,34 @@ def machine_ram_bytes(meminfo: str | Path = "/proc/meminfo") -> int | None:
 
 
 # -- helpers -------------------------------------------------------------------------------
+def _labelled(df: pd.DataFrame) -> pd.DataFrame:
+    """Panel keys: the scene with its parameters, the ray set with its parameters (so that
+    96x96 and 320x240 primary rays never share a line), and numeric threads."""
+    def col(name: str) -> pd.Series:
+        return df[name].fillna("").astype(str) if name in df.columns else pd.Series(
+            "", index=df.index)
+
+    scene = [s if p in ("", "{}") else f"{s} {p}"
+             for s, p in zip(col("scene"), col("scene_params"), strict=True)]
+    rays = [rayset_label(r, p) for r, p in zip(col("rayset"), col("rayset_params"), strict=True)]
+    th = pd.to_numeric(df["threads"], errors="coerce") if "threads" in df.columns else 1
+    return df.assign(scene_label=scene, rayset_label=rays, threads=th)
+
+
 def _with_level(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame:
-    df = df.assign(N=level_column(df))
-    skipped = sorted(set(df.loc[df["N"].isna(), "method"].astype(str)))
-    if skipped:
-        ctx.notes.append(f"{what}: rows of {', '.join(skipped)} have no N and are not drawn")
-    df = df[df["N"].notna() & (df["N"] > 0)]
+    df = _labelled(df).assign(N=level_column(df))
+    no_n = df["N"].isna() | ~(df["N"] > 0)
+    if no_n.any():
+        ctx.not_drawn.setdefault(what, Counter())["with no single level N (per-face)"] += int(
+            no_n.sum())
+    df = df[~no_n]
     if df.empty:
         raise ResultsMissing(f"{what}: no rows with a level N in {ctx.runs_csv}; run `make "
                              "bench` (or `dispbench bench --suite default`) first")
     return df
 
 
-def _threads(df: pd.DataFrame, ctx: FigureContext, what: str) -> tuple[pd.DataFrame, str]:
-    """Compare at one thread count: the largest in the file."""
-    if "threads" not in df.columns:
-        return df, ""
-    th = pd.to_numeric(df["threads"], errors="coerce")
-    top = th.max()
-    if th.nunique() > 1:
-        ctx.notes.append(f"{what}: drawn at threads={top:g} only")
-    return df[th == top], f", threads = {top:g}"
-
-
-def _grid(keys: list[tuple[str, ...]], w: float = 3.6, h: float = 3.0
+def _grid(keys: list[tuple[str, ...]], w: float = 3.8, h: float = 3.0
           ) -> tuple[plt.Figure, list[plt.Axes]]:
     n = len(keys)
     cols = min(3, n)
@@ -86,38 +94,125 @@ def _groups(df: pd.DataFrame, by: Iterable[str]) -> list[tuple[tuple[str, ...], 
             for k, g in df.groupby(by, sort=True)]
 
 
-def _series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, label: str | None = None,
-            ls: str = "-", marker: str = "o", **kw: object) -> None:
-    """One line per method: median of y over duplicate x, positive values only (log axes)."""
-    for m, gm in g.groupby("method", sort=True):
-        s = gm[[x, y]].apply(pd.to_numeric, errors="coerce").dropna()
-        s = s[(s[x] > 0) & (s[y] > 0)].groupby(x)[y].median().sort_index()
+def _thread_ls(g: pd.DataFrame) -> dict[float, str]:
+    """Line style per thread count of a whole plot (so that a label means one style in every
+    panel): the largest solid, the others dashed, dotted."""
+    ths = sorted(g["threads"].dropna().unique(), reverse=True)
+    return {t: ("-", "--", ":", "-.")[min(i, 3)] for i, t in enumerate(ths)}
+
+
+def _series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, ctx: FigureContext, what: str,
+            label: str = "", by_threads: bool = False, ls: str | None = None,
+            marker: str | None = None, styles: dict[float, str] | None = None) -> None:
+    """One line per method (and per thread count if ``by_threads``); rows sharing an x are
+    merged as their median (counted); non-positive values cannot sit on a log axis (counted)."""
+    keys = ["method", "threads"] if by_threads and "threads" in g.columns else ["method"]
+    styles = (styles or _thread_ls(g)) if by_threads else {}
+    tally = ctx.not_drawn.setdefault(what, Counter())
+    for k, gm in g.groupby(keys, sort=True):
+        m, th = (k[0], k[1]) if len(keys) == 2 else ((k[0] if isinstance(k, tuple) else k), None)
+        s = gm[[x, y]].apply(pd.to_numeric, errors="coerce")
+        bad = ~((s[x] > 0) & (s[y] > 0))
+        if bad.any():
+            tally[f"with a non-positive or missing {y} (log axis)"] += int(bad.sum())
+        s = s[~bad]
         if s.empty:
             continue
-        ax.plot(s.index, s.values, ls=ls, marker=marker, color=method_color(str(m)),
-                label=f"{m}{label or ''}", **kw)
+        dup = int(len(s) - s[x].nunique())
+        if dup:
+            ctx.merged[what] = ctx.merged.get(what, 0) + dup
+        s = s.groupby(x)[y].median().sort_index()
+        st = method_style(str(m))
+        if marker is not None:
+            st = {**st, "marker": marker, "ms": 3.0 if marker == "." else st["ms"]}
+        line_ls = ls or (styles.get(th, "-") if th is not None else "-")
+        name = f"{m}{label}" + (f", {th:g} thread{'s' if th != 1 else ''}" if th is not None
+                                else "")
+        ax.plot(s.index, s.values, ls=line_ls, label=name, **st)
+
+
+def _nice_log_ticks(ax: plt.Axes, axis: str, values: np.ndarray | None = None) -> None:
+    """Readable ticks on a log axis: at the given values (thinned so that labels never
+    touch) or, for a range under a decade, a few plain numbers; never 1.045x10^1 labels."""
+    a = ax.xaxis if axis == "x" else ax.yaxis
+    lo, hi = ax.get_xlim() if axis == "x" else ax.get_ylim()
+    if values is not None and len(values):
+        v = np.unique(values[values > 0])
+        span = max(np.log10(v.max() / v.min()), 1e-9) if len(v) > 1 else 1.0
+        kept = [v[0]]
+        for x in v[1:]:
+            if np.log10(x / kept[-1]) >= span / 6:
+                kept.append(x)
+        a.set_major_locator(mticker.FixedLocator(kept))
+    elif hi / lo < 10:
+        ticks = [t for t in mticker.MaxNLocator(nbins=4).tick_values(lo, hi) if lo <= t <= hi
+                 and t > 0]
+        a.set_major_locator(mticker.FixedLocator(ticks))
+    elif hi / lo < 1000:
+        a.set_major_locator(mticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    else:
+        a.set_major_locator(mticker.LogLocator(base=10, numticks=8))
+        a.set_major_formatter(mticker.LogFormatterSciNotation())
+        a.set_minor_formatter(mticker.NullFormatter())
+        return
+    a.set_major_formatter(mticker.FuncFormatter(lambda t, _: f"{t:.3g}"))
+    a.set_minor_locator(mticker.NullLocator())
 
 
 def _finish(ax: plt.Axes, title: str, xlabel: str, ylabel: str, logx: bool = True,
-            logy: bool = True) -> None:
+            logy: bool = True, x_values: np.ndarray | None = None) -> None:
+    """Log scales, titles, and readable ticks (x at the swept values when given)."""
     if logx:
         ax.set_xscale("log")
     if logy:
         ax.set_yscale("log")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
+    if logx:
+        _nice_log_ticks(ax, "x", x_values)
+    if logy:
+        _nice_log_ticks(ax, "y")
 
 
-def _legend(fig: plt.Figure, axes: list[plt.Axes]) -> None:
-    """One legend for all panels, below them, so that no panel's data is covered."""
+def _levels(g: pd.DataFrame) -> np.ndarray:
+    return pd.to_numeric(g["N"], errors="coerce").dropna().to_numpy()
+
+
+def _legend(fig: plt.Figure, axes: list[plt.Axes], note: str = "") -> None:
+    """One legend for all panels, below them, so that no panel's data is covered; ``note``
+    (the row count and caveats) heads it, so the two never overlap."""
     seen: dict[str, object] = {}
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             seen.setdefault(lab, h)
     if seen:
-        fig.legend(list(seen.values()), list(seen), loc="outside lower center",
-                   ncol=min(4, len(seen)), frameon=False)
+        leg = fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+                         ncol=min(4, len(seen)), frameon=False, title=note or None,
+                         title_fontsize=7.5)
+        if note:
+            leg.get_title().set_color("0.25")
+    elif note:
+        fig.text(0.5, 0, note, ha="center", va="top", fontsize=7.5, color="0.25")
+
+
+def _footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: str,
+              *extra: str) -> None:
+    """The legend, headed by how many rows of runs.csv are drawn and why any others are not."""
+    read = ctx.rows_read.get(what, 0)
+    dropped = ctx.not_drawn.get(what, Counter())
+    n_out = sum(dropped.values())
+    text = f"Drawn: {read - n_out} of {read} rows of {ctx.runs_csv.name}"
+    if n_out:
+        text += "; not drawn: " + ", ".join(f"{k} {why}" for why, k in sorted(dropped.items()))
+    text += "."
+    if ctx.merged.get(what):
+        text += (f" {ctx.merged[what]} rows share a point with another row (same N, other "
+                 "ray sets or thread counts) and are drawn as the median.")
+    lines = [text, *extra]
+    width = int(fig.get_figwidth() * 17)
+    _legend(fig, axes, "\n".join(textwrap.fill(t, width) for t in lines))
+    ctx.notes.append(f"{what}: {' '.join(lines)}")
 
 
 def _title(key: tuple[str, ...]) -> str:
@@ -126,31 +221,47 @@ def _title(key: tuple[str, ...]) -> str:
 
 # -- the plots -------------------------------------------------------------------------------
 def plot_speed_vs_n(ctx: FigureContext) -> list[Path]:
-    """Trace speed (Mrays/s) against N per method, log-log, one panel per scene and ray set."""
+    """Trace speed (Mrays/s) against N per method and thread count, log-log, one panel per
+    scene and ray set."""
     what = "plot_speed_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset", "mrays_per_s"), what)
-    df, th = _threads(_with_level(df, ctx, what), ctx, what)
-    groups = _groups(df, ("scene", "rayset"))
+    df = _with_level(df, ctx, what)
+    groups = _groups(df, ("scene_label", "rayset_label"))
     fig, axes = _grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "mrays_per_s")
-        _finish(ax, _title(key), "N", "Mrays/s")
-    _legend(fig, axes)
-    fig.suptitle(f"Trace speed against N{th}")
+        _series(ax, g, "N", "mrays_per_s", ctx, what, by_threads=True,
+                styles=_thread_ls(df))
+        _finish(ax, _title(key), "N", "Mrays/s", x_values=_levels(g))
+    fig.suptitle("Trace speed against N (median of the repeats)")
+    _footnote(fig, axes, ctx, what)
     return save_figure(fig, what, ctx)
 
 
 def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
-    """Memory against N per method, with the machine's RAM as a horizontal line."""
+    """Memory against N per method, with the machine's RAM as a horizontal line; peak RSS
+    above the worker's resident set before prepare (interpreter, scene and rays)."""
     what = "plot_memory_vs_n"
     df = _with_level(load_runs(ctx, ("method", "scene", "memory_bytes"), what), ctx, what)
-    groups = _groups(df, ("scene",))
+    groups = _groups(df, ("scene_label",))
     ram = machine_ram_bytes()
     fig, axes = _grid([k for k, _ in groups])
+    extra = []
+    flat = 0
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "memory_bytes", " (reported)")
-        if "peak_rss_bytes" in g.columns:
-            _series(ax, g, "N", "peak_rss_bytes", " (peak RSS)", ls=":", marker=".")
+        _series(ax, g, "N", "memory_bytes", ctx, what, " (reported)")
+        if {"peak_rss_bytes", "rss_before_prepare_bytes"} <= set(g.columns):
+            grown = (pd.to_numeric(g["peak_rss_bytes"], errors="coerce")
+                     - pd.to_numeric(g["rss_before_prepare_bytes"], errors="coerce"))
+            flat += int((grown <= 0).sum())
+            _series(ax, g.assign(rss_growth=grown), "N", "rss_growth", _Quiet(ctx), what,
+                    " (peak RSS above baseline)", ls=":", marker=".")
+            extra = ["Peak RSS above baseline = the worker's peak resident set minus its peak "
+                     "before prepare (interpreter, libraries, scene and rays), median over "
+                     f"runs; {flat} runs grew by nothing (the build fitted in memory the "
+                     "worker had already touched) and have no point on the log axis."]
+        elif "peak_rss_bytes" in g.columns:
+            _series(ax, g, "N", "peak_rss_bytes", _Quiet(ctx), what, " (peak RSS, whole "
+                    "process)", ls=":", marker=".")
         if "micro_triangles" in g.columns:
             s = g.groupby("N")["micro_triangles"].max().sort_index()
             bpt, _ = bytes_per_micro_triangle(ctx)
@@ -158,24 +269,33 @@ def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
                     label=f"stored micro-triangles x {bpt:.0f} B")
         if ram:
             ax.axhline(ram, color="k", lw=1.2, ls="-.", label=f"RAM {human_bytes(ram)}")
-        _finish(ax, _title(key), "N", "bytes")
-    _legend(fig, axes)
+        _finish(ax, _title(key), "N", "bytes", x_values=_levels(g))
     fig.suptitle("Memory against N")
+    _footnote(fig, axes, ctx, what, *extra)
     return save_figure(fig, what, ctx)
 
 
+class _Quiet:
+    """A context stand-in that counts nothing: for a second series drawn from rows the
+    first one already accounted for."""
+
+    def __init__(self, ctx: FigureContext) -> None:
+        self.not_drawn: dict[str, Counter[str]] = {}
+        self.merged: dict[str, int] = {}
+        self.runs_csv = ctx.runs_csv
+
+
 def plot_build_vs_n(ctx: FigureContext) -> list[Path]:
-    """Build (prepare) time against N per method."""
+    """Build (prepare) time against N per method and thread count."""
     what = "plot_build_vs_n"
     df = _with_level(load_runs(ctx, ("method", "scene", "build_s"), what), ctx, what)
-    df, th = _threads(df, ctx, what)
-    groups = _groups(df, ("scene",))
+    groups = _groups(df, ("scene_label",))
     fig, axes = _grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "build_s")
-        _finish(ax, _title(key), "N", "build seconds")
-    _legend(fig, axes)
-    fig.suptitle(f"Build time against N{th}")
+        _series(ax, g, "N", "build_s", ctx, what, by_threads=True, styles=_thread_ls(df))
+        _finish(ax, _title(key), "N", "build seconds", x_values=_levels(g))
+    fig.suptitle("Build time against N (median over ray sets)")
+    _footnote(fig, axes, ctx, what)
     return save_figure(fig, what, ctx)
 
 
@@ -185,6 +305,10 @@ def _sphere_rows(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFram
         raise ResultsMissing(f"{what}: no rows of the sphere scene (icosphere) in "
                              f"{ctx.runs_csv}; run `make bench` (or `dispbench bench --suite "
                              "default`) first")
+    other = len(df) - len(sph)
+    if other:
+        ctx.not_drawn.setdefault(what, Counter())["of scenes without the analytic sphere"] += (
+            other)
     return sph
 
 
@@ -193,12 +317,12 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
     what = "plot_error_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset", "t_err_p99"), what)
     df = _with_level(_sphere_rows(df, ctx, what), ctx, what)
-    groups = _groups(df, ("scene", "rayset"))
+    groups = _groups(df, ("scene_label", "rayset_label"))
     fig, axes = _grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "t_err_p99", " p99")
+        _series(ax, g, "N", "t_err_p99", ctx, what, " p99")
         if "t_err_max" in g.columns:
-            _series(ax, g, "N", "t_err_max", " max", ls=":", marker=".")
+            _series(ax, g, "N", "t_err_max", _Quiet(ctx), what, " max", ls=":", marker=".")
         ref = g[["N", "t_err_p99"]].apply(pd.to_numeric, errors="coerce").dropna()
         ref = ref[ref["t_err_p99"] > 0]
         if not ref.empty:
@@ -207,27 +331,49 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
             ns = np.geomspace(n0, ref["N"].max() if ref["N"].max() > n0 else n0 * 10, 20)
             ax.plot(ns, e0 * (n0 / ns) ** 2, color="0.4", ls="--", lw=1.0,
                     label="O(1/N²) slope")
-        _finish(ax, _title(key), "N", "t error / scene size")
-    _legend(fig, axes)
-    fig.suptitle("Error against the sphere")
+        _finish(ax, _title(key), "N", "t error / scene size", x_values=_levels(g))
+    fig.suptitle("Error against the analytic sphere")
+    _footnote(fig, axes, ctx, what, "direct and pretess intersect the level-N micro-surface (the "
+              "same one, so their lines coincide); march finds the continuous surface, here "
+              "the sphere itself, so its error is its root finding's alone.")
     return save_figure(fig, what, ctx)
 
 
 def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
     """Error at equal memory: t error p99 against memory bytes, per method and scene."""
     what = "plot_error_vs_memory"
-    df = load_runs(ctx, ("method", "scene", "memory_bytes", "t_err_p99"), what)
-    groups = _groups(df, ("scene", "rayset"))
+    df = _labelled(load_runs(ctx, ("method", "scene", "memory_bytes", "t_err_p99"), what))
+    df = df.assign(N=level_column(df))
+    groups = _groups(df, ("scene_label", "rayset_label"))
     fig, axes = _grid([k for k, _ in groups])
+    tally = ctx.not_drawn.setdefault(what, Counter())
     for ax, (key, g) in zip(axes, groups, strict=True):
+        # One point per (method, N): direct's memory does not change with N, so points are
+        # joined in the order of N, not of memory.
         for m, gm in g.groupby("method", sort=True):
-            s = gm[["memory_bytes", "t_err_p99"]].apply(pd.to_numeric, errors="coerce")
-            s = s[(s > 0).all(axis=1)].sort_values("memory_bytes")
-            ax.plot(s["memory_bytes"], s["t_err_p99"], "o-", color=method_color(str(m)),
-                    label=str(m))
-        _finish(ax, _title(key), "memory bytes", "t error p99 / scene size")
-    _legend(fig, axes)
+            s = gm.assign(**{c: pd.to_numeric(gm[c], errors="coerce")
+                             for c in ("memory_bytes", "t_err_p99")})
+            ok = (s["memory_bytes"] > 0) & (s["t_err_p99"] > 0)
+            if (~ok).any():
+                tally["with a non-positive error or memory (log axes)"] += int((~ok).sum())
+            s = s[ok].fillna({"N": -1.0})
+            dup = int(len(s) - s["N"].nunique())
+            if dup:
+                ctx.merged[what] = ctx.merged.get(what, 0) + dup
+            s = s.groupby("N")[["memory_bytes", "t_err_p99"]].median().sort_index()
+            if len(s):
+                ax.plot(s["memory_bytes"], s["t_err_p99"], label=str(m),
+                        **method_style(str(m)))
+        refs = sorted(set(g["reference"].dropna().astype(str))) if "reference" in g else []
+        ref = ", ".join(refs) or "the scene's reference"
+        _finish(ax, f"{_title(key)}\nagainst {ref}", "memory bytes",
+                "t error p99 / scene size")
     fig.suptitle("Error at equal memory")
+    _footnote(fig, axes, ctx, what, "Each panel's reference is named under its title. direct and "
+              "pretess intersect the level-N micro-surface; march finds the continuous (limit) "
+              "surface. Against the analytic sphere march's error is its root finding's alone; "
+              "against a micro-surface reference it includes the gap between the two surfaces."
+              " direct (wide, pale) and march hold the same memory, so their points share x.")
     return save_figure(fig, what, ctx)
 
 
@@ -243,28 +389,39 @@ def pareto_front(memory: np.ndarray, speed: np.ndarray) -> np.ndarray:
 
 
 def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
-    """Speed against memory, every configuration a point, with the Pareto front."""
+    """Speed against memory, every configuration a point, with the Pareto front per thread
+    count."""
     what = "plot_speed_vs_memory"
-    df = load_runs(ctx, ("method", "scene", "rayset", "memory_bytes", "mrays_per_s"), what)
-    df, th = _threads(df, ctx, what)
-    groups = _groups(df, ("scene", "rayset"))
+    df = _labelled(load_runs(ctx, ("method", "scene", "rayset", "memory_bytes", "mrays_per_s"),
+                             what))
+    groups = _groups(df, ("scene_label", "rayset_label"))
     fig, axes = _grid([k for k, _ in groups])
+    tally = ctx.not_drawn.setdefault(what, Counter())
     for ax, (key, g) in zip(axes, groups, strict=True):
         s = g.assign(memory_bytes=pd.to_numeric(g["memory_bytes"], errors="coerce"),
                      mrays_per_s=pd.to_numeric(g["mrays_per_s"], errors="coerce"))
-        s = s[(s["memory_bytes"] > 0) & (s["mrays_per_s"] > 0)]
-        for m, gm in s.groupby("method", sort=True):
-            ax.scatter(gm["memory_bytes"], gm["mrays_per_s"], color=method_color(str(m)),
-                       label=str(m), s=22, zorder=3)
-        if not s.empty:
-            idx = pareto_front(s["memory_bytes"].to_numpy(), s["mrays_per_s"].to_numpy())
-            front = s.iloc[idx]
+        ok = (s["memory_bytes"] > 0) & (s["mrays_per_s"] > 0)
+        if (~ok).any():
+            tally["with non-positive memory or speed (log axes)"] += int((~ok).sum())
+        s = s[ok]
+        styles = _thread_ls(df)
+        for (m, th), gm in s.groupby(["method", "threads"], sort=True):
+            st = method_style(str(m))
+            filled = styles.get(th) == "-"
+            ax.scatter(gm["memory_bytes"], gm["mrays_per_s"], color=st["color"],
+                       marker=st["marker"], s=24 if m != "direct" else 48,
+                       facecolors=st["color"] if filled else "none",
+                       label=f"{m}, {th:g} thread{'s' if th != 1 else ''}", zorder=3)
+        for th, gt in s.groupby("threads", sort=True):
+            idx = pareto_front(gt["memory_bytes"].to_numpy(), gt["mrays_per_s"].to_numpy())
+            front = gt.iloc[idx]
             ax.step(front["memory_bytes"], front["mrays_per_s"], where="post", color="k",
-                    lw=1.0, ls="--", marker="o", mfc="none", ms=9, label="Pareto front",
-                    zorder=2)
+                    lw=0.9, ls=styles.get(th, "-"), zorder=2,
+                    label=f"Pareto front, {th:g} thread{'s' if th != 1 else ''}")
         _finish(ax, _title(key), "memory bytes", "Mrays/s")
-    _legend(fig, axes)
-    fig.suptitle(f"Speed against memory{th}")
+    fig.suptitle("Speed against memory")
+    _footnote(fig, axes, ctx, what, "Filled marks and solid fronts: the largest thread count; "
+              "hollow marks and dashed fronts: fewer threads.")
     return save_figure(fig, what, ctx)
 
 
@@ -276,19 +433,26 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
     if not cols:
         raise ResultsMissing(f"{what}: {ctx.runs_csv} has no mean_cells or mean_steps "
                              "column; run `make bench` (or `dispbench bench --suite default`)")
-    df = df[df[cols].apply(pd.to_numeric, errors="coerce").gt(0).any(axis=1)]
+    has = df[cols].apply(pd.to_numeric, errors="coerce").gt(0).any(axis=1)
+    if (~has).any():
+        ctx.not_drawn.setdefault(what, Counter())[
+            "without a cell or step counter (e.g. pretess), or with none counted"] += int(
+            (~has).sum())
+    df = df[has]
     if df.empty:
         raise ResultsMissing(f"{what}: no ok rows with cells or steps per ray in "
                              f"{ctx.runs_csv}; run `make bench` first")
     df = _with_level(df, ctx, what)
-    groups = _groups(df, ("scene", "rayset"))
+    groups = _groups(df, ("scene_label", "rayset_label"))
     fig, axes = _grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
         for c, ls in zip(cols, ("-", "--"), strict=False):
-            _series(ax, g, "N", c, f" ({c.split('_')[1]})", ls=ls)
-        _finish(ax, _title(key), "N", "per ray (mean)")
-    _legend(fig, axes)
+            present = g[pd.to_numeric(g[c], errors="coerce") > 0]
+            _series(ax, present, "N", c, _Quiet(ctx), what, f" ({c.split('_')[1]})", ls=ls)
+        _finish(ax, _title(key), "N", "per ray (mean)", x_values=_levels(g))
     fig.suptitle("Cells or steps per ray against N")
+    _footnote(fig, axes, ctx, what, "Counters do not depend on the thread count; rows at several "
+              "thread counts share a point.")
     return save_figure(fig, what, ctx)
 
 

@@ -43,6 +43,21 @@ METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "mar
 _EXTRA = ["#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#e377c2", "#7f7f7f"]
 
 
+# Marks per method. direct is drawn wide and translucent beneath the others, so that where
+# pretess (the same micro-surface) or march (the same memory) lies on top of it, both show.
+METHOD_MARKS: dict[str, dict[str, object]] = {
+    "direct": {"marker": "o", "ms": 8.0, "lw": 3.2, "alpha": 0.5, "zorder": 2},
+    "pretess": {"marker": "s", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
+    "march": {"marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
+}
+_EXTRA_MARK = {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+
+
+def method_style(name: str) -> dict[str, object]:
+    """Colour and marks of a method's lines (matplotlib keyword arguments)."""
+    return {"color": method_color(name), **METHOD_MARKS.get(name, _EXTRA_MARK)}
+
+
 def apply_style() -> None:
     """Reset matplotlib to its defaults, then apply the pinned ``RC``."""
     matplotlib.rcdefaults()
