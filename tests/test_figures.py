@@ -390,3 +390,62 @@ def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pyte
         levels = 3 ** 2 * 20 if name == "fig09_pottery" else int(
             ((np.arange(1, 21) % 4 + 1) ** 2).sum())
         assert f"{levels:,} micro-triangles represented" in ctx.notes[-1]
+
+
+# -- plots never leave rows out silently ----------------------------------------------------
+def _capture(monkeypatch: pytest.MonkeyPatch) -> list:
+    from dispbench.harness.figures import plots
+
+    figs: list = []
+
+    def keep(fig, name, ctx):
+        figs.append(fig)
+        return [Path(ctx.out_dir) / f"{name}.png"]
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figs
+
+
+def test_plots_say_how_many_rows_they_draw(tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    _write_runs(tmp_path)
+    figs = _capture(monkeypatch)
+    ctx = _ctx(tmp_path)
+    make_figure("plot_speed_vs_n", ctx)
+    n = len(pd.read_csv(ctx.runs_csv))
+    note = next(x for x in ctx.notes if x.startswith("plot_speed_vs_n"))
+    assert f"Drawn: {n - 1} of {n} rows of runs.csv; not drawn: 1 oom." in note
+    legend = figs[0].legends[0]
+    labels = {t.get_text() for t in legend.get_texts()}
+    # Both thread counts are drawn, none dropped in favour of the largest.
+    assert {"direct, 1 thread", "direct, 2 threads"} <= labels
+    assert legend.get_title().get_text().startswith("Drawn:")  # on the figure, not a log
+
+
+def test_log_ticks_read_as_plain_numbers() -> None:
+    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.style import plt
+
+    fig, ax = plt.subplots()
+    ax.plot([20, 40, 80, 160, 320, 640], [10.2, 10.3, 10.35, 10.4, 10.45, 10.5])
+    _finish(ax, "t", "N", "Mrays/s", x_values=np.array([20, 40, 80, 160, 320, 640]))
+    fig.canvas.draw()
+    xs = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+    ys = [t.get_text() for t in ax.get_yticklabels() + ax.get_yminorticklabels()
+          if t.get_text()]
+    assert xs == ["20", "40", "80", "160", "320", "640"]
+    assert ys and all("times" not in y and "^" not in y for y in ys), ys
+    assert not [t for t in ax.get_xminorticklabels() if t.get_text()]
+    plt.close(fig)
+
+
+def test_swept_level_ticks_are_thinned_so_labels_never_touch() -> None:
+    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.style import plt
+
+    fig, ax = plt.subplots()
+    levels = np.array([1, 4, 16, 64, 100, 256])
+    ax.plot(levels, levels)
+    _finish(ax, "t", "N", "y", x_values=levels)
+    assert list(ax.get_xticks()) == [1, 4, 16, 64, 256]  # 100 sits too close to 64
+    plt.close(fig)

@@ -4,6 +4,7 @@ the errors that name what is missing, the results loader and the render helper."
 from __future__ import annotations
 
 import json
+import textwrap
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -175,15 +176,20 @@ def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, tit
 
     img, info = render_scene(ctx, scene, "direct", N, width, height, spp, mode)
     bpt, source = bytes_per_micro_triangle(ctx)
-    fig = plt.figure(figsize=(6.4, 6.4 * height / width + 0.6))
-    ax = fig.add_axes((0, 0.09, 1, 0.85))
-    ax.imshow(img)
-    ax.set_axis_off()
-    ax.set_title(title)
     caption = (
         f"{scene.num_faces:,} base triangles, {human_count(info.micro_triangles)} micro-"
         f"triangles represented; direct used {human_bytes(info.memory_bytes)}; storing them "
         f"would need {human_bytes(info.micro_triangles * bpt)} ({source}).")
-    fig.text(0.5, 0.03, caption, ha="center", va="center", wrap=True, fontsize=8)
+    # Wrapped here, not by matplotlib (whose wrap cuts text at the figure's edge), with room
+    # below the image for every line.
+    lines = textwrap.wrap(caption, 88)
+    img_h, cap_h, title_h = 6.4 * height / width, 0.2 + 0.16 * len(lines), 0.4
+    H = img_h + cap_h + title_h
+    fig = plt.figure(figsize=(6.4, H))
+    ax = fig.add_axes((0, cap_h / H, 1, img_h / H))
+    ax.imshow(img)
+    ax.set_axis_off()
+    ax.set_title(title)
+    fig.text(0.5, cap_h / H / 2, "\n".join(lines), ha="center", va="center", fontsize=8)
     ctx.notes.append(f"{name}: {caption}")
     return save_figure(fig, name, ctx)

@@ -86,11 +86,17 @@ def make(ctx: FigureContext) -> list[Path]:
     base = to_view(p)
     ax.add_collection3d(Poly3DCollection([base], facecolor="0.6", alpha=0.35, edgecolor="k",
                                          lw=1.6, linestyle="--"))
+    centre = base.mean(axis=0)
     for i in range(3):
         a = to_view(p[i])[0]
         d = (R @ n[i]) * 0.35
         ax.quiver(*a, *d, color="k", lw=1.0, arrow_length_ratio=0.25)
-        ax.text(*(a - 0.08 * (R @ n[i])), f"$p_{i}$", fontsize=10)
+        # Outward from the triangle and below its lower cap, on a white patch, so that no
+        # micro-triangle covers the label.
+        out = (a - centre) / np.linalg.norm(a - centre)
+        ax.text(*(a + 0.16 * out - 0.12 * (R @ n[i])), f"$p_{i}$", fontsize=11, zorder=20,
+                ha="center", va="center",
+                bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none", "pad": 1.0})
     S = micro_points(sc, LEVEL)
     colors = ["#fd8d3c", "#74c476", "#9e9ac8", "#fdd049"]
     tris = [to_view(np.array([S[c] for c in corners]))

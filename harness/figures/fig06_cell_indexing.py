@@ -47,8 +47,9 @@ def _panel(ax: plt.Axes, N: int) -> None:
         ax.add_patch(Polygon(xy, closed=True, ec="k", lw=1.0,
                              fc="#c6dbef" if kind == "lower" else "#fdd0a2"))
         c = xy.mean(axis=0)
+        # Small cells (N = 3) get a lighter, smaller label that stays inside the cell.
         ax.text(*c, "({},{},{})".format(*ijk), ha="center", va="center",
-                fontsize=11 if N == 2 else 8.5, fontweight="bold")
+                fontsize=9.5 if N == 2 else 7.5, fontweight="bold" if N == 2 else "semibold")
     for i in range(N + 1):
         for j in range(N + 1 - i):
             g = (i, j, N - i - j)
@@ -74,7 +75,8 @@ def _panel(ax: plt.Axes, N: int) -> None:
 
 def make(ctx: FigureContext) -> list[Path]:
     """Two panels, N = 2 and N = 3, every cell labelled (i, j, k), grid points ijk in grey."""
-    fig, axes = plt.subplots(1, 2, figsize=(8.0, 4.0))
+    # The N = 3 panel is drawn larger: its cells are a third of the triangle's side.
+    fig, axes = plt.subplots(1, 2, figsize=(9.6, 4.6), gridspec_kw={"width_ratios": [1, 1.45]})
     for ax, N in zip(axes, (2, 3), strict=True):
         _panel(ax, N)
     fig.legend(handles=[Polygon([[0, 0]], fc="#c6dbef", ec="k", label="lower: i+j+k = N-1"),
