@@ -350,8 +350,8 @@ def speed_sentence(c: dict[str, Any], first: str = "direct", second: str = "pret
         parts.append(f"{first} measurably faster from N = {c['crossover']}")
     for word in (f"{first} faster", f"{second} faster", NO_DIFFERENCE):
         if word in by and not (word == f"{first} faster" and c["crossover"] is not None):
-            parts.append(f"{'measurably ' + word if word != NO_DIFFERENCE else word} at "
-                         f"N = {', '.join(by[word])}")
+            said = word.replace(" faster", " measurably faster")
+            parts.append(f"{said} at N = {', '.join(by[word])}")
     claimless = {w: lv for w, lv in by.items() if w.startswith("no claim")}
     for word, lv in claimless.items():
         parts.append(f"{word} at N = {', '.join(lv)}")

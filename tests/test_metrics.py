@@ -145,7 +145,7 @@ def test_crossover_and_out_of_memory():
     assert c["ratio"]["64"] == pytest.approx(4.0)
     assert "N >= 16" in tables.crossover_table(_frame(rows))
     s = tables.speed_sentence(c)
-    assert s == ("direct measurably faster from N = 16; measurably pretess faster at N = 1; "
+    assert s == ("direct measurably faster from N = 16; pretess measurably faster at N = 1; "
                  "no measurable difference at N = 4; pretess out of memory from N = 1024")
 
 
