@@ -70,6 +70,8 @@ def check_shape(name: str, a: Any, shape: tuple[int | None, ...]) -> np.ndarray:
 
 def first_bad(mask: np.ndarray) -> int | None:
     """The first (row) index where ``mask`` is true along its first axis, or None."""
+    if mask.size == 0:
+        return None
     rows = mask.reshape(len(mask), -1).any(axis=1) if mask.ndim > 1 else mask
     idx = np.flatnonzero(rows)
     return int(idx[0]) if idx.size else None

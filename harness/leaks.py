@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
+
+from ..datasets.atomic import write_text_atomic
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
@@ -72,9 +73,7 @@ def _chunk_rays(origin: np.ndarray, k: int, n: int) -> tuple[np.ndarray, np.ndar
 
 
 def _write(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1))
 
 
 def run_row(scene_name: str, level: int | str, method_name: str, rays: int, threads: int,

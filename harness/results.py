@@ -1,7 +1,7 @@
 """``results/runs.csv``: one row per run, upserted by run key, sorted, fixed significant digits.
 
-Rows are written as each run ends, through a temporary file and ``os.replace``, so that an
-interrupted sweep never leaves a half-written table.
+Rows are written as each run ends, through the atomic writer (datasets/atomic.py), so that
+an interrupted sweep never leaves a half-written table.
 """
 
 from __future__ import annotations
@@ -10,20 +10,21 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from ..datasets.atomic import write_npz_atomic, write_text_atomic
 
-# Column groups of the results contract (architecture.md, "Results").
+# Column groups of the results contract (docs/architecture.md, "Results").
 IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
             "scene_key", "rayset", "rayset_params", "n_rays", "threads", "thread_env")
 ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite",
                "environment")
-TIMING = ("build_s", "trace_s_median", "trace_s_min", "repeats", "warmup", "mrays_per_s")
+# trace_s_min and trace_s_max: the fastest and slowest of the timed repeats (the spread a
+# speed claim must exceed, harness/tables.py ``speed_verdict``).
+TIMING = ("build_s", "trace_s_median", "trace_s_min", "trace_s_max", "repeats", "warmup",
+          "mrays_per_s")
 SIZE = ("memory_bytes", "peak_rss_bytes", "rss_before_prepare_bytes", "micro_triangles")
 ACCURACY = ("reference", "hit_agreement", "false_hits", "false_misses", "n_common_hits",
             "t_err_p50", "t_err_p99", "t_err_max", "normal_err_p50_deg", "normal_err_p99_deg")
@@ -98,16 +99,7 @@ def write_rows(path: Path, rows: list[Mapping[str, Any]]) -> None:
     w.writeheader()
     for r in formatted:
         w.writerow({c: r.get(c, "") for c in cols})
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_text_atomic(p, buf.getvalue())
 
 
 def upsert(path: Path, row: Mapping[str, Any]) -> None:
@@ -125,23 +117,19 @@ def finished_keys(path: Path, git_sha: str | None = None) -> set[str]:
             and (git_sha is None or r.get("git_sha") == git_sha)}
 
 
+def reference_of_raw(meta: Mapping[str, Any], cache_dir: Path) -> Path:
+    """The cached reference a raw output was scored against. Raw files store its location
+    relative to the cache folder (``<cache>/references/...``), so they stay valid in any
+    checkout; an absolute path (raw files written before that) is returned unchanged."""
+    p = Path(meta["reference_path"])
+    return p if p.is_absolute() else Path(cache_dir) / p
+
+
 def save_npz_atomic(path: Path, **arrays: Any) -> None:
-    """Write an npz via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write a compressed npz atomically."""
+    write_npz_atomic(path, **arrays)
 
 
 def save_text_atomic(path: Path, text: str) -> None:
-    """Write text via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    """Write text atomically."""
+    write_text_atomic(path, text)

@@ -314,7 +314,7 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
         if opts.tables and csv_path.exists():
             from .tables import write_all
 
-            write_all(Path(opts.results_dir))
+            write_all(Path(opts.results_dir), Path(opts.cache_dir))
     return written
 
 
@@ -322,11 +322,12 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def recompute_metrics(results_dir: Path) -> int:
+def recompute_metrics(results_dir: Path, cache_dir: Path = Path(".cache")
+                      ) -> tuple[int, dict[str, int]]:
     """Rescore every ok row from its raw per-ray outputs and cached reference (no re-trace);
-    returns the number of rows updated. A raw or reference file that cannot be read
-    (truncated, corrupt, modified) leaves its row as it was; each is reported with a warning
-    and the count in a final one."""
+    returns the number of rows updated and, by reason, the ok rows that could not be. A raw
+    or reference file that cannot be read (truncated, corrupt, modified) leaves its row as it
+    was and is reported with a warning."""
     import warnings
 
     import numpy as np
@@ -336,17 +337,25 @@ def recompute_metrics(results_dir: Path) -> int:
     csv_path = Path(results_dir) / "runs.csv"
     rows = results.read_rows(csv_path)
     n = 0
-    bad: list[str] = []
+    skipped: dict[str, int] = {}
+
+    def skip(reason: str) -> None:
+        skipped[reason] = skipped.get(reason, 0) + 1
+
     for r in rows:
         raw = Path(results_dir) / "raw" / f"{r['run_key']}.npz"
-        if r.get("status") != "ok" or not raw.exists():
+        if r.get("status") != "ok":
+            continue
+        if not raw.exists():
+            skip("raw output missing")
             continue
         try:
             with np.load(raw, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
             meta = json.loads(str(arrays["meta"]))
-            ref_path = Path(meta["reference_path"])
+            ref_path = results.reference_of_raw(meta, cache_dir)
             if not ref_path.exists():
+                skip("reference missing")
                 continue
             ref = references.load(ref_path)
             acc = metrics.accuracy(arrays["t"], arrays["normal"], ref.t, ref.normal,
@@ -354,16 +363,12 @@ def recompute_metrics(results_dir: Path) -> int:
             counters = metrics.counter_means({k[8:]: v for k, v in arrays.items()
                                               if k.startswith("counter_")})
         except Exception as e:  # noqa: BLE001 - BadZipFile, EOFError, KeyError, ValueError...
+            skip("unreadable raw or reference file")
             msg = f"{raw}: {type(e).__name__}: {' '.join(str(e).split())[:200]}"
-            bad.append(msg)
             warnings.warn(f"recompute-metrics: skipped {msg}", RuntimeWarning, stacklevel=2)
             continue
         r.update(acc)
         r.update(counters)
         n += 1
-    if bad:
-        warnings.warn(f"recompute-metrics: {len(bad)} row(s) not rescored (unreadable raw or "
-                      "reference files, listed above); rerun them with --force",
-                      RuntimeWarning, stacklevel=2)
     results.write_rows(csv_path, rows)
-    return n
+    return n, skipped

@@ -227,13 +227,10 @@ def _check_run_settings(where: str, cfg: dict[str, Any]) -> None:
 
 
 def knob_of(method: str) -> str:
-    """The knob name of a registered method ("N" if the method is not registered here)."""
+    """The knob name of a registered method (ValueError listing the known names otherwise)."""
     from ..methods import registry
 
-    try:
-        return registry.get(method).knob
-    except ValueError:
-        return "N"
+    return registry.get(method).knob
 
 
 def load_suite(name_or_path: str) -> Suite:

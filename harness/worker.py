@@ -9,14 +9,11 @@ MemoryError) and the reason; a crash or a kill leaves no OUT and the runner writ
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import json
 import os
 import resource
 import statistics
 import sys
-import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -49,17 +46,11 @@ def machine() -> dict[str, Any]:
 
 
 def import_plugins(plugins: list[str]) -> None:
-    """Import modules (dotted names or .py paths) that register extra methods."""
-    for i, p in enumerate(plugins):
-        if p.endswith(".py"):
-            spec = importlib.util.spec_from_file_location(f"_dispbench_plugin_{i}", p)
-            if spec is None or spec.loader is None:
-                raise ValueError(f"plugin: cannot load {p!r}")
-            mod = importlib.util.module_from_spec(spec)
-            sys.modules[spec.name] = mod
-            spec.loader.exec_module(mod)
-        else:
-            importlib.import_module(p)
+    """Import modules (dotted names or .py paths) that register extra methods, each once per
+    process (methods/registry.py, ``load_plugins``)."""
+    from ..methods.registry import load_plugins
+
+    load_plugins(plugins)
 
 
 def _die_with_parent() -> None:
@@ -75,11 +66,9 @@ def _die_with_parent() -> None:
 
 def write_json_atomic(path: Path, obj: dict[str, Any]) -> None:
     """Write JSON via a temporary file and os.replace (never a half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, default=_jsonable)
-    os.replace(tmp, path)
+    from ..datasets.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(obj, default=_jsonable))
 
 
 def _jsonable(o: Any) -> Any:
@@ -168,7 +157,8 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     assert hits is not None
     out["peak_rss_bytes"] = peak_rss_bytes()
     med = statistics.median(times)
-    out.update(trace_s_median=med, trace_s_min=min(times), repeats=len(times),
+    out.update(trace_s_median=med, trace_s_min=min(times), trace_s_max=max(times),
+               repeats=len(times),
                warmup=int(job["warmup"]),
                mrays_per_s=len(rays) / med / 1e6 if med > 0 else float("nan"))
 
@@ -178,7 +168,9 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     out["stats"] = json.dumps(dict(sorted(hits.stats.items())), separators=(",", ":"))
     save_raw(Path(job["raw_path"]), hits, times, {
         "run_key": job["run_key"], "scene_key": scene.key, "scene_size": scene.size,
-        "reference_path": str(path), "method": job["method"], "params": job["params"],
+        # Relative to the cache folder, so that the raw file is valid in any checkout.
+        "reference_path": str(path.relative_to(Path(job["cache"]))),
+        "method": job["method"], "params": job["params"],
     })
     out["status"] = "ok"
     out["reason"] = ""

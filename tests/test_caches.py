@@ -178,10 +178,11 @@ def test_recompute_metrics_survives_a_truncated_raw_file(tmp_path, reference):
             for k in ("good", "cut")]
     results.write_rows(tmp_path / "res" / "runs.csv", rows)
     with pytest.warns(RuntimeWarning) as rec:
-        n = recompute_metrics(tmp_path / "res")
+        n, skipped = recompute_metrics(tmp_path / "res")
     assert n == 1
+    assert skipped == {"unreadable raw or reference file": 1}
     msgs = [str(w.message) for w in rec]
-    assert any("cut.npz" in m for m in msgs) and any("1 row(s) not rescored" in m for m in msgs)
+    assert any("cut.npz" in m for m in msgs)
     by_key = {r["run_key"]: r for r in results.read_rows(tmp_path / "res" / "runs.csv")}
     assert float(by_key["good"]["hit_agreement"]) == 1.0  # rescored against itself
     assert by_key["cut"]["hit_agreement"] == "0.5"       # left as it was

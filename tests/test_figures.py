@@ -23,7 +23,6 @@ from dispbench.harness.figures import (
     run_figures,
 )
 from dispbench.harness.figures.common import (
-    human_bytes,
     level_column,
     render_with_caption,
     require_scene,
@@ -32,6 +31,7 @@ from dispbench.harness.figures.fig06_cell_indexing import cell_corners
 from dispbench.harness.figures.fig07_exit_test import exit_edge
 from dispbench.harness.figures.plots import PLOTS, machine_ram_bytes, pareto_front
 from dispbench.harness.render import render, render_with_info
+from dispbench.harness.units import human_bytes, model_bytes_per_micro_triangle
 
 DIAGRAMS = ["fig02_cells2d", "fig03_displacement1d", "fig05_shell3d", "fig06_cell_indexing",
             "fig07_exit_test"]
@@ -176,8 +176,9 @@ def test_caption_gives_micro_triangles_and_both_memories(tmp_path: Path) -> None
     m = db.method("direct", N=8, threads=1)
     m.prepare(sc)
     assert f"direct used {human_bytes(m.memory_bytes())};" in note
-    # No pretess rows in the (absent) results: field.md's 75 B per stored micro-triangle.
-    assert f"storing them would need {human_bytes(micro * 75)} (~75 B/tri" in note
+    # No pretess rows in the (absent) results: pretess's own memory model per micro-triangle.
+    bpt = model_bytes_per_micro_triangle()
+    assert f"storing them would need {human_bytes(micro * bpt)} (~{bpt:.0f} B/tri" in note
 
 
 # -- geometry helpers behind the diagrams ---------------------------------------------------
@@ -372,7 +373,7 @@ def test_a_broken_figure_does_not_stop_the_others(tmp_path: Path,
     ("fig09_pottery", "pottery"), ("fig10_terrain", "terrain")])
 def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                name: str, scene_name: str) -> None:
-    # The real scenes come from the datasets work; a small icosphere stands in for each so the
+    # The real scenes are large; a small icosphere stands in for each so the
     # figure code runs here too (levels kept small: meta N, per-face N).
     from dispbench.datasets.scenes import SCENES
 
@@ -389,3 +390,62 @@ def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pyte
         levels = 3 ** 2 * 20 if name == "fig09_pottery" else int(
             ((np.arange(1, 21) % 4 + 1) ** 2).sum())
         assert f"{levels:,} micro-triangles represented" in ctx.notes[-1]
+
+
+# -- plots never leave rows out silently ----------------------------------------------------
+def _capture(monkeypatch: pytest.MonkeyPatch) -> list:
+    from dispbench.harness.figures import plots
+
+    figs: list = []
+
+    def keep(fig, name, ctx):
+        figs.append(fig)
+        return [Path(ctx.out_dir) / f"{name}.png"]
+
+    monkeypatch.setattr(plots, "save_figure", keep)
+    return figs
+
+
+def test_plots_say_how_many_rows_they_draw(tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    _write_runs(tmp_path)
+    figs = _capture(monkeypatch)
+    ctx = _ctx(tmp_path)
+    make_figure("plot_speed_vs_n", ctx)
+    n = len(pd.read_csv(ctx.runs_csv))
+    note = next(x for x in ctx.notes if x.startswith("plot_speed_vs_n"))
+    assert f"Drawn: {n - 1} of {n} rows of runs.csv; not drawn: 1 oom." in note
+    legend = figs[0].legends[0]
+    labels = {t.get_text() for t in legend.get_texts()}
+    # Both thread counts are drawn, none dropped in favour of the largest.
+    assert {"direct, 1 thread", "direct, 2 threads"} <= labels
+    assert legend.get_title().get_text().startswith("Drawn:")  # on the figure, not a log
+
+
+def test_log_ticks_read_as_plain_numbers() -> None:
+    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.style import plt
+
+    fig, ax = plt.subplots()
+    ax.plot([20, 40, 80, 160, 320, 640], [10.2, 10.3, 10.35, 10.4, 10.45, 10.5])
+    _finish(ax, "t", "N", "Mrays/s", x_values=np.array([20, 40, 80, 160, 320, 640]))
+    fig.canvas.draw()
+    xs = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
+    ys = [t.get_text() for t in ax.get_yticklabels() + ax.get_yminorticklabels()
+          if t.get_text()]
+    assert xs == ["20", "40", "80", "160", "320", "640"]
+    assert ys and all("times" not in y and "^" not in y for y in ys), ys
+    assert not [t for t in ax.get_xminorticklabels() if t.get_text()]
+    plt.close(fig)
+
+
+def test_swept_level_ticks_are_thinned_so_labels_never_touch() -> None:
+    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.style import plt
+
+    fig, ax = plt.subplots()
+    levels = np.array([1, 4, 16, 64, 100, 256])
+    ax.plot(levels, levels)
+    _finish(ax, "t", "N", "y", x_values=levels)
+    assert list(ax.get_xticks()) == [1, 4, 16, 64, 256]  # 100 sits too close to 64
+    plt.close(fig)

@@ -3,6 +3,8 @@ inputs (no tracing)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -122,24 +124,63 @@ def _frame(rows):
     return df
 
 
+def _timed(method, n, median, spread=0.05, **kw):
+    """An ok row on 10^4 rays with hits, its repeats within +-spread of the median."""
+    return {"method": method, "knob_value": str(n), "status": "ok", "trace_s_median": median,
+            "trace_s_min": median * (1 - spread), "trace_s_max": median * (1 + spread),
+            "repeats": 5, "n_rays": 10_000, "n_common_hits": 5000, "scene": "s",
+            "rayset": "primary", "threads": 1, **kw}
+
+
 def test_crossover_and_out_of_memory():
     rows = []
     # pretess is 2x faster at N=1, equal at 4, then slower; it refuses N=1024.
     for n, td, tp in [(1, 2.0, 1.0), (4, 1.0, 1.0), (16, 1.0, 2.0), (64, 1.0, 4.0)]:
-        rows.append({"method": "direct", "knob_value": str(n), "status": "ok",
-                     "trace_s_median": td})
-        rows.append({"method": "pretess", "knob_value": str(n), "status": "ok",
-                     "trace_s_median": tp})
-    rows.append({"method": "direct", "knob_value": "1024", "status": "ok", "trace_s_median": 9})
-    rows.append({"method": "pretess", "knob_value": "1024", "status": "out of memory",
-                 "trace_s_median": float("nan")})
-    for r in rows:
-        r.update(scene="s", rayset="primary", threads=1)
+        rows += [_timed("direct", n, td), _timed("pretess", n, tp)]
+    rows.append(_timed("direct", 1024, 9.0))
+    rows.append({**_timed("pretess", 1024, float("nan")), "status": "out of memory"})
     (c,) = tables.crossover_rows(_frame(rows))
     assert c["crossover"] == "16"
     assert c["oom"] == "1024" and c["max_fit"] == "64"
     assert c["ratio"]["64"] == pytest.approx(4.0)
     assert "N >= 16" in tables.crossover_table(_frame(rows))
+    s = tables.speed_sentence(c)
+    assert s == ("direct measurably faster from N = 16; pretess measurably faster at N = 1; "
+                 "no measurable difference at N = 4; pretess out of memory from N = 1024")
+
+
+@pytest.mark.parametrize("change, why", [
+    ({"n_common_hits": 0}, "no ray hit"),          # rays that hit nothing measure nothing
+    ({"n_rays": 576}, "fewer than 10,000 rays"),
+    ({"repeats": 1}, "a single repeat"),
+    ({"trace_s_max": float("nan")}, "spread of repeats not recorded"),
+])
+def test_no_speed_claim_without_evidence(change, why):
+    a = pd.Series(_timed("direct", 16, 1.0, scene_label="s", rayset_label="p"))
+    b = pd.Series(_timed("pretess", 16, 3.0, scene_label="s", rayset_label="p"))
+    assert tables.speed_verdict(a, b) == (tables.FIRST, "repeat ranges apart")
+    kind, reason = tables.speed_verdict(pd.Series({**a.to_dict(), **change}), b)
+    assert kind is tables.NO_CLAIM and why in reason
+
+
+def test_overlapping_repeats_are_no_measurable_difference():
+    a = pd.Series(_timed("direct", 16, 1.0, spread=0.3, scene_label="s", rayset_label="p"))
+    b = pd.Series(_timed("pretess", 16, 1.2, spread=0.3, scene_label="s", rayset_label="p"))
+    assert tables.speed_verdict(a, b)[0] == tables.NO_DIFFERENCE
+
+
+def test_readme_sentences_never_claim_from_rays_that_hit_nothing():
+    rows = [_timed("direct", 4, 1.0, n_common_hits=0), _timed("pretess", 4, 1.5,
+                                                                 n_common_hits=0)]
+    for r in rows:
+        r.update(rayset="shadow", cpu="c", cores=2, host="h", git_sha="x", date="d", suite="s",
+                 memory_bytes=1, micro_triangles=1, build_s=0.1, hit_agreement=1.0,
+                 t_err_p99=0.0, mrays_per_s=0.01, knob="N", params="{}", scene_params="",
+                 rayset_params="", reference="r")
+    text = tables.readme(_frame(rows))
+    assert "faster" not in text.replace("is faster when", "")
+    assert "no speed claim in 1" in text
+    assert "no swept N" not in text
 
 
 def test_ray_generator_calls_the_rayset_contract():
@@ -181,3 +222,80 @@ def test_direct_pretess_agreement_from_raw_files(tmp_path):
     (row,) = tables.agreement_rows(_frame(rows), tmp_path)
     assert row[:5] == ["s", "primary", "16", "100", "100"]
     assert float(row[6]) == pytest.approx(0.1)  # t differs by 0.2 on a scene of size 2
+
+
+def test_one_byte_convention_everywhere():
+    """Tables, figures and captions all print bytes in IEC units from harness/units.py."""
+    from dispbench.harness import tables
+    from dispbench.harness.figures import common
+    from dispbench.harness.units import human_bytes
+
+    assert tables.human_bytes is human_bytes and common.human_bytes is human_bytes
+    assert human_bytes(1536) == "1.5 KiB"
+    assert human_bytes(912 * 1024) == "912 KiB"
+    assert human_bytes(3 * 2**30) == "3 GiB"
+    assert human_bytes(17) == "17 B"
+    assert human_bytes(float("nan")) == ""
+
+
+def test_bytes_per_micro_triangle_measured_or_modelled():
+    import pandas as pd
+
+    from dispbench.harness.units import bytes_per_micro_triangle, model_bytes_per_micro_triangle
+
+    bpt, src = bytes_per_micro_triangle(None)
+    assert bpt == model_bytes_per_micro_triangle() and "memory model" in src
+    df = pd.DataFrame({"method": ["pretess", "pretess", "pretess", "direct"],
+                       "status": ["ok", "ok", "out of memory", "ok"],
+                       "memory_bytes": ["9000000", "4000", "", "1"],
+                       "micro_triangles": ["100000", "40", "", "1e9"]})
+    bpt, src = bytes_per_micro_triangle(df)  # the small run and the failure do not count
+    assert bpt == 90.0 and "median of 1 pretess run" in src
+
+
+def test_atomic_writer_leaves_no_temporary_and_keeps_the_old_file(tmp_path):
+    import pytest
+
+    from dispbench.datasets.atomic import write_atomic, write_text_atomic
+
+    p = tmp_path / "a" / "x.txt"
+    write_text_atomic(p, "one")
+
+    def boom(f):
+        f.write(b"half")
+        raise RuntimeError("interrupted")
+
+    with pytest.raises(RuntimeError):
+        write_atomic(p, boom)
+    assert p.read_text() == "one"
+    assert [q.name for q in p.parent.iterdir()] == ["x.txt"]
+
+
+def test_plugins_are_imported_once_per_process(tmp_path):
+    from dispbench.methods import registry
+
+    p = tmp_path / "count_plugin.py"
+    p.write_text("import builtins\nbuiltins._dispbench_count = "
+                 "getattr(builtins, '_dispbench_count', 0) + 1\n")
+    import builtins
+
+    for _ in range(3):
+        registry.load_plugins([str(p)])
+    assert builtins._dispbench_count == 1
+    del builtins._dispbench_count
+
+
+def test_agreement_pairs_that_cannot_be_compared_are_counted(tmp_path):
+    rows = [{"method": m, "run_key": k, "knob_value": "16", "status": "ok", "threads": 1,
+             "scene": "s", "rayset": "primary", "trace_s_median": 1.0}
+            for m, k in (("direct", "ka"), ("pretess", "kb"))]
+    text = tables.agreement_table(_frame(rows), tmp_path, tmp_path / "cache")
+    assert "Not compared: 1 (scene, ray set, N) pair(s), raw output missing" in text
+
+
+def test_raw_reference_paths_resolve_against_the_cache(tmp_path):
+    from dispbench.harness.results import reference_of_raw
+
+    assert reference_of_raw({"reference_path": "references/k/a.npz"}, tmp_path) == (
+        tmp_path / "references" / "k" / "a.npz")
+    assert reference_of_raw({"reference_path": "/abs/a.npz"}, tmp_path) == Path("/abs/a.npz")

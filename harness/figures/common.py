@@ -4,6 +4,8 @@ the errors that name what is missing, the results loader and the render helper."
 from __future__ import annotations
 
 import json
+import textwrap
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,11 +16,10 @@ import pandas as pd
 from ...datasets import SCENES, Scene, make_scene
 from ...methods import registry
 from ..render import RenderInfo, render_with_info
+from ..units import bytes_per_micro_triangle as _bytes_per_tri
+from ..units import human_bytes
 
 SUITE_HINT = "run `make bench` (or `dispbench bench --suite default`) first"
-# Bytes per stored micro-triangle in Embree, measured through embreex (field.md:
-# 71 B at 1.3 M triangles, 78 B at 5.2 M); used when runs.csv has no pretess rows to measure it.
-EMBREE_BYTES_PER_TRI = 75.0
 
 
 class ResultsMissing(RuntimeError):
@@ -47,6 +48,10 @@ class FigureContext:
     formats: tuple[str, ...] = ("png", "pdf")
     dpi: int | None = None        # PNG resolution; None: the pinned style's savefig.dpi
     notes: list[str] = field(default_factory=list)
+    # Per plot: rows of runs.csv read, and the rows not drawn by reason (shown on the figure).
+    rows_read: dict[str, int] = field(default_factory=dict)
+    not_drawn: dict[str, Counter[str]] = field(default_factory=dict)
+    merged: dict[str, int] = field(default_factory=dict)
     renders: list[RenderInfo] = field(default_factory=list)   # every render made, in order
 
     @property
@@ -60,7 +65,7 @@ def require_scene(figure: str, name: str, **params: Any) -> Scene:
     if name not in SCENES:
         raise FigureUnavailable(
             f"{figure} needs the scene {name!r}, which is not registered here (known: "
-            f"{', '.join(sorted(SCENES))}); it comes with the datasets work (issue 4)")
+            f"{', '.join(sorted(SCENES))})")
     return make_scene(name, **params)
 
 
@@ -97,11 +102,18 @@ def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFr
     if missing:
         raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing)}; "
                              f"{SUITE_HINT}")
+    ctx.rows_read[what] = len(df)
+    dropped = ctx.not_drawn.setdefault(what, Counter())
     if "status" in df.columns:
-        df = df[df["status"].astype(str) == "ok"]
+        bad = df["status"].astype(str) != "ok"
+        dropped.update(df.loc[bad, "status"].astype(str))
+        df = df[~bad]
     for c in need:
         if c not in ("method", "knob", "scene", "rayset", "params", "status", "reason"):
-            df = df[pd.to_numeric(df[c], errors="coerce").notna()]
+            has = pd.to_numeric(df[c], errors="coerce").notna()
+            if (~has).any():
+                dropped[f"no {c}"] += int((~has).sum())
+            df = df[has]
     if df.empty:
         raise ResultsMissing(f"{what}: {path} has no ok rows with {', '.join(need)}; "
                              f"{SUITE_HINT}")
@@ -127,28 +139,10 @@ def level_column(df: pd.DataFrame) -> pd.Series:
 
 
 def bytes_per_micro_triangle(ctx: FigureContext) -> tuple[float, str]:
-    """Stored bytes per micro-triangle: measured from pretess rows if any, else field.md's."""
+    """Stored bytes per micro-triangle and its source (harness/units.py), from the results."""
     path = ctx.runs_csv
-    if path.exists():
-        df = pd.read_csv(path)
-        if {"method", "memory_bytes", "micro_triangles"} <= set(df.columns):
-            ok = df[(df["method"] == "pretess")
-                    & (pd.to_numeric(df["micro_triangles"], errors="coerce") > 1e5)]
-            if "status" in ok.columns:
-                ok = ok[ok["status"].astype(str) == "ok"]
-            if not ok.empty:
-                bpt = float((ok["memory_bytes"] / ok["micro_triangles"]).median())
-                return bpt, f"{bpt:.0f} B/tri, pretess median in {path}"
-    return EMBREE_BYTES_PER_TRI, f"~{EMBREE_BYTES_PER_TRI:.0f} B/tri, Embree (field.md)"
-
-
-def human_bytes(n: float) -> str:
-    """1536 -> '1.5 kB' (decimal units)."""
-    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
-        if abs(n) < 1000 or unit == "PB":
-            return f"{n:.3g} {unit}" if unit != "B" else f"{n:.0f} B"
-        n /= 1000.0
-    return f"{n:.3g} PB"
+    df = pd.read_csv(path, dtype=str) if path.exists() else None
+    return _bytes_per_tri(df, str(path))
 
 
 def human_count(n: float) -> str:
@@ -182,15 +176,20 @@ def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, tit
 
     img, info = render_scene(ctx, scene, "direct", N, width, height, spp, mode)
     bpt, source = bytes_per_micro_triangle(ctx)
-    fig = plt.figure(figsize=(6.4, 6.4 * height / width + 0.6))
-    ax = fig.add_axes((0, 0.09, 1, 0.85))
-    ax.imshow(img)
-    ax.set_axis_off()
-    ax.set_title(title)
     caption = (
         f"{scene.num_faces:,} base triangles, {human_count(info.micro_triangles)} micro-"
         f"triangles represented; direct used {human_bytes(info.memory_bytes)}; storing them "
         f"would need {human_bytes(info.micro_triangles * bpt)} ({source}).")
-    fig.text(0.5, 0.03, caption, ha="center", va="center", wrap=True, fontsize=8)
+    # Wrapped here, not by matplotlib (whose wrap cuts text at the figure's edge), with room
+    # below the image for every line.
+    lines = textwrap.wrap(caption, 88)
+    img_h, cap_h, title_h = 6.4 * height / width, 0.2 + 0.16 * len(lines), 0.4
+    H = img_h + cap_h + title_h
+    fig = plt.figure(figsize=(6.4, H))
+    ax = fig.add_axes((0, cap_h / H, 1, img_h / H))
+    ax.imshow(img)
+    ax.set_axis_off()
+    ax.set_title(title)
+    fig.text(0.5, cap_h / H / 2, "\n".join(lines), ha="center", va="center", fontsize=8)
     ctx.notes.append(f"{name}: {caption}")
     return save_figure(fig, name, ctx)

@@ -22,6 +22,7 @@ class Direct(CoreTracerMethod):
     description: ClassVar[str] = (
         "Smits-Shirley-Stark direct column traversal: no stored micro-triangles"
     )
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
 
     params: ClassVar[dict[str, str]] = {
         **CoreTracerMethod.params,
