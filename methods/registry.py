@@ -14,6 +14,7 @@ BUILTIN: dict[str, str] = {
     "direct": ".direct:Direct",
     "pretess": ".pretess:Pretess",
     "march": ".march:March",
+    "hier": ".hier:Hier",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

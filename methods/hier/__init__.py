@@ -1,0 +1,5 @@
+"""The ``hier`` method folder."""
+
+from .method import Hier
+
+__all__ = ["Hier"]
