@@ -50,6 +50,8 @@ struct HierHit {
     double b, c;  // base barycentrics of the hit
     V3 normal;    // unit geometric normal of the micro-triangle
     int32_t cells = 0, nodes = 0, faces = 0;
+    int32_t subs = 0;    // on-the-fly sub-triangle tests inside leaves
+    int32_t leaves = 0;  // leaves entered
 };
 
 struct HierStats {
@@ -60,8 +62,15 @@ struct HierNode {
     float lo[3], hi[3];
 };
 
+// A leaf's grid heights, rounded outward: with the normals they bound where each of its
+// (unsnapped) displaced points can be, which culls cells before any height is evaluated.
+struct HierRange {
+    float lo, hi;
+};
+
 struct HierFace {
     int64_t first = 0;  // index of this face's level-1 nodes in HierScene::nodes
+    int64_t rfirst = 0; // index of this face's leaves in HierScene::ranges
     int32_t K = 0;      // levels below the root
     int32_t L = 1;      // leaf side in cells
     int32_t M = 1;      // virtual grid side, L 2^K
@@ -71,6 +80,11 @@ struct HierFace {
 inline int64_t hier_node_count(int K) { return 4 * ((int64_t(1) << (2 * K)) - 1) / 3; }
 // First index of level l (>= 1) inside a face's nodes.
 inline int64_t hier_level_first(int l) { return hier_node_count(l - 1); }
+// Bytes of a face's tree of depth K: node boxes and leaf ranges.
+inline int64_t hier_node_bytes(int K) {
+    return hier_node_count(K) * int64_t(sizeof(HierNode)) +
+           (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
+}
 
 namespace detail {
 
@@ -100,8 +114,49 @@ inline HierTri hier_child(const HierTri& t, int c) {
 struct LeafPoint {
     V3 S;
     double b, c;
-    bool real;
+    double x0, x1, y0, y1;  // box of the projected height segment (ray's shear frame)
+    int g[3];               // real grid coordinates
+    bool real, snapped, have;
 };
+
+// The face's corners in the ray's shear frame (ray.hpp): x, y of P - o and of n. A grid point's
+// P and n are affine in its barycentrics, so theirs follow by interpolation; the rounding of
+// that against grid_point's own is covered by `pad`.
+struct FaceProj {
+    double px[3], py[3], nx[3], ny[3];
+    double pz[3], nz[3];  // t along the ray of P and the rate of t per unit h
+    double ax, ay;        // unit axis across the face's mean projected normal (or zero)
+    double pad, tpad;
+};
+
+inline FaceProj face_proj(const MeshView& m, int64_t f, const Ray& r, double hmax) {
+    FaceProj fp;
+    double mag = 0;
+    const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
+    for (int q = 0; q < 3; ++q) {
+        const V3 P = m.p(m.corner(f, q)), n = m.n(m.corner(f, q)), a = P - r.o;
+        fp.px[q] = a[r.kx] - r.Sx * a[r.kz];
+        fp.py[q] = a[r.ky] - r.Sy * a[r.kz];
+        fp.nx[q] = n[r.kx] - r.Sx * n[r.kz];
+        fp.ny[q] = n[r.ky] - r.Sy * n[r.kz];
+        fp.pz[q] = r.Sz * a[r.kz];
+        fp.nz[q] = r.Sz * n[r.kz];
+        const double p1 = std::fabs(P.x) + std::fabs(P.y) + std::fabs(P.z);
+        const double n1 = std::fabs(n.x) + std::fabs(n.y) + std::fabs(n.z);
+        mag = std::max(mag, p1 + o1 + hmax * n1);
+    }
+    // |Sx|, |Sy| <= 1: every term of the shear frame is within 3 mag; 1e-9 of it is far above
+    // the rounding of both computations.
+    fp.pad = 3e-9 * mag;
+    fp.tpad = fp.pad * std::fabs(r.Sz);
+    // Along the normals' projection the height segments are long; across it they nearly
+    // vanish, which makes this axis the sharp one of the 2D test.
+    const double mx = fp.nx[0] + fp.nx[1] + fp.nx[2], my = fp.ny[0] + fp.ny[1] + fp.ny[2];
+    const double ml = std::sqrt(mx * mx + my * my);
+    fp.ax = ml > 0 ? -my / ml : 0.0;
+    fp.ay = ml > 0 ? mx / ml : 0.0;
+    return fp;
+}
 
 // Visits the grid points of a sub-triangle of face f row by row (local v, then u) with their
 // local coordinates; point(x0, x1, x2) is virtual, real iff x0 >= M - N.
@@ -116,16 +171,20 @@ void hier_rows(const HierTri& t, int M, F&& visit) {
         }
 }
 
-inline LeafPoint hier_point(const MeshView& m, const DispProgram& prog, int64_t f, int N, int M,
-                            int x0, int x1, int x2) {
-    LeafPoint p;
-    p.real = x0 >= M - N;
-    if (!p.real) return p;
-    const GridPoint g = grid_point(m, prog, f, N, x0 - (M - N), x1, x2);
+inline GridPoint hier_grid_point(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                                 int M, int x0, int x1, int x2) {
+    return grid_point(m, prog, f, N, x0 - (M - N), x1, x2);
+}
+
+// The point's displaced position, evaluated on first use.
+inline void hier_eval(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                      LeafPoint& p) {
+    if (p.have) return;
+    const GridPoint g = grid_point(m, prog, f, N, p.g[0], p.g[1], p.g[2]);
     p.S = g.S;
     p.b = g.bary[1];
     p.c = g.bary[2];
-    return p;
+    p.have = true;
 }
 
 // The box grown by 1e-9 of its magnitude and extent: far above the rounding of the slab test
@@ -140,6 +199,29 @@ inline Box padded(const Box& b) {
     p.hi = b.hi + V3(pad, pad, pad);
     return p;
 }
+
+// Displaced grid points of one leaf visit, direct-mapped by grid coordinates: the cells a ray
+// reaches in a leaf share most of their corners.
+struct PointCache {
+    static constexpr int kSize = 32;
+    int key[kSize][2];
+    LeafPoint pt[kSize];
+    PointCache() {
+        for (auto& k : key) k[0] = -1;
+    }
+    const LeafPoint& get(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                         const int g[3]) {
+        const int slot = (g[1] * 7 + g[2]) & (kSize - 1);
+        LeafPoint& p = pt[slot];
+        if (key[slot][0] != g[1] || key[slot][1] != g[2]) {
+            key[slot][0] = g[1], key[slot][1] = g[2];
+            for (int q = 0; q < 3; ++q) p.g[q] = g[q];
+            p.have = false;
+            hier_eval(m, prog, f, N, p);
+        }
+        return p;
+    }
+};
 
 // Padded and rounded outward to float; an empty box (a virtual node) is marked lo > hi.
 inline void set_node_box(HierNode& nd, const Box& b) {
@@ -177,6 +259,7 @@ struct HierScene {
     DispProgram prog;
     std::vector<HierFace> faces;
     std::vector<HierNode> nodes;
+    std::vector<HierRange> ranges;  // per leaf: its grid heights' [lo, hi]
     Bvh bvh;
 
     // Depth per face: the smallest K with leaves of at most `leaf` cells a side, reduced while
@@ -184,40 +267,51 @@ struct HierScene {
     // in bad_face) when a face would need leaves wider than kHierMaxLeaf.
     bool plan(int leaf, double max_bytes_per_tri, int64_t& bad_face) {
         faces.assign(size_t(mesh.num_faces), HierFace{});
-        int64_t off = 0;
+        int64_t off = 0, roff = 0;
         for (int64_t f = 0; f < mesh.num_faces; ++f) {
             const int N = mesh.N[f];
             int K = 0;
             while ((int64_t(leaf) << K) < N) ++K;
             const double budget = max_bytes_per_tri * double(N) * double(N);
-            while (K > 0 && double(hier_node_count(K)) * sizeof(HierNode) > budget) --K;
+            while (K > 0 && double(hier_node_bytes(K)) > budget) --K;
             HierFace& hf = faces[size_t(f)];
             hf.K = K;
-            hf.L = int((int64_t(N) + (int64_t(1) << K) - 1) >> K);
+            // Leaf sides of the form 2^a or 3 2^a, so that leaves halve down to cells or to
+            // three cells a side.
+            int L = int((int64_t(N) + (int64_t(1) << K) - 1) >> K), nice = 1;
+            while (nice < L && 3 * (nice / 2) < L) nice *= 2;
+            hf.L = (nice >= L) ? nice : 3 * (nice / 2);
             hf.M = hf.L << K;
             hf.first = off;
+            hf.rfirst = roff;
             off += hier_node_count(K);
+            roff += int64_t(1) << (2 * K);
             if (hf.L > kHierMaxLeaf) {
                 bad_face = f;
                 return false;
             }
         }
         nodes.assign(size_t(off), HierNode{});
+        ranges.assign(size_t(roff), HierRange{});
         return true;
     }
 
     // Leaf boxes from the level-N grid (faces in parallel), parents as unions, then the BVH.
     void build(int threads) {
         std::vector<Box> roots(size_t(mesh.num_faces));
+        fmax_.assign(size_t(mesh.num_faces), 0.0);
         parallel_for(mesh.num_faces, threads, [&](int64_t b, int64_t e, int) {
             for (int64_t f = b; f < e; ++f) roots[size_t(f)] = detail::padded(build_face(f));
         }, 1);
         bvh.build(roots);
     }
 
-    size_t node_bytes() const { return nodes.capacity() * sizeof(HierNode); }
+    size_t node_bytes() const {
+        return nodes.capacity() * sizeof(HierNode) + ranges.capacity() * sizeof(HierRange);
+    }
     size_t memory_bytes() const {
-        return node_bytes() + faces.capacity() * sizeof(HierFace) + bvh.memory_bytes();
+        return node_bytes() + faces.capacity() * sizeof(HierFace) +
+               fmax_.capacity() * sizeof(double) + bvh.memory_bytes();
     }
 
     detail::HierTri root(int64_t f) const {
@@ -225,34 +319,110 @@ struct HierScene {
         return {{0, 0, 0}, hf.M, true};
     }
 
-    // Tests every real micro-triangle of sub-triangle t of face f; true if one gave a nearer
-    // hit. Rows of points are kept two at a time, so nothing is allocated.
-    bool test_leaf(int64_t f, const detail::HierTri& t, const Ray& r, HierHit& hit,
-                   double& tbest) const {
-        const int N = mesh.N[f], M = faces[size_t(f)].M;
+    // Tests the real micro-triangles of leaf `leaf` (sub-triangle t) of face f that the ray can
+    // hit; true if one gave a nearer hit. With the leaf's heights in [lo, hi], every displaced
+    // point of a sub-triangle lies in the hull of its three corners' segments P + [lo, hi] n
+    // (P and n are affine in the barycentrics), so a sub-triangle whose six segment ends,
+    // projected along the ray, leave the ray outside their box holds no hit. The leaf is
+    // descended by halves on the fly with that test (nothing stored, no height evaluated), and
+    // only the cells reached are evaluated and intersected. A point snapped to a coarser
+    // neighbour's edge is not on its segment: a leaf touching such an edge is scanned cell by
+    // cell instead, with those cells always tested.
+    bool test_leaf(int64_t f, const detail::HierTri& t, int64_t leaf, const detail::FaceProj& fp,
+                   const Ray& r, HierHit& hit, double& tbest) const {
+        const HierFace& hf = faces[size_t(f)];
+        const int N = mesh.N[f], M = hf.M;
+        const HierRange rg = ranges[size_t(hf.rfirst + leaf)];
+        const double lo = rg.lo, hi = rg.hi;
+        ++hit.leaves;
+        if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
+        struct Sub {
+            detail::HierTri t;
+            double tlb;  // lower bound of t over the sub-triangle's hull
+        };
+        detail::PointCache cache;
+        Sub stack[3 * 8 + 4];
+        int sp = 0;
+        double tlb;
+        ++hit.subs;
+        if (!ray_in_segments(t, N, M, lo, hi, fp, tlb)) return false;
+        stack[sp++] = {t, tlb};
+        bool better = false;
+        while (sp > 0) {
+            const Sub u = stack[--sp];
+            if (u.tlb > tbest) continue;
+            if (u.t.s == 1) {
+                better |= test_unit(f, u.t, N, M, cache, r, hit, tbest);
+            } else if (u.t.s % 2 == 1) {
+                better |= scan_cells(f, u.t, lo, hi, fp, r, hit, tbest);
+            } else {
+                // Children the ray can meet, nearest bound last on the stack.
+                Sub ch[4];
+                int n = 0;
+                for (int c = 0; c < 4; ++c) {
+                    ++hit.subs;
+                    const detail::HierTri x = detail::hier_child(u.t, c);
+                    if (!ray_in_segments(x, N, M, lo, hi, fp, tlb) || tlb > tbest) continue;
+                    int k = n++;
+                    while (k > 0 && ch[k - 1].tlb < tlb) ch[k] = ch[k - 1], --k;
+                    ch[k] = {x, tlb};
+                }
+                for (int k = 0; k < n; ++k) stack[sp++] = ch[k];
+            }
+        }
+        return better;
+    }
+
+    // Every cell of sub-triangle t, each culled by its own corners' projected segments.
+    bool scan_cells(int64_t f, const detail::HierTri& t, double lo, double hi,
+                    const detail::FaceProj& fp, const Ray& r, HierHit& hit,
+                    double& tbest) const {
+        const HierFace& hf = faces[size_t(f)];
+        const int N = mesh.N[f], M = hf.M;
+        const double invN = 1.0 / N;
+        const int32_t* eN = mesh.edge_N ? mesh.edge_N + 3 * f : nullptr;
         detail::LeafPoint rows[2][kHierMaxLeaf + 1];
         const int sg = t.up ? 1 : -1;
         auto fill = [&](detail::LeafPoint* row, int v) {
             const int x2 = t.v[2] + sg * v;
             for (int u = 0; u + v <= t.s; ++u) {
-                const int x1 = t.v[1] + sg * u;
-                row[u] = detail::hier_point(mesh, prog, f, N, M, M - x1 - x2, x1, x2);
+                detail::LeafPoint& p = row[u];
+                const int x1 = t.v[1] + sg * u, x0 = M - x1 - x2;
+                p.real = x0 >= M - N;
+                p.have = false;
+                if (!p.real) continue;
+                p.g[0] = x0 - (M - N), p.g[1] = x1, p.g[2] = x2;
+                const int zeros = (p.g[0] == 0) + (p.g[1] == 0) + (p.g[2] == 0);
+                p.snapped = false;
+                if (zeros == 1 && eN) {
+                    const int e = p.g[0] == 0 ? 0 : (p.g[1] == 0 ? 1 : 2);
+                    p.snapped = eN[e] < N;
+                }
+                const double w[3] = {p.g[0] * invN, p.g[1] * invN, p.g[2] * invN};
+                const double px = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
+                const double py = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
+                const double nx = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
+                const double ny = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
+                p.x0 = px + std::min(lo * nx, hi * nx) - fp.pad;
+                p.x1 = px + std::max(lo * nx, hi * nx) + fp.pad;
+                p.y0 = py + std::min(lo * ny, hi * ny) - fp.pad;
+                p.y1 = py + std::max(lo * ny, hi * ny) + fp.pad;
             }
         };
         bool better = false;
         fill(rows[0], 0);
         for (int v = 0; v < t.s; ++v) {
-            const detail::LeafPoint* p0 = rows[v & 1];
+            detail::LeafPoint* p0 = rows[v & 1];
             detail::LeafPoint* p1 = rows[(v + 1) & 1];
             fill(p1, v + 1);
             for (int u = 0; u + v < t.s; ++u) {
                 // Cell A: local (u, v), (u + 1, v), (u, v + 1); cell B: (u + 1, v),
                 // (u + 1, v + 1), (u, v + 1). Upright, A is a lower cell of the face and B an
-                // upper one; inverted, the other way round. Corners in direct's order.
-                // The same local order is direct's corner order in both cases.
-                better |= test_cell(f, p0[u], p0[u + 1], p1[u], r, hit, tbest);
+                // upper one; inverted, the other way round. This local order is direct's
+                // corner order in all four cases.
+                better |= test_cell(f, N, p0[u], p0[u + 1], p1[u], r, hit, tbest);
                 if (u + v + 1 < t.s)
-                    better |= test_cell(f, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
+                    better |= test_cell(f, N, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
             }
         }
         return better;
@@ -262,8 +432,9 @@ struct HierScene {
                     HierStats& st) const {
         ++hit.faces;
         const HierFace& hf = faces[size_t(f)];
+        const detail::FaceProj fp = detail::face_proj(mesh, f, r, face_hmax(f));
         if (hf.K == 0) {
-            test_leaf(f, root(f), r, hit, tbest);
+            test_leaf(f, root(f), 0, fp, r, hit, tbest);
             return;
         }
         struct Entry {
@@ -281,7 +452,7 @@ struct HierScene {
             const Entry e = stack[--sp];
             if (e.t0 > tbest) continue;
             if (e.level == hf.K) {
-                test_leaf(f, e.t, r, hit, tbest);
+                test_leaf(f, e.t, e.q, fp, r, hit, tbest);
                 continue;
             }
             // Children entered, nearest last on the stack.
@@ -299,7 +470,7 @@ struct HierScene {
             }
             if (sp + n > kStack) {
                 ++st.overruns;  // never by construction; counted, and the face is searched flat
-                test_leaf_flat(f, r, hit, tbest);
+                test_leaf_flat(f, fp, r, hit, tbest);
                 return;
             }
             for (int k = 0; k < n; ++k) stack[sp++] = ch[k];
@@ -307,11 +478,24 @@ struct HierScene {
     }
 
 private:
-    bool test_cell(int64_t f, const detail::LeafPoint& a, const detail::LeafPoint& b,
-                   const detail::LeafPoint& c, const Ray& r, HierHit& hit,
-                   double& tbest) const {
+    bool test_cell(int64_t f, int N, detail::LeafPoint& a, detail::LeafPoint& b,
+                   detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) const {
         if (!(a.real && b.real && c.real)) return false;
+        if (!(a.snapped || b.snapped || c.snapped)) {
+            // The ray is the origin of the shear frame.
+            if (std::min({a.x0, b.x0, c.x0}) > 0 || std::max({a.x1, b.x1, c.x1}) < 0 ||
+                std::min({a.y0, b.y0, c.y0}) > 0 || std::max({a.y1, b.y1, c.y1}) < 0)
+                return false;
+        }
+        detail::hier_eval(mesh, prog, f, N, a);
+        detail::hier_eval(mesh, prog, f, N, b);
+        detail::hier_eval(mesh, prog, f, N, c);
         ++hit.cells;
+        return hit_cell(f, a, b, c, r, hit, tbest);
+    }
+
+    static bool hit_cell(int64_t f, const detail::LeafPoint& a, const detail::LeafPoint& b,
+                         const detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) {
         TriHit th;
         if (!intersect_triangle(r, a.S, b.S, c.S, r.tmin, tbest, th)) return false;
         tbest = th.t;
@@ -323,13 +507,80 @@ private:
         return true;
     }
 
+    // Whether sub-triangle t holds a real point of an edge towards a coarser neighbour.
+    bool touches_coarser_edge(int64_t f, const detail::HierTri& t) const {
+        if (!mesh.edge_N) return false;
+        const int N = mesh.N[f], M = faces[size_t(f)].M;
+        for (int q = 0; q < 3; ++q) {
+            if (mesh.edge_N[3 * f + q] >= N) continue;
+            const int lowest = t.up ? t.v[q] : t.v[q] - t.s, edge = q == 0 ? M - N : 0;
+            if (lowest <= edge) return true;
+        }
+        return false;
+    }
+
+    // The 2D test of test_leaf: can the ray meet the hull of t's corner segments?
+    // tlb: a lower bound of t over the hull (t is affine along the ray's axis kz).
+    static bool ray_in_segments(const detail::HierTri& t, int N, int M, double lo, double hi,
+                                const detail::FaceProj& fp, double& tlb) {
+        double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
+        double a0 = INFINITY, a1 = -INFINITY, z0 = INFINITY;
+        const double invN = 1.0 / N;
+        for (int q = 0; q < 3; ++q) {
+            int g[3] = {t.v[0], t.v[1], t.v[2]};
+            g[q] += t.up ? t.s : -t.s;
+            // Virtual corners (outside the face) extrapolate P and n: still affine.
+            const double w[3] = {(g[0] - (M - N)) * invN, g[1] * invN, g[2] * invN};
+            const double px = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
+            const double py = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
+            const double nx = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
+            const double ny = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
+            x0 = std::min(x0, px + std::min(lo * nx, hi * nx));
+            x1 = std::max(x1, px + std::max(lo * nx, hi * nx));
+            y0 = std::min(y0, py + std::min(lo * ny, hi * ny));
+            y1 = std::max(y1, py + std::max(lo * ny, hi * ny));
+            const double ap = fp.ax * px + fp.ay * py, an = fp.ax * nx + fp.ay * ny;
+            a0 = std::min(a0, ap + std::min(lo * an, hi * an));
+            a1 = std::max(a1, ap + std::max(lo * an, hi * an));
+            const double pz = w[0] * fp.pz[0] + w[1] * fp.pz[1] + w[2] * fp.pz[2];
+            const double nz = w[0] * fp.nz[0] + w[1] * fp.nz[1] + w[2] * fp.nz[2];
+            z0 = std::min(z0, pz + std::min(lo * nz, hi * nz));
+        }
+        // Extrapolated corners reach about twice the face's magnitude: four times the pad.
+        const double pad = 4 * fp.pad;
+        tlb = z0 - 4 * fp.tpad;
+        return x0 - pad <= 0 && x1 + pad >= 0 && y0 - pad <= 0 && y1 + pad >= 0 &&
+               a0 - 2 * pad <= 0 && a1 + 2 * pad >= 0;
+    }
+
+    // The one cell of a side-1 sub-triangle: corner q is v +- e_q, direct's corner order for
+    // a lower (upright) and an upper (inverted) cell alike.
+    bool test_unit(int64_t f, const detail::HierTri& t, int N, int M, detail::PointCache& cache,
+                   const Ray& r, HierHit& hit, double& tbest) const {
+        const detail::LeafPoint* p[3];
+        for (int q = 0; q < 3; ++q) {
+            int g[3] = {t.v[0], t.v[1], t.v[2]};
+            g[q] += t.up ? 1 : -1;
+            if (g[0] < M - N) return false;  // a virtual cell
+            g[0] -= M - N;
+            p[q] = &cache.get(mesh, prog, f, N, g);
+        }
+        ++hit.cells;
+        return hit_cell(f, *p[0], *p[1], *p[2], r, hit, tbest);
+    }
+
     // The whole face leaf by leaf (the stack-overflow fallback; unreachable by construction).
-    void test_leaf_flat(int64_t f, const Ray& r, HierHit& hit, double& tbest) const {
+    void test_leaf_flat(int64_t f, const detail::FaceProj& fp, const Ray& r, HierHit& hit,
+                        double& tbest) const {
         const HierFace& hf = faces[size_t(f)];
-        for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t) {
-            test_leaf(f, t, r, hit, tbest);
+        for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
+            test_leaf(f, t, q, fp, r, hit, tbest);
         });
     }
+
+    // Largest |h| of the face's leaves (sizes the projection's rounding pad).
+    double face_hmax(int64_t f) const { return fmax_[size_t(f)]; }
+    std::vector<double> fmax_;
 
     template <class F>
     static void for_each_leaf(const detail::HierTri& t, int depth, int64_t q, F&& visit) {
@@ -343,21 +594,36 @@ private:
     Box build_face(int64_t f) {
         const HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
-        auto leaf_box = [&](const detail::HierTri& t) {
+        HierRange* rg = ranges.data() + hf.rfirst;
+        double hmax = 0;
+        auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
+            double lo = INFINITY, hi = -INFINITY;
             detail::hier_rows(t, M, [&](int, int, int x0, int x1, int x2) {
                 if (x0 < M - N) return;
-                b.grow(detail::hier_point(mesh, prog, f, N, M, x0, x1, x2).S);
+                const GridPoint g = detail::hier_grid_point(mesh, prog, f, N, M, x0, x1, x2);
+                b.grow(g.S);
+                lo = std::min(lo, g.h), hi = std::max(hi, g.h);
             });
+            if (lo <= hi) {
+                rg[q].lo = std::nextafter(float(lo), -FLT_MAX);
+                rg[q].hi = std::nextafter(float(hi), FLT_MAX);
+                hmax = std::max({hmax, std::fabs(double(rg[q].lo)), std::fabs(double(rg[q].hi))});
+            }
             return b;
         };
-        if (hf.K == 0) return leaf_box(root(f));
+        if (hf.K == 0) {
+            const Box b = leaf_box(root(f), 0);
+            fmax_[size_t(f)] = hmax;
+            return b;
+        }
         HierNode* base = nodes.data() + hf.first;
         // Leaf boxes (kept in double until their parents are formed), then level by level up.
         std::vector<Box> level(size_t(1) << (2 * hf.K));
         for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
-            level[size_t(q)] = leaf_box(t);
+            level[size_t(q)] = leaf_box(t, q);
         });
+        fmax_[size_t(f)] = hmax;
         for (int l = hf.K; l >= 1; --l) {
             const int64_t first = hier_level_first(l), count = int64_t(1) << (2 * l);
             for (int64_t q = 0; q < count; ++q) detail::set_node_box(base[first + q], level[size_t(q)]);
@@ -375,7 +641,7 @@ inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, Hier
     hit.prim = -1;
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
-    hit.cells = hit.nodes = hit.faces = 0;
+    hit.cells = hit.nodes = hit.faces = hit.subs = hit.leaves = 0;
     double tbest = r.tmax;
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) { sc.trace_face(f, r, hit, tb, st); });
 }
