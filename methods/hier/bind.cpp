@@ -34,7 +34,7 @@ public:
                    int threads) {
         const int64_t n = int64_t(tmin.size());
         bind::HitArrays hits{size_t(n)};
-        std::vector<int32_t> cells(n), nodes(n), faces(n);
+        std::vector<int32_t> cells(n), nodes(n), subs(n), leaves(n), faces(n);
         const int nt = resolve_threads(threads);
         std::vector<HierStats> stats(nt);
         bind::for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
@@ -43,6 +43,8 @@ public:
             hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
             cells[i] = h.cells;
             nodes[i] = h.nodes;
+            subs[i] = h.subs;
+            leaves[i] = h.leaves;
             faces[i] = h.faces;
         });
         HierStats total;
@@ -52,6 +54,8 @@ public:
         hits.into(r);
         r["cells"] = bind::out(std::move(cells), {N});
         r["nodes"] = bind::out(std::move(nodes), {N});
+        r["subs"] = bind::out(std::move(subs), {N});
+        r["leaves"] = bind::out(std::move(leaves), {N});
         r["faces"] = bind::out(std::move(faces), {N});
         r["overruns"] = total.overruns;
         return r;

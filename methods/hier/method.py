@@ -25,7 +25,7 @@ class Hier(CoreTracerMethod):
     """Walks a quadtree of node boxes per crossed face and tests micro-triangles in leaves."""
 
     name: ClassVar[str] = "hier"
-    counter_names: ClassVar[tuple[str, ...]] = ("cells", "nodes", "faces")
+    counter_names: ClassVar[tuple[str, ...]] = ("cells", "nodes", "subs", "leaves", "faces")
     stat_names: ClassVar[tuple[str, ...]] = ("overruns",)
     description: ClassVar[str] = (
         "quadtree of exact node boxes over each face's level-N grid; "

@@ -129,6 +129,16 @@ struct FaceProj {
     double pad, tpad;
 };
 
+// A corner of a sub-triangle in the ray's frame: FaceProj's quantities interpolated.
+struct CornerProj {
+    double px, py, nx, ny, pz, nz;
+};
+
+inline CornerProj midpoint(const CornerProj& a, const CornerProj& b) {
+    return {0.5 * (a.px + b.px), 0.5 * (a.py + b.py), 0.5 * (a.nx + b.nx),
+            0.5 * (a.ny + b.ny), 0.5 * (a.pz + b.pz), 0.5 * (a.nz + b.nz)};
+}
+
 inline FaceProj face_proj(const MeshView& m, int64_t f, const Ray& r, double hmax) {
     FaceProj fp;
     double mag = 0;
@@ -338,36 +348,49 @@ struct HierScene {
         if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         struct Sub {
             detail::HierTri t;
+            detail::CornerProj c[3];
             double tlb;  // lower bound of t over the sub-triangle's hull
         };
-        detail::PointCache cache;
         Sub stack[3 * 8 + 4];
         int sp = 0;
-        double tlb;
+        Sub& root = stack[sp++];
+        root.t = t;
+        for (int q = 0; q < 3; ++q) root.c[q] = corner_proj(t, q, N, M, fp);
         ++hit.subs;
-        if (!ray_in_segments(t, N, M, lo, hi, fp, tlb)) return false;
-        stack[sp++] = {t, tlb};
+        if (!ray_in_segments(root.c, lo, hi, fp, root.tlb)) return false;
+        detail::PointCache cache;
         bool better = false;
         while (sp > 0) {
+            if (stack[sp - 1].tlb > tbest) {
+                --sp;
+                continue;
+            }
             const Sub u = stack[--sp];
-            if (u.tlb > tbest) continue;
             if (u.t.s == 1) {
                 better |= test_unit(f, u.t, N, M, cache, r, hit, tbest);
             } else if (u.t.s % 2 == 1) {
                 better |= scan_cells(f, u.t, lo, hi, fp, r, hit, tbest);
             } else {
+                // Children corners are the corners and the edge midpoints (P, n affine).
+                detail::CornerProj mid[3];
+                for (int q = 0; q < 3; ++q)
+                    mid[q] = detail::midpoint(u.c[(q + 1) % 3], u.c[(q + 2) % 3]);
                 // Children the ray can meet, nearest bound last on the stack.
-                Sub ch[4];
-                int n = 0;
+                // Built in place on the stack, then ordered far to near.
+                const int first = sp;
                 for (int c = 0; c < 4; ++c) {
                     ++hit.subs;
-                    const detail::HierTri x = detail::hier_child(u.t, c);
-                    if (!ray_in_segments(x, N, M, lo, hi, fp, tlb) || tlb > tbest) continue;
-                    int k = n++;
-                    while (k > 0 && ch[k - 1].tlb < tlb) ch[k] = ch[k - 1], --k;
-                    ch[k] = {x, tlb};
+                    Sub& x = stack[sp];
+                    for (int q = 0; q < 3; ++q)
+                        x.c[q] = c == 3 ? mid[q] : (q == c ? u.c[c] : mid[3 - c - q]);
+                    if (!ray_in_segments(x.c, lo, hi, fp, x.tlb) || x.tlb > tbest) continue;
+                    x.t = detail::hier_child(u.t, c);
+                    int k = sp++;
+                    while (k > first && stack[k - 1].tlb < stack[k].tlb) {
+                        std::swap(stack[k - 1], stack[k]);
+                        --k;
+                    }
                 }
-                for (int k = 0; k < n; ++k) stack[sp++] = ch[k];
             }
         }
         return better;
@@ -520,31 +543,34 @@ private:
     }
 
     // The 2D test of test_leaf: can the ray meet the hull of t's corner segments?
-    // tlb: a lower bound of t over the hull (t is affine along the ray's axis kz).
-    static bool ray_in_segments(const detail::HierTri& t, int N, int M, double lo, double hi,
+    // Corner q of sub-triangle t in the ray's frame. Virtual corners (outside the face)
+    // extrapolate P and n: still affine.
+    static detail::CornerProj corner_proj(const detail::HierTri& t, int q, int N, int M,
+                                          const detail::FaceProj& fp) {
+        int g[3] = {t.v[0], t.v[1], t.v[2]};
+        g[q] += t.up ? t.s : -t.s;
+        const double invN = 1.0 / N;
+        const double w[3] = {(g[0] - (M - N)) * invN, g[1] * invN, g[2] * invN};
+        auto mix = [&](const double* a) { return w[0] * a[0] + w[1] * a[1] + w[2] * a[2]; };
+        return {mix(fp.px), mix(fp.py), mix(fp.nx), mix(fp.ny), mix(fp.pz), mix(fp.nz)};
+    }
+
+    // The 2D test of test_leaf on three corners; tlb: a lower bound of t over their hull (t
+    // is affine along the ray's axis kz).
+    static bool ray_in_segments(const detail::CornerProj c[3], double lo, double hi,
                                 const detail::FaceProj& fp, double& tlb) {
         double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
         double a0 = INFINITY, a1 = -INFINITY, z0 = INFINITY;
-        const double invN = 1.0 / N;
         for (int q = 0; q < 3; ++q) {
-            int g[3] = {t.v[0], t.v[1], t.v[2]};
-            g[q] += t.up ? t.s : -t.s;
-            // Virtual corners (outside the face) extrapolate P and n: still affine.
-            const double w[3] = {(g[0] - (M - N)) * invN, g[1] * invN, g[2] * invN};
-            const double px = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
-            const double py = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
-            const double nx = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
-            const double ny = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
-            x0 = std::min(x0, px + std::min(lo * nx, hi * nx));
-            x1 = std::max(x1, px + std::max(lo * nx, hi * nx));
-            y0 = std::min(y0, py + std::min(lo * ny, hi * ny));
-            y1 = std::max(y1, py + std::max(lo * ny, hi * ny));
-            const double ap = fp.ax * px + fp.ay * py, an = fp.ax * nx + fp.ay * ny;
+            const detail::CornerProj& k = c[q];
+            x0 = std::min(x0, k.px + std::min(lo * k.nx, hi * k.nx));
+            x1 = std::max(x1, k.px + std::max(lo * k.nx, hi * k.nx));
+            y0 = std::min(y0, k.py + std::min(lo * k.ny, hi * k.ny));
+            y1 = std::max(y1, k.py + std::max(lo * k.ny, hi * k.ny));
+            const double ap = fp.ax * k.px + fp.ay * k.py, an = fp.ax * k.nx + fp.ay * k.ny;
             a0 = std::min(a0, ap + std::min(lo * an, hi * an));
             a1 = std::max(a1, ap + std::max(lo * an, hi * an));
-            const double pz = w[0] * fp.pz[0] + w[1] * fp.pz[1] + w[2] * fp.pz[2];
-            const double nz = w[0] * fp.nz[0] + w[1] * fp.nz[1] + w[2] * fp.nz[2];
-            z0 = std::min(z0, pz + std::min(lo * nz, hi * nz));
+            z0 = std::min(z0, k.pz + std::min(lo * k.nz, hi * k.nz));
         }
         // Extrapolated corners reach about twice the face's magnitude: four times the pad.
         const double pad = 4 * fp.pad;
