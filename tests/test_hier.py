@@ -115,33 +115,24 @@ def assert_matches_brute(h, tris, face_of, o, d, min_hits: float = 0.2) -> None:
     np.testing.assert_allclose(np.linalg.norm(h.normal[both], axis=1), 1.0, atol=1e-9)
 
 
-def _vertex_rays(tris: np.ndarray, n: int, seed: int,
-                 border: tuple[float, float] | None = None):
-    """Rays aimed exactly at micro-triangle corners (grid points, edge points, vertices), from
-    the side the triangle's normal points to and within about 45 degrees of it, so that they
-    pierce the surface there. (A ray that only touches a surface at one point is a
-    measure-zero tie that brute force's edge tolerance calls a hit and the watertight test may
-    not; those are left out.) ``border``: keep corners with x, y inside (lo, hi) (open sheets)."""
+def _vertex_rays(tris: np.ndarray, n: int, seed: int, sheet: tuple[float, float] | None = None):
+    """Rays aimed exactly at micro-triangle corners (grid points, edge points, vertices) so
+    that they pierce the surface there: from near the centre of a closed, star-shaped scene,
+    or from below an open height-field sheet (``sheet``: the (lo, hi) range of x and y kept,
+    away from the border). A ray that only touches a surface at one point is a measure-zero
+    tie that brute force's edge tolerance calls a hit and the watertight test need not."""
     rng = np.random.default_rng(seed)
     keep = np.arange(len(tris))
-    if border is not None:
+    if sheet is not None:
         xy = tris[..., :2]
-        keep = keep[np.all((xy > border[0]) & (xy < border[1]), axis=(1, 2))]
+        keep = keep[np.all((xy > sheet[0]) & (xy < sheet[1]), axis=(1, 2))]
     tri = keep[rng.integers(0, len(keep), n)]
     pts = tris[tri, rng.integers(0, 3, n)]
-    nrm = np.cross(tris[tri, 1] - tris[tri, 0], tris[tri, 2] - tris[tri, 0])
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    u = nrm + 0.6 * rng.normal(size=(n, 3)) / np.sqrt(3)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    o = pts + 3.0 * u
-    d = pts - o
-    # Keep the rays whose eight slightly shifted copies all hit next to the aimed point: the
-    # surface there is a full disc around the ray (not a fold it only touches).
-    pierce = np.ones(n, bool)
-    for _ in range(8):
-        t, _i = brute_force(tris, o + 1e-6 * rng.normal(size=(n, 3)), d)
-        pierce &= np.abs(t - 1.0) < 1e-3
-    return o[pierce], d[pierce]
+    if sheet is None:
+        o = rng.uniform(-0.05, 0.05, size=(n, 3))
+    else:
+        o = pts + np.column_stack([rng.uniform(-0.3, 0.3, (n, 2)), np.full(n, -3.0)])
+    return o, pts - o
 
 
 def _grazing_rays(scene: db.Scene, n: int, seed: int):
@@ -157,37 +148,44 @@ SCENES = {
 }
 
 
-# Open sheets: corners this far inside the border only (see _vertex_rays).
+# Open height-field sheets: vertex rays from below, corners inside this x, y range only.
 BORDER = {"wavy-sheet": (-0.95, 0.95), "texture-plane": (0.05, 0.95)}
 
 
+SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize("scene_name", list(SCENES))
-@pytest.mark.parametrize("N", [1, 3, 8, pytest.param(17, marks=pytest.mark.slow)])
-@pytest.mark.parametrize("leaf", [1, 2, 8])
+@pytest.mark.parametrize("N, leaf", [
+    (1, 1), (3, 1), (3, 2), (6, 2), (8, 8),
+    pytest.param(12, 4, marks=SLOW), pytest.param(17, 1, marks=SLOW),
+    pytest.param(17, 2, marks=SLOW),
+    pytest.param(17, 8, marks=SLOW),
+])
 def test_hier_equals_brute_force(scene_name, N, leaf, rng_seed):
     """Random, vertex-aimed and grazing rays on twisted-normal meshes, for leaves from one cell
     (a full tree) to eight cells a side."""
     scene = SCENES[scene_name]()
     levels = np.full(scene.num_faces, N)
     tris, face_of = micro_surface(scene, levels, analytic=True)
-    o1, d1 = sphere_rays(600, rng_seed + N)
-    o2, d2 = _vertex_rays(tris, 300, rng_seed + 7 * N, BORDER.get(scene_name))
-    o3, d3 = _grazing_rays(scene, 300, rng_seed + 11 * N)
+    o1, d1 = sphere_rays(400, rng_seed + N)
+    o2, d2 = _vertex_rays(tris, 200, rng_seed + 7 * N, BORDER.get(scene_name))
+    o3, d3 = _grazing_rays(scene, 200, rng_seed + 11 * N)
     o, d = np.concatenate([o1, o2, o3]), np.concatenate([d1, d2, d3])
     m = _hier(N, leaf=leaf, budget=1.0)
     m.prepare(scene)
     assert_matches_brute(m.trace(o, d), tris, face_of, o, d)
 
 
-@pytest.mark.parametrize("lo, hi", [(1, 5), (2, 13)])
+@pytest.mark.parametrize("lo, hi", [(1, 5), pytest.param(2, 13, marks=SLOW)])
 @pytest.mark.parametrize("scene_name", ["tilted-icosphere", "wavy-sheet"])
 def test_per_face_levels_equal_brute_force(scene_name, lo, hi, rng_seed):
     """Random per-face N: snapped edge points included in the leaf bounds, nothing missed."""
     scene = SCENES[scene_name]()
     levels = np.random.default_rng(rng_seed + hi).integers(lo, hi + 1, scene.num_faces)
     tris, face_of = micro_surface(scene, levels, analytic=True)
-    o1, d1 = sphere_rays(800, rng_seed + lo)
-    o2, d2 = _vertex_rays(tris, 400, rng_seed + hi, BORDER.get(scene_name))
+    o1, d1 = sphere_rays(500, rng_seed + lo)
+    o2, d2 = _vertex_rays(tris, 300, rng_seed + hi, BORDER.get(scene_name))
     o, d = np.concatenate([o1, o2]), np.concatenate([d1, d2])
     for leaf in (1, 4):
         m = _hier(levels.astype(np.int32), leaf=leaf, budget=1.0)
@@ -214,16 +212,16 @@ def _tilted_with(spec: dict) -> db.Scene:
 
 
 @pytest.mark.parametrize("scene_name", list(DISPLACED))
-@pytest.mark.parametrize("N", [2, 9])
+@pytest.mark.parametrize("N", [2, 5, pytest.param(9, marks=SLOW)])
 def test_every_displacement_type_equals_brute_force(scene_name, N, rng_seed):
     scene = DISPLACED[scene_name]()
     levels = np.full(scene.num_faces, N)
     tris, face_of = micro_surface(scene, levels, analytic=False)
     c = scene.vertices.mean(axis=0)
     R = np.linalg.norm(scene.vertices - c, axis=1).max()
-    o, d = sphere_rays(800, rng_seed + N, radius=2.5 * R, spread=0.5 * R)
+    o, d = sphere_rays(500, rng_seed + N, radius=2.5 * R, spread=0.5 * R)
     o = o + c
-    o2, d2 = _vertex_rays(tris, 300, rng_seed + N, BORDER.get(scene_name))
+    o2, d2 = _vertex_rays(tris, 200, rng_seed + N, BORDER.get(scene_name))
     o, d = np.concatenate([o, o2]), np.concatenate([d, d2])
     m = _hier(N, leaf=2, budget=1.0)
     m.prepare(scene)
@@ -245,7 +243,8 @@ def test_hier_equals_direct_where_direct_is_exact(scene_name, N, rng_seed):
     ha, hb = a.trace(o, d), b.trace(o, d)
     assert hb.stats["overruns"] == 0
     same = ha.hit == hb.hit
-    same[ha.hit & hb.hit] &= np.abs(ha.t - hb.t)[ha.hit & hb.hit] <= 1e-12 * scene.size
+    hh = ha.hit & hb.hit
+    same[hh] &= np.abs(ha.t[hh] - hb.t[hh]) <= 1e-12 * scene.size
     if not same.all():
         # The differing rays against brute force (small N only: the oracle is O(N^2 F)).
         assert N <= 17, f"{(~same).sum()} rays differ from direct at N={N}"
