@@ -339,3 +339,39 @@ def test_counters_and_thread_independence(rng_seed):
         np.testing.assert_array_equal(ha.counters[k], hb.counters[k])
     assert (ha.counters["cells"][ha.hit] >= 1).all()
     assert ha.counters["cells"].mean() < 64  # far fewer than a flat walk would visit
+
+
+def test_cells_nodes_plot(tmp_path):
+    """The cells + nodes figure draws from runs.csv rows and names the suite when they lack."""
+    import json
+
+    import matplotlib.image as mpimg
+    import pandas as pd
+
+    from dispbench.harness.figures import FIGURES, make_figure
+    from dispbench.harness.figures.common import FigureContext, ResultsMissing
+    from dispbench.harness.figures.plot_cells_nodes import NAME
+
+    assert NAME in FIGURES
+    ctx = FigureContext(results_dir=tmp_path / "results", out_dir=tmp_path / "figures",
+                        progress=False, formats=("png",), dpi=50)
+    with pytest.raises(ResultsMissing, match="make bench"):
+        make_figure(NAME, ctx)
+    ctx.runs_csv.parent.mkdir(parents=True)
+    pd.DataFrame([{"method": "pretess", "knob": "N", "knob_value": 4, "scene": "icosphere",
+                   "rayset": "primary", "status": "ok"}]).to_csv(ctx.runs_csv, index=False)
+    with pytest.raises(ResultsMissing, match="suite paper"):
+        make_figure(NAME, ctx)
+    rows = []
+    for N in (16, 64, 256, 1024):
+        for method, counters in (("direct", {"mean_cells": 0.27 * N}),
+                                 ("hier", {"mean_cells": 6.5, "mean_nodes": 10 + 5 * np.log2(N),
+                                           "mean_subs": 90.0}),
+                                 ("march", {"mean_steps": 0.3 * N})):
+            rows.append({"method": method, "knob": "N", "knob_value": N,
+                         "params": json.dumps({"N": N}), "scene": "icosphere",
+                         "rayset": "primary", "status": "ok", **counters})
+    pd.DataFrame(rows).to_csv(ctx.runs_csv, index=False)
+    (png,) = make_figure(NAME, ctx)
+    img = mpimg.imread(png)
+    assert img[..., :3].std() > 0.02
