@@ -291,7 +291,7 @@ def test_per_face_levels_do_not_leak(lo, hi, rng_seed):
     assert h.hit.all(), f"{(~h.hit).sum()} rays leaked"
 
 
-@pytest.mark.parametrize("N", [16, 64, 256, 1000])
+@pytest.mark.parametrize("N", [1, 4, 16, 64, 256, 1000])
 @pytest.mark.parametrize("budget", [0.01, 0.002])
 def test_node_storage_within_budget(N, budget):
     """Node bytes never exceed budget x pretess's bytes per micro-triangle x micro-triangles;

@@ -70,7 +70,9 @@ struct HierRange {
 
 struct HierFace {
     int64_t first = 0;  // index of this face's level-1 nodes in HierScene::nodes
-    int64_t rfirst = 0; // index of this face's leaves in HierScene::ranges
+    int64_t rfirst = 0; // index of this face's leaves in HierScene::ranges (K >= 1)
+    HierRange root{};   // the range of a face that is a single leaf (K = 0): a per-face
+                        // record like direct's bounds, so a tree-less face stores no node
     int32_t K = 0;      // levels below the root
     int32_t L = 1;      // leaf side in cells
     int32_t M = 1;      // virtual grid side, L 2^K
@@ -82,8 +84,9 @@ inline int64_t hier_node_count(int K) { return 4 * ((int64_t(1) << (2 * K)) - 1)
 inline int64_t hier_level_first(int l) { return hier_node_count(l - 1); }
 // Bytes of a face's tree of depth K: node boxes and leaf ranges.
 inline int64_t hier_node_bytes(int K) {
-    return hier_node_count(K) * int64_t(sizeof(HierNode)) +
-           (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
+    return K == 0 ? 0
+                  : hier_node_count(K) * int64_t(sizeof(HierNode)) +
+                        (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
 }
 
 namespace detail {
@@ -295,7 +298,7 @@ struct HierScene {
             hf.first = off;
             hf.rfirst = roff;
             off += hier_node_count(K);
-            roff += int64_t(1) << (2 * K);
+            if (K > 0) roff += int64_t(1) << (2 * K);
             if (hf.L > kHierMaxLeaf) {
                 bad_face = f;
                 return false;
@@ -342,7 +345,7 @@ struct HierScene {
                    const Ray& r, HierHit& hit, double& tbest) const {
         const HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
-        const HierRange rg = ranges[size_t(hf.rfirst + leaf)];
+        const HierRange rg = hf.K == 0 ? hf.root : ranges[size_t(hf.rfirst + leaf)];
         const double lo = rg.lo, hi = rg.hi;
         ++hit.leaves;
         if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
@@ -620,7 +623,7 @@ private:
     Box build_face(int64_t f) {
         const HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
-        HierRange* rg = ranges.data() + hf.rfirst;
+        HierRange* rg = hf.K == 0 ? &faces[size_t(f)].root : ranges.data() + hf.rfirst;
         double hmax = 0;
         auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
