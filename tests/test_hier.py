@@ -375,3 +375,34 @@ def test_cells_nodes_plot(tmp_path):
     (png,) = make_figure(NAME, ctx)
     img = mpimg.imread(png)
     assert img[..., :3].std() > 0.02
+
+
+def test_axis_aligned_far_and_clipped_rays(rng_seed):
+    """Directions with zero components (infinite slab reciprocals), origins 10^4 away, and
+    t ranges that cut the first hit: the same answers as direct, or, where direct differs
+    (measured: one +z ray of 1,800 on which direct takes a farther hit), as brute force."""
+    scene = tilted_icosphere()
+    rng = np.random.default_rng(rng_seed)
+    axes = np.concatenate([np.eye(3), -np.eye(3)])
+    d1 = np.repeat(axes, 200, axis=0)
+    o1 = rng.uniform(-0.6, 0.6, size=(len(d1), 3)) - 3 * d1
+    o2, d2 = sphere_rays(600, rng_seed, radius=1e4, spread=0.5)
+    o, d = np.concatenate([o1, o2]), np.concatenate([d1, d2])
+    a = db.method("direct", N=24, threads=2)
+    b = _hier(24, leaf=4, budget=0.05)
+    a.prepare(scene)
+    b.prepare(scene)
+    tris, _ = micro_surface(scene, np.full(scene.num_faces, 24), analytic=True)
+    for tmin, tmax in ((0.0, np.inf), (2.9, np.inf), (0.0, 3.0)):
+        ha, hb = a.trace(o, d, tmin, tmax), b.trace(o, d, tmin, tmax)
+        assert hb.stats["overruns"] == 0
+        same = ha.hit == hb.hit
+        hh = ha.hit & hb.hit
+        same[hh] &= np.abs(ha.t[hh] - hb.t[hh]) <= 1e-12 * ha.t[hh]
+        assert (~same).sum() <= 2
+        k = ~same
+        t_ref, _ = brute_force(tris, o[k], d[k], np.full(k.sum(), tmin), np.full(k.sum(), tmax))
+        np.testing.assert_array_equal(hb.hit[k], np.isfinite(t_ref))
+        np.testing.assert_allclose(hb.t[k][hb.hit[k]], t_ref[np.isfinite(t_ref)], rtol=1e-9)
+        assert np.all(hb.t[hb.hit] >= tmin)
+        assert np.all(hb.t[hb.hit] <= tmax)
