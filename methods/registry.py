@@ -17,6 +17,7 @@ BUILTIN: dict[str, str] = {
     "direct": ".direct:Direct",
     "pretess": ".pretess:Pretess",
     "march": ".march:March",
+    "hier": ".hier:Hier",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

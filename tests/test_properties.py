@@ -76,6 +76,9 @@ KNOWN: dict[str, str] = {
     "direct": "a ray that only touches the micro-surface at a base vertex (icosphere, scale "
               "1e-4, N = 1) counts as a hit for brute force's widened test and a miss for the "
               "watertight one (see above)",
+    "hier": "as direct: a ray through a base vertex that only touches the micro-surface (sheet, "
+            "scale 1e-4, N = 1) is a hit for brute force's widened test, a miss for the "
+            "watertight one",
     "pretess": "Embree (robust flag on) is not watertight at edges and vertices "
                "(harness/tools/embree_leak_repro.py): a property of the baseline (see above)",
     "vertexflat": "Embree through trimesh: not watertight at edges and vertices, as pretess",

@@ -1,0 +1,679 @@
+// `hier`: the level-N micro-surface of `direct` (every point from grid_point, grid.hpp), traced
+// through an implicit quadtree over each base triangle's barycentric grid.
+//
+// Tree. Face f at level N gets a virtual grid of side M = L 2^K >= N (K levels below the root,
+// leaves L cells a side). The real grid is the corner of the virtual one at virtual corner 0:
+// real point (i, j, k) is virtual (i + M - N, j, k). A node is a sub-triangle of the virtual
+// grid, upright (points x >= a componentwise, side s) or inverted (points x <= c); its four
+// children are the three corner sub-triangles and the inverted centre one. Nodes are stored in
+// level order without pointers (children of node q at level l are 4q .. 4q + 3 at level l + 1);
+// the root lives in the top-level BVH as the face's box and is not stored.
+//
+// Bounds (exact by construction). A leaf's box is the axis-aligned box of the displaced points
+// S of its real grid points, as grid_point returns them: every micro-triangle of the leaf is
+// the convex hull of three of them, so it lies in the box, whatever the normals' twist and
+// including the points snapped to a coarser neighbour's edge (which are not convex
+// combinations of the node's corners, so no prism-of-heights argument would cover them). A
+// parent's box is the union of its children's. Boxes are padded by 1e-9 of their magnitude and
+// extent (far above the slab test's rounding) and rounded outward to float (24 bytes a node).
+// Virtual nodes with no real cell get an empty box, which no ray enters.
+//
+// Traversal. Front to back over the top-level BVH of root boxes, then per face a fixed stack:
+// a node's children are slab-tested, the ones entered are pushed far first, and a popped node
+// whose entry t passed the best hit is dropped. A leaf tests every one of its real cells'
+// micro-triangles with the watertight test of direct (intersect_triangle, ray.hpp) with corners
+// in direct's cell order (so t, the barycentrics and the normal's orientation come out as
+// direct's for the same cell). Since every micro-triangle lies in its leaf's box and every
+// leaf's box in its ancestors', a nearer hit can only be pruned if its own box's entry is past
+// the best t: the first hit is exact, not a heuristic.
+#pragma once
+#include <algorithm>
+#include <cfloat>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "adjacency.hpp"
+#include "bvh.hpp"
+#include "grid.hpp"
+#include "mesh.hpp"
+#include "parallel.hpp"
+
+namespace dispbench {
+
+// Largest leaf side the fixed per-ray row buffers hold.
+constexpr int kHierMaxLeaf = 64;
+
+struct HierHit {
+    double t;
+    int32_t prim;
+    double b, c;  // base barycentrics of the hit
+    V3 normal;    // unit geometric normal of the micro-triangle
+    int32_t cells = 0, nodes = 0, faces = 0;
+    int32_t subs = 0;    // on-the-fly sub-triangle tests inside leaves
+    int32_t leaves = 0;  // leaves entered
+};
+
+struct HierStats {
+    int64_t overruns = 0;  // stack overflows (impossible by construction: depth <= 3K + 4)
+};
+
+struct HierNode {
+    float lo[3], hi[3];
+};
+
+// A leaf's grid heights, rounded outward: with the normals they bound where each of its
+// (unsnapped) displaced points can be, which culls cells before any height is evaluated.
+struct HierRange {
+    float lo, hi;
+};
+
+struct HierFace {
+    int64_t first = 0;  // index of this face's level-1 nodes in HierScene::nodes
+    int64_t rfirst = 0; // index of this face's leaves in HierScene::ranges (K >= 1)
+    HierRange root{};   // the range of a face that is a single leaf (K = 0): a per-face
+                        // record like direct's bounds, so a tree-less face stores no node
+    int32_t K = 0;      // levels below the root
+    int32_t L = 1;      // leaf side in cells
+    int32_t M = 1;      // virtual grid side, L 2^K
+};
+
+// Number of stored nodes (levels 1 .. K) of a tree of depth K.
+inline int64_t hier_node_count(int K) { return 4 * ((int64_t(1) << (2 * K)) - 1) / 3; }
+// First index of level l (>= 1) inside a face's nodes.
+inline int64_t hier_level_first(int l) { return hier_node_count(l - 1); }
+// Bytes of a face's tree of depth K: node boxes and leaf ranges.
+inline int64_t hier_node_bytes(int K) {
+    return K == 0 ? 0
+                  : hier_node_count(K) * int64_t(sizeof(HierNode)) +
+                        (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
+}
+
+namespace detail {
+
+// A sub-triangle of the virtual grid: upright with base corner v (its points x >= v, x summing
+// to M) or inverted with apex bound v (its points x <= v); side s.
+struct HierTri {
+    int v[3];
+    int s;
+    bool up;
+};
+
+inline HierTri hier_child(const HierTri& t, int c) {
+    HierTri ch;
+    const int h = t.s / 2;
+    ch.s = h;
+    if (c < 3) {
+        // The corner child at corner c keeps the parent's orientation.
+        ch.up = t.up;
+        for (int q = 0; q < 3; ++q) ch.v[q] = t.v[q] + (q == c ? (t.up ? h : -h) : 0);
+    } else {
+        ch.up = !t.up;
+        for (int q = 0; q < 3; ++q) ch.v[q] = t.v[q] + (t.up ? h : -h);
+    }
+    return ch;
+}
+
+struct LeafPoint {
+    V3 S;
+    double b, c;
+    double x0, x1, y0, y1;  // box of the projected height segment (ray's shear frame)
+    int g[3];               // real grid coordinates
+    bool real, snapped, have;
+};
+
+// The face's corners in the ray's shear frame (ray.hpp): x, y of P - o and of n. A grid point's
+// P and n are affine in its barycentrics, so theirs follow by interpolation; the rounding of
+// that against grid_point's own is covered by `pad`.
+struct FaceProj {
+    double px[3], py[3], nx[3], ny[3];
+    double pz[3], nz[3];  // t along the ray of P and the rate of t per unit h
+    double ax, ay;        // unit axis across the face's mean projected normal (or zero)
+    double pad, tpad;
+};
+
+// A corner of a sub-triangle in the ray's frame: FaceProj's quantities interpolated.
+struct CornerProj {
+    double px, py, nx, ny, pz, nz;
+};
+
+inline CornerProj midpoint(const CornerProj& a, const CornerProj& b) {
+    return {0.5 * (a.px + b.px), 0.5 * (a.py + b.py), 0.5 * (a.nx + b.nx),
+            0.5 * (a.ny + b.ny), 0.5 * (a.pz + b.pz), 0.5 * (a.nz + b.nz)};
+}
+
+inline FaceProj face_proj(const MeshView& m, int64_t f, const Ray& r, double hmax) {
+    FaceProj fp;
+    double mag = 0;
+    const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
+    for (int q = 0; q < 3; ++q) {
+        const V3 P = m.p(m.corner(f, q)), n = m.n(m.corner(f, q)), a = P - r.o;
+        fp.px[q] = a[r.kx] - r.Sx * a[r.kz];
+        fp.py[q] = a[r.ky] - r.Sy * a[r.kz];
+        fp.nx[q] = n[r.kx] - r.Sx * n[r.kz];
+        fp.ny[q] = n[r.ky] - r.Sy * n[r.kz];
+        fp.pz[q] = r.Sz * a[r.kz];
+        fp.nz[q] = r.Sz * n[r.kz];
+        const double p1 = std::fabs(P.x) + std::fabs(P.y) + std::fabs(P.z);
+        const double n1 = std::fabs(n.x) + std::fabs(n.y) + std::fabs(n.z);
+        mag = std::max(mag, p1 + o1 + hmax * n1);
+    }
+    // |Sx|, |Sy| <= 1: every term of the shear frame is within 3 mag; 1e-9 of it is far above
+    // the rounding of both computations.
+    fp.pad = 3e-9 * mag;
+    fp.tpad = fp.pad * std::fabs(r.Sz);
+    // Along the normals' projection the height segments are long; across it they nearly
+    // vanish, which makes this axis the sharp one of the 2D test.
+    const double mx = fp.nx[0] + fp.nx[1] + fp.nx[2], my = fp.ny[0] + fp.ny[1] + fp.ny[2];
+    const double ml = std::sqrt(mx * mx + my * my);
+    fp.ax = ml > 0 ? -my / ml : 0.0;
+    fp.ay = ml > 0 ? mx / ml : 0.0;
+    return fp;
+}
+
+// Visits the grid points of a sub-triangle of face f row by row (local v, then u) with their
+// local coordinates; point(x0, x1, x2) is virtual, real iff x0 >= M - N.
+template <class F>
+void hier_rows(const HierTri& t, int M, F&& visit) {
+    (void)M;
+    const int sg = t.up ? 1 : -1;
+    for (int v = 0; v <= t.s; ++v)
+        for (int u = 0; u + v <= t.s; ++u) {
+            const int x1 = t.v[1] + sg * u, x2 = t.v[2] + sg * v;
+            visit(u, v, M - x1 - x2, x1, x2);
+        }
+}
+
+inline GridPoint hier_grid_point(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                                 int M, int x0, int x1, int x2) {
+    return grid_point(m, prog, f, N, x0 - (M - N), x1, x2);
+}
+
+// The point's displaced position, evaluated on first use.
+inline void hier_eval(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                      LeafPoint& p) {
+    if (p.have) return;
+    const GridPoint g = grid_point(m, prog, f, N, p.g[0], p.g[1], p.g[2]);
+    p.S = g.S;
+    p.b = g.bary[1];
+    p.c = g.bary[2];
+    p.have = true;
+}
+
+// The box grown by 1e-9 of its magnitude and extent: far above the rounding of the slab test
+// and of the points themselves, far below a micro-triangle.
+inline Box padded(const Box& b) {
+    const V3 ext = b.hi - b.lo;
+    const double mag = std::max({std::fabs(b.lo.x), std::fabs(b.lo.y), std::fabs(b.lo.z),
+                                 std::fabs(b.hi.x), std::fabs(b.hi.y), std::fabs(b.hi.z)});
+    const double pad = 1e-9 * (mag + std::max({ext.x, ext.y, ext.z}));
+    Box p;
+    p.lo = b.lo - V3(pad, pad, pad);
+    p.hi = b.hi + V3(pad, pad, pad);
+    return p;
+}
+
+// Displaced grid points of one leaf visit, direct-mapped by grid coordinates: the cells a ray
+// reaches in a leaf share most of their corners.
+struct PointCache {
+    static constexpr int kSize = 32;
+    int key[kSize][2];
+    LeafPoint pt[kSize];
+    PointCache() {
+        for (auto& k : key) k[0] = -1;
+    }
+    const LeafPoint& get(const MeshView& m, const DispProgram& prog, int64_t f, int N,
+                         const int g[3]) {
+        const int slot = (g[1] * 7 + g[2]) & (kSize - 1);
+        LeafPoint& p = pt[slot];
+        if (key[slot][0] != g[1] || key[slot][1] != g[2]) {
+            key[slot][0] = g[1], key[slot][1] = g[2];
+            for (int q = 0; q < 3; ++q) p.g[q] = g[q];
+            p.have = false;
+            hier_eval(m, prog, f, N, p);
+        }
+        return p;
+    }
+};
+
+// Padded and rounded outward to float; an empty box (a virtual node) is marked lo > hi.
+inline void set_node_box(HierNode& nd, const Box& b) {
+    if (!(b.lo.x <= b.hi.x)) {
+        for (int a = 0; a < 3; ++a) nd.lo[a] = 1.0f, nd.hi[a] = -1.0f;
+        return;
+    }
+    const Box p = padded(b);
+    for (int a = 0; a < 3; ++a) {
+        nd.lo[a] = std::nextafter(float(p.lo[a]), -FLT_MAX);
+        nd.hi[a] = std::nextafter(float(p.hi[a]), FLT_MAX);
+    }
+}
+
+inline bool node_slab(const HierNode& nd, const Ray& r, double tbest, double& t0) {
+    if (nd.lo[0] > nd.hi[0]) return false;
+    t0 = r.tmin;
+    double t1 = tbest;
+    for (int a = 0; a < 3; ++a) {
+        const double inv = r.inv_d[a], o = r.o[a];
+        double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
+        if (ta > tb) std::swap(ta, tb);
+        // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
+        if (ta > t0) t0 = ta;
+        if (tb < t1) t1 = tb;
+        if (!(t0 <= t1)) return false;
+    }
+    return true;
+}
+
+}  // namespace detail
+
+struct HierScene {
+    MeshView mesh;
+    DispProgram prog;
+    std::vector<HierFace> faces;
+    std::vector<HierNode> nodes;
+    std::vector<HierRange> ranges;  // per leaf: its grid heights' [lo, hi]
+    Bvh bvh;
+
+    // Depth per face: the smallest K with leaves of at most `leaf` cells a side, reduced while
+    // the nodes would take more than max_bytes_per_tri per micro-triangle. False (and the face
+    // in bad_face) when a face would need leaves wider than kHierMaxLeaf.
+    bool plan(int leaf, double max_bytes_per_tri, int64_t& bad_face) {
+        faces.assign(size_t(mesh.num_faces), HierFace{});
+        int64_t off = 0, roff = 0;
+        for (int64_t f = 0; f < mesh.num_faces; ++f) {
+            const int N = mesh.N[f];
+            int K = 0;
+            while ((int64_t(leaf) << K) < N) ++K;
+            const double budget = max_bytes_per_tri * double(N) * double(N);
+            while (K > 0 && double(hier_node_bytes(K)) > budget) --K;
+            HierFace& hf = faces[size_t(f)];
+            hf.K = K;
+            // Leaf sides of the form 2^a or 3 2^a, so that leaves halve down to cells or to
+            // three cells a side.
+            int L = int((int64_t(N) + (int64_t(1) << K) - 1) >> K), nice = 1;
+            while (nice < L && 3 * (nice / 2) < L) nice *= 2;
+            hf.L = (nice >= L) ? nice : 3 * (nice / 2);
+            hf.M = hf.L << K;
+            hf.first = off;
+            hf.rfirst = roff;
+            off += hier_node_count(K);
+            if (K > 0) roff += int64_t(1) << (2 * K);
+            if (hf.L > kHierMaxLeaf) {
+                bad_face = f;
+                return false;
+            }
+        }
+        nodes.assign(size_t(off), HierNode{});
+        ranges.assign(size_t(roff), HierRange{});
+        return true;
+    }
+
+    // Leaf boxes from the level-N grid (faces in parallel), parents as unions, then the BVH.
+    void build(int threads) {
+        std::vector<Box> roots(size_t(mesh.num_faces));
+        fmax_.assign(size_t(mesh.num_faces), 0.0);
+        parallel_for(mesh.num_faces, threads, [&](int64_t b, int64_t e, int) {
+            for (int64_t f = b; f < e; ++f) roots[size_t(f)] = detail::padded(build_face(f));
+        }, 1);
+        bvh.build(roots);
+    }
+
+    size_t node_bytes() const {
+        return nodes.capacity() * sizeof(HierNode) + ranges.capacity() * sizeof(HierRange);
+    }
+    size_t memory_bytes() const {
+        return node_bytes() + faces.capacity() * sizeof(HierFace) +
+               fmax_.capacity() * sizeof(double) + bvh.memory_bytes();
+    }
+
+    detail::HierTri root(int64_t f) const {
+        const HierFace& hf = faces[size_t(f)];
+        return {{0, 0, 0}, hf.M, true};
+    }
+
+    // Tests the real micro-triangles of leaf `leaf` (sub-triangle t) of face f that the ray can
+    // hit; true if one gave a nearer hit. With the leaf's heights in [lo, hi], every displaced
+    // point of a sub-triangle lies in the hull of its three corners' segments P + [lo, hi] n
+    // (P and n are affine in the barycentrics), so a sub-triangle whose six segment ends,
+    // projected along the ray, leave the ray outside their box holds no hit. The leaf is
+    // descended by halves on the fly with that test (nothing stored, no height evaluated), and
+    // only the cells reached are evaluated and intersected. A point snapped to a coarser
+    // neighbour's edge is not on its segment: a leaf touching such an edge is scanned cell by
+    // cell instead, with those cells always tested.
+    bool test_leaf(int64_t f, const detail::HierTri& t, int64_t leaf, const detail::FaceProj& fp,
+                   const Ray& r, HierHit& hit, double& tbest) const {
+        const HierFace& hf = faces[size_t(f)];
+        const int N = mesh.N[f], M = hf.M;
+        const HierRange rg = hf.K == 0 ? hf.root : ranges[size_t(hf.rfirst + leaf)];
+        const double lo = rg.lo, hi = rg.hi;
+        ++hit.leaves;
+        if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
+        struct Sub {
+            detail::HierTri t;
+            detail::CornerProj c[3];
+            double tlb;  // lower bound of t over the sub-triangle's hull
+        };
+        Sub stack[3 * 8 + 4];
+        int sp = 0;
+        Sub& root = stack[sp++];
+        root.t = t;
+        for (int q = 0; q < 3; ++q) root.c[q] = corner_proj(t, q, N, M, fp);
+        ++hit.subs;
+        if (!ray_in_segments(root.c, lo, hi, fp, root.tlb)) return false;
+        detail::PointCache cache;
+        bool better = false;
+        while (sp > 0) {
+            if (stack[sp - 1].tlb > tbest) {
+                --sp;
+                continue;
+            }
+            const Sub u = stack[--sp];
+            if (u.t.s == 1) {
+                better |= test_unit(f, u.t, N, M, cache, r, hit, tbest);
+            } else if (u.t.s % 2 == 1) {
+                better |= scan_cells(f, u.t, lo, hi, fp, r, hit, tbest);
+            } else {
+                // Children corners are the corners and the edge midpoints (P, n affine).
+                detail::CornerProj mid[3];
+                for (int q = 0; q < 3; ++q)
+                    mid[q] = detail::midpoint(u.c[(q + 1) % 3], u.c[(q + 2) % 3]);
+                // Children the ray can meet, nearest bound last on the stack.
+                // Built in place on the stack, then ordered far to near.
+                const int first = sp;
+                for (int c = 0; c < 4; ++c) {
+                    ++hit.subs;
+                    Sub& x = stack[sp];
+                    for (int q = 0; q < 3; ++q)
+                        x.c[q] = c == 3 ? mid[q] : (q == c ? u.c[c] : mid[3 - c - q]);
+                    if (!ray_in_segments(x.c, lo, hi, fp, x.tlb) || x.tlb > tbest) continue;
+                    x.t = detail::hier_child(u.t, c);
+                    int k = sp++;
+                    while (k > first && stack[k - 1].tlb < stack[k].tlb) {
+                        std::swap(stack[k - 1], stack[k]);
+                        --k;
+                    }
+                }
+            }
+        }
+        return better;
+    }
+
+    // Every cell of sub-triangle t, each culled by its own corners' projected segments.
+    bool scan_cells(int64_t f, const detail::HierTri& t, double lo, double hi,
+                    const detail::FaceProj& fp, const Ray& r, HierHit& hit,
+                    double& tbest) const {
+        const HierFace& hf = faces[size_t(f)];
+        const int N = mesh.N[f], M = hf.M;
+        const double invN = 1.0 / N;
+        const int32_t* eN = mesh.edge_N ? mesh.edge_N + 3 * f : nullptr;
+        detail::LeafPoint rows[2][kHierMaxLeaf + 1];
+        const int sg = t.up ? 1 : -1;
+        auto fill = [&](detail::LeafPoint* row, int v) {
+            const int x2 = t.v[2] + sg * v;
+            for (int u = 0; u + v <= t.s; ++u) {
+                detail::LeafPoint& p = row[u];
+                const int x1 = t.v[1] + sg * u, x0 = M - x1 - x2;
+                p.real = x0 >= M - N;
+                p.have = false;
+                if (!p.real) continue;
+                p.g[0] = x0 - (M - N), p.g[1] = x1, p.g[2] = x2;
+                const int zeros = (p.g[0] == 0) + (p.g[1] == 0) + (p.g[2] == 0);
+                p.snapped = false;
+                if (zeros == 1 && eN) {
+                    const int e = p.g[0] == 0 ? 0 : (p.g[1] == 0 ? 1 : 2);
+                    p.snapped = eN[e] < N;
+                }
+                const double w[3] = {p.g[0] * invN, p.g[1] * invN, p.g[2] * invN};
+                const double px = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
+                const double py = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
+                const double nx = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
+                const double ny = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
+                p.x0 = px + std::min(lo * nx, hi * nx) - fp.pad;
+                p.x1 = px + std::max(lo * nx, hi * nx) + fp.pad;
+                p.y0 = py + std::min(lo * ny, hi * ny) - fp.pad;
+                p.y1 = py + std::max(lo * ny, hi * ny) + fp.pad;
+            }
+        };
+        bool better = false;
+        fill(rows[0], 0);
+        for (int v = 0; v < t.s; ++v) {
+            detail::LeafPoint* p0 = rows[v & 1];
+            detail::LeafPoint* p1 = rows[(v + 1) & 1];
+            fill(p1, v + 1);
+            for (int u = 0; u + v < t.s; ++u) {
+                // Cell A: local (u, v), (u + 1, v), (u, v + 1); cell B: (u + 1, v),
+                // (u + 1, v + 1), (u, v + 1). Upright, A is a lower cell of the face and B an
+                // upper one; inverted, the other way round. This local order is direct's
+                // corner order in all four cases.
+                better |= test_cell(f, N, p0[u], p0[u + 1], p1[u], r, hit, tbest);
+                if (u + v + 1 < t.s)
+                    better |= test_cell(f, N, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
+            }
+        }
+        return better;
+    }
+
+    void trace_face(int64_t f, const Ray& r, HierHit& hit, double& tbest,
+                    HierStats& st) const {
+        ++hit.faces;
+        const HierFace& hf = faces[size_t(f)];
+        const detail::FaceProj fp = detail::face_proj(mesh, f, r, face_hmax(f));
+        if (hf.K == 0) {
+            test_leaf(f, root(f), 0, fp, r, hit, tbest);
+            return;
+        }
+        struct Entry {
+            detail::HierTri t;
+            int64_t q;  // index within its level
+            int level;
+            double t0;
+        };
+        constexpr int kStack = 3 * 24 + 8;
+        Entry stack[kStack];
+        int sp = 0;
+        stack[sp++] = {root(f), 0, 0, r.tmin};
+        const HierNode* base = nodes.data() + hf.first;
+        while (sp > 0) {
+            const Entry e = stack[--sp];
+            if (e.t0 > tbest) continue;
+            if (e.level == hf.K) {
+                test_leaf(f, e.t, e.q, fp, r, hit, tbest);
+                continue;
+            }
+            // Children entered, nearest last on the stack.
+            const int64_t first = hier_level_first(e.level + 1) + 4 * e.q;
+            Entry ch[4];
+            int n = 0;
+            for (int c = 0; c < 4; ++c) {
+                ++hit.nodes;
+                double t0;
+                if (!detail::node_slab(base[first + c], r, tbest, t0)) continue;
+                Entry x{detail::hier_child(e.t, c), 4 * e.q + c, e.level + 1, t0};
+                int k = n++;
+                while (k > 0 && ch[k - 1].t0 < t0) ch[k] = ch[k - 1], --k;
+                ch[k] = x;
+            }
+            if (sp + n > kStack) {
+                ++st.overruns;  // never by construction; counted, and the face is searched flat
+                test_leaf_flat(f, fp, r, hit, tbest);
+                return;
+            }
+            for (int k = 0; k < n; ++k) stack[sp++] = ch[k];
+        }
+    }
+
+private:
+    bool test_cell(int64_t f, int N, detail::LeafPoint& a, detail::LeafPoint& b,
+                   detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) const {
+        if (!(a.real && b.real && c.real)) return false;
+        if (!(a.snapped || b.snapped || c.snapped)) {
+            // The ray is the origin of the shear frame.
+            if (std::min({a.x0, b.x0, c.x0}) > 0 || std::max({a.x1, b.x1, c.x1}) < 0 ||
+                std::min({a.y0, b.y0, c.y0}) > 0 || std::max({a.y1, b.y1, c.y1}) < 0)
+                return false;
+        }
+        detail::hier_eval(mesh, prog, f, N, a);
+        detail::hier_eval(mesh, prog, f, N, b);
+        detail::hier_eval(mesh, prog, f, N, c);
+        ++hit.cells;
+        return hit_cell(f, a, b, c, r, hit, tbest);
+    }
+
+    static bool hit_cell(int64_t f, const detail::LeafPoint& a, const detail::LeafPoint& b,
+                         const detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) {
+        TriHit th;
+        if (!intersect_triangle(r, a.S, b.S, c.S, r.tmin, tbest, th)) return false;
+        tbest = th.t;
+        hit.t = th.t;
+        hit.prim = int32_t(f);
+        hit.b = th.u * a.b + th.v * b.b + th.w * c.b;
+        hit.c = th.u * a.c + th.v * b.c + th.w * c.c;
+        hit.normal = normalize(cross(b.S - a.S, c.S - a.S));
+        return true;
+    }
+
+    // Whether sub-triangle t holds a real point of an edge towards a coarser neighbour.
+    bool touches_coarser_edge(int64_t f, const detail::HierTri& t) const {
+        if (!mesh.edge_N) return false;
+        const int N = mesh.N[f], M = faces[size_t(f)].M;
+        for (int q = 0; q < 3; ++q) {
+            if (mesh.edge_N[3 * f + q] >= N) continue;
+            const int lowest = t.up ? t.v[q] : t.v[q] - t.s, edge = q == 0 ? M - N : 0;
+            if (lowest <= edge) return true;
+        }
+        return false;
+    }
+
+    // The 2D test of test_leaf: can the ray meet the hull of t's corner segments?
+    // Corner q of sub-triangle t in the ray's frame. Virtual corners (outside the face)
+    // extrapolate P and n: still affine.
+    static detail::CornerProj corner_proj(const detail::HierTri& t, int q, int N, int M,
+                                          const detail::FaceProj& fp) {
+        int g[3] = {t.v[0], t.v[1], t.v[2]};
+        g[q] += t.up ? t.s : -t.s;
+        const double invN = 1.0 / N;
+        const double w[3] = {(g[0] - (M - N)) * invN, g[1] * invN, g[2] * invN};
+        auto mix = [&](const double* a) { return w[0] * a[0] + w[1] * a[1] + w[2] * a[2]; };
+        return {mix(fp.px), mix(fp.py), mix(fp.nx), mix(fp.ny), mix(fp.pz), mix(fp.nz)};
+    }
+
+    // The 2D test of test_leaf on three corners; tlb: a lower bound of t over their hull (t
+    // is affine along the ray's axis kz).
+    static bool ray_in_segments(const detail::CornerProj c[3], double lo, double hi,
+                                const detail::FaceProj& fp, double& tlb) {
+        double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
+        double a0 = INFINITY, a1 = -INFINITY, z0 = INFINITY;
+        for (int q = 0; q < 3; ++q) {
+            const detail::CornerProj& k = c[q];
+            x0 = std::min(x0, k.px + std::min(lo * k.nx, hi * k.nx));
+            x1 = std::max(x1, k.px + std::max(lo * k.nx, hi * k.nx));
+            y0 = std::min(y0, k.py + std::min(lo * k.ny, hi * k.ny));
+            y1 = std::max(y1, k.py + std::max(lo * k.ny, hi * k.ny));
+            const double ap = fp.ax * k.px + fp.ay * k.py, an = fp.ax * k.nx + fp.ay * k.ny;
+            a0 = std::min(a0, ap + std::min(lo * an, hi * an));
+            a1 = std::max(a1, ap + std::max(lo * an, hi * an));
+            z0 = std::min(z0, k.pz + std::min(lo * k.nz, hi * k.nz));
+        }
+        // Extrapolated corners reach about twice the face's magnitude: four times the pad.
+        const double pad = 4 * fp.pad;
+        tlb = z0 - 4 * fp.tpad;
+        return x0 - pad <= 0 && x1 + pad >= 0 && y0 - pad <= 0 && y1 + pad >= 0 &&
+               a0 - 2 * pad <= 0 && a1 + 2 * pad >= 0;
+    }
+
+    // The one cell of a side-1 sub-triangle: corner q is v +- e_q, direct's corner order for
+    // a lower (upright) and an upper (inverted) cell alike.
+    bool test_unit(int64_t f, const detail::HierTri& t, int N, int M, detail::PointCache& cache,
+                   const Ray& r, HierHit& hit, double& tbest) const {
+        const detail::LeafPoint* p[3];
+        for (int q = 0; q < 3; ++q) {
+            int g[3] = {t.v[0], t.v[1], t.v[2]};
+            g[q] += t.up ? 1 : -1;
+            if (g[0] < M - N) return false;  // a virtual cell
+            g[0] -= M - N;
+            p[q] = &cache.get(mesh, prog, f, N, g);
+        }
+        ++hit.cells;
+        return hit_cell(f, *p[0], *p[1], *p[2], r, hit, tbest);
+    }
+
+    // The whole face leaf by leaf (the stack-overflow fallback; unreachable by construction).
+    void test_leaf_flat(int64_t f, const detail::FaceProj& fp, const Ray& r, HierHit& hit,
+                        double& tbest) const {
+        const HierFace& hf = faces[size_t(f)];
+        for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
+            test_leaf(f, t, q, fp, r, hit, tbest);
+        });
+    }
+
+    // Largest |h| of the face's leaves (sizes the projection's rounding pad).
+    double face_hmax(int64_t f) const { return fmax_[size_t(f)]; }
+    std::vector<double> fmax_;
+
+    template <class F>
+    static void for_each_leaf(const detail::HierTri& t, int depth, int64_t q, F&& visit) {
+        if (depth == 0) {
+            visit(t, q);
+            return;
+        }
+        for (int c = 0; c < 4; ++c) for_each_leaf(detail::hier_child(t, c), depth - 1, 4 * q + c, visit);
+    }
+
+    Box build_face(int64_t f) {
+        const HierFace& hf = faces[size_t(f)];
+        const int N = mesh.N[f], M = hf.M;
+        HierRange* rg = hf.K == 0 ? &faces[size_t(f)].root : ranges.data() + hf.rfirst;
+        double hmax = 0;
+        auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
+            Box b;
+            double lo = INFINITY, hi = -INFINITY;
+            detail::hier_rows(t, M, [&](int, int, int x0, int x1, int x2) {
+                if (x0 < M - N) return;
+                const GridPoint g = detail::hier_grid_point(mesh, prog, f, N, M, x0, x1, x2);
+                b.grow(g.S);
+                lo = std::min(lo, g.h), hi = std::max(hi, g.h);
+            });
+            if (lo <= hi) {
+                rg[q].lo = std::nextafter(float(lo), -FLT_MAX);
+                rg[q].hi = std::nextafter(float(hi), FLT_MAX);
+                hmax = std::max({hmax, std::fabs(double(rg[q].lo)), std::fabs(double(rg[q].hi))});
+            }
+            return b;
+        };
+        if (hf.K == 0) {
+            const Box b = leaf_box(root(f), 0);
+            fmax_[size_t(f)] = hmax;
+            return b;
+        }
+        HierNode* base = nodes.data() + hf.first;
+        // Leaf boxes (kept in double until their parents are formed), then level by level up.
+        std::vector<Box> level(size_t(1) << (2 * hf.K));
+        for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
+            level[size_t(q)] = leaf_box(t, q);
+        });
+        fmax_[size_t(f)] = hmax;
+        for (int l = hf.K; l >= 1; --l) {
+            const int64_t first = hier_level_first(l), count = int64_t(1) << (2 * l);
+            for (int64_t q = 0; q < count; ++q) detail::set_node_box(base[first + q], level[size_t(q)]);
+            std::vector<Box> up(size_t(count / 4));
+            for (int64_t q = 0; q < count; ++q) up[size_t(q / 4)].grow(level[size_t(q)]);
+            level.swap(up);
+        }
+        return level[0];
+    }
+};
+
+// First hit of one ray over all base triangles.
+inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, HierStats& st) {
+    hit.t = INFINITY;
+    hit.prim = -1;
+    hit.b = hit.c = 0;
+    hit.normal = V3(0, 0, 0);
+    hit.cells = hit.nodes = hit.faces = hit.subs = hit.leaves = 0;
+    // Hits in the closed interval [t_min, t_max] (README): the leaf tests are t < t_best.
+    double tbest = std::nextafter(r.tmax, INFINITY);
+    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) { sc.trace_face(f, r, hit, tb, st); });
+}
+
+}  // namespace dispbench
