@@ -26,3 +26,4 @@ dispbench_module(_displacement dispbench/datasets datasets/displacement_bind.cpp
 dispbench_module(_direct dispbench/methods/direct methods/direct/bind.cpp)
 dispbench_module(_pretess dispbench/methods/pretess methods/pretess/bind.cpp)
 dispbench_module(_march dispbench/methods/march methods/march/bind.cpp)
+dispbench_module(_cache dispbench/methods/cache methods/cache/bind.cpp)

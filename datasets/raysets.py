@@ -1,8 +1,14 @@
-"""Seeded ray sets for any scene: primary, shadow, ao, random, grazing and inside.
+"""Seeded ray sets for any scene: primary, shadow, ao, bounce, random, grazing and inside.
 
-``shadow`` and ``ao`` start from hit points, so they take points and normals (for example from
-a method's primary ``Hits``) rather than the scene alone. Every set is deterministic in its
-seed. ``RAYSETS`` lists them with one line each (``dispbench list``).
+``shadow``, ``ao`` and ``bounce`` start from hit points, so they take points and normals (for
+example from a method's primary ``Hits``) rather than the scene alone. Every set is
+deterministic in its seed. ``RAYSETS`` lists them with one line each (``dispbench list``).
+
+Every set takes ``order`` (the order its rays are traced in, which a geometry cache feels):
+``"given"`` (the generator's order), ``"tiles"`` (8x8 pixel tiles, tiles in scanline order,
+pixels in scanline order inside a tile; camera-based sets only) or ``"shuffled"`` (a
+permutation seeded by ``order_seed``). A hit-based set keeps the order of the points it is
+given, so tile-ordered shadow, ao or bounce rays come from tile-ordered primary rays.
 """
 
 from __future__ import annotations
@@ -19,11 +25,46 @@ from .scene import Scene
 from .validation import check_finite, check_shape
 
 
-def primary(scene: Scene, width: int = 640, height: int = 480) -> Rays:
-    """One ray per pixel centre from the scene's camera (``meta["camera"]``), row-major."""
+ORDERS = ("given", "tiles", "shuffled")
+TILE = 8  # pixels on a side of a tile of the "tiles" order
+
+
+def tile_order(width: int, height: int, tile: int = TILE) -> np.ndarray:
+    """Indices of a row-major width x height image visited tile by tile: tiles of
+    ``tile`` x ``tile`` pixels in scanline order of tiles, scanline order inside each tile
+    (edge tiles are clipped)."""
+    y, x = np.divmod(np.arange(width * height), width)
+    tiles_x = -(-width // tile)
+    key = ((y // tile) * tiles_x + x // tile) * (tile * tile) + (y % tile) * tile + x % tile
+    return np.argsort(key, kind="stable")
+
+
+def reorder(rays: Rays, order: str = "given", order_seed: int = 0,
+            pixels: tuple[int, int] | None = None) -> Rays:
+    """``rays`` in the named order (see the module docstring); ``pixels`` = (width, height)
+    for camera-based sets, whose rays are row-major pixels."""
+    if order == "given":
+        return rays
+    if order == "shuffled":
+        if isinstance(order_seed, bool) or not isinstance(order_seed, (int, np.integer)):
+            raise ValueError(f"order_seed: must be an integer, got {order_seed!r}")
+        return rays.subset(np.random.default_rng(int(order_seed)).permutation(len(rays)))
+    if order == "tiles":
+        if pixels is None:
+            raise ValueError(f"order: 'tiles' needs a camera-based ray set (pixels); "
+                             f"{rays.name!r} has no pixels (use 'given' or 'shuffled')")
+        return rays.subset(tile_order(*pixels))
+    raise ValueError(f"order: unknown {order!r}; known: {', '.join(ORDERS)}")
+
+
+def primary(scene: Scene, width: int = 640, height: int = 480, order: str = "given",
+            order_seed: int = 0) -> Rays:
+    """One ray per pixel centre from the scene's camera (``meta["camera"]``), row-major
+    unless ``order`` says otherwise."""
     if "camera" not in scene.meta:
         raise ValueError(f"scene {scene.name!r}: meta has no 'camera' for primary rays")
-    return Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
+    rays = Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
+    return reorder(rays, order, order_seed, (int(width), int(height)))
 
 
 # Secondary-ray origins are lifted off the surface by this fraction of the scene size, so that a
@@ -51,7 +92,7 @@ def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def shadow(scene: Scene, points: Any, normals: Any, light: Any = None,
-           offset: float = DEFAULT_OFFSET) -> Rays:
+           offset: float = DEFAULT_OFFSET, order: str = "given", order_seed: int = 0) -> Rays:
     """From each hit point (lifted along its normal) toward the light (``meta["light"]`` unless
     given), unit directions, t_max just short of the light."""
     p, n = _points(points, normals)
@@ -61,7 +102,8 @@ def shadow(scene: Scene, points: Any, normals: Any, light: Any = None,
     o = p + _offset(scene, offset) * n
     d = L - o
     dist = np.linalg.norm(d, axis=1)
-    return Rays.make(o, d / dist[:, None], 0.0, dist * (1 - 1e-9), name="shadow")
+    return reorder(Rays.make(o, d / dist[:, None], 0.0, dist * (1 - 1e-9), name="shadow"),
+                   order, order_seed)
 
 
 def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -72,21 +114,39 @@ def _frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, np.cross(n, t)
 
 
+def _cosine_dirs(rng: np.random.Generator, n: np.ndarray) -> np.ndarray:
+    """Cosine-weighted unit directions about each unit normal."""
+    u1, u2 = rng.random(len(n)), rng.random(len(n))
+    r, phi = np.sqrt(u1), 2 * np.pi * u2
+    t, b = _frame(n)
+    d = (r * np.cos(phi))[:, None] * t + (r * np.sin(phi))[:, None] * b \
+        + np.sqrt(np.maximum(0.0, 1 - u1))[:, None] * n
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
 def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance: float = 0.0,
-       seed: int = 0, offset: float = DEFAULT_OFFSET) -> Rays:
+       seed: int = 0, offset: float = DEFAULT_OFFSET, order: str = "given",
+       order_seed: int = 0) -> Rays:
     """Cosine-weighted hemisphere rays about each hit normal (``per_point`` each, grouped by
     point), t_max = ``max_distance`` (0: a tenth of the scene size)."""
     p, n = _points(points, normals)
     rng = np.random.default_rng(seed)
     p, n = np.repeat(p, per_point, axis=0), np.repeat(n, per_point, axis=0)
-    u1, u2 = rng.random(len(p)), rng.random(len(p))
-    r, phi = np.sqrt(u1), 2 * np.pi * u2
-    t, b = _frame(n)
-    d = (r * np.cos(phi))[:, None] * t + (r * np.sin(phi))[:, None] * b \
-        + np.sqrt(np.maximum(0.0, 1 - u1))[:, None] * n
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    d = _cosine_dirs(rng, n)
     far = max_distance if max_distance > 0 else 0.1 * scene.size
-    return Rays.make(p + _offset(scene, offset) * n, d, 0.0, far, name="ao")
+    return reorder(Rays.make(p + _offset(scene, offset) * n, d, 0.0, far, name="ao"),
+                   order, order_seed)
+
+
+def bounce(scene: Scene, points: Any, normals: Any, seed: int = 0,
+           offset: float = DEFAULT_OFFSET, order: str = "given", order_seed: int = 0) -> Rays:
+    """The second bounce of a path tracer: from each hit point, lifted along its normal by
+    the secondary-ray offset, one cosine-weighted direction about the normal, unbounded t
+    (the normals are used as given, so the hemisphere is the side they point to)."""
+    p, n = _points(points, normals)
+    d = _cosine_dirs(np.random.default_rng(seed), n)
+    return reorder(Rays.make(p + _offset(scene, offset) * n, d, name="bounce"),
+                   order, order_seed)
 
 
 def bounding_sphere(scene: Scene) -> tuple[np.ndarray, float]:
@@ -103,7 +163,8 @@ def _sphere_dirs(rng: np.random.Generator, n: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def random(scene: Scene, count: int = 100_000, seed: int = 0) -> Rays:
+def random(scene: Scene, count: int = 100_000, seed: int = 0, order: str = "given",
+           order_seed: int = 0) -> Rays:
     """Incoherent rays: chords between two uniform points of the bounding sphere (1.01 x)."""
     rng = np.random.default_rng(seed)
     c, R = bounding_sphere(scene)
@@ -113,11 +174,11 @@ def random(scene: Scene, count: int = 100_000, seed: int = 0) -> Rays:
     b[same] = 2 * c - a[same]  # a zero-length chord: take the antipode
     d = b - a
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return Rays.make(a, d, name="random")
+    return reorder(Rays.make(a, d, name="random"), order, order_seed)
 
 
 def grazing(scene: Scene, count: int = 100_000, max_angle_deg: float = 5.0,
-            seed: int = 0) -> Rays:
+            seed: int = 0, order: str = "given", order_seed: int = 0) -> Rays:
     """Rays nearly tangent to the displaced surface: each aims at a random point of the limit
     surface (uniform face, uniform barycentrics) along a tangent direction tilted into the surface
     by at most ``max_angle_deg``, starting a tenth of the scene size before it."""
@@ -136,17 +197,18 @@ def grazing(scene: Scene, count: int = 100_000, max_angle_deg: float = 5.0,
     elev = np.radians(max_angle_deg) * rng.random(count)
     d = np.cos(elev)[:, None] * tang - np.sin(elev)[:, None] * nu
     back = 0.1 * scene.size
-    return Rays.make(S - back * d, d, name="grazing")
+    return reorder(Rays.make(S - back * d, d, name="grazing"), order, order_seed)
 
 
-def inside(scene: Scene, count: int = 100_000, seed: int = 0) -> Rays:
+def inside(scene: Scene, count: int = 100_000, seed: int = 0, order: str = "given",
+           order_seed: int = 0) -> Rays:
     """Uniform directions from the scene's ``meta["inside_point"]`` (closed scenes only)."""
     if not scene.meta.get("closed") or "inside_point" not in scene.meta:
         raise ValueError(f"scene {scene.name!r}: inside rays need a closed scene with "
                          "meta['inside_point']")
     rng = np.random.default_rng(seed)
     o = np.broadcast_to(np.asarray(scene.meta["inside_point"], np.float64), (count, 3))
-    return Rays.make(o, _sphere_dirs(rng, count), name="inside")
+    return reorder(Rays.make(o, _sphere_dirs(rng, count), name="inside"), order, order_seed)
 
 
 @dataclass(frozen=True)
@@ -163,6 +225,8 @@ RAYSETS: dict[str, RaySet] = {
     "primary": RaySet(primary, "one ray per pixel from the scene camera (640x480 by default)"),
     "shadow": RaySet(shadow, "from primary hit points toward the scene light", needs_hits=True),
     "ao": RaySet(ao, "cosine-weighted hemisphere rays from primary hit points", needs_hits=True),
+    "bounce": RaySet(bounce, "second path-tracing bounce: cosine-weighted, unbounded, from "
+                     "primary hit points", needs_hits=True),
     "random": RaySet(random, "incoherent chords of the scene's bounding sphere"),
     "grazing": RaySet(grazing, "nearly tangent to the surface (within 5 deg), aimed at it"),
     "inside": RaySet(inside, "uniform directions from the inside point (closed scenes)",

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 # Ray sets generated from the reference primary hits: they carry the primary set's parameters.
-DERIVED = ("shadow", "ao")
+DERIVED = ("shadow", "ao", "bounce")
 # Knob value meaning "one level per face, from scene.meta['N_per_face']".
 PER_FACE = "per-face"
 
@@ -43,6 +43,7 @@ _DEFAULTS: dict[str, Any] = {
         # method is not scored on self-shadowing of its coarser surface.
         "shadow": {"offset": 2e-3},
         "ao": {"seed": 3, "offset": 2e-3},
+        "bounce": {"seed": 5, "offset": 2e-3},
         "grazing": {"count": 4096, "seed": 4},
     },
 }

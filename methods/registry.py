@@ -14,6 +14,7 @@ BUILTIN: dict[str, str] = {
     "direct": ".direct:Direct",
     "pretess": ".pretess:Pretess",
     "march": ".march:March",
+    "cache": ".cache:Cache",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

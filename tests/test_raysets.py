@@ -28,6 +28,7 @@ def _all(scene):
         "primary": make_rays("primary", scene, width=40, height=30),
         "shadow": make_rays("shadow", scene, points=p, normals=n),
         "ao": make_rays("ao", scene, points=p, normals=n, per_point=2),
+        "bounce": make_rays("bounce", scene, points=p, normals=n),
         "random": make_rays("random", scene, count=3000),
         "grazing": make_rays("grazing", scene, count=3000),
         "inside": make_rays("inside", scene, count=3000),

@@ -1,0 +1,5 @@
+"""The ``cache`` method folder."""
+
+from .method import Cache
+
+__all__ = ["Cache"]

@@ -1,0 +1,117 @@
+"""``cache``: geometry caching, in C++ (methods/core/include/dispbench/cache.hpp).
+
+The first ray that reaches a face's shell box tessellates the face at its level N into a slot
+of a preallocated arena, with a small BVH over its micro-triangles; faces stay cached until
+the least recently used one is evicted to make room. The budget is given in MB
+(``budget_mb``, 1 MB = 10^6 bytes) or as a fraction of the bytes of the whole tessellation
+(``budget_fraction``, resolved at ``prepare`` from the per-face bytes).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any, ClassVar
+
+from ...datasets import Rays, Scene
+from ..base import (
+    BuildStats,
+    CoreTracerMethod,
+    Hits,
+    core_hits,
+    core_tracer_args,
+    micro_triangle_count,
+)
+from ._cache import CacheTracer, face_slot_bytes
+
+MB = 1_000_000
+
+
+def _positive(name: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+    return float(v)
+
+
+class Cache(CoreTracerMethod):
+    """Lazily tessellated faces in a bounded LRU cache, over direct's shell BVH."""
+
+    name: ClassVar[str] = "cache"
+    counter_names: ClassVar[tuple[str, ...]] = ("tessellated", "faces", "triangles")
+    stat_names: ClassVar[tuple[str, ...]] = ("tessellations", "evictions", "peak_bytes")
+    description: ClassVar[str] = (
+        "geometry caching: faces tessellated on first use, LRU-evicted within a byte budget"
+    )
+    params: ClassVar[dict[str, str]] = {
+        **CoreTracerMethod.params,
+        "budget_mb": "cache budget in MB (10^6 bytes), split evenly between the threads' "
+                     "caches; default 64",
+        "budget_fraction": "budget as a fraction of the whole tessellation's bytes "
+                           "(instead of budget_mb)",
+        "threads": "worker threads (0 = all cores); each has its own cache of budget / threads",
+    }
+    # Small parameters for a quick contract check.
+    smoke_params: ClassVar[dict[str, Any]] = {"N": 4, "budget_mb": 1.0, "threads": 1}
+
+    def __init__(self, N: Any = 16, budget_mb: Any = None, budget_fraction: Any = None,
+                 threads: int = 0, **unknown: Any) -> None:
+        super().__init__(N=N, threads=threads, **unknown)
+        if budget_mb is not None and budget_fraction is not None:
+            raise ValueError("budget_mb, budget_fraction: give one of them, not both")
+        self.budget_mb = None if budget_mb is None else _positive("budget_mb", budget_mb)
+        self.budget_fraction = (None if budget_fraction is None
+                                else _positive("budget_fraction", budget_fraction))
+        if budget_mb is None and budget_fraction is None:
+            self.budget_mb = 64.0
+        self._tracer: CacheTracer | None = None
+        self.budget_bytes = 0
+
+    def resolve_budget(self, num_faces: int, slot_bytes: int) -> int:
+        """The budget in bytes for a scene of ``num_faces`` faces of ``slot_bytes`` each."""
+        if self.budget_fraction is not None:
+            return int(self.budget_fraction * num_faces * slot_bytes)
+        return int(self.budget_mb * MB)
+
+    def prepare(self, scene: Scene) -> BuildStats:
+        t0 = time.perf_counter()
+        levels = self.levels(scene)
+        if int(levels.max()) > 32767:
+            raise ValueError(f"N: cache packs cell coordinates in 15 bits; level "
+                             f"{int(levels.max())} > 32767")
+        slot = int(face_slot_bytes(int(levels.max())))
+        budget = self.resolve_budget(scene.num_faces, slot)
+        which = "budget_fraction" if self.budget_fraction is not None else "budget_mb"
+        faces = budget // slot
+        if faces < 1:
+            raise ValueError(
+                f"{which}: {budget} bytes is below one face: a face at N={int(levels.max())} "
+                f"needs {slot} bytes ({slot / MB:.6g} MB)")
+        if faces < self.threads:
+            raise ValueError(
+                f"{which}: {budget} bytes holds {faces} face(s) of {slot} bytes, fewer than "
+                f"threads={self.threads} (each thread has its own cache of budget / threads)")
+        per_thread = min(faces // self.threads, scene.num_faces)
+        self._tracer = CacheTracer(**core_tracer_args(scene, levels), threads=self.threads,
+                                   slots_per_thread=per_thread)
+        self.scene = scene
+        self.budget_bytes = budget
+        self._micro = micro_triangle_count(levels)
+        return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro,
+                          extra={"budget_bytes": budget, "slot_bytes": slot,
+                                 "faces_per_thread": per_thread,
+                                 "arena_bytes": int(self._tracer.arena_bytes())})
+
+    def _trace(self, rays: Rays) -> Hits:
+        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
+                               self.threads)
+        hits = core_hits(r, self.counter_names, self.stat_names)
+        hits.stats["tess_share"] = float(r["tess_share"])
+        return hits
+
+    def config(self) -> dict[str, Any]:
+        cfg = super().config()
+        if self.budget_fraction is not None:
+            cfg["budget_fraction"] = self.budget_fraction
+        else:
+            cfg["budget_mb"] = self.budget_mb
+        return cfg

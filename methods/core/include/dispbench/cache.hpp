@@ -1,0 +1,184 @@
+// The `cache` strategy (geometry caching after Pharr and Hanrahan 1996): the top level is the
+// shell BVH `direct` uses (shell_scene.hpp); the first time a ray reaches a face's shell box,
+// the face is tessellated at its level into a slot of a fixed arena, with a small BVH over its
+// micro-triangles (face_bvh.hpp), and kept until evicted, least recently used first, when a
+// new face needs a slot. Rays are traced one at a time in the order given.
+//
+// Exactness: when a face's box is hit, its whole micro-triangle BVH is intersected, with no
+// line-shell gating. The box is the AABB of the six shell corners, so it holds every
+// micro-triangle; the bilinear shell interval test is not conservative for micro-triangles
+// reaching out of their columns across twisted walls, so it is not used here.
+//
+// Budget: every slot has the bytes of one face at the scene's largest level (points, cells,
+// BVH nodes, bookkeeping), so a budget of B bytes holds floor(B / slot_bytes) faces. The
+// arena is allocated once at construction; nothing is allocated per ray or per tessellation.
+#pragma once
+#include <chrono>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "face_bvh.hpp"
+#include "shell_scene.hpp"
+
+namespace dispbench {
+
+// Bytes one cache slot needs at level N (what the budget is counted in).
+inline int64_t face_slot_bytes(int N) {
+    const int64_t n2 = int64_t(N) * N;
+    return face_points(N) * 3 * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
+           face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 4 * int64_t(sizeof(int32_t));
+}
+
+struct CacheStats {
+    int64_t tessellations = 0, evictions = 0, tess_ns = 0;
+    int64_t resident = 0, peak_resident = 0;
+};
+
+struct CacheHit {
+    double t;
+    int32_t prim;
+    double b, c;
+    V3 normal;
+    int32_t tessellated = 0;  // faces this ray tessellated (cache misses)
+    int32_t faces = 0;        // faces whose box the ray reached
+    int32_t triangles = 0;    // micro-triangles tested
+};
+
+// One LRU cache of whole tessellated faces over a preallocated arena of `slots` slots.
+class FaceCache {
+public:
+    FaceCache(int64_t num_faces, int max_level, int64_t slots)
+        : N_(max_level), slots_(slots) {
+        const int64_t n2 = int64_t(N_) * N_;
+        pts_per_ = 3 * face_points(N_);
+        cells_per_ = n2;
+        nodes_per_ = face_bvh_nodes(n2);
+        points_.resize(size_t(slots * pts_per_));
+        cells_.resize(size_t(slots * cells_per_));
+        nodes_.resize(size_t(slots * nodes_per_));
+        face_of_.assign(size_t(slots), -1);
+        prev_.assign(size_t(slots), -1);
+        next_.assign(size_t(slots), -1);
+        slot_of_.assign(size_t(num_faces), -1);
+        scratch_.resize(size_t(n2));
+        reset();
+    }
+
+    // Empties the cache (the arena stays allocated) and zeroes the stats.
+    void reset() {
+        for (int64_t s = 0; s < slots_; ++s) {
+            if (face_of_[s] >= 0) slot_of_[face_of_[s]] = -1;
+            face_of_[s] = -1;
+        }
+        head_ = tail_ = -1;
+        used_ = 0;
+        stats = CacheStats{};
+    }
+
+    // The tessellated face f, tessellating it (and evicting the least recently used face if
+    // the arena is full) when it is not resident.
+    FaceGeom acquire(const MeshView& m, const DispProgram& prog, int32_t f, CacheHit& hit) {
+        int64_t s = slot_of_[f];
+        if (s >= 0) {
+            unlink(s);
+            push_front(s);
+            return geom(s, m.N[f]);
+        }
+        if (used_ < slots_) {
+            s = used_++;
+            ++stats.resident;
+            stats.peak_resident = std::max(stats.peak_resident, stats.resident);
+        } else {
+            s = tail_;
+            unlink(s);
+            slot_of_[face_of_[s]] = -1;
+            ++stats.evictions;
+        }
+        face_of_[s] = f;
+        slot_of_[f] = int32_t(s);
+        push_front(s);
+        FaceGeom g = geom(s, m.N[f]);
+        const auto t0 = std::chrono::steady_clock::now();
+        build_face(m, prog, f, g, scratch_.data());
+        stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
+                             std::chrono::steady_clock::now() - t0).count();
+        ++stats.tessellations;
+        ++hit.tessellated;
+        return g;
+    }
+
+    int64_t slots() const { return slots_; }
+    size_t allocated_bytes() const {
+        return points_.capacity() * sizeof(double) + cells_.capacity() * sizeof(uint32_t) +
+               nodes_.capacity() * sizeof(BvhNode) +
+               (face_of_.capacity() + prev_.capacity() + next_.capacity() +
+                slot_of_.capacity()) * sizeof(int32_t) +
+               scratch_.capacity() * sizeof(FaceBuildItem);
+    }
+
+    CacheStats stats;
+
+private:
+    int N_;
+    int64_t slots_, pts_per_, cells_per_, nodes_per_;
+    std::vector<double> points_;
+    std::vector<uint32_t> cells_;
+    std::vector<BvhNode> nodes_;
+    std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
+    std::vector<int32_t> slot_of_;                // per face: its slot, or -1
+    std::vector<FaceBuildItem> scratch_;
+    int64_t head_ = -1, tail_ = -1, used_ = 0;    // head = most recently used
+
+    FaceGeom geom(int64_t s, int N) {
+        FaceGeom g;
+        g.face = face_of_[s];
+        g.N = N;
+        g.points = points_.data() + s * pts_per_;
+        g.cells = cells_.data() + s * cells_per_;
+        g.nodes = nodes_.data() + s * nodes_per_;
+        return g;
+    }
+    void unlink(int64_t s) {
+        const int32_t p = prev_[s], n = next_[s];
+        if (p >= 0) next_[p] = n; else head_ = n;
+        if (n >= 0) prev_[n] = p; else tail_ = p;
+        prev_[s] = next_[s] = -1;
+    }
+    void push_front(int64_t s) {
+        prev_[s] = -1;
+        next_[s] = int32_t(head_);
+        if (head_ >= 0) prev_[head_] = int32_t(s);
+        head_ = s;
+        if (tail_ < 0) tail_ = s;
+    }
+};
+
+// First hit of one ray: faces front to back through the shell BVH, each intersected through
+// its cached micro-triangle BVH.
+inline void trace_cache_ray(const ShellScene& sc, FaceCache& cache, const Ray& r,
+                            CacheHit& hit) {
+    hit.t = INFINITY;
+    hit.prim = -1;
+    hit.b = hit.c = 0;
+    hit.normal = V3(0, 0, 0);
+    hit.tessellated = hit.faces = hit.triangles = 0;
+    double tbest = r.tmax;
+    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+        ++hit.faces;
+        const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
+        FaceHit fh;
+        bool found = false;
+        hit.triangles += intersect_face(g, r, tb, fh, found);
+        if (found) {
+            hit.t = fh.t;
+            hit.prim = f;
+            hit.b = fh.b;
+            hit.c = fh.c;
+            hit.normal = fh.normal;
+        }
+    });
+}
+
+}  // namespace dispbench
