@@ -24,7 +24,6 @@ from .rays import Rays
 from .scene import Scene
 from .validation import check_finite, check_shape
 
-
 ORDERS = ("given", "tiles", "shuffled")
 TILE = 8  # pixels on a side of a tile of the "tiles" order
 

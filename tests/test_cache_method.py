@@ -1,0 +1,304 @@
+"""cache: hits equal direct's and brute force's at every budget (one face up to all), the
+budget is never exceeded, bad budgets are refused, ray order changes the tessellation count,
+threads agree; and the ray-order and bounce ray sets it is measured with."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dispbench as db
+from dispbench.datasets import make_rays
+from dispbench.datasets.raysets import DEFAULT_OFFSET, reorder, tile_order
+from dispbench.harness.references import rayset_id
+from dispbench.harness.suite import Named
+from dispbench.methods.cache import _cache
+
+from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
+from conftest import sphere_rays
+from meshes import tilted_icosphere
+
+
+def _budget_mb(N: int, faces: int) -> float:
+    """A budget of exactly ``faces`` faces at level N."""
+    return faces * _cache.face_slot_bytes(N) / 1e6
+
+
+def _rays(scene: db.Scene, n: int = 1500, seed: int = 5) -> db.Rays:
+    o, d = sphere_rays(n, seed, radius=2.5 * scene.size)
+    return db.Rays.make(o, d)
+
+
+@pytest.fixture(scope="module")
+def ico():
+    return db.scene("icosphere", subdivisions=1)  # 80 faces, so there is something to evict
+
+
+@pytest.mark.parametrize("faces", [1, 2, 7, 80])
+@pytest.mark.parametrize("N", [3, 16])
+def test_hits_equal_direct_at_every_budget(ico, N, faces):
+    rays = _rays(ico)
+    d = db.method("direct", N=N, threads=1)
+    d.prepare(ico)
+    ref = d.trace(rays)
+    c = db.method("cache", N=N, budget_mb=_budget_mb(N, faces), threads=1)
+    c.prepare(ico)
+    h = c.trace(rays)
+    assert ref.hit.mean() > 0.3
+    # The same micro-triangle from the same double corners through the same watertight test:
+    # identical numbers, not merely close.
+    np.testing.assert_array_equal(h.prim, ref.prim)
+    np.testing.assert_array_equal(h.t, ref.t)
+    np.testing.assert_array_equal(h.bary, ref.bary)
+    np.testing.assert_array_equal(h.normal, ref.normal)
+    assert h.stats["peak_bytes"] <= c.budget_bytes
+    if faces == 1:
+        assert h.stats["evictions"] > 0 and h.stats["peak_bytes"] == _cache.face_slot_bytes(N)
+
+
+@pytest.mark.parametrize("faces", [1, 80])
+def test_matches_brute_force_on_twisted_normals(faces):
+    # Tilted normals make twisted walls, where micro-triangles poke out of their columns:
+    # cache intersects every micro-triangle of each face whose box is hit, so it is exact.
+    scene = tilted_icosphere()
+    N = 4
+    rays = _rays(scene, 800, seed=9)
+    c = db.method("cache", N=N, budget_mb=_budget_mb(N, faces), threads=1)
+    c.prepare(scene)
+    h = c.trace(rays)
+    tris, face_of, bary = micro_mesh(scene, N)
+    t, idx = brute_force(tris, rays.origins, rays.directions)
+    hit = np.isfinite(t)
+    assert hit.mean() > 0.3
+    # Moller-Trumbore with a 1e-12 edge slack against the watertight test: rays within rounding
+    # of an edge may pick the other triangle of the edge (same t), never a different depth.
+    assert (h.hit == hit).mean() >= 0.999
+    both = h.hit & hit
+    np.testing.assert_allclose(h.t[both], t[both], rtol=1e-9)
+    assert (h.prim[both] == face_of[idx[both]]).mean() >= 0.999
+    # Base barycentrics of the hit point agree with brute force's corner interpolation.
+    same = both & (h.prim == np.where(hit, face_of[np.maximum(idx, 0)], -1))
+    P = rays.origins[same] + t[same, None] * rays.directions[same]
+    A, B, C = (tris[idx[same], k] for k in range(3))
+    area = np.linalg.norm(np.cross(B - A, C - A), axis=1)
+    wa = np.linalg.norm(np.cross(B - P, C - P), axis=1) / area
+    wb = np.linalg.norm(np.cross(C - P, A - P), axis=1) / area
+    wc = 1 - wa - wb
+    g = bary[idx[same]]
+    expect = wa[:, None] * g[:, 0, 1:] + wb[:, None] * g[:, 1, 1:] + wc[:, None] * g[:, 2, 1:]
+    np.testing.assert_allclose(h.bary[same], expect, atol=1e-6)
+
+
+def test_bumpy_equals_direct():
+    # Noise and the smoothing displacement (brute.py evaluates neither): against direct.
+    scene = db.scene("bumpy")
+    N = 5
+    rays = _rays(scene, 1500, seed=4)
+    d = db.method("direct", N=N, threads=1)
+    d.prepare(scene)
+    c = db.method("cache", N=N, budget_mb=_budget_mb(N, 1), threads=1)
+    c.prepare(scene)
+    a, b = c.trace(rays), d.trace(rays)
+    assert b.hit.mean() > 0.3
+    np.testing.assert_array_equal(a.prim, b.prim)
+    np.testing.assert_array_equal(a.t, b.t)
+
+
+def test_rays_through_grid_points_and_t_ranges(ico):
+    # Rays aimed exactly at level-N grid points (shared by up to six micro-triangles and, on
+    # base edges and vertices, by several faces), with finite t ranges cutting some hits.
+    # The aimed point is at t = 1 and nothing on the convex sphere lies before it.
+    N = 4
+    tris, _, _ = micro_mesh(ico, N)
+    pts = tris.reshape(-1, 3)[::3]
+    rng = np.random.default_rng(2)
+    o = pts * 3.0 + rng.normal(size=pts.shape) * 0.2
+    tmax = np.where(rng.random(len(o)) < 0.3, 0.5, np.inf)
+    rays = db.Rays.make(o, pts - o, 0.0, tmax)
+    c = db.method("cache", N=N, budget_mb=_budget_mb(N, 2), threads=1)
+    c.prepare(ico)
+    a = c.trace(rays)
+    full = tmax == np.inf
+    assert np.all(a.hit[full])
+    np.testing.assert_allclose(a.t[full], 1.0, rtol=0, atol=1e-12)
+    assert not a.hit[~full].any()  # and stops short when t_max says so
+
+
+def test_budget_never_exceeded_and_counters_add_up(ico):
+    rays = _rays(ico, 3000, seed=1)
+    N = 8
+    slot = _cache.face_slot_bytes(N)
+    for faces in (1, 3, 10, 40, 500):
+        for threads in (1, 2):
+            if faces < threads:
+                continue
+            budget = faces * slot + slot // 2  # not a whole number of faces
+            c = db.method("cache", N=N, budget_mb=budget / 1e6, threads=threads)
+            c.prepare(ico)
+            h = c.trace(rays)
+            s = h.stats
+            assert c.budget_bytes == int(budget / 1e6 * 1e6)
+            assert 0 < s["peak_bytes"] <= c.budget_bytes, (faces, threads, s)
+            assert s["peak_bytes"] % slot == 0
+            assert s["tessellations"] == int(h.counters["tessellated"].sum())
+            assert s["evictions"] == s["tessellations"] - s["peak_bytes"] // slot
+            assert np.all(h.counters["tessellated"] <= h.counters["faces"])
+            assert 0.0 <= s["tess_share"] <= 1.0
+            if faces >= ico.num_faces:
+                # Each thread's cache tessellates what its own rays reach.
+                assert s["evictions"] == 0 and s["tessellations"] <= threads * ico.num_faces
+            # memory_bytes reports the peak on top of the base mesh and shell BVH.
+            assert c.memory_bytes() >= s["peak_bytes"]
+
+
+def test_each_trace_starts_cold(ico):
+    rays = _rays(ico, 500)
+    c = db.method("cache", N=4, threads=1)
+    c.prepare(ico)
+    a, b = c.trace(rays), c.trace(rays)
+    assert a.stats == {**b.stats, "tess_share": a.stats["tess_share"]}
+    np.testing.assert_array_equal(a.counters["tessellated"], b.counters["tessellated"])
+
+
+def test_budget_below_one_face_is_refused(ico):
+    slot = _cache.face_slot_bytes(16)
+    c = db.method("cache", N=16, budget_mb=(slot - 1) / 1e6, threads=1)
+    with pytest.raises(ValueError, match=rf"budget_mb: .*below one face.*needs {slot} bytes"):
+        c.prepare(ico)
+    c = db.method("cache", N=16, budget_fraction=0.5 / ico.num_faces, threads=1)
+    with pytest.raises(ValueError, match="budget_fraction: .*below one face"):
+        c.prepare(ico)
+    c = db.method("cache", N=16, budget_mb=1.5 * slot / 1e6, threads=2)
+    with pytest.raises(ValueError, match="fewer than threads=2"):
+        c.prepare(ico)
+
+
+@pytest.mark.parametrize("params", [
+    {"budget_mb": 0}, {"budget_mb": -1.0}, {"budget_mb": float("nan")}, {"budget_mb": "5"},
+    {"budget_fraction": 0.0}, {"budget_fraction": True}, {"budget_mb": 1.0, "budget_fraction": 0.1},
+])
+def test_bad_budget_parameters(params):
+    name = "budget_mb" if "budget_mb" in params else "budget_fraction"
+    with pytest.raises(ValueError, match=name):
+        db.method("cache", N=4, **params)
+
+
+def test_budget_fraction_resolves_from_face_bytes(ico):
+    N = 8
+    c = db.method("cache", N=N, budget_fraction=0.25, threads=1)
+    st = c.prepare(ico)
+    slot = _cache.face_slot_bytes(N)
+    assert c.budget_bytes == int(0.25 * ico.num_faces * slot)
+    assert st.extra["faces_per_thread"] == ico.num_faces // 4
+    assert st.extra["arena_bytes"] >= st.extra["faces_per_thread"] * slot
+    assert c.config() == {"N": N, "threads": 1, "budget_fraction": 0.25}
+
+
+def test_shuffled_order_tessellates_more_than_tiles():
+    scene = db.scene("icosphere", subdivisions=2)  # 320 faces
+    N = 4
+    tiles = make_rays("primary", scene, width=64, height=64, order="tiles")
+    shuffled = make_rays("primary", scene, width=64, height=64, order="shuffled", order_seed=3)
+    c = db.method("cache", N=N, budget_fraction=0.05, threads=1)
+    c.prepare(scene)
+    a, b = c.trace(tiles), c.trace(shuffled)
+    # The same rays in two orders: same hits per ray, many more misses when shuffled.
+    ia = np.lexsort(tiles.directions.T)
+    ib = np.lexsort(shuffled.directions.T)
+    np.testing.assert_array_equal(a.t[ia], b.t[ib])
+    assert b.stats["tessellations"] > 3 * a.stats["tessellations"], (a.stats, b.stats)
+
+
+def test_threads_one_and_two_agree(ico):
+    rays = _rays(ico, 4000, seed=8)
+    out = []
+    for threads in (1, 2):
+        c = db.method("cache", N=8, budget_mb=_budget_mb(8, 6), threads=threads)
+        c.prepare(ico)
+        out.append(c.trace(rays))
+    a, b = out
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.prim, b.prim)
+    np.testing.assert_array_equal(a.bary, b.bary)
+    np.testing.assert_array_equal(a.normal, b.normal)
+    assert b.stats["peak_bytes"] <= 6 * _cache.face_slot_bytes(8)
+
+
+def test_per_face_levels(ico):
+    levels = np.random.default_rng(4).integers(1, 9, ico.num_faces)
+    rays = _rays(ico, 1000, seed=3)
+    d = db.method("direct", N=levels, threads=1)
+    d.prepare(ico)
+    c = db.method("cache", N=levels, budget_mb=_budget_mb(8, 3), threads=1)
+    c.prepare(ico)
+    np.testing.assert_array_equal(c.trace(rays).t, d.trace(rays).t)
+
+
+# -- ray order and the bounce set ---------------------------------------------------------------
+
+def test_tile_order_is_a_permutation_of_8x8_tiles():
+    w, h = 20, 11
+    idx = tile_order(w, h)
+    assert sorted(idx) == list(range(w * h))
+    y, x = np.divmod(idx, w)
+    tile = (y // 8) * 3 + x // 8
+    assert np.all(np.diff(tile) >= 0)  # tiles one after the other, in scanline order
+    first = idx[:64]
+    assert set(first) == {yy * w + xx for yy in range(8) for xx in range(8)}
+    assert list(idx[:3]) == [0, 1, 2] and idx[8] == w  # scanline order inside a tile
+
+
+def test_orders_permute_the_same_rays():
+    scene = db.scene("icosphere")
+    given = make_rays("primary", scene, width=24, height=16)
+    for order in ("tiles", "shuffled"):
+        r = make_rays("primary", scene, width=24, height=16, order=order, order_seed=1)
+        assert not np.array_equal(r.directions, given.directions)
+        key = lambda rays: rays.directions[np.lexsort(rays.directions.T)]  # noqa: E731
+        np.testing.assert_array_equal(key(r), key(given))
+    a = make_rays("random", scene, count=100, order="shuffled", order_seed=1)
+    b = make_rays("random", scene, count=100, order="shuffled", order_seed=1)
+    np.testing.assert_array_equal(a.origins, b.origins)
+
+
+def test_tiles_needs_pixels_and_orders_are_validated():
+    scene = db.scene("icosphere")
+    with pytest.raises(ValueError, match="order: 'tiles' needs a camera-based"):
+        make_rays("random", scene, count=10, order="tiles")
+    with pytest.raises(ValueError, match="order: unknown 'zigzag'"):
+        make_rays("primary", scene, width=4, height=4, order="zigzag")
+    rays = make_rays("random", scene, count=10)
+    with pytest.raises(ValueError, match="order_seed"):
+        reorder(rays, "shuffled", order_seed=1.5)
+
+
+def test_order_is_in_the_ray_set_cache_key():
+    ids = {rayset_id(Named("primary", {"width": 8, "height": 8, "order": o}))
+           for o in ("given", "tiles", "shuffled")}
+    assert len(ids) == 3
+
+
+def test_bounce_rays():
+    scene = db.scene("icosphere")
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(20000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    p = n.copy()
+    r = make_rays("bounce", scene, points=p, normals=n, seed=2)
+    # Lifted by the shared secondary-ray offset, unbounded, cosine-weighted about the normal.
+    np.testing.assert_allclose(r.origins, p + DEFAULT_OFFSET * scene.size * n, rtol=0,
+                               atol=1e-15)
+    assert np.all(np.isinf(r.t_max)) and np.all(r.t_min == 0)
+    cos = np.einsum("ij,ij->i", r.directions, n)
+    assert cos.min() >= 0
+    assert abs(cos.mean() - 2 / 3) < 0.01   # E[cos] = 2/3 under cosine weighting
+    assert abs((cos**2).mean() - 0.5) < 0.01  # E[cos^2] = 1/2
+    again = make_rays("bounce", scene, points=p, normals=n, seed=2)
+    np.testing.assert_array_equal(again.directions, r.directions)
+    # Traced through a method from the icosphere's inside-out sphere: every bounce ray leaves
+    # outward from a convex surface and misses it.
+    m = db.method("cache", N=8, threads=1)
+    m.prepare(scene)
+    pts = n * 1.0
+    out = m.trace(make_rays("bounce", scene, points=pts, normals=n, offset=1e-3))
+    assert out.hit.mean() < 0.01
