@@ -14,6 +14,7 @@ import pandas as pd
 
 from . import metrics
 from .results import read_rows, save_text_atomic
+from .tables_cache import cache_table
 
 NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_median",
            "trace_s_min", "repeats", "mrays_per_s", "memory_bytes", "peak_rss_bytes",
@@ -483,6 +484,7 @@ def write_all(results_dir: Path) -> list[Path]:
         "tables/memory.md": memory_table(df), "tables/accuracy.md": accuracy_table(df),
         "tables/crossover.md": crossover_table(df),
         "tables/agreement.md": agreement_table(df, results_dir),
+        "tables/cache.md": cache_table(df),
         "README.md": readme(df) + gallery(results_dir),
     }
     out = []

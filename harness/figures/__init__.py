@@ -25,6 +25,7 @@ from . import (
     fig08_smooth_levels,
     fig09_pottery,
     fig10_terrain,
+    plot_cache,
 )
 from .common import FigureContext, FigureUnavailable, ResultsMissing
 from .plots import PLOTS
@@ -36,7 +37,7 @@ FIGURES: dict[str, FigureFn] = {
     m.NAME: m.make
     for m in (fig01_bumpy, fig02_cells2d, fig03_displacement1d, fig04_sphere_levels,
               fig05_shell3d, fig06_cell_indexing, fig07_exit_test, fig08_smooth_levels,
-              fig09_pottery, fig10_terrain)
+              fig09_pottery, fig10_terrain, plot_cache)
 } | PLOTS
 
 TIMINGS_FIELDS = ("figure", "status", "seconds", "message")

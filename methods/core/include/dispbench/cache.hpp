@@ -63,6 +63,7 @@ public:
         next_.assign(size_t(slots), -1);
         slot_of_.assign(size_t(num_faces), -1);
         scratch_.resize(size_t(n2));
+        order_ = param_order_cells(N_);
         reset();
     }
 
@@ -101,7 +102,8 @@ public:
         push_front(s);
         FaceGeom g = geom(s, m.N[f]);
         const auto t0 = std::chrono::steady_clock::now();
-        build_face(m, prog, f, g, scratch_.data());
+        // Faces at the largest level take the precomputed parameter-space order (no per-face sort).
+        build_face(m, prog, f, g, scratch_.data(), g.N == N_ ? order_.data() : nullptr);
         stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                              std::chrono::steady_clock::now() - t0).count();
         ++stats.tessellations;
@@ -115,7 +117,8 @@ public:
                nodes_.capacity() * sizeof(BvhNode) +
                (face_of_.capacity() + prev_.capacity() + next_.capacity() +
                 slot_of_.capacity()) * sizeof(int32_t) +
-               scratch_.capacity() * sizeof(FaceBuildItem);
+               scratch_.capacity() * sizeof(FaceBuildItem) +
+               order_.capacity() * sizeof(uint32_t);
     }
 
     CacheStats stats;
@@ -129,6 +132,7 @@ private:
     std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
     std::vector<int32_t> slot_of_;                // per face: its slot, or -1
     std::vector<FaceBuildItem> scratch_;
+    std::vector<uint32_t> order_;                 // param_order_cells(N_)
     int64_t head_ = -1, tail_ = -1, used_ = 0;    // head = most recently used
 
     FaceGeom geom(int64_t s, int N) {

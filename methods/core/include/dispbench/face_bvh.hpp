@@ -14,6 +14,8 @@
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
+#include <utility>
+#include <vector>
 
 #include "bvh.hpp"
 #include "grid.hpp"
@@ -91,7 +93,8 @@ inline void set_face_box(BvhNode& nd, const double lo[3], const double hi[3]) {
 // are made bottom-up in double (leaves from their corners, inner nodes as the union of their
 // children), then rounded outward to float; lo/hi return the node's double box.
 inline void face_split(FaceGeom& g, FaceBuildItem* items, int64_t begin, int64_t end,
-                       int32_t node, int32_t& next, double lo_out[3], double hi_out[3]) {
+                       int32_t node, int32_t& next, double lo_out[3], double hi_out[3],
+                       bool presorted) {
     BvhNode& nd = g.nodes[node];
     const int64_t n = end - begin;
     if (n <= kFaceLeaf) {
@@ -110,27 +113,29 @@ inline void face_split(FaceGeom& g, FaceBuildItem* items, int64_t begin, int64_t
         nd.count = int32_t(n);
         return;
     }
-    float lo[3] = {FLT_MAX, FLT_MAX, FLT_MAX}, hi[3] = {-FLT_MAX, -FLT_MAX, -FLT_MAX};
-    for (int64_t q = begin; q < end; ++q)
-        for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], items[q].c[a]),
-                                    hi[a] = std::max(hi[a], items[q].c[a]);
-    int axis = 0;
-    for (int a = 1; a < 3; ++a)
-        if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
     const int64_t mid = begin + n / 2;
-    // Ties broken by the cell code, so the build is deterministic whatever the library.
-    std::nth_element(items + begin, items + mid, items + end,
-                     [axis](const FaceBuildItem& x, const FaceBuildItem& y) {
-                         return x.c[axis] < y.c[axis] ||
-                                (x.c[axis] == y.c[axis] && x.code < y.code);
-                     });
+    if (!presorted) {
+        float lo[3] = {FLT_MAX, FLT_MAX, FLT_MAX}, hi[3] = {-FLT_MAX, -FLT_MAX, -FLT_MAX};
+        for (int64_t q = begin; q < end; ++q)
+            for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], items[q].c[a]),
+                                        hi[a] = std::max(hi[a], items[q].c[a]);
+        int axis = 0;
+        for (int a = 1; a < 3; ++a)
+            if (hi[a] - lo[a] > hi[axis] - lo[axis]) axis = a;
+        // Ties broken by the cell code, so the build is deterministic whatever the library.
+        std::nth_element(items + begin, items + mid, items + end,
+                         [axis](const FaceBuildItem& x, const FaceBuildItem& y) {
+                             return x.c[axis] < y.c[axis] ||
+                                    (x.c[axis] == y.c[axis] && x.code < y.code);
+                         });
+    }
     const int32_t left = next;
     next += 2;
     nd.first = left;
     nd.count = 0;
     double lo2[3], hi2[3];
-    face_split(g, items, begin, mid, left, next, lo_out, hi_out);
-    face_split(g, items, mid, end, left + 1, next, lo2, hi2);
+    face_split(g, items, begin, mid, left, next, lo_out, hi_out, presorted);
+    face_split(g, items, mid, end, left + 1, next, lo2, hi2, presorted);
     for (int a = 0; a < 3; ++a)
         lo_out[a] = std::min(lo_out[a], lo2[a]), hi_out[a] = std::max(hi_out[a], hi2[a]);
     set_face_box(g.nodes[node], lo_out, hi_out);
@@ -138,10 +143,62 @@ inline void face_split(FaceGeom& g, FaceBuildItem* items, int64_t begin, int64_t
 
 }  // namespace detail
 
+namespace detail {
+
+struct ParamCell {
+    double x, y;  // centroid on the equilateral parameter triangle
+    uint32_t code;
+};
+
+// Median split of [begin, end) on the longer parameter axis, with the mid index that
+// face_split uses, so that halving the resulting order reproduces this tree.
+inline void param_split(ParamCell* c, int64_t begin, int64_t end) {
+    const int64_t n = end - begin;
+    if (n <= kFaceLeaf) return;
+    double lo[2] = {INFINITY, INFINITY}, hi[2] = {-INFINITY, -INFINITY};
+    for (int64_t q = begin; q < end; ++q) {
+        lo[0] = std::min(lo[0], c[q].x), hi[0] = std::max(hi[0], c[q].x);
+        lo[1] = std::min(lo[1], c[q].y), hi[1] = std::max(hi[1], c[q].y);
+    }
+    const bool ax = hi[1] - lo[1] > hi[0] - lo[0];
+    const int64_t mid = begin + n / 2;
+    std::nth_element(c + begin, c + mid, c + end, [ax](const ParamCell& a, const ParamCell& b) {
+        const double ka = ax ? a.y : a.x, kb = ax ? b.y : b.x;
+        return ka < kb || (ka == kb && a.code < b.code);
+    });
+    param_split(c, begin, mid);
+    param_split(c, mid, end);
+}
+
+}  // namespace detail
+
+// The cells of a level-N face ordered by a median-split kd-tree over their centroids in
+// parameter space. The displaced surface is a smooth image of the parameter triangle, so
+// halving this order (the same for every face of the level) gives a good BVH with no
+// per-face sort. Computed once per level (allocates; never per face).
+inline std::vector<uint32_t> param_order_cells(int N) {
+    std::vector<detail::ParamCell> c;
+    c.reserve(size_t(N) * N);
+    const double h = std::sqrt(3.0) / 2;
+    for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N - i; ++j)
+            for (int up = 0; up < 2; ++up) {
+                if (up && i + j > N - 2) continue;
+                // Centroid (i + 1/3, j + 1/3) or (i + 2/3, j + 2/3) in grid units.
+                const double gi = i + (up ? 2.0 : 1.0) / 3, gj = j + (up ? 2.0 : 1.0) / 3;
+                c.push_back({gj + 0.5 * gi, h * gi, pack_cell(i, j, up != 0)});
+            }
+    detail::param_split(c.data(), 0, int64_t(c.size()));
+    std::vector<uint32_t> out(c.size());
+    for (size_t q = 0; q < c.size(); ++q) out[q] = c[q].code;
+    return out;
+}
+
 // Tessellates face f at level g.N into g's buffers and builds its BVH; `scratch` holds N^2
-// items. Allocates nothing.
+// items. With `order` (param_order_cells(g.N)) the BVH halves that order; without, it splits at
+// the median centroid of the longest axis (any level). Allocates nothing.
 inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, FaceGeom& g,
-                       FaceBuildItem* scratch) {
+                       FaceBuildItem* scratch, const uint32_t* order = nullptr) {
     const int N = g.N;
     g.face = int32_t(f);
     // The displaced grid points, from the shared evaluator.
@@ -151,23 +208,28 @@ inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, Fa
             double* o = g.points + 3 * point_index(N, i, j);
             o[0] = p.S.x, o[1] = p.S.y, o[2] = p.S.z;
         }
-    // The cells in tessellate.hpp's local order, with their centroids.
     const int64_t n2 = int64_t(N) * N;
-    for (int64_t l = 0; l < n2; ++l) {
-        const CellCorners cc = cell_of_local(N, l);
-        const bool upper = cc.g[0][0] == cc.g[1][0] - 1;  // upper: corner 1 has i + 1
-        const int i = upper ? cc.g[0][0] : cc.g[1][0], j = upper ? cc.g[1][1] : cc.g[2][1];
-        FaceBuildItem& it = scratch[l];
-        it.code = pack_cell(i, j, upper);
-        int cg[3][2];
-        cell_corners(it.code, cg);
-        V3 s(0, 0, 0);
-        for (int q = 0; q < 3; ++q) s = s + load3(g.points + 3 * point_index(N, cg[q][0], cg[q][1]));
-        it.c[0] = float(s.x / 3), it.c[1] = float(s.y / 3), it.c[2] = float(s.z / 3);
+    if (order) {
+        for (int64_t l = 0; l < n2; ++l) scratch[l].code = order[l];
+    } else {
+        // The cells in tessellate.hpp's local order, with their centroids.
+        for (int64_t l = 0; l < n2; ++l) {
+            const CellCorners cc = cell_of_local(N, l);
+            const bool upper = cc.g[0][0] == cc.g[1][0] - 1;  // upper: corner 1 has i + 1
+            const int i = upper ? cc.g[0][0] : cc.g[1][0], j = upper ? cc.g[1][1] : cc.g[2][1];
+            FaceBuildItem& it = scratch[l];
+            it.code = pack_cell(i, j, upper);
+            int cg[3][2];
+            cell_corners(it.code, cg);
+            V3 s(0, 0, 0);
+            for (int q = 0; q < 3; ++q)
+                s = s + load3(g.points + 3 * point_index(N, cg[q][0], cg[q][1]));
+            it.c[0] = float(s.x / 3), it.c[1] = float(s.y / 3), it.c[2] = float(s.z / 3);
+        }
     }
     int32_t next = 1;
     double lo[3], hi[3];
-    detail::face_split(g, scratch, 0, n2, 0, next, lo, hi);
+    detail::face_split(g, scratch, 0, n2, 0, next, lo, hi, order != nullptr);
     for (int64_t l = 0; l < n2; ++l) g.cells[l] = scratch[l].code;
 }
 

@@ -1,0 +1,160 @@
+"""The geometry-cache table (``results/tables/cache.md``): the ``cache`` method's hit rate,
+tessellations per 1,000 rays, speed and peak bytes per (budget, ray order), beside ``direct``,
+``pretess`` and ``march`` on the same rays. Read from runs.csv; never runs a benchmark.
+
+A row's budget is its ``budget_fraction`` (of the whole tessellation's bytes) or its
+``budget_mb``; its order is the ray set's ``order`` (or that of the primary rays it derives
+from), ``given`` when unset.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import pandas as pd
+
+REFERENCES = ("direct", "pretess", "march")
+
+
+def _json(s: Any) -> dict[str, Any]:
+    try:
+        v = json.loads(s) if isinstance(s, str) and s else {}
+    except json.JSONDecodeError:
+        return {}
+    return v if isinstance(v, dict) else {}
+
+
+def ray_order(rayset_params: Any) -> str:
+    """The order of a row's rays: its own ``order`` or its primary rays' ``order``."""
+    p = _json(rayset_params)
+    prim = p.get("primary") if isinstance(p.get("primary"), dict) else {}
+    return str(p.get("order", prim.get("order", "given")))
+
+
+def rays_label(rayset: str, rayset_params: Any) -> str:
+    """The ray set without its order, so that the orders of one set line up."""
+    p = _json(rayset_params)
+    p.pop("order", None)
+    p.pop("order_seed", None)
+    prim = p.get("primary")
+    if isinstance(prim, dict):
+        prim = {k: v for k, v in prim.items() if k not in ("order", "order_seed")}
+        p["primary"] = prim
+    size = p.get("primary", p)
+    if isinstance(size, dict) and {"width", "height"} <= set(size):
+        return f"{rayset} {size['width']}x{size['height']}"
+    return rayset
+
+
+def budget_of(params: Any) -> tuple[float, str]:
+    """(sort key, label) of a cache row's budget: a fraction as a percentage, else MB."""
+    p = _json(params)
+    if p.get("budget_fraction") is not None:
+        f = float(p["budget_fraction"])
+        return f, f"{100 * f:g} %"
+    mb = float(p.get("budget_mb", 64.0))
+    return 1e6 + mb, f"{mb:g} MB"
+
+
+def cache_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """The ok rows of cache and its references, with order, rays, budget and cache columns."""
+    if df.empty or "method" not in df.columns:
+        return pd.DataFrame()
+    ok = df[(df["status"] == "ok") & df["method"].isin(("cache", *REFERENCES))].copy()
+    if ok.empty or not (ok["method"] == "cache").any():
+        return pd.DataFrame()
+    ok["order"] = [ray_order(p) for p in ok["rayset_params"]]
+    ok["rays"] = [rays_label(r, p) for r, p in zip(ok["rayset"], ok["rayset_params"],
+                                                    strict=True)]
+    ok["N"] = pd.to_numeric(ok["knob_value"], errors="coerce")
+    ok["mrays"] = pd.to_numeric(ok["mrays_per_s"], errors="coerce")
+    b = [budget_of(p) if m == "cache" else (math.nan, "") for m, p in
+         zip(ok["method"], ok["params"], strict=True)]
+    ok["budget_key"] = [k for k, _ in b]
+    ok["budget"] = [lab for _, lab in b]
+    stats = [_json(s) for s in ok["stats"]] if "stats" in ok.columns else [{}] * len(ok)
+    for k in ("tessellations", "evictions", "peak_bytes", "tess_share"):
+        ok[k] = [s.get(k, math.nan) for s in stats]
+    n = pd.to_numeric(ok["n_rays"], errors="coerce")
+    nan = pd.Series(math.nan, index=ok.index)
+    tess = pd.to_numeric(ok.get("mean_tessellated", nan), errors="coerce")
+    faces = pd.to_numeric(ok.get("mean_faces", nan), errors="coerce")
+    ok["hit_rate"] = 1 - tess / faces
+    ok["tess_per_1k"] = 1000 * tess
+    ok["evict_per_1k"] = 1000 * pd.to_numeric(ok["evictions"], errors="coerce") / n
+    return ok
+
+
+def _fmt(v: Any, spec: str) -> str:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return "-"
+    return "-" if math.isnan(f) else format(f, spec)
+
+
+def below_direct(ok: pd.DataFrame) -> list[dict[str, Any]]:
+    """Every cache configuration slower than direct on the same scene, N, rays and threads."""
+    out = []
+    cache = ok[ok["method"] == "cache"]
+    key = ["scene_label", "N", "rays", "order", "threads"]
+    ref = ok[ok["method"] == "direct"].groupby(key)["mrays"].median()
+    for _, r in cache.iterrows():
+        k = tuple(r[c] for c in key)
+        if k in ref.index and r["mrays"] < ref[k]:
+            out.append({**{c: r[c] for c in key}, "budget": r["budget"],
+                        "ratio": r["mrays"] / ref[k]})
+    return out
+
+
+def cache_table(df: pd.DataFrame) -> str:
+    """Markdown: one section per (scene, N, rays, threads); budgets x orders as rows."""
+    ok = cache_frame(df)
+    lines = ["# Geometry cache: budget x ray order", ""]
+    if ok.empty:
+        return "\n".join(lines + ["No `cache` rows yet: run `dispbench bench --suite cache` "
+                                  "(or `make bench`, whose default suite holds a slice).", ""])
+    lines += [
+        "`cache` tessellates a face on the first ray that reaches its shell box and keeps it "
+        "in an LRU cache of whole faces bounded by the budget (a percentage of the whole "
+        "tessellation's bytes, or MB); every trace starts with an empty cache. Hit rate = "
+        "1 - tessellations / faces reached; tessellations and evictions per 1,000 rays; "
+        "peak bytes are the arena's accounting (never above the budget); tess share is the "
+        "fraction of trace time spent tessellating. The reference methods trace the same rays "
+        "(Mrays/s, median of the repeats).", ""]
+    for (sc, N, rays, th), g in ok.groupby(["scene_label", "N", "rays", "threads"], sort=True):
+        c = g[g["method"] == "cache"]
+        if c.empty:
+            continue
+        lines += [f"## {sc}, N = {N:g}, {rays}, {th} thread(s)", "",
+                  "| budget | order | hit rate | tess / 1k rays | evictions / 1k rays | "
+                  "Mrays/s | x direct | peak bytes | tess share |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        direct = g[g["method"] == "direct"].groupby("order")["mrays"].median()
+        for _, r in c.sort_values(["budget_key", "order"]).iterrows():
+            d = direct.get(r["order"], math.nan)
+            lines.append(
+                f"| {r['budget']} | {r['order']} | {_fmt(r['hit_rate'], '.4f')} | "
+                f"{_fmt(r['tess_per_1k'], '.1f')} | {_fmt(r['evict_per_1k'], '.1f')} | "
+                f"{_fmt(r['mrays'], '.3f')} | {_fmt(r['mrays'] / d, '.2f')} | "
+                f"{_fmt(r['peak_bytes'], '.0f')} | {_fmt(r['tess_share'], '.2f')} |")
+        refs = [f"{m} {o}: {_fmt(v, '.3f')}" for (m, o), v in
+                g[g["method"].isin(REFERENCES)].groupby(["method", "order"])["mrays"]
+                .median().items()]
+        if refs:
+            lines += ["", "References (Mrays/s): " + "; ".join(refs) + "."]
+        lines.append("")
+    slow = below_direct(ok)
+    lines += ["## Where the cache falls below direct", ""]
+    if not slow:
+        lines.append("Nowhere in these rows: `cache` is at least as fast as `direct` at every "
+                     "budget and order measured.")
+    else:
+        for s in slow:
+            lines.append(f"- {s['scene_label']}, N = {s['N']:g}, {s['rays']}, {s['order']}, "
+                         f"budget {s['budget']}, {s['threads']} thread(s): "
+                         f"{s['ratio']:.2f} x direct")
+    lines.append("")
+    return "\n".join(lines)
