@@ -160,6 +160,22 @@ def test_each_trace_starts_cold(ico):
     np.testing.assert_array_equal(a.counters["tessellated"], b.counters["tessellated"])
 
 
+@pytest.mark.parametrize("faces", [1, 80])
+def test_keep_carries_the_cache_to_the_next_trace(ico, faces):
+    rays = _rays(ico, 800)
+    c = db.method("cache", N=8, budget_mb=_budget_mb(8, faces), keep=True, threads=1)
+    c.prepare(ico)
+    a, b = c.trace(rays), c.trace(rays)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.prim, b.prim)
+    assert a.stats["tessellations"] > 0
+    if faces == 80:  # everything it needs is still there
+        assert b.stats["tessellations"] == 0 and b.stats["peak_bytes"] == a.stats["peak_bytes"]
+    assert b.stats["peak_bytes"] <= c.budget_bytes
+    with pytest.raises(ValueError, match="keep"):
+        db.method("cache", keep=1)
+
+
 def test_budget_below_one_face_is_refused(ico):
     slot = _cache.face_slot_bytes(16)
     c = db.method("cache", N=16, budget_mb=(slot - 1) / 1e6, threads=1)
@@ -302,3 +318,59 @@ def test_bounce_rays():
     pts = n * 1.0
     out = m.trace(make_rays("bounce", scene, points=pts, normals=n, offset=1e-3))
     assert out.hit.mean() < 0.01
+
+
+# -- the table and the plot ---------------------------------------------------------------------
+
+def _cache_runs(path, with_cache: bool = True) -> None:
+    """Synthetic runs.csv rows in the results schema (numbers made up, for the table code)."""
+    import json
+
+    from dispbench.harness import results
+
+    rows = []
+    rs = {"tiles": {"width": 32, "height": 32, "order": "tiles"},
+          "shuffled": {"width": 32, "height": 32, "order": "shuffled", "order_seed": 0}}
+    for order, p in rs.items():
+        base = {"knob": "N", "knob_value": 64, "scene": "icosphere",
+                "scene_params": '{"subdivisions":2}', "rayset": "primary",
+                "rayset_params": json.dumps(p, sort_keys=True), "n_rays": 1024, "threads": 1,
+                "status": "ok", "date": "2026-01-01T00:00:00Z"}
+        for m, speed in (("direct", 0.5), ("pretess", 5.0)):
+            rows.append({**base, "run_key": f"{m}-{order}", "method": m,
+                         "params": '{"N":64,"threads":1}', "mrays_per_s": speed, "stats": "{}"})
+        for frac, speed, tess in ((0.01, 0.05, 4.0), (1.0, 2.0, 0.2)):
+            rows.append({**base, "run_key": f"cache-{order}-{frac}", "method": "cache",
+                         "params": json.dumps({"N": 64, "budget_fraction": frac, "threads": 1}),
+                         "mrays_per_s": speed if order == "tiles" else speed / 2,
+                         "mean_tessellated": tess, "mean_faces": 4.0,
+                         "stats": json.dumps({"tessellations": int(tess * 1024),
+                                              "evictions": 100, "peak_bytes": 300000,
+                                              "tess_share": 0.5})})
+    results.write_rows(path, [r for r in rows if with_cache or r["method"] != "cache"])
+
+
+def test_cache_table_and_plot(tmp_path):
+    from dispbench.harness.figures import FIGURES
+    from dispbench.harness.figures.common import FigureContext, ResultsMissing
+    from dispbench.harness.tables import load_frame
+    from dispbench.harness.tables_cache import cache_table
+
+    res = tmp_path / "results"
+    res.mkdir()
+    ctx = FigureContext(results_dir=res, out_dir=tmp_path / "fig", formats=("png",), dpi=40,
+                        progress=False)
+    _cache_runs(res / "runs.csv", with_cache=False)
+    assert "No `cache` rows yet" in cache_table(load_frame(res))
+    with pytest.raises(ResultsMissing, match="cache"):
+        FIGURES["plot_cache"](ctx)
+    _cache_runs(res / "runs.csv")
+    text = cache_table(load_frame(res))
+    assert "## icosphere {\"subdivisions\":2}, N = 64, primary 32x32, 1 thread(s)" in text
+    # budget 1 %, tiles: hit rate 1 - 4 / 4 = 0; 4,000 tessellations per 1,000 rays; 0.1 x direct.
+    assert "| 1 % | tiles | 0.0000 | 4000.0 | 97.7 | 0.050 | 0.10 | 300000 | 0.50 |" in text
+    assert "| 100 % | shuffled | 0.9500 | 200.0 |" in text
+    below = text.split("## Where the cache falls below direct")[1]
+    assert "budget 1 %" in below and "budget 100 %" not in below
+    paths = FIGURES["plot_cache"](ctx)
+    assert paths and paths[0].exists() and paths[0].stat().st_size > 1000

@@ -32,14 +32,14 @@ public:
     }
 
     nb::dict trace(In<double> origins, In<double> dirs, In<double> tmin, In<double> tmax,
-                   int threads) {
+                   int threads, bool keep) {
         if (resolve_threads(threads) != threads_)
             throw std::invalid_argument("threads: the caches were built for " +
                                         std::to_string(threads_) + " thread(s)");
         const int64_t n = int64_t(tmin.size());
         bind::HitArrays hits{size_t(n)};
         std::vector<int32_t> tess(n), faces(n), tris(n);
-        for (auto& c : caches_) c.reset();
+        for (auto& c : caches_) keep ? c.new_trace() : c.reset();
         const auto t0 = std::chrono::steady_clock::now();
         bind::for_each_ray(origins, dirs, tmin, tmax, threads_, [&](int64_t i, const Ray& r, int tid) {
             CacheHit h;
@@ -109,7 +109,7 @@ NB_MODULE(_cache, m) {
             },
             DISPBENCH_SCENE_ARGS, nb::arg("threads"), nb::arg("slots_per_thread"))
         .def("trace", &CacheTracer::trace, nb::arg("origins"), nb::arg("directions"),
-             nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0)
+             nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads") = 0, nb::arg("keep") = false)
         .def("memory_bytes", &CacheTracer::memory_bytes)
         .def("slot_bytes", &CacheTracer::slot_bytes)
         .def("arena_bytes", &CacheTracer::arena_bytes);

@@ -48,14 +48,19 @@ class Cache(CoreTracerMethod):
                      "caches; default 64",
         "budget_fraction": "budget as a fraction of the whole tessellation's bytes "
                            "(instead of budget_mb)",
+        "keep": "keep the cached faces from one trace to the next (default False: every "
+                "trace starts with an empty cache)",
         "threads": "worker threads (0 = all cores); each has its own cache of budget / threads",
     }
     # Small parameters for a quick contract check.
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4, "budget_mb": 1.0, "threads": 1}
 
     def __init__(self, N: Any = 16, budget_mb: Any = None, budget_fraction: Any = None,
-                 threads: int = 0, **unknown: Any) -> None:
+                 keep: bool = False, threads: int = 0, **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)
+        if not isinstance(keep, bool):
+            raise ValueError(f"keep: must be True or False, got {keep!r}")
+        self.keep = keep
         if budget_mb is not None and budget_fraction is not None:
             raise ValueError("budget_mb, budget_fraction: give one of them, not both")
         self.budget_mb = None if budget_mb is None else _positive("budget_mb", budget_mb)
@@ -103,7 +108,7 @@ class Cache(CoreTracerMethod):
 
     def _trace(self, rays: Rays) -> Hits:
         r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
-                               self.threads)
+                               self.threads, self.keep)
         hits = core_hits(r, self.counter_names, self.stat_names)
         hits.stats["tess_share"] = float(r["tess_share"])
         return hits
@@ -114,4 +119,6 @@ class Cache(CoreTracerMethod):
             cfg["budget_fraction"] = self.budget_fraction
         else:
             cfg["budget_mb"] = self.budget_mb
+        if self.keep:
+            cfg["keep"] = True
         return cfg

@@ -77,6 +77,11 @@ public:
         used_ = 0;
         stats = CacheStats{};
     }
+    // Zeroes the counts of a new trace and keeps the cached faces (a renderer's next frame).
+    void new_trace() {
+        stats = CacheStats{};
+        stats.resident = stats.peak_resident = used_;
+    }
 
     // The tessellated face f, tessellating it (and evicting the least recently used face if
     // the arena is full) when it is not resident.
