@@ -48,6 +48,11 @@ def rays_label(rayset: str, rayset_params: Any) -> str:
     return rayset
 
 
+def cache_start(params: Any) -> str:
+    """``kept`` when the row's cache was kept across traces (steady state), else ``cold``."""
+    return "kept" if _json(params).get("keep") else "cold"
+
+
 def budget_of(params: Any) -> tuple[float, str]:
     """(sort key, label) of a cache row's budget: a fraction as a percentage, else MB."""
     p = _json(params)
@@ -74,6 +79,8 @@ def cache_frame(df: pd.DataFrame) -> pd.DataFrame:
          zip(ok["method"], ok["params"], strict=True)]
     ok["budget_key"] = [k for k, _ in b]
     ok["budget"] = [lab for _, lab in b]
+    ok["start"] = [cache_start(p) if m == "cache" else "" for m, p in
+                   zip(ok["method"], ok["params"], strict=True)]
     stats = [_json(s) for s in ok["stats"]] if "stats" in ok.columns else [{}] * len(ok)
     for k in ("tessellations", "evictions", "peak_bytes", "tess_share"):
         ok[k] = [s.get(k, math.nan) for s in stats]
@@ -104,7 +111,7 @@ def below_direct(ok: pd.DataFrame) -> list[dict[str, Any]]:
     for _, r in cache.iterrows():
         k = tuple(r[c] for c in key)
         if k in ref.index and r["mrays"] < ref[k]:
-            out.append({**{c: r[c] for c in key}, "budget": r["budget"],
+            out.append({**{c: r[c] for c in key}, "budget": r["budget"], "start": r["start"],
                         "ratio": r["mrays"] / ref[k]})
     return out
 
@@ -122,21 +129,23 @@ def cache_table(df: pd.DataFrame) -> str:
         "tessellation's bytes, or MB); every trace starts with an empty cache. Hit rate = "
         "1 - tessellations / faces reached; tessellations and evictions per 1,000 rays; "
         "peak bytes are the arena's accounting (never above the budget); tess share is the "
-        "fraction of trace time spent tessellating. The reference methods trace the same rays "
+        "fraction of trace time spent tessellating. Start `kept`: the cache is carried from one "
+        "trace to the next (`keep = true`), so the timed traces start from the warm-up's "
+        "cache (a renderer's next frame). The reference methods trace the same rays "
         "(Mrays/s, median of the repeats).", ""]
     for (sc, N, rays, th), g in ok.groupby(["scene_label", "N", "rays", "threads"], sort=True):
         c = g[g["method"] == "cache"]
         if c.empty:
             continue
         lines += [f"## {sc}, N = {N:g}, {rays}, {th} thread(s)", "",
-                  "| budget | order | hit rate | tess / 1k rays | evictions / 1k rays | "
+                  "| budget | start | order | hit rate | tess / 1k rays | evictions / 1k rays | "
                   "Mrays/s | x direct | peak bytes | tess share |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         direct = g[g["method"] == "direct"].groupby("order")["mrays"].median()
-        for _, r in c.sort_values(["budget_key", "order"]).iterrows():
+        for _, r in c.sort_values(["start", "budget_key", "order"]).iterrows():
             d = direct.get(r["order"], math.nan)
             lines.append(
-                f"| {r['budget']} | {r['order']} | {_fmt(r['hit_rate'], '.4f')} | "
+                f"| {r['budget']} | {r['start']} | {r['order']} | {_fmt(r['hit_rate'], '.4f')} | "
                 f"{_fmt(r['tess_per_1k'], '.1f')} | {_fmt(r['evict_per_1k'], '.1f')} | "
                 f"{_fmt(r['mrays'], '.3f')} | {_fmt(r['mrays'] / d, '.2f')} | "
                 f"{_fmt(r['peak_bytes'], '.0f')} | {_fmt(r['tess_share'], '.2f')} |")
@@ -154,7 +163,7 @@ def cache_table(df: pd.DataFrame) -> str:
     else:
         for s in slow:
             lines.append(f"- {s['scene_label']}, N = {s['N']:g}, {s['rays']}, {s['order']}, "
-                         f"budget {s['budget']}, {s['threads']} thread(s): "
+                         f"budget {s['budget']} ({s['start']}), {s['threads']} thread(s): "
                          f"{s['ratio']:.2f} x direct")
     lines.append("")
     return "\n".join(lines)

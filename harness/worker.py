@@ -176,6 +176,8 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
         times.append(time.perf_counter() - t0)
     assert hits is not None
     out["peak_rss_bytes"] = peak_rss_bytes()
+    # A lazily building method (cache) holds more once it has traced: keep the larger.
+    out["memory_bytes"] = max(out["memory_bytes"], int(m.memory_bytes()))
     med = statistics.median(times)
     out.update(trace_s_median=med, trace_s_min=min(times), repeats=len(times),
                warmup=int(job["warmup"]),

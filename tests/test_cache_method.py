@@ -368,9 +368,28 @@ def test_cache_table_and_plot(tmp_path):
     text = cache_table(load_frame(res))
     assert "## icosphere {\"subdivisions\":2}, N = 64, primary 32x32, 1 thread(s)" in text
     # budget 1 %, tiles: hit rate 1 - 4 / 4 = 0; 4,000 tessellations per 1,000 rays; 0.1 x direct.
-    assert "| 1 % | tiles | 0.0000 | 4000.0 | 97.7 | 0.050 | 0.10 | 300000 | 0.50 |" in text
-    assert "| 100 % | shuffled | 0.9500 | 200.0 |" in text
+    assert "| 1 % | cold | tiles | 0.0000 | 4000.0 | 97.7 | 0.050 | 0.10 | 300000 | 0.50 |" in text
+    assert "| 100 % | cold | shuffled | 0.9500 | 200.0 |" in text
     below = text.split("## Where the cache falls below direct")[1]
     assert "budget 1 %" in below and "budget 100 %" not in below
     paths = FIGURES["plot_cache"](ctx)
     assert paths and paths[0].exists() and paths[0].stat().st_size > 1000
+
+
+def test_bounce_from_tiled_reference_hits(tmp_path):
+    # The runner's path: bounce rays start at the reference's primary hits, in their order.
+    from dispbench.harness import references
+
+    scene = db.scene("icosphere")
+    prim = {"width": 16, "height": 16, "order": "tiles"}
+    ref_cfg = {"method": "direct", "N": 8}
+    base = references.ensure(scene, Named("primary", prim), ref_cfg, tmp_path)
+    b = references.ensure(scene, Named("bounce", {"primary": prim, "seed": 1, "offset": 1e-3}),
+                          ref_cfg, tmp_path)
+    hit = base.hit
+    assert len(b.rays) == hit.sum() > 0
+    p = base.rays.origins[hit] + base.t[hit, None] * base.rays.directions[hit]
+    np.testing.assert_allclose(b.rays.origins, p + 1e-3 * scene.size * base.normal[hit])
+    # Tiles order carried through: the first 64 primary rays are the first tile's pixels.
+    np.testing.assert_array_equal(base.rays.directions,
+                                  make_rays("primary", scene, **prim).directions)

@@ -1,4 +1,5 @@
-"""plot_cache: the geometry cache's speed against its budget, one line per ray order, with
+"""plot_cache: the geometry cache's speed against its budget, one line per ray order (and per
+start: a cold cache per trace, or kept across traces), with
 direct and pretess on the same rays as horizontal references; one panel per scene, N and
 ray set (from results/runs.csv, rows of the `cache` suite or the default suite's slice)."""
 
@@ -44,10 +45,11 @@ def make(ctx: FigureContext) -> list[Path]:
     for ax, key in zip(flat, keys, strict=False):
         g = ok[(ok["scene_label"] == key[0]) & (ok["N"] == key[1]) & (ok["rays"] == key[2])]
         c = g[g["method"] == "cache"]
-        for order, go in c.groupby("order", sort=True):
+        for (start, order), go in c.groupby(["start", "order"], sort=True):
             s = go.groupby("budget_key")["mrays"].median().sort_index()
-            ax.plot(100 * s.index, s.values, ls=_ORDER_STYLE.get(order, ":"), marker="o",
-                    color=method_color("cache"), label=f"cache, {order}")
+            ax.plot(100 * s.index, s.values, ls=_ORDER_STYLE.get(order, ":"),
+                    marker="o" if start == "cold" else "s", mfc="none" if start == "kept" else None,
+                    color=method_color("cache"), label=f"cache {start}, {order}")
         for m in ("direct", "pretess"):
             for order, v in g[g["method"] == m].groupby("order")["mrays"].median().items():
                 if order in set(c["order"]):
