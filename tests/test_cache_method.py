@@ -393,3 +393,20 @@ def test_bounce_from_tiled_reference_hits(tmp_path):
     # Tiles order carried through: the first 64 primary rays are the first tile's pixels.
     np.testing.assert_array_equal(base.rays.directions,
                                   make_rays("primary", scene, **prim).directions)
+
+
+@pytest.mark.xfail(strict=True, reason="direct misses the near hit of about 10 % of rays aimed "
+                   "exactly at level-N grid points of the 80-face icosphere (interior and edge "
+                   "points alike) and reports the far side; cache and brute force find t = 1")
+def test_direct_on_rays_through_grid_points(ico):
+    N = 4
+    tris, _, _ = micro_mesh(ico, N)
+    pts = tris.reshape(-1, 3)[::3]
+    rng = np.random.default_rng(2)
+    o = pts * 3.0 + rng.normal(size=pts.shape) * 0.2
+    rays = db.Rays.make(o, pts - o)
+    t, _ = brute_force(tris, rays.origins, rays.directions)
+    np.testing.assert_allclose(t, 1.0, atol=1e-9)  # the truth: each ray's aimed point
+    d = db.method("direct", N=N, threads=1)
+    d.prepare(ico)
+    np.testing.assert_allclose(d.trace(rays).t, t, rtol=1e-9)
