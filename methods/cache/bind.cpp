@@ -26,6 +26,7 @@ public:
         int max_level = 1;
         for (int64_t f = 0; f < sc_.mesh.num_faces; ++f) max_level = std::max(max_level, sc_.mesh.N[f]);
         slot_bytes_ = face_slot_bytes(max_level);
+        slabs_ = all_face_slabs(sc_.mesh);
         caches_.reserve(size_t(threads_));
         for (int t = 0; t < threads_; ++t)
             caches_.emplace_back(sc_.mesh.num_faces, max_level, slots_per_thread);
@@ -43,7 +44,7 @@ public:
         const auto t0 = std::chrono::steady_clock::now();
         bind::for_each_ray(origins, dirs, tmin, tmax, threads_, [&](int64_t i, const Ray& r, int tid) {
             CacheHit h;
-            trace_cache_ray(sc_, caches_[size_t(tid)], r, h);
+            trace_cache_ray(sc_, slabs_, caches_[size_t(tid)], r, h);
             hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
             tess[i] = h.tessellated;
             faces[i] = h.faces;
@@ -75,7 +76,8 @@ public:
 
     // Base mesh, shell BVH and the peak bytes of tessellated faces held by any trace so far.
     size_t memory_bytes() const {
-        return data_.memory_bytes() + sc_.memory_bytes() + size_t(peak_bytes_);
+        return data_.memory_bytes() + sc_.memory_bytes() + slabs_.capacity() * sizeof(FaceSlabs) +
+               size_t(peak_bytes_);
     }
     int64_t slot_bytes() const { return slot_bytes_; }
     size_t arena_bytes() const {
@@ -89,6 +91,7 @@ private:
     ShellScene sc_;
     int threads_;
     int64_t slot_bytes_ = 0, peak_bytes_ = 0;
+    std::vector<FaceSlabs> slabs_;
     std::vector<FaceCache> caches_;
 };
 
