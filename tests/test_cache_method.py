@@ -16,7 +16,7 @@ from dispbench.methods.cache import _cache
 
 from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
 from conftest import sphere_rays
-from meshes import tilted_icosphere
+from meshes import tilted_icosphere, wavy_sheet
 
 
 def _budget_mb(N: int, faces: int) -> float:
@@ -57,10 +57,12 @@ def test_hits_equal_direct_at_every_budget(ico, N, faces):
 
 
 @pytest.mark.parametrize("faces", [1, 80])
-def test_matches_brute_force_on_twisted_normals(faces):
+@pytest.mark.parametrize("make", [tilted_icosphere, wavy_sheet])
+def test_matches_brute_force_on_twisted_normals(make, faces):
     # Tilted normals make twisted walls, where micro-triangles poke out of their columns:
-    # cache intersects every micro-triangle of each face whose box is hit, so it is exact.
-    scene = tilted_icosphere()
+    # cache intersects every micro-triangle of each face whose box and slabs are hit (they
+    # bound the hull of the shell corners), so it is exact.
+    scene = make()
     N = 4
     rays = _rays(scene, 800, seed=9)
     c = db.method("cache", N=N, budget_mb=_budget_mb(N, faces), threads=1)

@@ -45,7 +45,7 @@ struct CacheHit {
     double b, c;
     V3 normal;
     int32_t tessellated = 0;  // faces this ray tessellated (cache misses)
-    int32_t faces = 0;        // faces whose box the ray reached
+    int32_t faces = 0;        // faces whose box and slabs the ray met
     int32_t triangles = 0;    // micro-triangles tested
 };
 
