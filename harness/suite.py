@@ -19,7 +19,7 @@ from typing import Any
 from ..datasets.validation import MAX_LEVEL
 
 # Ray sets generated from the reference primary hits: they carry the primary set's parameters.
-DERIVED = ("shadow", "ao")
+DERIVED = ("shadow", "ao", "bounce")
 # Knob value meaning "one level per face, from scene.meta['N_per_face']".
 PER_FACE = "per-face"
 
@@ -45,6 +45,7 @@ _DEFAULTS: dict[str, Any] = {
         # method is not scored on self-shadowing of its coarser surface.
         "shadow": {"offset": 2e-3},
         "ao": {"seed": 3, "offset": 2e-3},
+        "bounce": {"seed": 5, "offset": 2e-3},
         "grazing": {"count": 4096, "seed": 4},
     },
 }

@@ -14,6 +14,7 @@ import pandas as pd
 
 from . import metrics
 from .results import read_rows, reference_of_raw, save_text_atomic
+from .tables_cache import cache_table
 from .units import bytes_per_micro_triangle, human_bytes
 
 NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_median",
@@ -579,6 +580,7 @@ def write_all(results_dir: Path, cache_dir: Path = Path(".cache")) -> list[Path]
         "tables/memory.md": memory_table(df), "tables/accuracy.md": accuracy_table(df),
         "tables/crossover.md": crossover_table(df),
         "tables/agreement.md": agreement_table(df, results_dir, cache_dir),
+        "tables/cache.md": cache_table(df),
         "README.md": readme(df) + gallery(results_dir),
     }
     out = []

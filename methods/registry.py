@@ -18,6 +18,7 @@ BUILTIN: dict[str, str] = {
     "pretess": ".pretess:Pretess",
     "march": ".march:March",
     "hier": ".hier:Hier",
+    "cache": ".cache:Cache",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

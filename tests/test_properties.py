@@ -79,6 +79,9 @@ KNOWN: dict[str, str] = {
     "hier": "as direct: a ray through a base vertex that only touches the micro-surface (sheet, "
             "scale 1e-4, N = 1) is a hit for brute force's widened test, a miss for the "
             "watertight one",
+    "cache": "as direct: a ray through a base vertex that only touches the micro-surface (box, "
+             "scale 1e-2, N = 1; every method misses it) is a hit for brute force's widened "
+             "test, a miss for the watertight one",
     "pretess": "Embree (robust flag on) is not watertight at edges and vertices "
                "(harness/tools/embree_leak_repro.py): a property of the baseline (see above)",
     "vertexflat": "Embree through trimesh: not watertight at edges and vertices, as pretess",

@@ -1,0 +1,256 @@
+// The `cache` strategy (geometry caching after Pharr and Hanrahan 1996): the top level is the
+// shell BVH `direct` uses (shell_scene.hpp); the first time a ray reaches a face's shell box,
+// the face is tessellated at its level into a slot of a fixed arena, with a small BVH over its
+// micro-triangles (face_bvh.hpp), and kept until evicted, least recently used first, when a
+// new face needs a slot. Rays are traced one at a time in the order given.
+//
+// Exactness: when a face's box and slabs (FaceSlabs, below) are hit, its whole micro-triangle
+// BVH is intersected, with no line-shell gating. Box and slabs bound the convex hull of the six
+// shell corners, which holds every micro-triangle; the bilinear shell interval test is not
+// conservative for micro-triangles reaching out of their columns across twisted walls, so it
+// is not used here.
+//
+// Budget: every slot has the bytes of one face at the scene's largest level (points, cells,
+// BVH nodes, bookkeeping), so a budget of B bytes holds floor(B / slot_bytes) faces. The
+// arena is allocated once at construction; nothing is allocated per ray or per tessellation.
+#pragma once
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "face_bvh.hpp"
+#include "shell_scene.hpp"
+
+namespace dispbench {
+
+// Bytes one cache slot needs at level N (what the budget is counted in).
+inline int64_t face_slot_bytes(int N) {
+    const int64_t n2 = int64_t(N) * N;
+    return face_points(N) * 3 * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
+           face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 4 * int64_t(sizeof(int32_t));
+}
+
+struct CacheStats {
+    int64_t tessellations = 0, evictions = 0, tess_ns = 0;
+    int64_t resident = 0, peak_resident = 0;
+};
+
+struct CacheHit {
+    double t;
+    int32_t prim;
+    double b, c;
+    V3 normal;
+    int32_t tessellated = 0;  // faces this ray tessellated (cache misses)
+    int32_t faces = 0;        // faces whose box and slabs the ray met
+    int32_t triangles = 0;    // micro-triangles tested
+};
+
+// A tighter conservative bound than the shell box, tested before a face is tessellated: every
+// micro-triangle lies in the convex hull of the six shell corners (S = sum b_i (p_i + h n_i)
+// with h in [h_lo, h_hi]), so in the slabs that the corners' projections span along the base
+// triangle's normal and its three in-plane edge normals. The slabs are widened by a relative
+// margin far above rounding, so the test only ever lets more rays through.
+struct FaceSlabs {
+    V3 axis[4];
+    double lo[4], hi[4];
+};
+
+inline FaceSlabs face_slabs(const ShellTri& s) {
+    FaceSlabs fs;
+    const V3 ng = cross(s.p[1] - s.p[0], s.p[2] - s.p[0]);
+    fs.axis[0] = ng;
+    for (int e = 0; e < 3; ++e) fs.axis[e + 1] = cross(ng, s.p[(e + 1) % 3] - s.p[e]);
+    V3 corners[6];
+    double scale = 0;
+    for (int c = 0; c < 3; ++c) {
+        corners[2 * c] = s.p[c] + s.h_lo * s.n[c];
+        corners[2 * c + 1] = s.p[c] + s.h_hi * s.n[c];
+    }
+    for (const V3& q : corners) scale = std::max(scale, length(q));
+    for (int a = 0; a < 4; ++a) {
+        fs.lo[a] = INFINITY, fs.hi[a] = -INFINITY;
+        for (const V3& q : corners) {
+            const double x = dot(fs.axis[a], q);
+            fs.lo[a] = std::min(fs.lo[a], x), fs.hi[a] = std::max(fs.hi[a], x);
+        }
+        const double pad = 1e-9 * scale * length(fs.axis[a]);
+        fs.lo[a] -= pad, fs.hi[a] += pad;
+    }
+    return fs;
+}
+
+inline std::vector<FaceSlabs> all_face_slabs(const MeshView& m) {
+    std::vector<FaceSlabs> out(size_t(m.num_faces));
+    for (int64_t f = 0; f < m.num_faces; ++f) out[size_t(f)] = face_slabs(shell_tri(m, f));
+    return out;
+}
+
+// Whether the ray's [tmin, tmax] meets all four slabs.
+inline bool ray_in_slabs(const FaceSlabs& fs, const Ray& r, double tmax) {
+    double t0 = r.tmin, t1 = tmax;
+    for (int a = 0; a < 4; ++a) {
+        const double o = dot(fs.axis[a], r.o), d = dot(fs.axis[a], r.d);
+        if (d == 0) {
+            if (o < fs.lo[a] || o > fs.hi[a]) return false;
+            continue;
+        }
+        double ta = (fs.lo[a] - o) / d, tb = (fs.hi[a] - o) / d;
+        if (ta > tb) std::swap(ta, tb);
+        if (ta > t0) t0 = ta;
+        if (tb < t1) t1 = tb;
+        if (!(t0 <= t1)) return false;
+    }
+    return true;
+}
+
+// One LRU cache of whole tessellated faces over a preallocated arena of `slots` slots.
+class FaceCache {
+public:
+    FaceCache(int64_t num_faces, int max_level, int64_t slots)
+        : N_(max_level), slots_(slots) {
+        const int64_t n2 = int64_t(N_) * N_;
+        pts_per_ = 3 * face_points(N_);
+        cells_per_ = n2;
+        nodes_per_ = face_bvh_nodes(n2);
+        points_.resize(size_t(slots * pts_per_));
+        cells_.resize(size_t(slots * cells_per_));
+        nodes_.resize(size_t(slots * nodes_per_));
+        face_of_.assign(size_t(slots), -1);
+        prev_.assign(size_t(slots), -1);
+        next_.assign(size_t(slots), -1);
+        slot_of_.assign(size_t(num_faces), -1);
+        scratch_.resize(size_t(n2));
+        order_ = param_order_cells(N_);
+        reset();
+    }
+
+    // Empties the cache (the arena stays allocated) and zeroes the stats.
+    void reset() {
+        for (int64_t s = 0; s < slots_; ++s) {
+            if (face_of_[s] >= 0) slot_of_[face_of_[s]] = -1;
+            face_of_[s] = -1;
+        }
+        head_ = tail_ = -1;
+        used_ = 0;
+        stats = CacheStats{};
+    }
+    // Zeroes the counts of a new trace and keeps the cached faces (a renderer's next frame).
+    void new_trace() {
+        stats = CacheStats{};
+        stats.resident = stats.peak_resident = used_;
+    }
+
+    // The tessellated face f, tessellating it (and evicting the least recently used face if
+    // the arena is full) when it is not resident.
+    FaceGeom acquire(const MeshView& m, const DispProgram& prog, int32_t f, CacheHit& hit) {
+        int64_t s = slot_of_[f];
+        if (s >= 0) {
+            unlink(s);
+            push_front(s);
+            return geom(s, m.N[f]);
+        }
+        if (used_ < slots_) {
+            s = used_++;
+            ++stats.resident;
+            stats.peak_resident = std::max(stats.peak_resident, stats.resident);
+        } else {
+            s = tail_;
+            unlink(s);
+            slot_of_[face_of_[s]] = -1;
+            ++stats.evictions;
+        }
+        face_of_[s] = f;
+        slot_of_[f] = int32_t(s);
+        push_front(s);
+        FaceGeom g = geom(s, m.N[f]);
+        const auto t0 = std::chrono::steady_clock::now();
+        // Faces at the largest level take the precomputed parameter-space order (no per-face sort).
+        build_face(m, prog, f, g, scratch_.data(), g.N == N_ ? order_.data() : nullptr);
+        stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
+                             std::chrono::steady_clock::now() - t0).count();
+        ++stats.tessellations;
+        ++hit.tessellated;
+        return g;
+    }
+
+    int64_t slots() const { return slots_; }
+    size_t allocated_bytes() const {
+        return points_.capacity() * sizeof(double) + cells_.capacity() * sizeof(uint32_t) +
+               nodes_.capacity() * sizeof(BvhNode) +
+               (face_of_.capacity() + prev_.capacity() + next_.capacity() +
+                slot_of_.capacity()) * sizeof(int32_t) +
+               scratch_.capacity() * sizeof(FaceBuildItem) +
+               order_.capacity() * sizeof(uint32_t);
+    }
+
+    CacheStats stats;
+
+private:
+    int N_;
+    int64_t slots_, pts_per_, cells_per_, nodes_per_;
+    std::vector<double> points_;
+    std::vector<uint32_t> cells_;
+    std::vector<BvhNode> nodes_;
+    std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
+    std::vector<int32_t> slot_of_;                // per face: its slot, or -1
+    std::vector<FaceBuildItem> scratch_;
+    std::vector<uint32_t> order_;                 // param_order_cells(N_)
+    int64_t head_ = -1, tail_ = -1, used_ = 0;    // head = most recently used
+
+    FaceGeom geom(int64_t s, int N) {
+        FaceGeom g;
+        g.face = face_of_[s];
+        g.N = N;
+        g.points = points_.data() + s * pts_per_;
+        g.cells = cells_.data() + s * cells_per_;
+        g.nodes = nodes_.data() + s * nodes_per_;
+        return g;
+    }
+    void unlink(int64_t s) {
+        const int32_t p = prev_[s], n = next_[s];
+        if (p >= 0) next_[p] = n; else head_ = n;
+        if (n >= 0) prev_[n] = p; else tail_ = p;
+        prev_[s] = next_[s] = -1;
+    }
+    void push_front(int64_t s) {
+        prev_[s] = -1;
+        next_[s] = int32_t(head_);
+        if (head_ >= 0) prev_[head_] = int32_t(s);
+        head_ = s;
+        if (tail_ < 0) tail_ = s;
+    }
+};
+
+// First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
+// meets is intersected through its cached micro-triangle BVH.
+inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& slabs,
+                            FaceCache& cache, const Ray& r, CacheHit& hit) {
+    hit.t = INFINITY;
+    hit.prim = -1;
+    hit.b = hit.c = 0;
+    hit.normal = V3(0, 0, 0);
+    hit.tessellated = hit.faces = hit.triangles = 0;
+    // Hits in the closed interval [t_min, t_max] (README): the face tests are t < t_best.
+    double tbest = std::nextafter(r.tmax, INFINITY);
+    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+        if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
+        ++hit.faces;
+        const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
+        FaceHit fh;
+        bool found = false;
+        hit.triangles += intersect_face(g, r, tb, fh, found);
+        if (found) {
+            hit.t = fh.t;
+            hit.prim = f;
+            hit.b = fh.b;
+            hit.c = fh.c;
+            hit.normal = fh.normal;
+        }
+    });
+}
+
+}  // namespace dispbench
