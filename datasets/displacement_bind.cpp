@@ -38,27 +38,34 @@ NB_MODULE(_displacement, m) {
         "face_bounds",
         [](In<double> v, In<double> n, In<int32_t> f, In<double> uv, In<int32_t> kind,
            In<int32_t> po, In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par,
-           int threads) {
+           int threads, bool with_proven) {
             SceneData s = args(v, n, f, uv, kind, po, co, cc, ch, par);
             MeshView mv = s.mesh();
             DispProgram prog = s.program();
             std::vector<double> lo(mv.num_faces), hi(mv.num_faces);
+            std::vector<uint8_t> proven(mv.num_faces);
+            const disp::RefineOptions opt = face_bound_options(prog, mv.num_faces);
             {
                 nb::gil_scoped_release release;
                 parallel_for(mv.num_faces, threads, [&](int64_t b, int64_t e, int) {
                     for (int64_t i = b; i < e; ++i) {
-                        Interval r = bound_node(prog, 0, tri_ctx(mv, i));
+                        bool ok = false;
+                        Interval r = face_bound(prog, tri_ctx(mv, i), opt, &ok);
+                        proven[i] = ok;
                         lo[i] = r.lo;
                         hi[i] = r.hi;
                     }
-                }, 64);
+                }, 1);
             }
             size_t F = size_t(mv.num_faces);
+            if (with_proven)
+                return nb::make_tuple(bind::out(std::move(lo), {F}), bind::out(std::move(hi), {F}),
+                                      bind::out(std::move(proven), {F}));
             return nb::make_tuple(bind::out(std::move(lo), {F}), bind::out(std::move(hi), {F}));
         },
         nb::arg("vertices"), nb::arg("normals"), nb::arg("faces"), nb::arg("uv"), nb::arg("kind"),
         nb::arg("param_off"), nb::arg("child_off"), nb::arg("child_count"), nb::arg("children"),
-        nb::arg("params"), nb::arg("threads") = 0);
+        nb::arg("params"), nb::arg("threads") = 0, nb::arg("with_proven") = false);
 
     // Heights at arbitrary barycentrics (face[i], bary[i]) of the continuous surface.
     m.def(

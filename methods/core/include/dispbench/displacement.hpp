@@ -1,11 +1,38 @@
-// The displacement evaluators: one (eval, bound) pair per spec type, dispatched by node kind.
-// To add a type: write its two functions in displacement/<type>.hpp, add one row to kTypes
-// below, and one entry to dispbench/datasets/displacement.py (SPEC_TYPES).
+// The displacement evaluators: one (eval, box) pair per spec type, dispatched by node kind.
+// To add a type: write its two functions in displacement/<type>.hpp, add one row to kTypes and
+// one case to each switch below, and one entry to dispbench/datasets/displacement.py
+// (SPEC_TYPES).
+//
+// Per-face bounds (face_bound). [h_lo, h_hi] contains h(beta) for every point beta of the face:
+// the branch and bound of interval.hpp over the types' rigorous enclosures (exact for
+// constant; D2 interval arithmetic with the mean-value form for sphere and smooth; per-octave
+// interpolation margins from the Lipschitz and Hessian constants for noise; exact per texel
+// cell for texture; interval sums and products for sum and scale).
+//
+// Why no extra margin is needed for the micro-triangles, at any N (uniform or per face, with
+// snapped edge points). A micro-triangle's corners are Y_i = P(beta_i) + h_i n(beta_i) with
+// beta_i in the face and h_i a height of the displacement at a point of the face, so h_i is in
+// [h_lo, h_hi]. Let Pi(h) be the plane of the flat level triangle T(h) with corners
+// p_q + h n_q and unit normal u(h) (oriented with the face), s_h(Y) = u(h).(Y - p_0 - h n_0)
+// the signed distance to it. P(beta) + h n(beta) = sum_q beta_q (p_q + h n_q) lies in Pi(h),
+// so s_h(Y_i) = (h_i - h) u(h).n(beta_i), and since s_h is affine, a point X = sum lambda_i Y_i
+// of the micro-triangle has s_h(X) = sum lambda_i (h_i - h) u(h).n(beta_i). If the shell is
+// transversal, u(h).n_q > 0 for the three vertex normals and every h in [h_lo, h_hi] (hence
+// u(h).n(beta) > 0 for every beta in the face), then s_h(X) < 0 for h > max h_i and > 0 for
+// h < min h_i: the shell height h_x of X (X in Pi(h_x)) lies in [min h_i, max h_i], so in
+// [h_lo, h_hi]; the micro-surface also lies in the convex hull of the six shell corners. So
+// the bounds of the continuous h suffice for the micro-surface with zero margin; twisted
+// normals move a micro-triangle point's base barycentrics (possibly across the face's side
+// walls), never its height out of range. Transversality is the shell's own validity condition
+// (the level triangles do not fold over the normals); Scene pads the bounds by 1e-7 of the
+// scene size plus 1e-6 of their width for the rounding of grid points.
 #pragma once
+#include <algorithm>
 #include <cstring>
 
 #include "displacement/combinators.hpp"
 #include "displacement/constant.hpp"
+#include "displacement/interval.hpp"
 #include "displacement/noise.hpp"
 #include "displacement/program.hpp"
 #include "displacement/smooth.hpp"
@@ -15,31 +42,89 @@
 
 namespace dispbench {
 
+enum DispKind : int32_t { kConstant, kSphere, kSum, kScale, kNoise, kTexture, kSmooth };
+
 struct DispType {
     const char* name;
-    double (*eval)(const DispProgram&, int, const EvalPoint&);
-    Interval (*bound)(const DispProgram&, int, const TriCtx&);
 };
 
 // The row index is the kind id that compiled programs carry; Python reads the names from here.
 inline constexpr DispType kTypes[] = {
-    {"constant", disp::constant_eval, disp::constant_bound},
-    {"sphere", disp::sphere_eval, disp::sphere_bound},
-    {"sum", disp::sum_eval, disp::sum_bound},
-    {"scale", disp::scale_eval, disp::scale_bound},
-    {"noise", disp::noise_eval, disp::noise_bound},
-    {"texture", disp::texture_eval, disp::texture_bound},
-    {"smooth", disp::smooth_eval, disp::smooth_bound},
+    {"constant"}, {"sphere"}, {"sum"}, {"scale"}, {"noise"}, {"texture"}, {"smooth"},
 };
 inline constexpr int kNumTypes = int(sizeof(kTypes) / sizeof(kTypes[0]));
 
+// A switch rather than a table of function pointers, so that the evaluators inline.
 inline double eval_node(const DispProgram& prog, int node, const EvalPoint& e) {
-    return kTypes[prog.kind[node]].eval(prog, node, e);
+    switch (prog.kind[node]) {
+        case kConstant: return disp::constant_eval(prog, node, e);
+        case kSphere: return disp::sphere_eval(prog, node, e);
+        case kSum: return disp::sum_eval(prog, node, e);
+        case kScale: return disp::scale_eval(prog, node, e);
+        case kNoise: return disp::noise_eval(prog, node, e);
+        case kTexture: return disp::texture_eval(prog, node, e);
+        case kSmooth: return disp::smooth_eval(prog, node, e);
+    }
+    return NAN;  // unreachable: kinds are validated when the program is compiled
 }
-inline Interval bound_node(const DispProgram& prog, int node, const TriCtx& tri) {
-    return kTypes[prog.kind[node]].bound(prog, node, tri);
+
+inline disp::Iv box_node(const DispProgram& prog, int node, const TriCtx& tri,
+                         const disp::SubTri& s) {
+    switch (prog.kind[node]) {
+        case kConstant: return disp::constant_box(prog, node, tri, s);
+        case kSphere: return disp::sphere_box(prog, node, tri, s);
+        case kSum: return disp::sum_box(prog, node, tri, s);
+        case kScale: return disp::scale_box(prog, node, tri, s);
+        case kNoise: return disp::noise_box(prog, node, tri, s);
+        case kTexture: return disp::texture_box(prog, node, tri, s);
+        case kSmooth: return disp::smooth_box(prog, node, tri, s);
+    }
+    return disp::iv_entire();
 }
+
 inline double eval_height(const DispProgram& prog, const EvalPoint& e) { return eval_node(prog, 0, e); }
+
+// Rough cost of one enclosure of the node's subtree, in microseconds on one core (measured on
+// the project's VM): the D2 smooth formulas dominate.
+inline double box_cost_us(const DispProgram& prog, int node) {
+    switch (prog.kind[node]) {
+        case kSmooth: return 55.0;
+        case kSphere: return 2.0;
+        case kNoise: return 0.9 * prog.par(node)[2];
+        case kTexture: return 0.5;
+        case kSum:
+        case kScale: {
+            double c = 0.05;
+            for (int k = 0; k < prog.child_count[node]; ++k)
+                c += box_cost_us(prog, prog.children[prog.child_off[node] + k]);
+            return c;
+        }
+        default: return 0.05;
+    }
+}
+
+// Refinement budget per face for a scene of F faces: about 4 s of enclosures in all on one
+// core, between 1 (the root enclosure alone) and 4000 per face. Deterministic (no timing); the bound is conservative
+// with any budget, only less tight with a small one.
+inline disp::RefineOptions face_bound_options(const DispProgram& prog, int64_t num_faces) {
+    disp::RefineOptions o;
+    const double per_face = 4e6 / (double(std::max<int64_t>(num_faces, 1)) * box_cost_us(prog, 0));
+    o.max_boxes = int(std::clamp(per_face, 1.0, 4000.0));
+    return o;
+}
+
+// Conservative [h_lo, h_hi] of the displacement over the face (see the top of this file).
+inline Interval face_bound(const DispProgram& prog, const TriCtx& tri,
+                           const disp::RefineOptions& opt = {}, bool* proven = nullptr) {
+    auto point = [&](const double* b) { return eval_height(prog, make_point(tri, b[0], b[1], b[2])); };
+    auto box = [&](const disp::SubTri& s) { return box_node(prog, 0, tri, s); };
+    Interval r = disp::refine_bound(point, box, opt);
+    if (proven) *proven = std::isfinite(r.lo) && std::isfinite(r.hi);
+    // Where the enclosures are still unbounded within the budget (smooth's widest boxes),
+    // the sampled estimate is used instead: not a proof; counted through `proven`.
+    if (!(std::isfinite(r.lo) && std::isfinite(r.hi))) r = disp::sampled_bound(point);
+    return r;
+}
 
 inline TriCtx tri_ctx(const MeshView& m, int64_t f) {
     TriCtx t;

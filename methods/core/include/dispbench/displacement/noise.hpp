@@ -21,12 +21,16 @@
 // Second derivatives: the quintic fade makes n C^2; with |s''| <= 60 max t(1-t)(1-2t) = 5.774
 // and the same sums, |H_ii| <= 2*5.774*2 + 2*3.75 = 30.6 and |H_ij| <= 4*1.875^2*2 + 2*3.75 =
 // 35.7, so every second directional derivative is <= the max row sum 102 = kNoiseHessian.
-// Per face and octave the range is the intersection of: the global range; a Lipschitz box
-// around the value at the centroid (radius = farthest vertex); and the extremes of a level-M
-// sample grid (M = 4, 8 or 16, the coarsest with a small margin) widened by
-// min(Lipschitz * l, Hessian * l^2 / 2), l = longest edge / M the longest
-// micro-cell edge (a C^2 function differs from its linear interpolant on a triangle of edges
-// <= l by at most H l^2 / 2). Each is a true bound, so their intersection is one.
+// Enclosure over a sub-triangle tau with longest world edge l (noise_box): per octave, the
+// linear interpolant of the corner values is within m = min(L l / sqrt(3), H l^2 / 6) of the
+// octave (for a C^2 f on a triangle, f(x) - I f(x) = -1/2 sum_k lambda_k (x_k - x)^T H (x_k - x)
+// and sum_k lambda_k |x_k - x|^2 <= l^2 / 3; with only the Lipschitz bound, Jensen gives
+// sum_k lambda_k |x_k - x| <= l / sqrt(3)); each octave is also within [-1.5, 1.5]. Octaves
+// whose interpolation bound beats the global one are bounded jointly: the weighted sum of
+// their corner values, widened by the sum of |weight| m (tighter than adding per-octave
+// ranges, whose extremes fall at different places). For turbulence an octave joins only where
+// its enclosure has one sign, so |n| = +-n is C^2 there; otherwise its |.| interval is added.
+// The face's branch and bound (interval.hpp) refines tau where it matters.
 #pragma once
 #include <algorithm>
 #include <cmath>
@@ -107,6 +111,13 @@ inline double noise_eval(const DispProgram& prog, int node, const EvalPoint& e) 
     return np.amplitude * sum;
 }
 
+// The whole-face bound (the enclosure at the root of the branch and bound, met with
+// noise_box's): per octave and face the range is the intersection of the global range, a
+// Lipschitz box around the value at the centroid (radius = farthest vertex), and the extremes
+// of a level-M sample grid (M = 4, 8 or 16) widened by min(L l, H l^2 / 2), l = longest edge /
+// M; octaves smooth at the face's scale are bounded jointly on the level-16 grid. Each is a
+// true bound, so their intersection is one.
+
 // Range of one octave's raw noise over the triangle: the extremes of the level-M sample grid
 // widened by the margin for micro-cells of longest edge `cell`.
 inline Interval noise_octave_samples(const NoiseParams& np, int o, double freq, const TriCtx& tri,
@@ -133,10 +144,12 @@ inline constexpr int kJoint = 16;
 inline Interval noise_joint(const NoiseParams& np, int o0, int o1, double freq0, double weight0,
                             const TriCtx& tri, double edge) {
     constexpr int M = kJoint, NP = (M + 1) * (M + 2) / 2;
+    constexpr int kMaxOctaves = 24;  // the spec's limit (datasets/displacement.py)
+    if (o1 - o0 > kMaxOctaves) return {-INFINITY, INFINITY};  // never: guards the arrays
     auto id = [](int i, int j) { return i * (2 * M + 3 - i) / 2 + j; };
-    double raw[24][NP];
+    double raw[kMaxOctaves][NP];
     double total[NP] = {};
-    double mg[24], sw[24];
+    double mg[kMaxOctaves], sw[kMaxOctaves];
     double msum = 0.0, freq = freq0, weight = weight0;
     const double cell = edge / M;
     for (int o = o0; o < o1; ++o) {
@@ -179,7 +192,7 @@ inline Interval noise_joint(const NoiseParams& np, int o0, int o1, double freq0,
     return {lo, thi + msum};
 }
 
-inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri) {
+inline Interval noise_bound_face(const DispProgram& prog, int node, const TriCtx& tri) {
     NoiseParams np = noise_params(prog, node);
     V3 cen = (1.0 / 3.0) * (tri.p[0] + tri.p[1] + tri.p[2]);
     double rad = 0.0, edge = 0.0;
@@ -235,6 +248,54 @@ inline Interval noise_bound(const DispProgram& prog, int node, const TriCtx& tri
         hi_smooth = std::min(hi_smooth, j.hi);
     }
     return {lo + lo_smooth, hi + hi_smooth};
+}
+
+inline Iv noise_box(const DispProgram& prog, int node, const TriCtx& tri, const SubTri& st) {
+    NoiseParams np = noise_params(prog, node);
+    V3 X[3];
+    for (int k = 0; k < 3; ++k)
+        X[k] = st.b[k][0] * tri.p[0] + st.b[k][1] * tri.p[1] + st.b[k][2] * tri.p[2];
+    double l = std::max({length(X[1] - X[0]), length(X[2] - X[1]), length(X[0] - X[2])});
+    double J[3] = {0.0, 0.0, 0.0};
+    double sabs = 0.0;       // sum of |weight|, for the rounding slack
+    double jm = 0.0;         // joint margin: sum of |weight| m over the joint octaves
+    Iv rest = iv(0.0);       // the other octaves' weighted ranges
+    Iv per = iv(0.0);        // every octave's weighted range (a second, independent bound)
+    double weight = 1.0, freq = np.frequency;
+    for (int o = 0; o < np.octaves; ++o) {
+        double v[3];
+        for (int k = 0; k < 3; ++k) v[k] = noise_octave(np, o, freq, X[k]);
+        double m = std::min(kNoiseLipschitz * freq * l * 0.5773502691896258,
+                            kNoiseHessian * freq * freq * l * l / 6.0);
+        m = up(m * (1.0 + 1e-12));
+        Iv oct = meet({dn(std::min({v[0], v[1], v[2]}) - m), up(std::max({v[0], v[1], v[2]}) + m)},
+                      {-kNoiseRange, kNoiseRange});
+        const double s = np.amplitude * weight;
+        sabs += std::fabs(s);
+        double sign = 0.0;  // +-1: joins the joint sum as sign * n
+        if (!np.turbulence) sign = m < kNoiseRange ? 1.0 : 0.0;
+        else if (oct.lo > 0) sign = 1.0;
+        else if (oct.hi < 0) sign = -1.0;
+        Iv w = np.turbulence ? iv_abs(oct) : oct;
+        per = per + iv(s) * w;
+        if (sign != 0.0) {
+            for (int k = 0; k < 3; ++k) J[k] += s * sign * v[k];
+            jm += std::fabs(s) * m;
+        } else {
+            rest = rest + iv(s) * w;
+        }
+        weight *= np.gain;
+        freq *= np.lacunarity;
+    }
+    // The corner sums carry up to one rounding per octave.
+    jm = up(jm + 1e-15 * np.octaves * kNoiseRange * sabs);
+    Iv joint{dn(std::min({J[0], J[1], J[2]}) - jm), up(std::max({J[0], J[1], J[2]}) + jm)};
+    Iv r = meet(joint + rest, per);
+    if (st.depth == 0) {
+        Interval f = noise_bound_face(prog, node, tri);
+        r = meet(r, {f.lo, f.hi});
+    }
+    return r;
 }
 
 }  // namespace dispbench::disp

@@ -21,12 +21,13 @@
 // Parameters: offsets of three tables appended to the program by the Scene (datasets/
 // displacement.py link_mesh): vertex positions (V*3), vertex normals (V*3), faces (F*3). The
 // evaluator needs the triangle's corners, which EvalPoint does not carry.
-// Bound: sampled_bound (dense level-24 sampling plus a Lipschitz margin), checked by the tests.
+// Bound: smooth_box, the same formulas in D2 interval arithmetic over a sub-triangle (see
+// interval.hpp), refined by the face's branch and bound.
 #pragma once
 #include <utility>
 
+#include "interval.hpp"
 #include "program.hpp"
-#include "sampled_bound.hpp"
 
 namespace dispbench::disp {
 
@@ -110,9 +111,82 @@ inline double smooth_eval(const DispProgram& prog, int node, const EvalPoint& e)
     return smooth_at(smooth_tri(prog, node, e.face), e.bary);
 }
 
-inline Interval smooth_bound(const DispProgram& prog, int node, const TriCtx& tri) {
+// -- The enclosure: the formulas above with D2 weights over a sub-triangle -----------------
+
+struct EdgeBox {
+    D2 h, h_rem;  // the edge height and h / rem (rem: the weight of the loft's far side)
+    DV3 T, nxT;   // the curve tangent and nE x T
+    D2 nxT2;      // |nE x T|^2
+};
+
+inline DV3 d2_times(const D2& s, const V3& a) { return {s * d2_const(a.x), s * d2_const(a.y), s * d2_const(a.z)}; }
+
+// The edge sample at weights (w_i, rem) of corners (i, e), as smooth_edge computes it. h has
+// the factor rem, divided out exactly in h_rem.
+inline EdgeBox smooth_edge_box(const SmoothTri& t, int i, int e, const D2& wi, const D2& rem) {
+    int a = i, b = e;
+    D2 wa = wi, wb = rem;
+    bool rem_is_b = true;
+    if (t.v[a] > t.v[b]) std::swap(a, b), std::swap(wa, wb), rem_is_b = false;
+    const V3 &pl = t.p[a], &ph = t.p[b], &nl = t.n[a], &nh = t.n[b];
+    V3 d = pl - ph;
+    // The same doubles as smooth_edge: the function bounded is the one evaluated.
+    double g0 = dot(d, nl) / dot(nl, nl), g1 = dot(d, nh) / dot(nh, nh);
+    EdgeBox s;
+    // h = g0 wb wa^2 - g1 wb^2 wa = wb (g0 wa^2 - g1 wb wa) = wa (g0 wb wa - g1 wb^2).
+    s.h_rem = rem_is_b ? g0 * sqr(wa) - g1 * (wb * wa) : g0 * (wb * wa) - g1 * sqr(wb);
+    s.h = rem * s.h_rem;
+    D2 dh = g0 * (wa * (wa - 2.0 * wb)) - g1 * (wb * (2.0 * wa - wb));
+    DV3 nE = d2_times(wa, nl) + d2_times(wb, nh);
+    s.T = dv3_const(ph - pl) + dh * nE + d2_times(s.h, nh - nl);
+    s.nxT = cross(nE, s.T);
+    s.nxT2 = norm2(s.nxT);
+    return s;
+}
+
+inline D2 scaled(const D2& a, const Iv& k) { return {a.v, a.du * k, a.dv * k}; }
+
+// Loft L_i = rem * H(s) with H = A.h_rem h00 + B.h_rem h01 + sA' h10 + sB' h11 (the slopes
+// sA = rem sA' since dP and dn carry the factor rem). s = b_k / rem has derivatives of order
+// 1 / rem, unbounded at vertex i; H is therefore evaluated with every input derivative scaled
+// by rem (rem ds = db_k - s drem is bounded), which scales H's derivatives by rem, and then
+// dL = drem H + rem dH. The enclosure stays first order at the vertex instead of blowing up.
+inline D2 smooth_loft_box(const SmoothTri& t, const D2* b, int i) {
+    int j = (i + 1) % 3, k = (i + 2) % 3;
+    D2 rem = b[j] + b[k];
+    Iv sv = rem.v.lo > 0 ? meet((b[k] / rem).v, {0.0, 1.0}) : Iv{0.0, 1.0};
+    D2 s{sv, b[k].du - sv * rem.du, b[k].dv - sv * rem.dv};  // derivatives already x rem
+    D2 wi = scaled(b[i], rem.v), r = scaled(rem, rem.v);
+    EdgeBox A = smooth_edge_box(t, i, j, wi, r);
+    EdgeBox B = smooth_edge_box(t, i, k, wi, r);
+    const V3 dP = t.p[k] - t.p[j], dn = t.n[k] - t.n[j];
+    // smooth_slope's -V.m / nE.m with m = nE - (nE.T / T.T) T, by Lagrange's identity
+    // -(V x T).(nE x T) / |nE x T|^2: no cancelling terms, a denominator >= 0 by construction.
+    auto slope = [&](const EdgeBox& E) {
+        DV3 V = dv3_const(dP) + d2_times(E.h, dn);
+        return -(dot(cross(V, E.T), E.nxT) / E.nxT2);
+    };
+    D2 sA = slope(A), sB = slope(B);
+    D2 u = d2_const(1.0) - s;
+    D2 h00 = sqr(u) * (2.0 * s + 1.0), h01 = sqr(s) * (d2_const(3.0) - 2.0 * s);
+    D2 h10 = s * sqr(u), h11 = -(sqr(s) * u);
+    D2 H = A.h_rem * h00 + B.h_rem * h01 + sA * h10 + sB * h11;  // derivatives x rem
+    return {rem.v * H.v, rem.du * H.v + H.du, rem.dv * H.v + H.dv};
+}
+
+inline Iv smooth_box(const DispProgram& prog, int node, const TriCtx& tri, const SubTri& st) {
     SmoothTri t = smooth_tri(prog, node, tri.face);
-    return sampled_bound(tri, [&](const EvalPoint& e) { return smooth_at(t, e.bary); });
+    D2 b[3] = {subtri_bary(st, 0), subtri_bary(st, 1), subtri_bary(st, 2)};
+    D2 num = d2_const(0.0), den = d2_const(0.0);
+    for (int i = 0; i < 3; ++i) {
+        D2 w = sqr(b[i]) * (d2_const(3.0) - 2.0 * b[i]);
+        num = num + w * smooth_loft_box(t, b, i);
+        den = den + w;
+    }
+    D2 h = num / den;
+    double c[3];
+    subtri_centroid(st, c);
+    return enclose(h, smooth_at(t, c));
 }
 
 }  // namespace dispbench::disp

@@ -4,14 +4,20 @@
 // indices, "clamp" clamps them to the border.
 //
 // Parameters: H, W, wrap (1 repeat, 0 clamp), su, sv, amplitude, offset, then H*W texels, row
-// by row. The bound: the uv of a point of the triangle lies in the bounding box of its three
-// corner uvs, and a bilinear sample is a convex combination of the 4 texels around it, so the
-// min/max over the texels of the box's covering index range bounds h (one texel of slack on
-// each side absorbs rounding in the interpolated uv).
+// by row.
+// Bounds (texture_box, over a sub-triangle tau of the face; uv and so the continuous texel
+// coordinates are affine on tau). Where tau's footprint covers several texel cells: a
+// bilinear sample is a convex combination of the 4 texels around it, so the min/max over
+// the covering texels bounds h (one texel of slack each side absorbs rounding in the uv).
+// Where it lies in one cell, the range is exact: f = a + b x + c y + d x y has no interior
+// extremum (its Hessian is indefinite or 0), so the extremes over the triangle lie on its
+// edges, along which f is quadratic: the corners and each edge's critical point. The face's
+// branch and bound (interval.hpp) splits tau until its pieces are single cells or harmless.
 #pragma once
 #include <algorithm>
 #include <cmath>
 
+#include "interval.hpp"
 #include "program.hpp"
 
 namespace dispbench::disp {
@@ -46,27 +52,62 @@ inline double texture_eval(const DispProgram& prog, int node, const EvalPoint& e
     return tp.offset + tp.amplitude * ((1.0 - ty) * top + ty * bot);
 }
 
-inline Interval texture_bound(const DispProgram& prog, int node, const TriCtx& tri) {
+inline Iv texture_box(const DispProgram& prog, int node, const TriCtx& tri, const SubTri& st) {
     TextureParams tp = texture_params(prog, node);
-    double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
-    for (int c = 0; c < 3; ++c) {
-        double x = tp.su * tri.uv[c][0] * tp.W - 0.5, y = tp.sv * tri.uv[c][1] * tp.H - 0.5;
-        x0 = std::min(x0, x), x1 = std::max(x1, x), y0 = std::min(y0, y), y1 = std::max(y1, y);
+    double x[3], y[3];
+    for (int k = 0; k < 3; ++k) {
+        double u = st.b[k][0] * tri.uv[0][0] + st.b[k][1] * tri.uv[1][0] + st.b[k][2] * tri.uv[2][0];
+        double v = st.b[k][0] * tri.uv[0][1] + st.b[k][1] * tri.uv[1][1] + st.b[k][2] * tri.uv[2][1];
+        x[k] = tp.su * u * tp.W - 0.5;
+        y[k] = tp.sv * v * tp.H - 0.5;
     }
-    // Covering index range, one texel of slack each side; at most the whole image per axis.
-    int64_t c0 = int64_t(std::floor(x0)) - 1, c1 = int64_t(std::floor(x1)) + 2;
-    int64_t r0 = int64_t(std::floor(y0)) - 1, r1 = int64_t(std::floor(y1)) + 2;
-    if (c1 - c0 + 1 > tp.W) c0 = 0, c1 = tp.W - 1;
-    if (r1 - r0 + 1 > tp.H) r0 = 0, r1 = tp.H - 1;
+    const double x0 = std::min({x[0], x[1], x[2]}), x1 = std::max({x[0], x[1], x[2]});
+    const double y0 = std::min({y[0], y[1], y[2]}), y1 = std::max({y[0], y[1], y[2]});
+    const double fx0 = std::floor(x0), fy0 = std::floor(y0);
     double lo = INFINITY, hi = -INFINITY;
-    for (int64_t r = r0; r <= r1; ++r)
-        for (int64_t c = c0; c <= c1; ++c) {
-            double t = tp.at(r, c);
-            lo = std::min(lo, t);
-            hi = std::max(hi, t);
+    // One cell, with a margin of 1e-9 texel inside its borders for the rounding of uv.
+    const double eps = 1e-9;
+    if (std::floor(x1) == fx0 && std::floor(y1) == fy0 && x0 - fx0 > eps && y0 - fy0 > eps &&
+        fx0 + 1 - x1 > eps && fy0 + 1 - y1 > eps) {
+        const int64_t c = int64_t(fx0), r = int64_t(fy0);
+        const double t00 = tp.at(r, c), t01 = tp.at(r, c + 1), t10 = tp.at(r + 1, c),
+                     t11 = tp.at(r + 1, c + 1);
+        // f = a + b X + C Y + d X Y in cell coordinates X = x - c, Y = y - r.
+        const double a = t00, b = t01 - t00, C = t10 - t00, d = t11 - t10 - t01 + t00;
+        auto f = [&](double X, double Y) { return a + b * X + C * Y + d * X * Y; };
+        for (int k = 0; k < 3; ++k) {
+            double X = x[k] - fx0, Y = y[k] - fy0;
+            double v = f(X, Y);
+            lo = std::min(lo, v), hi = std::max(hi, v);
+            // Edge k -> k+1: f(t) quadratic, critical point where its derivative vanishes.
+            double dX = x[(k + 1) % 3] - x[k], dY = y[(k + 1) % 3] - y[k];
+            double q2 = d * dX * dY, q1 = b * dX + C * dY + d * (X * dY + Y * dX);
+            if (q2 != 0.0) {
+                double t = -q1 / (2.0 * q2);
+                if (t > 0.0 && t < 1.0) {
+                    double w = f(X + t * dX, Y + t * dY);
+                    lo = std::min(lo, w), hi = std::max(hi, w);
+                }
+            }
         }
-    double a = tp.offset + tp.amplitude * lo, b = tp.offset + tp.amplitude * hi;
-    return {std::min(a, b), std::max(a, b)};
+        // Rounding of the evaluator's and these sums: a few ulps of the texel magnitudes.
+        double e = 1e-14 * (std::fabs(t00) + std::fabs(t01) + std::fabs(t10) + std::fabs(t11));
+        lo -= e, hi += e;
+    } else {
+        // Covering index range, one texel of slack each side; at most the whole image per axis.
+        int64_t c0 = int64_t(fx0) - 1, c1 = int64_t(std::floor(x1)) + 2;
+        int64_t r0 = int64_t(fy0) - 1, r1 = int64_t(std::floor(y1)) + 2;
+        if (c1 - c0 + 1 > tp.W) c0 = 0, c1 = tp.W - 1;
+        if (r1 - r0 + 1 > tp.H) r0 = 0, r1 = tp.H - 1;
+        for (int64_t r = r0; r <= r1; ++r)
+            for (int64_t c = c0; c <= c1; ++c) {
+                double t = tp.at(r, c);
+                lo = std::min(lo, t);
+                hi = std::max(hi, t);
+            }
+    }
+    Iv img{lo, hi};
+    return widen1(iv(tp.offset) + iv(tp.amplitude) * img);
 }
 
 }  // namespace dispbench::disp
