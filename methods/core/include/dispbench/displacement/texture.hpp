@@ -8,7 +8,8 @@
 // Bounds (texture_box, over a sub-triangle tau of the face; uv and so the continuous texel
 // coordinates are affine on tau). Where tau's footprint covers several texel cells: a
 // bilinear sample is a convex combination of the 4 texels around it, so the min/max over
-// the covering texels bounds h (one texel of slack each side absorbs rounding in the uv).
+// the texels its points use bounds h, met with a Lipschitz box around the centroid (the
+// bilinear's slopes are bounded by the largest texel steps).
 // Where it lies in one cell, the range is exact: f = a + b x + c y + d x y has no interior
 // extremum (its Hessian is indefinite or 0), so the extremes over the triangle lie on its
 // edges, along which f is quadratic: the corners and each edge's critical point. The face's
@@ -94,17 +95,37 @@ inline Iv texture_box(const DispProgram& prog, int node, const TriCtx& tri, cons
         double e = 1e-14 * (std::fabs(t00) + std::fabs(t01) + std::fabs(t10) + std::fabs(t11));
         lo -= e, hi += e;
     } else {
-        // Covering index range, one texel of slack each side; at most the whole image per axis.
-        int64_t c0 = int64_t(fx0) - 1, c1 = int64_t(std::floor(x1)) + 2;
-        int64_t r0 = int64_t(fy0) - 1, r1 = int64_t(std::floor(y1)) + 2;
+        // The texels that points of the footprint use (columns floor(x) and floor(x) + 1),
+        // with 1e-9 texel of slack for the rounding of uv; at most the whole image per axis.
+        int64_t c0 = int64_t(std::floor(x0 - eps)), c1 = int64_t(std::floor(x1 + eps)) + 1;
+        int64_t r0 = int64_t(std::floor(y0 - eps)), r1 = int64_t(std::floor(y1 + eps)) + 1;
         if (c1 - c0 + 1 > tp.W) c0 = 0, c1 = tp.W - 1;
         if (r1 - r0 + 1 > tp.H) r0 = 0, r1 = tp.H - 1;
+        // Their range, and the largest texel steps along x and y: on a cell the bilinear's
+        // x-slope lies between its two rows' steps, so these bound |df/dx| and |df/dy|.
+        double gx = 0.0, gy = 0.0;
         for (int64_t r = r0; r <= r1; ++r)
             for (int64_t c = c0; c <= c1; ++c) {
                 double t = tp.at(r, c);
                 lo = std::min(lo, t);
                 hi = std::max(hi, t);
+                if (c < c1) gx = std::max(gx, std::fabs(tp.at(r, c + 1) - t));
+                if (r < r1) gy = std::max(gy, std::fabs(tp.at(r + 1, c) - t));
             }
+        // Lipschitz box around the centroid (first order: converges as tau shrinks, where the
+        // texel range does not).
+        double xc = (x[0] + x[1] + x[2]) / 3.0, yc = (y[0] + y[1] + y[2]) / 3.0;
+        double rx = std::max(xc - x0, x1 - xc) + eps, ry = std::max(yc - y0, y1 - yc) + eps;
+        double fxc = std::floor(xc), fyc = std::floor(yc);
+        double tx = xc - fxc, ty = yc - fyc;
+        int64_t cc = int64_t(fxc), rc = int64_t(fyc);
+        double top = (1.0 - tx) * tp.at(rc, cc) + tx * tp.at(rc, cc + 1);
+        double bot = (1.0 - tx) * tp.at(rc + 1, cc) + tx * tp.at(rc + 1, cc + 1);
+        double fc = (1.0 - ty) * top + ty * bot;
+        double rad = gx * rx + gy * ry;
+        double e = 1e-14 * std::max(std::fabs(lo), std::fabs(hi));
+        lo = std::max(lo, fc - rad - e);
+        hi = std::min(hi, fc + rad + e);
     }
     Iv img{lo, hi};
     return widen1(iv(tp.offset) + iv(tp.amplitude) * img);
