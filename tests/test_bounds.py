@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from eval_cases import cases, points, sphere_hits
 
 from dispbench.datasets import Scene, grid_barycentrics
 from dispbench.datasets import _displacement as D
 
 from brute import sphere_h
-from eval_cases import cases, points, sphere_hits
 from meshes import tilted_icosphere
 
 
@@ -215,7 +215,7 @@ def _shell_heights(p: np.ndarray, nrm: np.ndarray, X: np.ndarray) -> list[np.nda
     k0, k1 = W @ C0, W @ C1 - C0 @ nrm[0]
     k2, k3 = W @ C2 - C1 @ nrm[0], -(C2 @ nrm[0])
     out = []
-    for a0, a1, a2 in zip(k0, k1, k2):
+    for a0, a1, a2 in zip(k0, k1, k2, strict=True):
         coeffs = [k3, a2, a1, a0]
         lead = next(i for i, c in enumerate(coeffs) if abs(c) > 1e-14 * max(map(abs, coeffs)))
         r = np.roots(coeffs[lead:])
@@ -267,7 +267,7 @@ def test_micro_triangle_points_lie_in_the_face_bounds(name: str, N: int) -> None
         hmax = np.repeat(hs.max(1), len(lam))
         roots = _shell_heights(p, nrm, X)
         tol = 1e-9 * (span + 1e-3)
-        for r, a, b in zip(roots, hmin, hmax):
+        for r, a, b in zip(roots, hmin, hmax, strict=True):
             # the roots in the shell (other roots of the cubic are other sheets, far away)
             near = r[(r >= lo[face] - tol) & (r <= hi[face] + tol)]
             assert near.size >= 1

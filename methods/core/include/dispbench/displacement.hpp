@@ -118,11 +118,20 @@ inline Interval face_bound(const DispProgram& prog, const TriCtx& tri,
                            const disp::RefineOptions& opt = {}, bool* proven = nullptr) {
     auto point = [&](const double* b) { return eval_height(prog, make_point(tri, b[0], b[1], b[2])); };
     auto box = [&](const disp::SubTri& s) { return box_node(prog, 0, tri, s); };
-    Interval r = disp::refine_bound(point, box, opt);
-    if (proven) *proven = std::isfinite(r.lo) && std::isfinite(r.hi);
-    // Where the enclosures are still unbounded within the budget (smooth's widest boxes),
-    // the sampled estimate is used instead: not a proof; counted through `proven`.
-    if (!(std::isfinite(r.lo) && std::isfinite(r.hi))) r = disp::sampled_bound(point);
+    Interval seen;
+    Interval r = disp::refine_bound(point, box, opt, &seen);
+    // Where the enclosures have not converged within the budget (unbounded, or more than 4x
+    // the attained range: smooth's wide boxes on thin, twisted faces), the sampled estimate
+    // is used instead when it is narrower: not a proof; reported through `proven`.
+    // Only smooth has this problem; the other types' proven bounds are always kept.
+    bool ok = std::isfinite(r.lo) && std::isfinite(r.hi);
+    bool has_smooth = false;
+    for (int k = 0; k < prog.num_nodes; ++k) has_smooth |= prog.kind[k] == kSmooth;
+    if (!ok || (has_smooth && r.hi - r.lo > 4.0 * (seen.hi - seen.lo))) {
+        Interval e = disp::sampled_bound(point);
+        if (!ok || e.hi - e.lo < r.hi - r.lo) r = e, ok = false;
+    }
+    if (proven) *proven = ok;
     return r;
 }
 

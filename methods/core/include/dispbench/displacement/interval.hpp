@@ -218,7 +218,8 @@ struct RefineOptions {
 };
 
 template <class Point, class Box>
-Interval refine_bound(Point&& point, Box&& box, const RefineOptions& opt = {}) {
+Interval refine_bound(Point&& point, Box&& box, const RefineOptions& opt = {},
+                      Interval* sampled = nullptr) {
     double smin = kInf, smax = -kInf;
     const int M = opt.seed_level;
     for (int i = 0; i <= M; ++i)
@@ -269,6 +270,7 @@ Interval refine_bound(Point&& point, Box&& box, const RefineOptions& opt = {}) {
         boxes += 4;
     }
     for (const Item& it : heap) lo = std::min(lo, it.r.lo), hi = std::max(hi, it.r.hi);
+    if (sampled) *sampled = {smin, smax};
     return {std::min(lo, smin), std::max(hi, smax)};
 }
 
