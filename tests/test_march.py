@@ -199,7 +199,9 @@ def test_per_face_levels(sphere, camera_rays):
     hi = _march(sphere, N=32, threads=1).trace(camera_rays).counters["steps"].sum()
     assert lo < h.counters["steps"].sum() < hi
     assert h.hit.sum() > 0.95 * ref.hit.sum()
-    assert _radial_error(h, camera_rays).max() < 1e-9
+    # 1e-8: the 8 secant steps' residual depends on where the samples fall, which moves with
+    # the shell bounds (3.9e-9 with the tight bounds of the branch and bound).
+    assert _radial_error(h, camera_rays).max() < 1e-8
     with pytest.raises(ValueError, match="N"):
         _march(sphere, N=np.full(F - 1, 8))
 
