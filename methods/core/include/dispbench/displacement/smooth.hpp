@@ -34,6 +34,7 @@ namespace dispbench::disp {
 struct SmoothTri {
     V3 p[3], n[3];
     int64_t v[3];
+    double g[3][2];  // (g0, g1) of the edge opposite each corner, ends in mesh-index order
 };
 
 inline SmoothTri smooth_tri(const DispProgram& prog, int node, int64_t face) {
@@ -47,6 +48,15 @@ inline SmoothTri smooth_tri(const DispProgram& prog, int node, int64_t face) {
         t.p[c] = load3(pos + 3 * t.v[c]);
         t.n[c] = load3(nrm + 3 * t.v[c]);
     }
+    // The edges' Hermite coefficients, once per point rather than once per loft end (the
+    // same expressions, so the same doubles).
+    for (int e = 0; e < 3; ++e) {
+        int a = (e + 1) % 3, b = (e + 2) % 3;
+        if (t.v[a] > t.v[b]) std::swap(a, b);
+        const V3 d = t.p[a] - t.p[b];
+        t.g[e][0] = dot(d, t.n[a]) / dot(t.n[a], t.n[a]);
+        t.g[e][1] = dot(d, t.n[b]) / dot(t.n[b], t.n[b]);
+    }
     return t;
 }
 
@@ -54,19 +64,17 @@ inline SmoothTri smooth_tri(const DispProgram& prog, int node, int64_t face) {
 // displaced curve there (not unit) with the interpolated normal nE.
 struct EdgeSample {
     double h;
-    V3 P, nE, m;
+    V3 nE, m;
 };
 
 inline EdgeSample smooth_edge(const SmoothTri& t, int a, int b, double wa, double wb) {
     // Canonical orientation: lower mesh index first.
     if (t.v[a] > t.v[b]) std::swap(a, b), std::swap(wa, wb);
     const V3 &pl = t.p[a], &ph = t.p[b], &nl = t.n[a], &nh = t.n[b];
-    V3 d = pl - ph;
-    double g0 = dot(d, nl) / dot(nl, nl), g1 = dot(d, nh) / dot(nh, nh);
+    const double g0 = t.g[3 - a - b][0], g1 = t.g[3 - a - b][1];
     EdgeSample s;
     s.h = g0 * wb * wa * wa - g1 * wb * wb * wa;
     double dh = g0 * wa * (wa - 2.0 * wb) - g1 * wb * (2.0 * wa - wb);
-    s.P = wa * pl + wb * ph;
     s.nE = wa * nl + wb * nh;
     V3 T = (ph - pl) + dh * s.nE + s.h * (nh - nl);
     s.m = s.nE - (dot(s.nE, T) / dot(T, T)) * T;
@@ -129,9 +137,8 @@ inline EdgeBox smooth_edge_box(const SmoothTri& t, int i, int e, const D2& wi, c
     bool rem_is_b = true;
     if (t.v[a] > t.v[b]) std::swap(a, b), std::swap(wa, wb), rem_is_b = false;
     const V3 &pl = t.p[a], &ph = t.p[b], &nl = t.n[a], &nh = t.n[b];
-    V3 d = pl - ph;
     // The same doubles as smooth_edge: the function bounded is the one evaluated.
-    double g0 = dot(d, nl) / dot(nl, nl), g1 = dot(d, nh) / dot(nh, nh);
+    const double g0 = t.g[3 - a - b][0], g1 = t.g[3 - a - b][1];
     EdgeBox s;
     // h = g0 wb wa^2 - g1 wb^2 wa = wb (g0 wa^2 - g1 wb wa) = wa (g0 wb wa - g1 wb^2).
     s.h_rem = rem_is_b ? g0 * sqr(wa) - g1 * (wb * wa) : g0 * (wb * wa) - g1 * sqr(wb);
