@@ -88,9 +88,9 @@ inline double eval_height(const DispProgram& prog, const EvalPoint& e) { return 
 // the project's VM): the D2 smooth formulas dominate.
 inline double box_cost_us(const DispProgram& prog, int node) {
     switch (prog.kind[node]) {
-        case kSmooth: return 55.0;
+        case kSmooth: return 10.0;
         case kSphere: return 2.0;
-        case kNoise: return 0.9 * prog.par(node)[2];
+        case kNoise: return 0.12 * prog.par(node)[2];
         case kTexture: return 0.5;
         case kSum:
         case kScale: {
@@ -104,12 +104,12 @@ inline double box_cost_us(const DispProgram& prog, int node) {
 }
 
 // Refinement budget per face for a scene of F faces: about 4 s of enclosures in all on one
-// core, between 1 (the root enclosure alone) and 4000 per face. Deterministic (no timing); the bound is conservative
+// core, between 1 (the root enclosure alone) and 20000 per face. Deterministic (no timing); the bound is conservative
 // with any budget, only less tight with a small one.
 inline disp::RefineOptions face_bound_options(const DispProgram& prog, int64_t num_faces) {
     disp::RefineOptions o;
     const double per_face = 4e6 / (double(std::max<int64_t>(num_faces, 1)) * box_cost_us(prog, 0));
-    o.max_boxes = int(std::clamp(per_face, 1.0, 4000.0));
+    o.max_boxes = int(std::clamp(per_face, 1.0, 20000.0));
     return o;
 }
 
