@@ -314,6 +314,10 @@ def test_per_face_levels_closed(name, p):
 
 
 @pytest.mark.parametrize("name", ["direct", "pretess"])
+# A smooth scene's tight bounds cost about 1 s to build (datasets' face_bound budget), so the
+# ci profile draws a quarter of its examples here; the long profile keeps all of them.
+@settings(max_examples=max(10, settings.default.max_examples // 4)
+          if os.environ.get("HYPOTHESIS_PROFILE", "ci") == "ci" else settings.default.max_examples)
 @given(p=_levels(["smooth"]))
 def test_per_face_levels_closed_smooth(name, p):
     """As above with the smooth displacement (tilted normals)."""
