@@ -72,6 +72,7 @@ GRAZING_COS = 1e-3
 #   midpoint): the watertight test on Embree's own float32 triangles and ray hits the
 #   triangle Embree skips.
 # - vertexflat: sheet, tilt 11 deg, noise, scale 1e-2, N = 1: t = 1.274 for brute force's 1.0.
+TOUCHING = ("direct", "hier", "cache")
 KNOWN: dict[str, str] = {
     "direct": "a ray that only touches the micro-surface at a base vertex (icosphere, scale "
               "1e-4, N = 1) counts as a hit for brute force's widened test and a miss for the "
@@ -250,7 +251,11 @@ def _methods():
         if name in SKIP:
             out.append(pytest.param(name, marks=pytest.mark.skip(reason=SKIP[name])))
         elif name in KNOWN:
-            out.append(pytest.param(name, marks=pytest.mark.xfail(strict=True,
+            # Strict for Embree's leaks, which every example stream finds; not strict for the
+            # vertex-touching rays of the watertight methods, which the derandomized stream
+            # meets in the editable install but not in the wheel install CI also runs.
+            strict = name not in TOUCHING
+            out.append(pytest.param(name, marks=pytest.mark.xfail(strict=strict,
                                                                   reason=KNOWN[name])))
         else:
             out.append(name)
