@@ -13,10 +13,16 @@ option(DISPBENCH_PYTHON "build the Python extensions" ON)
 option(DISPBENCH_CPP_TESTS "build the C++ unit tests (ctest)" OFF)
 find_package(Threads REQUIRED)
 
+# Two header-only C++ floors, included downward only: datasets/core (vectors, meshes, the
+# displacement evaluators, the level-N grid, scene arrays and their checks: what a scene is)
+# and methods/core (rays, shells, BVHs and the tracers, which include the data floor).
+set(DISPBENCH_DATA_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/datasets/core/include)
+set(DISPBENCH_METHODS_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
+
 if(DISPBENCH_CPP_TESTS)
   enable_testing()
   add_executable(dispbench_core_tests tests/cpp/test_core.cpp)
-  target_include_directories(dispbench_core_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
+  target_include_directories(dispbench_core_tests PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE})
   target_link_libraries(dispbench_core_tests PRIVATE Threads::Threads)
   target_compile_options(dispbench_core_tests PRIVATE -O1 -g -ffp-contract=off -Wall -Wextra)
   add_test(NAME core COMMAND dispbench_core_tests)
@@ -28,7 +34,8 @@ endif()
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(nanobind CONFIG REQUIRED)
 
-# One extension per method folder, all built from the header-only core in methods/core.
+# One extension per method folder, built from the header-only cores in datasets/core and
+# methods/core.
 # -O2 with neither -ffast-math nor FMA contraction: shared edges must be decided from
 # bitwise-identical numbers on both sides, so every expression is evaluated as written.
 set(DISPBENCH_CXX_OPTIONS -O2 -ffp-contract=off -Wall -Wextra)
@@ -38,7 +45,7 @@ string(JOIN " " DISPBENCH_FLAGS_TEXT ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bui
        ${DISPBENCH_CXX_OPTIONS})
 function(dispbench_module name dest)
   nanobind_add_module(${name} NB_STATIC ${ARGN})
-  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
+  target_include_directories(${name} PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE})
   target_link_libraries(${name} PRIVATE Threads::Threads)
   target_compile_options(${name} PRIVATE ${DISPBENCH_CXX_OPTIONS})
   target_compile_definitions(${name} PRIVATE

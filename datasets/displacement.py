@@ -1,7 +1,7 @@
 """Displacement specs: plain dicts with a "type" key, validated and compiled for the C++ core.
 
 A spec is data, never a Python callback, so that every method evaluates it with the same C++
-evaluator (``methods/core/include/dispbench/displacement.hpp``). ``compile_spec`` flattens a
+evaluator (``datasets/core/include/dispbench/displacement.hpp``). ``compile_spec`` flattens a
 spec tree into the arrays the evaluators read. To add a type: one C++ file with its eval and
 bound, one row in ``kTypes``, and one entry in ``SPEC_TYPES`` below.
 """

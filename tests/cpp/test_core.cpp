@@ -1,4 +1,4 @@
-// Unit tests of the C++ core without Python: the binding checks (methods/core/src/checks.hpp),
+// Unit tests of the C++ core without Python: the binding checks (datasets/core/include/dispbench/checks.hpp),
 // the BVH's depth bound and traversal, and the march's termination at extreme inputs. Built by
 // `cmake -DDISPBENCH_CPP_TESTS=ON` (ctest target `core`); CI runs it under AddressSanitizer and
 // UndefinedBehaviorSanitizer (.ci/run), so an out-of-bounds read or an overflow fails it.
@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "../../methods/core/src/checks.hpp"
+#include "dispbench/checks.hpp"
 #include "dispbench/bvh.hpp"
 #include "dispbench/direct.hpp"
 #include "dispbench/march.hpp"

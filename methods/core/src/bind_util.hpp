@@ -11,7 +11,7 @@
 #include "dispbench/ray.hpp"
 #include "dispbench/scene_data.hpp"
 #include "dispbench/vec.hpp"
-#include "checks.hpp"
+#include "dispbench/checks.hpp"
 
 namespace dispbench::bind {
 

@@ -19,7 +19,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "grid.hpp"
+#include "dispbench/grid.hpp"
 #include "hull_search.hpp"
 #include "shell_scene.hpp"
 

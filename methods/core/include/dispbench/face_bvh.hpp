@@ -18,7 +18,7 @@
 #include <vector>
 
 #include "bvh.hpp"
-#include "grid.hpp"
+#include "dispbench/grid.hpp"
 #include "ray.hpp"
 #include "tessellate.hpp"
 

@@ -33,11 +33,11 @@
 #include <cstdint>
 #include <vector>
 
-#include "adjacency.hpp"
+#include "dispbench/adjacency.hpp"
 #include "bvh.hpp"
-#include "grid.hpp"
-#include "mesh.hpp"
-#include "parallel.hpp"
+#include "dispbench/grid.hpp"
+#include "dispbench/mesh.hpp"
+#include "dispbench/parallel.hpp"
 
 namespace dispbench {
 

@@ -21,7 +21,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "grid.hpp"
+#include "dispbench/grid.hpp"
 #include "ray.hpp"
 
 namespace dispbench {

@@ -5,7 +5,7 @@
 #include <cmath>
 #include <utility>
 
-#include "vec.hpp"
+#include "dispbench/vec.hpp"
 
 namespace dispbench {
 

@@ -4,8 +4,8 @@
 #include <vector>
 
 #include "bvh.hpp"
-#include "displacement.hpp"
-#include "mesh.hpp"
+#include "dispbench/displacement.hpp"
+#include "dispbench/mesh.hpp"
 #include "shell.hpp"
 
 namespace dispbench {

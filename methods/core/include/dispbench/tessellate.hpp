@@ -21,10 +21,10 @@
 #include <stdexcept>
 #include <vector>
 
-#include "displacement.hpp"
-#include "grid.hpp"
-#include "mesh.hpp"
-#include "parallel.hpp"
+#include "dispbench/displacement.hpp"
+#include "dispbench/grid.hpp"
+#include "dispbench/mesh.hpp"
+#include "dispbench/parallel.hpp"
 #include "ray.hpp"
 
 namespace dispbench {
