@@ -7,7 +7,10 @@ figure is 0 everywhere. Not a test: at 10^7 rays per row it runs for hours on tw
 
 Resumable: rays go in seeded chunks (chunk k of a row always holds the same rays) and each
 row's running totals are written atomically to ``<results>/leaks/<row>.json`` after every
-chunk, so a killed run loses at most one chunk and a rerun continues where it stopped.
+chunk, so a killed run loses at most one chunk and a rerun continues where it stopped. Each
+row records the fingerprint of the code that traced it (``code_fingerprint``: the compiled
+extensions and the Python sources of ``methods/`` and ``datasets/``); a row traced by other
+code is started again, never topped up.
 ``<results>/leaks.md`` is rewritten from those files after every row. A configuration that
 cannot be built (pretess's memory guard) becomes a row saying so.
 """
@@ -15,6 +18,8 @@ cannot be built (pretess's memory guard) becomes a row saying so.
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -27,7 +32,7 @@ from ..datasets.atomic import write_text_atomic
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
-METHODS = ("direct", "pretess", "march")
+METHODS = ("direct", "hier", "pretess", "march")
 CHUNK = 100_000
 # Random per-face levels: uniform in [1, RANDOM_N_MAX], seeded by the scene name.
 RANDOM_N_MAX = 64
@@ -36,6 +41,34 @@ RANDOM_N_MAX = 64
 FAMILIES = ("uniform", "vertices")
 # The vertices family tessellates the scene (float32 points, int32 triangles): not above this.
 VERTEX_FAMILY_MAX_TRIANGLES = 50_000_000
+
+
+@functools.cache
+def code_fingerprint() -> str:
+    """12 hex digits of sha256 over the loaded compiled extensions and the Python sources of
+    the methods and datasets packages: what decides a row's answers (git state is not enough:
+    a wheel install has none, and a rebuild with other flags changes answers too)."""
+    import importlib
+    import pkgutil
+    import sys
+
+    files: set[Path] = set()
+    for pkg_name in ("methods", "datasets"):
+        pkg = importlib.import_module(f"..{pkg_name}", __package__)
+        for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
+            if info.name.rsplit(".", 1)[-1].startswith("_") or info.ispkg:
+                importlib.import_module(info.name)  # extensions and plug-in packages
+        for name, mod in list(sys.modules.items()):
+            f = getattr(mod, "__file__", None)
+            if name.startswith(pkg.__name__ + ".") and f:
+                files.add(Path(f))
+        files.update(p for d in pkg.__path__ for p in Path(d).rglob("*.py"))
+    h = hashlib.sha256()
+    for p in sorted(files, key=lambda p: p.name + str(p)):
+        if "__pycache__" not in p.parts:
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()[:12]
 
 
 def row_key(scene: str, level: int | str, method: str, family: str = "uniform") -> str:
@@ -88,7 +121,10 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     base = {"scene": scene_name, "N": str(level), "method": method_name, "rays": 0,
             "misses": 0, "chunks": 0, "trace_s": 0.0, "build_s": 0.0, "status": "ok",
             "threads": threads, "chunk": CHUNK, "family": family, "target": rays}
-    row = {**base, **row}
+    code = code_fingerprint()
+    if row and row.get("code") != code:
+        row = {}  # traced by other code: its counts say nothing about this code
+    row = {**base, "code": code, **row}
     if row["status"] != "ok" or row["rays"] >= rays or row.get("complete_for") == rays:
         bar.update(rays)
         return row
@@ -154,17 +190,19 @@ def write_table(out: Path, md: Path) -> None:
         f"uniform in [1, {RANDOM_N_MAX}]. Expected: 0 "
         "misses everywhere. `pretess` is Embree (robust flag on), whose triangle test is not "
         "watertight at vertices and edges (harness/tools/embree_leak_repro.py): its misses are a "
-        "measured property of the baseline.",
+        "measured property of the baseline. `code` is the fingerprint of the code that traced "
+        "the row (harness/leaks.py: code_fingerprint); rows of other code are retraced.",
         "",
-        "| rays | scene | N | method | traced | misses | status | build s | trace s | threads |",
-        "|---|---|---|---|---:|---:|---|---:|---:|---:|",
+        "| rays | scene | N | method | traced | misses | status | build s | trace s | threads "
+        "| code |",
+        "|---|---|---|---|---:|---:|---|---:|---:|---:|---|",
     ]
     for r in rows:
         status = r["status"] if r["status"] == "ok" else r.get("reason", r["status"])[:60]
         lines.append(f"| {r.get('family', 'uniform')} | {r['scene']} | {r['N']} | "
                      f"{r['method']} | {r['rays']:,} | "
                      f"{r['misses']:,} | {status} | {r['build_s']:.1f} | {r['trace_s']:.1f} | "
-                     f"{r['threads']} |")
+                     f"{r['threads']} | {r.get('code', 'unknown')} |")
     md.write_text("\n".join(lines) + "\n")
 
 
