@@ -15,9 +15,13 @@ find_package(Threads REQUIRED)
 
 # Two header-only C++ floors, included downward only: datasets/core (vectors, meshes, the
 # displacement evaluators, the level-N grid, scene arrays and their checks: what a scene is)
-# and methods/core (rays, shells, BVHs and the tracers, which include the data floor).
+# and methods/core (rays, shells, BVHs and the tracers, which include the data floor). Each
+# floor's binding helpers sit beside it in core/src; the data floor's extension gets the data
+# floor's directories alone, so an include of a method header there fails to compile.
 set(DISPBENCH_DATA_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/datasets/core/include)
 set(DISPBENCH_METHODS_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
+set(DISPBENCH_DATA_BIND ${CMAKE_CURRENT_SOURCE_DIR}/datasets/core/src)
+set(DISPBENCH_METHODS_BIND ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/src)
 
 if(DISPBENCH_CPP_TESTS)
   enable_testing()
@@ -34,8 +38,11 @@ endif()
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(nanobind CONFIG REQUIRED)
 
-# One extension per method folder, built from the header-only cores in datasets/core and
-# methods/core.
+# One extension per method folder and one for the data floor, built from the header-only
+# cores in datasets/core and methods/core. The scene's SceneData type is bound once, in the
+# data floor's _displacement, and accepted by every method's extension: nanobind shares type
+# bindings across extensions built with the same nanobind ABI and compiler (NB_STATIC or not),
+# which tests/test_bindings.py checks.
 # -O2 with neither -ffast-math nor FMA contraction: shared edges must be decided from
 # bitwise-identical numbers on both sides, so every expression is evaluated as written.
 set(DISPBENCH_CXX_OPTIONS -O2 -ffp-contract=off -Wall -Wextra)
@@ -43,9 +50,14 @@ set(DISPBENCH_CXX_OPTIONS -O2 -ffp-contract=off -Wall -Wextra)
 string(TOUPPER "${CMAKE_BUILD_TYPE}" _build_type)
 string(JOIN " " DISPBENCH_FLAGS_TEXT ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_build_type}}
        ${DISPBENCH_CXX_OPTIONS})
-function(dispbench_module name dest)
+# dispbench_module(name dest floor sources...): floor DATA sees the data floor alone, METHODS
+# both floors.
+function(dispbench_module name dest floor)
   nanobind_add_module(${name} NB_STATIC ${ARGN})
-  target_include_directories(${name} PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE})
+  target_include_directories(${name} PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_DATA_BIND})
+  if(floor STREQUAL "METHODS")
+    target_include_directories(${name} PRIVATE ${DISPBENCH_METHODS_INCLUDE} ${DISPBENCH_METHODS_BIND})
+  endif()
   target_link_libraries(${name} PRIVATE Threads::Threads)
   target_compile_options(${name} PRIVATE ${DISPBENCH_CXX_OPTIONS})
   target_compile_definitions(${name} PRIVATE
@@ -54,9 +66,9 @@ function(dispbench_module name dest)
   install(TARGETS ${name} LIBRARY DESTINATION ${dest})
 endfunction()
 
-dispbench_module(_displacement dispbench/datasets datasets/displacement_bind.cpp)
-dispbench_module(_direct dispbench/methods/direct methods/direct/bind.cpp)
-dispbench_module(_pretess dispbench/methods/pretess methods/pretess/bind.cpp)
-dispbench_module(_march dispbench/methods/march methods/march/bind.cpp)
-dispbench_module(_hier dispbench/methods/hier methods/hier/bind.cpp)
-dispbench_module(_cache dispbench/methods/cache methods/cache/bind.cpp)
+dispbench_module(_displacement dispbench/datasets DATA datasets/displacement_bind.cpp)
+dispbench_module(_direct dispbench/methods/direct METHODS methods/direct/bind.cpp)
+dispbench_module(_pretess dispbench/methods/pretess METHODS methods/pretess/bind.cpp)
+dispbench_module(_march dispbench/methods/march METHODS methods/march/bind.cpp)
+dispbench_module(_hier dispbench/methods/hier METHODS methods/hier/bind.cpp)
+dispbench_module(_cache dispbench/methods/cache METHODS methods/cache/bind.cpp)

@@ -94,6 +94,9 @@ class Scene:
         self.displacement: dict[str, Any] = self.program.spec
         self.name = name
         self.meta: dict[str, Any] = dict(meta or {})
+        # The C++ copy of the arrays, made once: the evaluators read it for the bounds below,
+        # and every tracer built on this scene reads it (bounds added once they are known).
+        self._core = _displacement.SceneData(**self.core_arrays())
 
         lo, hi = self._computed_bounds()
         if h_range is not None:
@@ -102,6 +105,7 @@ class Scene:
         self.h_lo: np.ndarray = lo - pad
         self.h_hi: np.ndarray = hi + pad
         self._check_shell()
+        self._core.set_bounds(self.h_lo, self.h_hi)
         for a in (self.vertices, self.faces, self.normals, self.h_lo, self.h_hi):
             a.flags.writeable = False
         self._base_hash = self._hash(h_range is not None)
@@ -137,8 +141,25 @@ class Scene:
         return int(sum(a.nbytes for a in arrs))
 
     # -- arrays for the C++ core -----------------------------------------------------------
+    @property
+    def core(self) -> Any:
+        """The scene as one C++ ``SceneData`` (``dispbench.datasets._displacement``): mesh, uv,
+        bounds and displacement program, copied once when the scene is made and shared by
+        every tracer built on it (each holds a reference, not a copy)."""
+        return self._core
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        del state["_core"]  # a C++ object: rebuilt from the arrays on unpickling
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._core = _displacement.SceneData(**self.core_arrays())
+        self._core.set_bounds(self.h_lo, self.h_hi)
+
     def core_arrays(self) -> dict[str, np.ndarray]:
-        """The mesh and program arrays as the C++ bindings take them."""
+        """The mesh and program arrays that ``SceneData`` is built from (without bounds)."""
         return {
             "vertices": self.vertices,
             "normals": self.normals,
@@ -159,13 +180,13 @@ class Scene:
         """Displacement h of the continuous surface at (face, barycentrics (a, b, c))."""
         fid = check_int_array("face_ids", face_ids, 0, self.num_faces - 1, "face id", (None,))
         b = check_finite("bary", check_shape("bary", bary, (len(fid), 3)))
-        return _displacement.eval_heights(**self.core_arrays(), face_ids=fid, bary=b)
+        return _displacement.eval_heights(self._core, face_ids=fid, bary=b)
 
     # -- bounds -------------------------------------------------------------------------
     def _computed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """The evaluators' conservative per-face bounds, refused when not finite (a spec whose
         values overflow double, e.g. a constant 1e308 scaled by 10, or noise gain 1e300)."""
-        lo, hi = _displacement.face_bounds(**self.core_arrays(), threads=0)
+        lo, hi = _displacement.face_bounds(self._core, threads=0)
         lo, hi = np.asarray(lo), np.asarray(hi)
         f = first_bad(~np.isfinite(lo) | ~np.isfinite(hi) | (lo > hi))
         if f is not None:

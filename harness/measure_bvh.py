@@ -35,8 +35,7 @@ def main(argv: list[str]) -> None:
     sc = SCENES["icosphere"](subdivisions=sub)
     levels = np.full(sc.num_faces, N, np.int32)
     r0 = rss_bytes()
-    tess = _pretess.tessellate(**sc.core_arrays(), h_lo=sc.h_lo, h_hi=sc.h_hi, N=levels,
-                               threads=2)
+    tess = _pretess.tessellate(sc.core, N=levels, threads=2)
     vertices, indices = tess.pop("vertices"), tess.pop("indices")
     nt, nv = len(indices), len(vertices)
     r1 = rss_bytes()

@@ -186,13 +186,24 @@ class LevelMethod(Method):
 
 
 class CoreTracerMethod(LevelMethod):
-    """A LevelMethod whose prepared state is one C++ tracer object (``self._tracer``) with
-    ``trace(origins, directions, tmin, tmax, threads)`` and ``memory_bytes()``; subclasses
-    name the per-ray counters and whole-trace stats its result dict carries."""
+    """A LevelMethod whose prepared state is one C++ tracer object (``self._tracer``, bound
+    through ``methods/core/src/tracer_binding.hpp``) with ``trace(origins, directions, tmin,
+    tmax, threads)`` and ``memory_bytes()``; subclasses name the per-ray counters and
+    whole-trace stats its result dict carries, and build it with ``_build``."""
 
     counter_names: ClassVar[tuple[str, ...]] = ()
     stat_names: ClassVar[tuple[str, ...]] = ()
     _tracer: Any = None
+    _micro: int = 0
+
+    def _build(self, scene: Scene, tracer: Any, **params: Any) -> np.ndarray:
+        """Build the C++ ``tracer`` class on ``scene``'s shared ``SceneData`` at this
+        instance's levels, with the method's ``params``; returns the levels."""
+        levels = self.levels(scene)
+        self._tracer = tracer(**core_tracer_args(scene, levels), **params)
+        self.scene = scene
+        self._micro = micro_triangle_count(levels)
+        return levels
 
     def _trace(self, rays: Rays) -> Hits:
         r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
@@ -204,8 +215,9 @@ class CoreTracerMethod(LevelMethod):
 
 
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:
-    """Keyword arguments of the C++ tracers that read a scene: mesh, program, bounds, levels."""
-    return {**scene.core_arrays(), "h_lo": scene.h_lo, "h_hi": scene.h_hi, "N": levels}
+    """Keyword arguments of the C++ tracers that read a scene: the scene's one ``SceneData``
+    (``Scene.core``, shared, kept alive by the tracer) and this tracer's (F,) levels."""
+    return {"scene": scene.core, "N": levels}
 
 
 def micro_triangle_count(levels: np.ndarray) -> int:
@@ -214,9 +226,10 @@ def micro_triangle_count(levels: np.ndarray) -> int:
 
 
 def core_hits(r: dict[str, Any], counters: tuple[str, ...], stats: tuple[str, ...]) -> Hits:
-    """Hits from a C++ tracer's result dict, with the named per-ray counters and totals."""
+    """Hits from a C++ tracer's result dict, with the named per-ray counters and totals (ints,
+    or floats for shares)."""
     return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
-                counters={k: r[k] for k in counters}, stats={k: int(r[k]) for k in stats})
+                counters={k: r[k] for k in counters}, stats={k: r[k] for k in stats})
 
 
 def require_scene(method: str, scene: Any) -> Scene:

@@ -82,11 +82,12 @@ def cli(*argv):
     return rc
 
 def raw_tracer(**over):
-    from dispbench.methods.base import core_tracer_args
+    from dispbench.datasets._displacement import SceneData
     from dispbench.methods.direct._direct import DirectTracer
-    args = core_tracer_args(ICO, np.full(ICO.num_faces, 4, np.int32))
+    args = {**ICO.core_arrays(), "h_lo": ICO.h_lo, "h_hi": ICO.h_hi}
+    N = over.pop("N", np.full(ICO.num_faces, 4, np.int32))
     args.update(over)
-    return DirectTracer(**args)
+    return DirectTracer(scene=SceneData(**args), N=N)
 import textwrap
 '''
 
@@ -435,11 +436,11 @@ add(C("bind-trace-threads-1e6", """
     m._tracer.trace(o, d, np.zeros(3), np.full(3, np.inf), 10**6)""", r"threads: must be in \[0, 1024\]", sub=True))
 add(C("bind-heights-face-out-of-range", """
     from dispbench.datasets import _displacement
-    _displacement.eval_heights(**ICO.core_arrays(), face_ids=np.array([0, 99], np.int32), bary=np.ones((2, 3)) / 3)""",
+    _displacement.eval_heights(ICO.core, face_ids=np.array([0, 99], np.int32), bary=np.ones((2, 3)) / 3)""",
       r"eval_heights: face_ids\[1\] = 99 is outside \[0, 20\)", sub=True))
 add(C("bind-heights-bary-n2", """
     from dispbench.datasets import _displacement
-    _displacement.eval_heights(**ICO.core_arrays(), face_ids=np.array([0, 1], np.int32), bary=np.ones((2, 2)) / 3)""",
+    _displacement.eval_heights(ICO.core, face_ids=np.array([0, 1], np.int32), bary=np.ones((2, 2)) / 3)""",
       r"eval_heights: bary needs shape \(2, 3\)", sub=True))
 add(C("bind-tracer-no-levels", "raw_tracer(N=np.zeros(0, np.int32))", r"scene: N needs one level per face", sub=True))
 add(C("bind-tracer-level-0", "raw_tracer(N=np.zeros(20, np.int32))", r"scene: N\[0\] = 0 is outside", sub=True))

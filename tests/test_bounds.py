@@ -45,7 +45,7 @@ def _plane(cells: int = 5):
 
 
 def _bounds(sc: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    lo, hi, proven = D.face_bounds(**sc.core_arrays(), threads=1, with_proven=True)
+    lo, hi, proven = D.face_bounds(sc.core, threads=1, with_proven=True)
     return np.asarray(lo), np.asarray(hi), np.asarray(proven).astype(bool)
 
 

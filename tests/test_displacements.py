@@ -41,7 +41,7 @@ def _plane_mesh(cells: int = 12, tiles: float = 1.7):
 
 
 def _raw_bounds(sc: Scene) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = D.face_bounds(**sc.core_arrays(), threads=1)
+    lo, hi = D.face_bounds(sc.core, threads=1)
     return np.asarray(lo), np.asarray(hi)
 
 

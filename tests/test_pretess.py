@@ -166,8 +166,7 @@ def test_welded_vertex_count_and_watertight(name, N):
     V, F = len(scene.vertices), scene.num_faces
     E = len(trimesh.Trimesh(scene.vertices, scene.faces, process=False).edges_unique)
     levels = np.full(F, N, np.int32)
-    tess = _pretess.tessellate(**scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi,
-                               N=levels, threads=2)
+    tess = _pretess.tessellate(scene.core, N=levels, threads=2)
     v, idx = tess["vertices"], tess["indices"]
     assert v.dtype == np.float32 and idx.dtype == np.int32
     assert len(v) == V + E * (N - 1) + F * (N - 1) * (N - 2) // 2
@@ -196,8 +195,7 @@ def test_per_face_levels():
     np.testing.assert_array_equal(ha.t, hb.t)
     # Mixed levels: N_f^2 triangles per face; edges between unequal levels are not welded.
     levels = np.random.default_rng(1).integers(2, 5, F).astype(np.int32)
-    tess = _pretess.tessellate(**scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi,
-                               N=levels, threads=2)
+    tess = _pretess.tessellate(scene.core, N=levels, threads=2)
     assert len(tess["indices"]) == int(np.sum(levels.astype(np.int64) ** 2))
     edges: dict[tuple[int, int], list[int]] = {}
     for f, tri in enumerate(scene.faces):
@@ -395,8 +393,7 @@ def test_centre_rays_through_the_welded_grid_points():
     and the count is what the leak benchmark reports."""
     scene = db.scene("icosphere")
     N = 23
-    tess = _pretess.tessellate(**scene.core_arrays(), h_lo=scene.h_lo, h_hi=scene.h_hi,
-                               N=np.full(20, N, np.int32), threads=2)
+    tess = _pretess.tessellate(scene.core, N=np.full(20, N, np.int32), threads=2)
     V, idx = tess["vertices"], tess["indices"]
     n_edge = 12 + 30 * (N - 1)
     edges = np.unique(np.sort(np.concatenate([idx[:, [0, 1]], idx[:, [1, 2]], idx[:, [2, 0]]]),

@@ -13,15 +13,8 @@ import math
 import time
 from typing import Any, ClassVar
 
-from ...datasets import Rays, Scene
-from ..base import (
-    BuildStats,
-    CoreTracerMethod,
-    Hits,
-    core_hits,
-    core_tracer_args,
-    micro_triangle_count,
-)
+from ...datasets import Scene
+from ..base import BuildStats, CoreTracerMethod
 from ._cache import CacheTracer, face_slot_bytes
 
 MB = 1_000_000
@@ -38,7 +31,8 @@ class Cache(CoreTracerMethod):
 
     name: ClassVar[str] = "cache"
     counter_names: ClassVar[tuple[str, ...]] = ("tessellated", "faces", "triangles")
-    stat_names: ClassVar[tuple[str, ...]] = ("tessellations", "evictions", "peak_bytes")
+    stat_names: ClassVar[tuple[str, ...]] = (
+        "tessellations", "evictions", "peak_bytes", "tess_share")
     description: ClassVar[str] = (
         "geometry caching: faces tessellated on first use, LRU-evicted within a byte budget"
     )
@@ -96,22 +90,13 @@ class Cache(CoreTracerMethod):
                 f"{which}: {budget} bytes holds {faces} face(s) of {slot} bytes, fewer than "
                 f"threads={self.threads} (each thread has its own cache of budget / threads)")
         per_thread = min(faces // self.threads, scene.num_faces)
-        self._tracer = CacheTracer(**core_tracer_args(scene, levels), threads=self.threads,
-                                   slots_per_thread=per_thread)
-        self.scene = scene
+        self._build(scene, CacheTracer, threads=self.threads, slots_per_thread=per_thread,
+                    keep=self.keep)
         self.budget_bytes = budget
-        self._micro = micro_triangle_count(levels)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro,
                           extra={"budget_bytes": budget, "slot_bytes": slot,
                                  "faces_per_thread": per_thread,
                                  "arena_bytes": int(self._tracer.arena_bytes())})
-
-    def _trace(self, rays: Rays) -> Hits:
-        r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
-                               self.threads, self.keep)
-        hits = core_hits(r, self.counter_names, self.stat_names)
-        hits.stats["tess_share"] = float(r["tess_share"])
-        return hits
 
     def config(self) -> dict[str, Any]:
         cfg = super().config()

@@ -8,7 +8,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Scene
-from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
+from ..base import BuildStats, CoreTracerMethod
 from ._direct import DirectTracer
 
 
@@ -39,8 +39,5 @@ class Direct(CoreTracerMethod):
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        levels = self.levels(scene)
-        self._tracer = DirectTracer(**core_tracer_args(scene, levels), walk=self.walk)
-        self.scene = scene
-        self._micro = micro_triangle_count(levels)
+        self._build(scene, DirectTracer, walk=self.walk)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)

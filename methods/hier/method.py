@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Scene
-from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
+from ..base import BuildStats, CoreTracerMethod
 from ..pretess.method import BVH_BYTES_PER_TRI, EMBREE_TRIANGLE_BYTES
 from ._hier import HierTracer
 
@@ -60,13 +60,8 @@ class Hier(CoreTracerMethod):
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        levels = self.levels(scene)
-        self._tracer = HierTracer(
-            **core_tracer_args(scene, levels), leaf=self.leaf,
-            max_bytes_per_tri=self.budget * PRETESS_BYTES_PER_TRI, threads=self.threads,
-        )
-        self.scene = scene
-        self._micro = micro_triangle_count(levels)
+        self._build(scene, HierTracer, leaf=self.leaf,
+                    max_bytes_per_tri=self.budget * PRETESS_BYTES_PER_TRI, threads=self.threads)
         layout = self._tracer.layout()
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro, extra={
             "node_bytes": self.node_bytes(),

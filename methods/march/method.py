@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Scene
-from ..base import BuildStats, CoreTracerMethod, core_tracer_args, micro_triangle_count
+from ..base import BuildStats, CoreTracerMethod
 from ._march import MarchTracer
 
 # Smallest step accepted, relative to the scene's size. Any step is bounded in C++ too
@@ -65,20 +65,15 @@ class March(CoreTracerMethod):
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        levels = self.levels(scene)
         if self.step is not None and self.step < MIN_REL_STEP * scene.size:
             raise ValueError(
                 f"step: {self.step:g} is below {MIN_REL_STEP:g} of the scene's size "
                 f"({scene.size:g}); such a march would take more than 1e9 samples per ray"
             )
-        self._tracer = MarchTracer(
-            **core_tracer_args(scene, levels),
-            step=0.0 if self.step is None else self.step, refine=self.refine,
-            jitter=self.jitter, seed=self.seed,
-        )
-        self.scene = scene
-        # Nothing is tessellated; report the level-N count it is matched to, as direct does.
-        self._micro = micro_triangle_count(levels)
+        # Nothing is tessellated; the build stats report the level-N count it is matched to,
+        # as direct does.
+        self._build(scene, MarchTracer, step=0.0 if self.step is None else self.step,
+                    refine=self.refine, jitter=self.jitter, seed=self.seed)
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro)
 
     def config(self) -> dict[str, Any]:

@@ -3,9 +3,9 @@
 #include <cmath>
 #include <limits>
 
-#include "../core/src/bind_util.hpp"
 #include "dispbench/parallel.hpp"
 #include "dispbench/tessellate.hpp"
+#include "tracer_binding.hpp"
 
 namespace nb = nanobind;
 using namespace dispbench;
@@ -13,12 +13,12 @@ using bind::In;
 
 namespace {
 
-nb::dict tessellate_py(const SceneData& data, int threads) {
-    check::scene(data, true);
+nb::dict tessellate_py(const SceneData& scene, const In<int32_t>& N, int threads) {
+    const bind::LeveledScene at(scene, N);
     Tessellation T;
     {
         nb::gil_scoped_release release;
-        T = tessellate(data.mesh(), data.program(), threads);
+        T = tessellate(at.mesh(), at.program(), threads);
     }
     const size_t nv = size_t(T.num_vertices()), nt = size_t(T.num_triangles());
     const size_t nf = T.face_offset.size();
@@ -36,13 +36,12 @@ nb::dict tessellate_py(const SceneData& data, int threads) {
 // `below` for the caller to retrace from past it.
 class HitMapper {
 public:
-    HitMapper(SceneData data, In<int64_t> face_offset)
-        : data_(std::move(data)), face_offset_(bind::copy(face_offset)) {
-        check::scene(data_, true);
-        check::face_offsets(face_offset_.data(), face_offset_.size(), data_.N.data(),
-                            data_.N.size());
-        mesh_ = data_.mesh();
-        prog_ = data_.program();
+    HitMapper(const SceneData& scene, const In<int32_t>& N, const In<int64_t>& face_offset)
+        : at_(scene, N), face_offset_(bind::copy(face_offset)) {
+        check::face_offsets(face_offset_.data(), face_offset_.size(), at_.levels().N.data(),
+                            at_.levels().N.size());
+        mesh_ = at_.mesh();
+        prog_ = at_.program();
     }
 
     // With Embree's own (u, v, Ng, tfar) and the start of each Embree ray (all n long), the
@@ -107,11 +106,11 @@ public:
     }
 
     size_t memory_bytes() const {
-        return data_.memory_bytes() + face_offset_.size() * sizeof(int64_t);
+        return at_.memory_bytes() + face_offset_.size() * sizeof(int64_t);
     }
 
 private:
-    SceneData data_;
+    bind::LeveledScene at_;
     std::vector<int64_t> face_offset_;
     MeshView mesh_;
     DispProgram prog_;
@@ -150,34 +149,18 @@ nb::dict embree_rays(In<double> origins, In<double> dirs, In<double> t_start, In
 
 NB_MODULE(_pretess, m) {
     m.doc() = "Level-N tessellation of displaced meshes and Embree hit mapping (pretess).";
-    m.def(
-        "tessellate",
-        [](In<double> v, In<double> n, In<int32_t> f, In<double> uv, In<double> lo,
-           In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po, In<int32_t> co,
-           In<int32_t> cc, In<int32_t> ch, In<double> par, int threads) {
-            return tessellate_py(
-                bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc, ch, par), threads);
-        },
-        DISPBENCH_SCENE_ARGS, nb::arg("threads") = 0,
-        "Welded level-N micro-surface: float32 vertices (nv,3), int32 indices (nt,3), and "
-        "int64 face_offset (F+1,) (face f owns micro-triangles face_offset[f]..[f+1]).");
+    m.def("tessellate", &tessellate_py, nb::arg("scene"), nb::arg("N"), nb::arg("threads") = 0,
+          "Welded level-N micro-surface of a SceneData: float32 vertices (nv,3), int32 indices "
+          "(nt,3), and int64 face_offset (F+1,) (face f owns micro-triangles "
+          "face_offset[f]..[f+1]).");
     m.def("embree_rays", &embree_rays, nb::arg("origins"), nb::arg("directions"),
           nb::arg("t_start"), nb::arg("t_max"), nb::arg("margin"), nb::arg("back_off"),
           nb::arg("threads") = 0,
           "float32 origins, directions and tfar of Embree rays over [t_start, t_max], "
           "reaching a margin past t_max (and before t_start with back_off).");
     nb::class_<HitMapper>(m, "HitMapper")
-        .def(
-            "__init__",
-            [](HitMapper* self, In<double> v, In<double> n, In<int32_t> f, In<double> uv,
-               In<double> lo, In<double> hi, In<int32_t> N, In<int32_t> kind, In<int32_t> po,
-               In<int32_t> co, In<int32_t> cc, In<int32_t> ch, In<double> par,
-               In<int64_t> face_offset) {
-                new (self) HitMapper(
-                    bind::scene_data(v, n, f, uv, lo, hi, N, kind, po, co, cc, ch, par),
-                    face_offset);
-            },
-            DISPBENCH_SCENE_ARGS, nb::arg("face_offset"))
+        .def(nb::init<const SceneData&, const In<int32_t>&, const In<int64_t>&>(),
+             nb::arg("scene"), nb::arg("N"), nb::arg("face_offset"), nb::keep_alive<1, 2>())
         .def("map", &HitMapper::map, nb::arg("prim_id"), nb::arg("origins"),
              nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads"),
              nb::arg("u"), nb::arg("v"), nb::arg("ng"), nb::arg("tfar"), nb::arg("start"),

@@ -53,8 +53,8 @@ static int kind_of(const char* name) {
     return -1;
 }
 
-// The unit octahedron with radial normals, a constant displacement h, levels N, bounds set.
-static SceneData octahedron(double h = 0.1, int32_t N = 4) {
+// The unit octahedron with radial normals, a constant displacement h, bounds set.
+static SceneData octahedron(double h = 0.1) {
     SceneData s;
     s.vertices = {1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1};
     s.normals = s.vertices;
@@ -67,7 +67,6 @@ static SceneData octahedron(double h = 0.1, int32_t N = 4) {
     s.params = {h};
     s.h_lo.assign(8, h - 1e-6);
     s.h_hi.assign(8, h + 1e-6);
-    s.N.assign(8, N);
     s.finish();
     return s;
 }
@@ -101,14 +100,13 @@ static void test_scene_checks() {
     s = ok;
     s.faces[0] = -1;
     REFUSED("faces[0] has vertex index -1", check::scene(s));
-    s = ok;
-    s.N.clear();
-    REFUSED("N needs one level per face", check::scene(s, true));
-    s = ok;
-    s.N[3] = 0;
-    REFUSED("N[3] = 0 is outside", check::scene(s));
-    s.N[3] = check::kMaxLevel + 1;
-    REFUSED("N[3] = 32768 is outside", check::scene(s));
+    std::vector<int32_t> N(8, 4);
+    check::levels(N.data(), N.size(), 8);  // valid: no throw
+    REFUSED("N needs one level per face", check::levels(N.data(), 7, 8));
+    N[3] = 0;
+    REFUSED("N[3] = 0 is outside", check::levels(N.data(), N.size(), 8));
+    N[3] = check::kMaxLevel + 1;
+    REFUSED("N[3] = 32768 is outside", check::levels(N.data(), N.size(), 8));
     s = ok;
     s.h_lo.clear();
     REFUSED("h_lo and h_hi need one entry per face", check::scene(s, true));
@@ -261,8 +259,9 @@ static Traced march_one(const ShellScene& sc, MarchParams mp, V3 o, V3 d) {
 
 static void test_march_bounded() {
     SceneData data = octahedron();
+    const Levels levels(data, std::vector<int32_t>(8, 4));
     ShellScene sc;
-    sc.mesh = data.mesh();
+    sc.mesh = data.mesh(levels);
     sc.prog = data.program();
     sc.build();
     MarchParams mp;

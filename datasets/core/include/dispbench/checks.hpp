@@ -73,8 +73,8 @@ inline int64_t param_count(const char* name, const double* p, int64_t avail) {
     return -1;
 }
 
-// The scene arrays as SceneData holds them. Bounds and levels are either absent (evaluators
-// only) or one per face; `tracer` requires them (the tracers read both for every face).
+// The scene arrays as SceneData holds them. Bounds are either absent (evaluators only) or one
+// per face; `tracer` requires them (the tracers read them for every face).
 inline void scene(const SceneData& s, bool tracer = false) {
     if (s.vertices.size() % 3 || s.faces.size() % 3)
         fail("scene: vertices and faces need 3 columns");
@@ -101,14 +101,6 @@ inline void scene(const SceneData& s, bool tracer = false) {
         for (int64_t f = 0; f < F; ++f)
             if (!std::isfinite(s.h_lo[f]) || !std::isfinite(s.h_hi[f]) || s.h_lo[f] > s.h_hi[f])
                 fail("scene: face " + std::to_string(f) + " has a non-finite or empty [h_lo, h_hi]");
-    }
-    if (!s.N.empty() || tracer) {
-        if (int64_t(s.N.size()) != F)
-            fail("scene: N needs one level per face (" + std::to_string(F) + ")");
-        for (int64_t f = 0; f < F; ++f)
-            if (s.N[f] < 1 || s.N[f] > kMaxLevel)
-                fail("scene: " + at("N", f) + " = " + std::to_string(s.N[f]) + " is outside [1, " +
-                     std::to_string(kMaxLevel) + "]");
     }
     // The program: a tree whose children come after their parent (compile_spec is
     // breadth-first), so evaluation always terminates; every offset within its array.
@@ -149,6 +141,16 @@ inline void scene(const SceneData& s, bool tracer = false) {
                          "holds a vertex index outside [0, V)");
         }
     }
+}
+
+// A tracer's levels N (one per face of the scene, each in [1, kMaxLevel]).
+inline void levels(const int32_t* N, size_t n, int64_t num_faces) {
+    if (int64_t(n) != num_faces)
+        fail("scene: N needs one level per face (" + std::to_string(num_faces) + ")");
+    for (int64_t f = 0; f < num_faces; ++f)
+        if (N[f] < 1 || N[f] > kMaxLevel)
+            fail("scene: " + at("N", f) + " = " + std::to_string(N[f]) + " is outside [1, " +
+                 std::to_string(kMaxLevel) + "]");
 }
 
 // Arguments of eval_heights: one face id in [0, F) and one (a, b, c) row per query.

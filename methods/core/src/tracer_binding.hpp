@@ -1,0 +1,207 @@
+// The one binding of a C++ tracer: a method supplies its kernel (a struct holding what it
+// builds, with a per-ray trace), its parameters and its counter and stat names; this file does
+// the rest (array conversion, ray checks, GIL release, threads, Hits arrays, per-ray counters,
+// the stats dict, memory_bytes). The scene is the data floor's SceneData
+// (datasets/displacement_bind.cpp), built once per Scene and held here by reference, its
+// Python object kept alive by the tracer's (nb::keep_alive).
+//
+// A kernel K provides
+//   K(const MeshView& mesh, const DispProgram& prog, params...)        all build work
+//   void trace(const Ray& r, int64_t ray, int thread, Hit& h, Stats& s) [const]
+//   size_t memory_bytes() const                                          bytes beyond the scene
+// where Hit has t, prim, b, c, normal and int32 counters and Stats int64 totals, and may
+// replace the hooks of bind::Kernel. Its constructor runs with the GIL released.
+#pragma once
+#include <nanobind/stl/string.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdint>
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "bind_arrays.hpp"
+#include "dispbench/checks.hpp"
+#include "dispbench/parallel.hpp"
+#include "dispbench/ray.hpp"
+#include "dispbench/scene_data.hpp"
+#include "dispbench/vec.hpp"
+
+namespace dispbench::bind {
+
+// The four Hits arrays every tracer returns (t, prim, bary (b, c), unit normal), one row per
+// ray, written by the kernels' threads and handed to numpy without a copy.
+struct HitArrays {
+    std::vector<double> t, bary, normal;
+    std::vector<int32_t> prim;
+    size_t n;
+
+    explicit HitArrays(size_t rays) : t(rays), bary(2 * rays), normal(3 * rays), prim(rays), n(rays) {}
+
+    void set(size_t i, double ti, int32_t p, double b, double c, V3 nrm) {
+        t[i] = ti;
+        prim[i] = p;
+        bary[2 * i] = b;
+        bary[2 * i + 1] = c;
+        normal[3 * i] = nrm.x;
+        normal[3 * i + 1] = nrm.y;
+        normal[3 * i + 2] = nrm.z;
+    }
+
+    void into(nb::dict& r) {
+        r["t"] = out(std::move(t), {n});
+        r["prim"] = out(std::move(prim), {n});
+        r["bary"] = out(std::move(bary), {n, 2});
+        r["normal"] = out(std::move(normal), {n, 3});
+    }
+};
+
+// Runs body(i, ray, thread) for every ray of a trace call, over `threads` threads, with the
+// GIL released.
+template <class F>
+void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
+                  const In<double>& tmax, int threads, F&& body) {
+    check::rays(origins.data(), origins.size(), dirs.data(), dirs.size(), tmin.data(),
+                tmin.size(), tmax.data(), tmax.size());
+    check::threads(threads);
+    const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
+    nb::gil_scoped_release release;
+    parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {
+        for (int64_t i = b; i < e; ++i)
+            body(i, make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]), tid);
+    });
+}
+
+// A scene at one tracer's levels: the shared SceneData by reference and the tracer's own N
+// and edge_N. The scene must carry bounds; N one level per face.
+class LeveledScene {
+public:
+    LeveledScene(const SceneData& s, const In<int32_t>& N)
+        : scene_(with_bounds(s)), levels_(s, checked(s, N)) {}
+
+    const SceneData& scene() const { return scene_; }
+    const Levels& levels() const { return levels_; }
+    MeshView mesh() const { return scene_.mesh(levels_); }
+    DispProgram program() const { return scene_.program(); }
+    // The shared scene is counted in every tracer's bytes: each needs all of it.
+    size_t memory_bytes() const { return scene_.memory_bytes() + levels_.memory_bytes(); }
+
+private:
+    static const SceneData& with_bounds(const SceneData& s) {
+        check::scene(s, true);
+        return s;
+    }
+    static std::vector<int32_t> checked(const SceneData& s, const In<int32_t>& N) {
+        check::levels(N.data(), N.is_valid() ? N.size() : 0, s.num_faces());
+        return copy(N);
+    }
+
+    const SceneData& scene_;
+    Levels levels_;
+};
+
+// Default hooks of a kernel.
+struct Kernel {
+    // Threads of a trace call (0 = all cores).
+    int trace_threads(int threads) const { return resolve_threads(threads); }
+    // Before the rays of a trace call.
+    void begin_trace() {}
+    // After them, with the per-thread stats (summed afterwards into the named totals) and the
+    // wall time of the rays; may add entries to the result.
+    template <class S>
+    void end_trace(std::vector<S>&, double /*wall_ns*/, nb::dict&) {}
+};
+
+// Hit and Stats of a kernel, read off its trace's signature.
+template <class M>
+struct TraceSignature;
+template <class K, class H, class S>
+struct TraceSignature<void (K::*)(const Ray&, int64_t, int, H&, S&)> {
+    using Hit = H;
+    using Stats = S;
+};
+template <class K, class H, class S>
+struct TraceSignature<void (K::*)(const Ray&, int64_t, int, H&, S&) const>
+    : TraceSignature<void (K::*)(const Ray&, int64_t, int, H&, S&)> {};
+
+template <class K>
+class Tracer {
+public:
+    using Hit = typename TraceSignature<decltype(&K::trace)>::Hit;
+    using Stats = typename TraceSignature<decltype(&K::trace)>::Stats;
+    using Counters = std::vector<std::pair<const char*, int32_t Hit::*>>;
+    using Totals = std::vector<std::pair<const char*, int64_t Stats::*>>;
+
+    template <class... P>
+    Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params) : at_(scene, N) {
+        nb::gil_scoped_release release;
+        kernel_.emplace(at_.mesh(), at_.program(), params...);
+    }
+
+    nb::dict trace(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
+                   const In<double>& tmax, int threads, const Counters& counters,
+                   const Totals& totals) {
+        check::threads(threads);
+        K& k = *kernel_;
+        const int nt = k.trace_threads(threads);
+        const size_t n = tmin.size();
+        HitArrays hits{n};
+        std::vector<std::vector<int32_t>> per_ray(counters.size(), std::vector<int32_t>(n));
+        std::vector<Stats> stats(size_t(std::max(nt, 1)));
+        k.begin_trace();
+        const auto start = std::chrono::steady_clock::now();
+        for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
+            Hit h;
+            k.trace(r, i, tid, h, stats[size_t(tid)]);
+            hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
+            for (size_t c = 0; c < counters.size(); ++c) per_ray[c][size_t(i)] = h.*counters[c].second;
+        });
+        const double wall_ns = double(std::chrono::duration_cast<std::chrono::nanoseconds>(
+                                          std::chrono::steady_clock::now() - start).count());
+        nb::dict r;
+        hits.into(r);
+        for (size_t c = 0; c < counters.size(); ++c)
+            r[counters[c].first] = out(std::move(per_ray[c]), {n});
+        k.end_trace(stats, wall_ns, r);
+        for (const auto& [name, field] : totals) {
+            int64_t total = 0;
+            for (const Stats& s : stats) total += s.*field;
+            r[name] = total;
+        }
+        return r;
+    }
+
+    size_t memory_bytes() const { return at_.memory_bytes() + kernel_->memory_bytes(); }
+    const K& kernel() const { return *kernel_; }
+
+private:
+    LeveledScene at_;
+    std::optional<K> kernel_;
+};
+
+// Binds Tracer<K> as `name`: __init__(scene, N, params...) with the parameters' nb::arg
+// annotations (P... their C++ types), trace(origins, directions, tmin, tmax, threads) returning
+// t, prim, bary, normal, the named per-ray counters and stat totals, and memory_bytes(). The
+// class is returned for further defs.
+template <class K, class... P, class... Args>
+nb::class_<Tracer<K>> tracer(nb::module_& m, const char* name, const char* doc,
+                             typename Tracer<K>::Counters counters,
+                             typename Tracer<K>::Totals totals, const Args&... params) {
+    using T = Tracer<K>;
+    nb::class_<T> c(m, name, doc);
+    c.def(nb::init<const SceneData&, const In<int32_t>&, P...>(), nb::arg("scene"), nb::arg("N"),
+          params..., nb::keep_alive<1, 2>());
+    c.def(
+        "trace",
+        [counters, totals](T& t, const In<double>& o, const In<double>& d, const In<double>& t0,
+                           const In<double>& t1, int threads) {
+            return t.trace(o, d, t0, t1, threads, counters, totals);
+        },
+        nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"),
+        nb::arg("threads") = 0);
+    c.def("memory_bytes", &T::memory_bytes);
+    return c;
+}
+
+}  // namespace dispbench::bind
