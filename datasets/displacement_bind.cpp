@@ -5,6 +5,9 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <initializer_list>
+#include <utility>
+
 #include "bind_arrays.hpp"
 #include "dispbench/checks.hpp"
 #include "dispbench/grid.hpp"
@@ -16,17 +19,18 @@ using bind::In;
 
 namespace {
 
+// A SceneData array and the argument it is copied from.
+template <class T>
+using Field = std::pair<std::vector<T>*, const In<T>*>;
+
 // Bounds go in once: tracers build shells from them, so they never change afterwards.
 void set_bounds(SceneData& s, const In<double>& h_lo, const In<double>& h_hi) {
     if (!s.h_lo.empty() || !s.h_hi.empty())
         throw std::invalid_argument("scene: h_lo and h_hi are already set");
-    SceneData t;
-    t.h_lo = bind::copy(h_lo);
-    t.h_hi = bind::copy(h_hi);
-    std::swap(s.h_lo, t.h_lo);
-    std::swap(s.h_hi, t.h_hi);
+    s.h_lo = bind::copy(h_lo);
+    s.h_hi = bind::copy(h_hi);
     try {
-        check::scene(s);
+        check::scene(s, true);
     } catch (...) {
         s.h_lo.clear();
         s.h_hi.clear();
@@ -97,7 +101,7 @@ NB_MODULE(_displacement, m) {
         return names;
     });
 
-    nb::class_<SceneData>(m, "SceneData",
+    nb::class_<SceneData>(m, "SceneData", nb::is_weak_referenceable(),
                           "A scene's mesh, uv, bounds and displacement program, copied once from "
                           "the arrays dispbench.datasets compiled (Scene.core) and read by every "
                           "tracer built on the scene without a copy.")
@@ -107,26 +111,22 @@ NB_MODULE(_displacement, m) {
                In<int32_t> kind, In<int32_t> po, In<int32_t> co, In<int32_t> cc, In<int32_t> ch,
                In<double> par, In<double> h_lo, In<double> h_hi) {
                 SceneData s;
-                s.vertices = bind::copy(v);
-                s.normals = bind::copy(n);
-                s.faces = bind::copy(f);
-                s.uv = bind::copy(uv);
-                s.h_lo = bind::copy(h_lo);
-                s.h_hi = bind::copy(h_hi);
-                s.kind = bind::copy(kind);
-                s.param_off = bind::copy(po);
-                s.child_off = bind::copy(co);
-                s.child_count = bind::copy(cc);
-                s.children = bind::copy(ch);
-                s.params = bind::copy(par);
+                for (auto [to, from] : std::initializer_list<Field<double>>{
+                         {&s.vertices, &v}, {&s.normals, &n}, {&s.uv, &uv}, {&s.h_lo, &h_lo},
+                         {&s.h_hi, &h_hi}, {&s.params, &par}})
+                    *to = bind::copy(*from);
+                for (auto [to, from] : std::initializer_list<Field<int32_t>>{
+                         {&s.faces, &f}, {&s.kind, &kind}, {&s.param_off, &po}, {&s.child_off, &co},
+                         {&s.child_count, &cc}, {&s.children, &ch}})
+                    *to = bind::copy(*from);
                 check::scene(s);
                 s.finish();
                 new (self) SceneData(std::move(s));
             },
             nb::arg("vertices"), nb::arg("normals"), nb::arg("faces"), nb::arg("uv"),
             nb::arg("kind"), nb::arg("param_off"), nb::arg("child_off"), nb::arg("child_count"),
-            nb::arg("children"), nb::arg("params"), nb::arg("h_lo") = nb::none(),
-            nb::arg("h_hi") = nb::none())
+            nb::arg("children"), nb::arg("params"), nb::arg("h_lo").none() = nb::none(),
+            nb::arg("h_hi").none() = nb::none())
         .def("set_bounds", &set_bounds, nb::arg("h_lo"), nb::arg("h_hi"),
              "Set the per-face bounds (once; they must be absent).")
         .def_prop_ro("num_faces", &SceneData::num_faces)

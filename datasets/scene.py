@@ -148,16 +148,6 @@ class Scene:
         every tracer built on it (each holds a reference, not a copy)."""
         return self._core
 
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        del state["_core"]  # a C++ object: rebuilt from the arrays on unpickling
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._core = _displacement.SceneData(**self.core_arrays())
-        self._core.set_bounds(self.h_lo, self.h_hi)
-
     def core_arrays(self) -> dict[str, np.ndarray]:
         """The mesh and program arrays that ``SceneData`` is built from (without bounds)."""
         return {

@@ -28,18 +28,16 @@ struct Hier : bind::Kernel {
         trace_hier_ray(sc, r, h, s);
     }
     size_t memory_bytes() const { return sc.memory_bytes(); }
+    // Per face: levels below the root (K) and leaf side in cells (L).
+    nb::dict layout() const {
+        std::vector<int32_t> K, L;
+        for (const auto& f : sc.faces) K.push_back(f.K), L.push_back(f.L);
+        nb::dict r;
+        r["K"] = bind::out(std::move(K), {sc.faces.size()});
+        r["L"] = bind::out(std::move(L), {sc.faces.size()});
+        return r;
+    }
 };
-
-// Per face: levels below the root (K) and leaf side in cells (L).
-nb::dict layout(const bind::Tracer<Hier>& t) {
-    std::vector<int32_t> K, L;
-    for (const auto& f : t.kernel().sc.faces) K.push_back(f.K), L.push_back(f.L);
-    const size_t F = K.size();
-    nb::dict r;
-    r["K"] = bind::out(std::move(K), {F});
-    r["L"] = bind::out(std::move(L), {F});
-    return r;
-}
 
 }  // namespace
 
@@ -52,5 +50,5 @@ NB_MODULE(_hier, m) {
         {{"overruns", &HierStats::overruns}}, nb::arg("leaf"), nb::arg("max_bytes_per_tri"),
         nb::arg("threads") = 0)
         .def("node_bytes", [](const bind::Tracer<Hier>& t) { return t.kernel().sc.node_bytes(); })
-        .def("layout", &layout);
+        .def("layout", [](const bind::Tracer<Hier>& t) { return t.kernel().layout(); });
 }

@@ -108,6 +108,7 @@ public:
     size_t memory_bytes() const {
         return at_.memory_bytes() + face_offset_.size() * sizeof(int64_t);
     }
+    const SceneData& scene() const { return at_.scene(); }
 
 private:
     bind::LeveledScene at_;
@@ -167,5 +168,6 @@ NB_MODULE(_pretess, m) {
              "Embree micro primIDs -> dict t, prim, bary (b, c), normal (double, on the named "
              "micro-triangle; hits outside [tmin, tmax] dropped), below (int32: hit before "
              "tmin) and degenerate (count).")
-        .def("memory_bytes", &HitMapper::memory_bytes);
+        .def("memory_bytes", &HitMapper::memory_bytes)
+        .def_prop_ro("scene", &HitMapper::scene, nb::rv_policy::reference);
 }

@@ -174,6 +174,7 @@ public:
 
     size_t memory_bytes() const { return at_.memory_bytes() + kernel_->memory_bytes(); }
     const K& kernel() const { return *kernel_; }
+    const SceneData& scene() const { return at_.scene(); }
 
 private:
     LeveledScene at_;
@@ -201,6 +202,8 @@ nb::class_<Tracer<K>> tracer(nb::module_& m, const char* name, const char* doc,
         nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"),
         nb::arg("threads") = 0);
     c.def("memory_bytes", &T::memory_bytes);
+    // The SceneData read (its existing Python object: the tracer holds no copy).
+    c.def_prop_ro("scene", &T::scene, nb::rv_policy::reference);
     return c;
 }
 
