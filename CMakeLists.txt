@@ -41,8 +41,9 @@ find_package(nanobind CONFIG REQUIRED)
 # One extension per method folder and one for the data floor, built from the header-only
 # cores in datasets/core and methods/core. The scene's SceneData type is bound once, in the
 # data floor's _displacement, and accepted by every method's extension: nanobind shares type
-# bindings across extensions built with the same nanobind ABI and compiler (NB_STATIC or not),
-# which tests/test_bindings.py checks.
+# bindings across extensions built with the same nanobind ABI, compiler and NB_DOMAIN
+# (NB_STATIC or not; tests/test_bindings.py checks it); the domain keeps them apart from other
+# projects' nanobind extensions in the same process.
 # -O2 with neither -ffast-math nor FMA contraction: shared edges must be decided from
 # bitwise-identical numbers on both sides, so every expression is evaluated as written.
 set(DISPBENCH_CXX_OPTIONS -O2 -ffp-contract=off -Wall -Wextra)
@@ -53,7 +54,7 @@ string(JOIN " " DISPBENCH_FLAGS_TEXT ${CMAKE_CXX_FLAGS} ${CMAKE_CXX_FLAGS_${_bui
 # dispbench_module(name dest floor sources...): floor DATA sees the data floor alone, METHODS
 # both floors.
 function(dispbench_module name dest floor)
-  nanobind_add_module(${name} NB_STATIC ${ARGN})
+  nanobind_add_module(${name} NB_STATIC NB_DOMAIN dispbench ${ARGN})
   target_include_directories(${name} PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_DATA_BIND})
   if(floor STREQUAL "METHODS")
     target_include_directories(${name} PRIVATE ${DISPBENCH_METHODS_INCLUDE} ${DISPBENCH_METHODS_BIND})
