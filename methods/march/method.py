@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Scene
-from ..base import BuildStats, CoreTracerMethod
+from ..base import BuildStats, CoreTracerMethod, require_scene
 from ._march import MarchTracer
 
 # Smallest step accepted, relative to the scene's size. Any step is bounded in C++ too
@@ -65,6 +65,7 @@ class March(CoreTracerMethod):
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
+        require_scene(self.name, scene)
         if self.step is not None and self.step < MIN_REL_STEP * scene.size:
             raise ValueError(
                 f"step: {self.step:g} is below {MIN_REL_STEP:g} of the scene's size "
