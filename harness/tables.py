@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -302,29 +303,39 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
     return out
 
 
+# The methods the crossover table sets against pretess, each where it has rows.
+CROSSOVER_METHODS = ("direct", "hier", "march")
+
+
 def crossover_table(df: pd.DataFrame) -> str:
-    """The crossover table: where direct overtakes pretess, and where pretess stops fitting."""
+    """The crossover table: where direct, hier and march each overtake pretess, and where
+    pretess stops fitting."""
     rows = []
-    for c in crossover_rows(df):
-        cross = (f"N >= {c['crossover']}" if c["crossover"] is not None
-                 else "at no swept N" if c["levels"] else "n/a")
-        oom = (f"N = {c['oom']}" if c["oom"] is not None
-               else f"fits to N = {c['max_fit']}" if c["max_fit"] is not None else "n/a")
-        ratios = ", ".join(f"N={lv}: {g(r)}" for lv, r in c["ratio"].items())
-        verdicts = "; ".join(f"N={lv}: {_verdict_word(v)}" for lv, v in c["verdict"].items())
-        rows.append([c["scene"], c["rayset"], c["threads"], cross, oom, ratios, verdicts])
-    head = ("# Crossover: direct vs pretess\n\n"
+    for fast in CROSSOVER_METHODS:
+        for c in crossover_rows(df, fast):
+            claims = {v[0] for v in c["verdict"].values()} - {NO_CLAIM}
+            cross = (f"N >= {c['crossover']}" if c["crossover"] is not None
+                     else "at no swept N" if claims else "no claim" if c["levels"] else "n/a")
+            oom = (f"N = {c['oom']}" if c["oom"] is not None
+                   else f"fits to N = {c['max_fit']}" if c["max_fit"] is not None else "n/a")
+            ratios = ", ".join(f"N={lv}: {g(r)}" for lv, r in c["ratio"].items())
+            verdicts = "; ".join(f"N={lv}: {_verdict_word(v, fast)}"
+                                 for lv, v in c["verdict"].items())
+            rows.append([fast, c["scene"], c["rayset"], c["threads"], cross, oom, ratios,
+                         verdicts])
+    head = ("# Crossover: direct, hier and march vs pretess\n\n"
             "verdict = which method traced measurably faster at that N: both rows ok on the "
             f"same >= {MIN_RAYS_FOR_SPEED_CLAIM:,} rays with hits, and the ranges of their "
             "repeat times (trace_s_min to trace_s_max) apart; overlapping ranges = no "
-            "measurable difference; otherwise no claim, with the reason. direct beats pretess "
-            "= smallest swept N from which direct is measurably faster at every larger swept "
-            "N where both ran (same threads). ratio = pretess median time / direct median "
-            "time. pretess out of memory = smallest N where pretess refused or was killed for "
-            "memory.\n\n")
+            "measurable difference; otherwise no claim, with the reason. beats pretess "
+            "= smallest swept N from which the method is measurably faster at every larger "
+            "swept N where both ran (same threads). ratio = pretess median time / the "
+            "method's median time. pretess out of memory = smallest N where pretess refused "
+            "or was killed for memory.\n\n")
     if not rows:
-        return head + "No scene has both direct and pretess rows yet.\n"
-    return head + md_table(["scene", "rays", "threads", "direct beats pretess",
+        return head + ("No scene has rows of pretess and of one of "
+                       f"{', '.join(CROSSOVER_METHODS)} yet.\n")
+    return head + md_table(["method", "scene", "rays", "threads", "beats pretess",
                             "pretess out of memory", "ratio by N", "verdict by N"], rows)
 
 
@@ -365,8 +376,8 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
                    b: str = "pretess", cache_dir: Path = Path(".cache"),
                    skipped: dict[str, int] | None = None) -> list[list[Any]]:
     """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs. Pairs that
-    cannot be compared (a raw output or the cached reference missing) are counted by reason
-    into ``skipped``."""
+    cannot be compared (a raw output or the cached reference missing, or a file that cannot
+    be read) are counted by reason into ``skipped``, the unreadable ones with a warning."""
     rows = []
     skipped = {} if skipped is None else skipped
     ok = df[df["status"] == "ok"]
@@ -380,15 +391,22 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
         if not (pa.exists() and pb.exists()):
             skipped["raw output missing"] = skipped.get("raw output missing", 0) + 1
             continue
-        with np.load(pa) as za, np.load(pb) as zb:
-            meta = json.loads(str(za["meta"]))
-            ref_path = reference_of_raw(meta, cache_dir)
-            if not ref_path.exists():
-                skipped["reference missing"] = skipped.get("reference missing", 0) + 1
-                continue
-            with np.load(ref_path) as zr:
-                dirs = zr["directions"]
-            m = metrics.pairwise(dict(za), dict(zb), dirs, float(meta["scene_size"]))
+        try:
+            with np.load(pa, allow_pickle=False) as za, np.load(pb, allow_pickle=False) as zb:
+                meta = json.loads(str(za["meta"]))
+                ref_path = reference_of_raw(meta, cache_dir)
+                if not ref_path.exists():
+                    skipped["reference missing"] = skipped.get("reference missing", 0) + 1
+                    continue
+                with np.load(ref_path, allow_pickle=False) as zr:
+                    dirs = zr["directions"]
+                m = metrics.pairwise(dict(za), dict(zb), dirs, float(meta["scene_size"]))
+        except Exception as e:  # noqa: BLE001 - BadZipFile, EOFError, KeyError, ValueError...
+            why = "unreadable raw or reference file"
+            skipped[why] = skipped.get(why, 0) + 1
+            warnings.warn(f"agreement: skipped {pa.name} / {pb.name}: {type(e).__name__}: "
+                          f"{' '.join(str(e).split())[:200]}", RuntimeWarning, stacklevel=2)
+            continue
         rows.append([sc, rs, lv, g(100 * m["hit_agreement"], 6), g(100 * m["same_prim"], 6),
                      g(m["t_diff_p99"]), g(m["t_diff_max"]), g(m["normal_diff_p99_deg"])])
     rows.sort(key=lambda r: (r[0], r[1], float(r[2]) if str(r[2]).isdigit() else 1e18))
@@ -535,15 +553,16 @@ def readme(df: pd.DataFrame) -> str:
                                "hit agr. %", "t err p99"], head_rows))
     else:
         lines.append("No ok primary-ray rows at 1 thread yet.\n")
-    cr = [c for c in crossover_rows(df)
-          if c["rayset"].startswith("primary") and c["threads"] == 1]
-    if cr:
-        lines.append("\n## direct vs pretess (primary rays, 1 thread)\n")
+    for fast in CROSSOVER_METHODS:
+        cr = [c for c in crossover_rows(df, fast)
+              if c["rayset"].startswith("primary") and c["threads"] == 1]
+        if cr:
+            lines.append(f"\n## {fast} vs pretess (primary rays, 1 thread)\n")
         for c in cr:
             rat = ", ".join(f"N={lv}: {g(c['ratio'][lv])}" for lv in c["ratio"]
                             if str(lv).isdigit() and int(lv) in HEADLINE_N)
-            lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c)}"
-                         + (f"; pretess/direct median time {rat}" if rat else ""))
+            lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c, fast)}"
+                         + (f"; pretess/{fast} median time {rat}" if rat else ""))
     lines += ["", claims_table(df), "",
               "Figures (paper and comparison plots): [figures/README.md](figures/README.md), "
               "regenerated by `make figures`.", "", "## Tables\n",

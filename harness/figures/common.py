@@ -153,11 +153,14 @@ def human_count(n: float) -> str:
     return f"{int(n):,}"
 
 
-def render_row(ctx: FigureContext, name: str, scene: Scene, method: str,
-               levels: tuple[int, ...], title: str) -> list[Path]:
-    """One render per level side by side, titled with N and the micro-triangle count."""
+def render_levels(ctx: FigureContext, name: str, scene_name: str, levels: tuple[int, ...],
+                  title: str, method: str = "direct") -> list[Path]:
+    """One render of a registered scene per level side by side, titled with N and the
+    micro-triangle count (``FigureUnavailable`` naming the scene or method if missing)."""
     from .style import plt, save_figure
 
+    require_method(name, method)
+    scene = require_scene(name, scene_name)
     fig, axes = plt.subplots(1, len(levels), figsize=(3.0 * len(levels), 3.35))
     for ax, N in zip(np.atleast_1d(axes), levels, strict=True):
         img, info = render_scene(ctx, scene, method, N)

@@ -46,7 +46,7 @@ def machine_ram_bytes(meminfo: str | Path = "/proc/meminfo") -> int | None:
 
 
 # -- helpers -------------------------------------------------------------------------------
-def _labelled(df: pd.DataFrame) -> pd.DataFrame:
+def labelled(df: pd.DataFrame) -> pd.DataFrame:
     """Panel keys: the scene with its parameters, the ray set with its parameters (so that
     96x96 and 320x240 primary rays never share a line), and numeric threads."""
     def col(name: str) -> pd.Series:
@@ -60,8 +60,10 @@ def _labelled(df: pd.DataFrame) -> pd.DataFrame:
     return df.assign(scene_label=scene, rayset_label=rays, threads=th)
 
 
-def _with_level(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame:
-    df = _labelled(df).assign(N=level_column(df))
+def with_level(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame:
+    """``labelled`` rows with a level column ``N``; rows with no single level N (per-face)
+    are counted as not drawn."""
+    df = labelled(df).assign(N=level_column(df))
     no_n = df["N"].isna() | ~(df["N"] > 0)
     if no_n.any():
         ctx.not_drawn.setdefault(what, Counter())["with no single level N (per-face)"] += int(
@@ -73,8 +75,9 @@ def _with_level(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame
     return df
 
 
-def _grid(keys: list[tuple[str, ...]], w: float = 3.8, h: float = 3.0
-          ) -> tuple[plt.Figure, list[plt.Axes]]:
+def panel_grid(keys: list[tuple[str, ...]], w: float = 3.8, h: float = 3.0
+               ) -> tuple[plt.Figure, list[plt.Axes]]:
+    """A figure with one panel per key, three to a row, room below for the legend."""
     n = len(keys)
     cols = min(3, n)
     rows = -(-n // cols)
@@ -86,7 +89,9 @@ def _grid(keys: list[tuple[str, ...]], w: float = 3.8, h: float = 3.0
     return fig, flat[:n]
 
 
-def _groups(df: pd.DataFrame, by: Iterable[str]) -> list[tuple[tuple[str, ...], pd.DataFrame]]:
+def panel_groups(df: pd.DataFrame, by: Iterable[str]
+                 ) -> list[tuple[tuple[str, ...], pd.DataFrame]]:
+    """The rows split by the columns ``by`` that exist, as (key tuple, rows), sorted."""
     by = [c for c in by if c in df.columns]
     if not by:
         return [((), df)]
@@ -94,20 +99,20 @@ def _groups(df: pd.DataFrame, by: Iterable[str]) -> list[tuple[tuple[str, ...], 
             for k, g in df.groupby(by, sort=True)]
 
 
-def _thread_ls(g: pd.DataFrame) -> dict[float, str]:
+def thread_styles(g: pd.DataFrame) -> dict[float, str]:
     """Line style per thread count of a whole plot (so that a label means one style in every
     panel): the largest solid, the others dashed, dotted."""
     ths = sorted(g["threads"].dropna().unique(), reverse=True)
     return {t: ("-", "--", ":", "-.")[min(i, 3)] for i, t in enumerate(ths)}
 
 
-def _series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, ctx: FigureContext, what: str,
+def series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, ctx: FigureContext, what: str,
             label: str = "", by_threads: bool = False, ls: str | None = None,
             marker: str | None = None, styles: dict[float, str] | None = None) -> None:
     """One line per method (and per thread count if ``by_threads``); rows sharing an x are
     merged as their median (counted); non-positive values cannot sit on a log axis (counted)."""
     keys = ["method", "threads"] if by_threads and "threads" in g.columns else ["method"]
-    styles = (styles or _thread_ls(g)) if by_threads else {}
+    styles = (styles or thread_styles(g)) if by_threads else {}
     tally = ctx.not_drawn.setdefault(what, Counter())
     for k, gm in g.groupby(keys, sort=True):
         m, th = (k[0], k[1]) if len(keys) == 2 else ((k[0] if isinstance(k, tuple) else k), None)
@@ -159,7 +164,7 @@ def _nice_log_ticks(ax: plt.Axes, axis: str, values: np.ndarray | None = None) -
     a.set_minor_locator(mticker.NullLocator())
 
 
-def _finish(ax: plt.Axes, title: str, xlabel: str, ylabel: str, logx: bool = True,
+def finish_axes(ax: plt.Axes, title: str, xlabel: str, ylabel: str, logx: bool = True,
             logy: bool = True, x_values: np.ndarray | None = None) -> None:
     """Log scales, titles, and readable ticks (x at the swept values when given)."""
     if logx:
@@ -175,7 +180,8 @@ def _finish(ax: plt.Axes, title: str, xlabel: str, ylabel: str, logx: bool = Tru
         _nice_log_ticks(ax, "y")
 
 
-def _levels(g: pd.DataFrame) -> np.ndarray:
+def swept_levels(g: pd.DataFrame) -> np.ndarray:
+    """The N values of the rows (for x ticks at the swept levels)."""
     return pd.to_numeric(g["N"], errors="coerce").dropna().to_numpy()
 
 
@@ -196,7 +202,7 @@ def _legend(fig: plt.Figure, axes: list[plt.Axes], note: str = "") -> None:
         fig.text(0.5, 0, note, ha="center", va="top", fontsize=7.5, color="0.25")
 
 
-def _footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: str,
+def footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: str,
               *extra: str) -> None:
     """The legend, headed by how many rows of runs.csv are drawn and why any others are not."""
     read = ctx.rows_read.get(what, 0)
@@ -215,7 +221,8 @@ def _footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: s
     ctx.notes.append(f"{what}: {' '.join(lines)}")
 
 
-def _title(key: tuple[str, ...]) -> str:
+def title_of(key: tuple[str, ...]) -> str:
+    """A panel title from its key: the parts joined by slashes."""
     return " / ".join(str(k) for k in key)
 
 
@@ -225,15 +232,15 @@ def plot_speed_vs_n(ctx: FigureContext) -> list[Path]:
     scene and ray set."""
     what = "plot_speed_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset", "mrays_per_s"), what)
-    df = _with_level(df, ctx, what)
-    groups = _groups(df, ("scene_label", "rayset_label"))
-    fig, axes = _grid([k for k, _ in groups])
+    df = with_level(df, ctx, what)
+    groups = panel_groups(df, ("scene_label", "rayset_label"))
+    fig, axes = panel_grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "mrays_per_s", ctx, what, by_threads=True,
-                styles=_thread_ls(df))
-        _finish(ax, _title(key), "N", "Mrays/s", x_values=_levels(g))
+        series(ax, g, "N", "mrays_per_s", ctx, what, by_threads=True,
+                styles=thread_styles(df))
+        finish_axes(ax, title_of(key), "N", "Mrays/s", x_values=swept_levels(g))
     fig.suptitle("Trace speed against N (median of the repeats)")
-    _footnote(fig, axes, ctx, what)
+    footnote(fig, axes, ctx, what)
     return save_figure(fig, what, ctx)
 
 
@@ -241,26 +248,26 @@ def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
     """Memory against N per method, with the machine's RAM as a horizontal line; peak RSS
     above the worker's resident set before prepare (interpreter, scene and rays)."""
     what = "plot_memory_vs_n"
-    df = _with_level(load_runs(ctx, ("method", "scene", "memory_bytes"), what), ctx, what)
-    groups = _groups(df, ("scene_label",))
+    df = with_level(load_runs(ctx, ("method", "scene", "memory_bytes"), what), ctx, what)
+    groups = panel_groups(df, ("scene_label",))
     ram = machine_ram_bytes()
-    fig, axes = _grid([k for k, _ in groups])
+    fig, axes = panel_grid([k for k, _ in groups])
     extra = []
     flat = 0
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "memory_bytes", ctx, what, " (reported)")
+        series(ax, g, "N", "memory_bytes", ctx, what, " (reported)")
         if {"peak_rss_bytes", "rss_before_prepare_bytes"} <= set(g.columns):
             grown = (pd.to_numeric(g["peak_rss_bytes"], errors="coerce")
                      - pd.to_numeric(g["rss_before_prepare_bytes"], errors="coerce"))
             flat += int((grown <= 0).sum())
-            _series(ax, g.assign(rss_growth=grown), "N", "rss_growth", _Quiet(ctx), what,
+            series(ax, g.assign(rss_growth=grown), "N", "rss_growth", Quiet(ctx), what,
                     " (peak RSS above baseline)", ls=":", marker=".")
             extra = ["Peak RSS above baseline = the worker's peak resident set minus its peak "
                      "before prepare (interpreter, libraries, scene and rays), median over "
                      f"runs; {flat} runs grew by nothing (the build fitted in memory the "
                      "worker had already touched) and have no point on the log axis."]
         elif "peak_rss_bytes" in g.columns:
-            _series(ax, g, "N", "peak_rss_bytes", _Quiet(ctx), what, " (peak RSS, whole "
+            series(ax, g, "N", "peak_rss_bytes", Quiet(ctx), what, " (peak RSS, whole "
                     "process)", ls=":", marker=".")
         if "micro_triangles" in g.columns:
             s = g.groupby("N")["micro_triangles"].max().sort_index()
@@ -269,13 +276,13 @@ def plot_memory_vs_n(ctx: FigureContext) -> list[Path]:
                     label=f"stored micro-triangles x {bpt:.0f} B")
         if ram:
             ax.axhline(ram, color="k", lw=1.2, ls="-.", label=f"RAM {human_bytes(ram)}")
-        _finish(ax, _title(key), "N", "bytes", x_values=_levels(g))
+        finish_axes(ax, title_of(key), "N", "bytes", x_values=swept_levels(g))
     fig.suptitle("Memory against N")
-    _footnote(fig, axes, ctx, what, *extra)
+    footnote(fig, axes, ctx, what, *extra)
     return save_figure(fig, what, ctx)
 
 
-class _Quiet:
+class Quiet:
     """A context stand-in that counts nothing: for a second series drawn from rows the
     first one already accounted for."""
 
@@ -288,14 +295,14 @@ class _Quiet:
 def plot_build_vs_n(ctx: FigureContext) -> list[Path]:
     """Build (prepare) time against N per method and thread count."""
     what = "plot_build_vs_n"
-    df = _with_level(load_runs(ctx, ("method", "scene", "build_s"), what), ctx, what)
-    groups = _groups(df, ("scene_label",))
-    fig, axes = _grid([k for k, _ in groups])
+    df = with_level(load_runs(ctx, ("method", "scene", "build_s"), what), ctx, what)
+    groups = panel_groups(df, ("scene_label",))
+    fig, axes = panel_grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "build_s", ctx, what, by_threads=True, styles=_thread_ls(df))
-        _finish(ax, _title(key), "N", "build seconds", x_values=_levels(g))
+        series(ax, g, "N", "build_s", ctx, what, by_threads=True, styles=thread_styles(df))
+        finish_axes(ax, title_of(key), "N", "build seconds", x_values=swept_levels(g))
     fig.suptitle("Build time against N (median over ray sets)")
-    _footnote(fig, axes, ctx, what)
+    footnote(fig, axes, ctx, what)
     return save_figure(fig, what, ctx)
 
 
@@ -316,13 +323,13 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
     """t error against the analytic sphere vs N, with an O(1/N^2) slope line."""
     what = "plot_error_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset", "t_err_p99"), what)
-    df = _with_level(_sphere_rows(df, ctx, what), ctx, what)
-    groups = _groups(df, ("scene_label", "rayset_label"))
-    fig, axes = _grid([k for k, _ in groups])
+    df = with_level(_sphere_rows(df, ctx, what), ctx, what)
+    groups = panel_groups(df, ("scene_label", "rayset_label"))
+    fig, axes = panel_grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
-        _series(ax, g, "N", "t_err_p99", ctx, what, " p99")
+        series(ax, g, "N", "t_err_p99", ctx, what, " p99")
         if "t_err_max" in g.columns:
-            _series(ax, g, "N", "t_err_max", _Quiet(ctx), what, " max", ls=":", marker=".")
+            series(ax, g, "N", "t_err_max", Quiet(ctx), what, " max", ls=":", marker=".")
         ref = g[["N", "t_err_p99"]].apply(pd.to_numeric, errors="coerce").dropna()
         ref = ref[ref["t_err_p99"] > 0]
         if not ref.empty:
@@ -331,9 +338,9 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
             ns = np.geomspace(n0, ref["N"].max() if ref["N"].max() > n0 else n0 * 10, 20)
             ax.plot(ns, e0 * (n0 / ns) ** 2, color="0.4", ls="--", lw=1.0,
                     label="O(1/N²) slope")
-        _finish(ax, _title(key), "N", "t error / scene size", x_values=_levels(g))
+        finish_axes(ax, title_of(key), "N", "t error / scene size", x_values=swept_levels(g))
     fig.suptitle("Error against the analytic sphere")
-    _footnote(fig, axes, ctx, what, "direct and pretess intersect the level-N micro-surface (the "
+    footnote(fig, axes, ctx, what, "direct and pretess intersect the level-N micro-surface (the "
               "same one, so their lines coincide); march finds the continuous surface, here "
               "the sphere itself, so its error is its root finding's alone.")
     return save_figure(fig, what, ctx)
@@ -342,10 +349,10 @@ def plot_error_vs_n(ctx: FigureContext) -> list[Path]:
 def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
     """Error at equal memory: t error p99 against memory bytes, per method and scene."""
     what = "plot_error_vs_memory"
-    df = _labelled(load_runs(ctx, ("method", "scene", "memory_bytes", "t_err_p99"), what))
+    df = labelled(load_runs(ctx, ("method", "scene", "memory_bytes", "t_err_p99"), what))
     df = df.assign(N=level_column(df))
-    groups = _groups(df, ("scene_label", "rayset_label"))
-    fig, axes = _grid([k for k, _ in groups])
+    groups = panel_groups(df, ("scene_label", "rayset_label"))
+    fig, axes = panel_grid([k for k, _ in groups])
     tally = ctx.not_drawn.setdefault(what, Counter())
     for ax, (key, g) in zip(axes, groups, strict=True):
         # One point per (method, N): direct's memory does not change with N, so points are
@@ -366,10 +373,10 @@ def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
                         **method_style(str(m)))
         refs = sorted(set(g["reference"].dropna().astype(str))) if "reference" in g else []
         ref = ", ".join(refs) or "the scene's reference"
-        _finish(ax, f"{_title(key)}\nagainst {ref}", "memory bytes",
+        finish_axes(ax, f"{title_of(key)}\nagainst {ref}", "memory bytes",
                 "t error p99 / scene size")
     fig.suptitle("Error at equal memory")
-    _footnote(fig, axes, ctx, what, "Each panel's reference is named under its title. direct and "
+    footnote(fig, axes, ctx, what, "Each panel's reference is named under its title. direct and "
               "pretess intersect the level-N micro-surface; march finds the continuous (limit) "
               "surface. Against the analytic sphere march's error is its root finding's alone; "
               "against a micro-surface reference it includes the gap between the two surfaces."
@@ -392,10 +399,10 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
     """Speed against memory, every configuration a point, with the Pareto front per thread
     count."""
     what = "plot_speed_vs_memory"
-    df = _labelled(load_runs(ctx, ("method", "scene", "rayset", "memory_bytes", "mrays_per_s"),
+    df = labelled(load_runs(ctx, ("method", "scene", "rayset", "memory_bytes", "mrays_per_s"),
                              what))
-    groups = _groups(df, ("scene_label", "rayset_label"))
-    fig, axes = _grid([k for k, _ in groups])
+    groups = panel_groups(df, ("scene_label", "rayset_label"))
+    fig, axes = panel_grid([k for k, _ in groups])
     tally = ctx.not_drawn.setdefault(what, Counter())
     for ax, (key, g) in zip(axes, groups, strict=True):
         s = g.assign(memory_bytes=pd.to_numeric(g["memory_bytes"], errors="coerce"),
@@ -404,7 +411,7 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
         if (~ok).any():
             tally["with non-positive memory or speed (log axes)"] += int((~ok).sum())
         s = s[ok]
-        styles = _thread_ls(df)
+        styles = thread_styles(df)
         for (m, th), gm in s.groupby(["method", "threads"], sort=True):
             st = method_style(str(m))
             filled = styles.get(th) == "-"
@@ -418,9 +425,9 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
             ax.step(front["memory_bytes"], front["mrays_per_s"], where="post", color="k",
                     lw=0.9, ls=styles.get(th, "-"), zorder=2,
                     label=f"Pareto front, {th:g} thread{'s' if th != 1 else ''}")
-        _finish(ax, _title(key), "memory bytes", "Mrays/s")
+        finish_axes(ax, title_of(key), "memory bytes", "Mrays/s")
     fig.suptitle("Speed against memory")
-    _footnote(fig, axes, ctx, what, "Filled marks and solid fronts: the largest thread count; "
+    footnote(fig, axes, ctx, what, "Filled marks and solid fronts: the largest thread count; "
               "hollow marks and dashed fronts: fewer threads.")
     return save_figure(fig, what, ctx)
 
@@ -442,16 +449,16 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
     if df.empty:
         raise ResultsMissing(f"{what}: no ok rows with cells or steps per ray in "
                              f"{ctx.runs_csv}; run `make bench` first")
-    df = _with_level(df, ctx, what)
-    groups = _groups(df, ("scene_label", "rayset_label"))
-    fig, axes = _grid([k for k, _ in groups])
+    df = with_level(df, ctx, what)
+    groups = panel_groups(df, ("scene_label", "rayset_label"))
+    fig, axes = panel_grid([k for k, _ in groups])
     for ax, (key, g) in zip(axes, groups, strict=True):
         for c, ls in zip(cols, ("-", "--"), strict=False):
             present = g[pd.to_numeric(g[c], errors="coerce") > 0]
-            _series(ax, present, "N", c, _Quiet(ctx), what, f" ({c.split('_')[1]})", ls=ls)
-        _finish(ax, _title(key), "N", "per ray (mean)", x_values=_levels(g))
+            series(ax, present, "N", c, Quiet(ctx), what, f" ({c.split('_')[1]})", ls=ls)
+        finish_axes(ax, title_of(key), "N", "per ray (mean)", x_values=swept_levels(g))
     fig.suptitle("Cells or steps per ray against N")
-    _footnote(fig, axes, ctx, what, "Counters do not depend on the thread count; rows at several "
+    footnote(fig, axes, ctx, what, "Counters do not depend on the thread count; rows at several "
               "thread counts share a point.")
     return save_figure(fig, what, ctx)
 

@@ -39,8 +39,9 @@ RC: dict[str, object] = {
 }
 
 # Fixed colours for the project's methods, so a method looks the same in every plot.
-METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c"}
-_EXTRA = ["#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#e377c2", "#7f7f7f"]
+METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c",
+                                  "hier": "#ff7f0e"}
+_EXTRA = ["#9467bd", "#8c564b", "#17becf", "#e377c2", "#7f7f7f", "#bcbd22"]
 
 
 # Marks per method. direct is drawn wide and translucent beneath the others, so that where
@@ -49,6 +50,7 @@ METHOD_MARKS: dict[str, dict[str, object]] = {
     "direct": {"marker": "o", "ms": 8.0, "lw": 3.2, "alpha": 0.5, "zorder": 2},
     "pretess": {"marker": "s", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
     "march": {"marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
+    "hier": {"marker": "v", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
 }
 _EXTRA_MARK = {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
 
