@@ -3,22 +3,13 @@
     python examples/compare_methods.py [MESH] [--N 8] [--csv compare.csv]
 """
 
-import argparse
-
 import pandas as pd
-import trimesh
+from mesh_cli import mesh_arguments
 
 import dispbench as db
 
-p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-p.add_argument("mesh", nargs="?", help="a mesh file (default: a demo icosphere)")
-p.add_argument("--N", type=int, default=8, help="detail level of every method")
-p.add_argument("--csv", default="compare.csv", help="where to write the per-ray table")
-args = p.parse_args()
-
-if args.mesh is None:
-    trimesh.creation.icosphere(2).export("ball.ply")
-    args.mesh = "ball.ply"
+args = mesh_arguments(__doc__, 8, "detail level of every method",
+                      ("--csv", "compare.csv", "where to write the per-ray table"), 2)
 scene = db.scene("mesh", path=args.mesh,
                  displacement={"type": "noise", "amplitude": 0.03, "frequency": 3.0})
 rays = db.rays("primary", scene, width=64, height=48)

@@ -5,21 +5,12 @@
 Each micro-triangle carries the base face it came from (PLY face property ``base_face``).
 """
 
-import argparse
-
-import trimesh
+from mesh_cli import mesh_arguments
 
 import dispbench as db
 
-p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-p.add_argument("mesh", nargs="?", help="a mesh file (default: a demo icosphere)")
-p.add_argument("--N", type=int, default=16, help="micro-triangles per base edge")
-p.add_argument("--out", default="micro.ply", help="PLY (or OBJ, STL, GLB) to write")
-args = p.parse_args()
-
-if args.mesh is None:
-    trimesh.creation.icosphere(1).export("ball.ply")
-    args.mesh = "ball.ply"
+args = mesh_arguments(__doc__, 16, "micro-triangles per base edge",
+                      ("--out", "micro.ply", "PLY (or OBJ, STL, GLB) to write"), 1)
 scene = db.scene("mesh", path=args.mesh, displacement={"type": "smooth"})
 micro = db.tessellate(scene, args.N)
 micro.export(args.out)

@@ -74,18 +74,28 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+# Selection filters (repeatable) and on/off switches of ``dispbench bench``.
+_FILTERS = (("--method", "methods (repeat or a,b)"), ("--scene", "scenes (registry names)"),
+            ("--rayset", "ray sets"), ("--threads", "thread counts"), ("--N", "knob values"))
+_SWITCHES = (
+    ("--force", "rerun finished rows too"),
+    ("--no-progress", "no progress bar"),
+    ("--dry-run", "list the selected runs and exit"),
+    ("--tables-only", "regenerate tables and README from runs.csv; run nothing"),
+    ("--recompute-metrics", "rescore ok rows from raw outputs and cached references; run "
+     "nothing"),
+    ("--list-suites", "list built-in suites"),
+)
+
+
 def add_parser(sub: Any) -> None:
     """Register the ``bench`` subcommand."""
     s = sub.add_parser("bench", help="run a benchmark suite: isolated runs, tables, README",
                        description=__doc__)
     s.add_argument("--suite", default="default",
                    help="built-in suite name (quick, default, paper) or a path to a .toml")
-    s.add_argument("--method", action="append", help="only these methods (repeat or a,b)")
-    s.add_argument("--scene", action="append", help="only these scenes (registry names)")
-    s.add_argument("--rayset", action="append", help="only these ray sets")
-    s.add_argument("--threads", action="append", help="only these thread counts")
-    s.add_argument("--N", action="append", help="only these knob values")
-    s.add_argument("--force", action="store_true", help="rerun finished rows too")
+    for flag, what in _FILTERS:
+        s.add_argument(flag, action="append", help=f"only these {what}")
     s.add_argument("--results", default="results", help="results folder (default: results)")
     s.add_argument("--cache", default=".cache",
                    help="cache folder for ray sets and references (default: .cache)")
@@ -96,11 +106,6 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.1:8786")
     s.add_argument("--time-limit", type=float, help="override the suite's per-run limit (s)")
     s.add_argument("--repeats", type=int, help="override the suite's timed repeats")
-    s.add_argument("--no-progress", action="store_true", help="no progress bar")
-    s.add_argument("--dry-run", action="store_true", help="list the selected runs and exit")
-    s.add_argument("--tables-only", action="store_true",
-                   help="regenerate tables and README from runs.csv; run nothing")
-    s.add_argument("--recompute-metrics", action="store_true",
-                   help="rescore ok rows from raw outputs and cached references; run nothing")
-    s.add_argument("--list-suites", action="store_true", help="list built-in suites")
+    for flag, what in _SWITCHES:
+        s.add_argument(flag, action="store_true", help=what)
     s.set_defaults(fn=cmd_bench)

@@ -61,26 +61,11 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("DISPBENCH_CACHE", ".cache")) / "renders"
 
 
-def render(
-    scene: Scene | str,
-    method_name: str,
-    N: Any,
-    width: int = 320,
-    height: int = 320,
-    spp: int = 4,
-    seed: int = 0,
-    mode: str = "ao",
-    **options: Any,
-) -> np.ndarray:
+def render(scene: Scene | str, method_name: str, N: Any, *args: Any, **options: Any
+           ) -> np.ndarray:
     """Render ``scene`` with method ``method_name`` at level ``N``: an (H, W, 3) float image.
-
-    ``N`` is an integer, a per-face int array, or ``"adaptive"`` (the scene's
-    ``meta["N_per_face"]``). ``mode`` is ``"ao"`` (direct light, shadows and ambient
-    occlusion), ``"shade"`` (direct light and shadows) or ``"normals"``. Further keyword
-    options are those of ``render_with_info`` (``out`` writes a PNG).
-    """
-    return render_with_info(scene, method_name, N, width, height, spp, seed, mode,
-                            **options)[0]
+    The further arguments are those of ``render_with_info`` (``out`` writes a PNG)."""
+    return render_with_info(scene, method_name, N, *args, **options)[0]
 
 
 def render_with_info(
@@ -103,8 +88,14 @@ def render_with_info(
     camera: Camera | Mapping[str, Any] | None = None,
     light: Any = None,
 ) -> tuple[np.ndarray, RenderInfo]:
-    """``render`` plus a ``RenderInfo``; the image and info are cached together. ``camera``
-    (a Camera or its dict) and ``light`` (a point) replace the scene's own."""
+    """An (H, W, 3) float image of ``scene`` traced by ``method_name`` at level ``N``, and its
+    ``RenderInfo``; the image and info are cached together.
+
+    ``N`` is an integer, a per-face int array, or ``"adaptive"`` (the scene's
+    ``meta["N_per_face"]``). ``mode`` is ``"ao"`` (direct light, shadows and ambient
+    occlusion), ``"shade"`` (direct light and shadows) or ``"normals"``. ``camera`` (a Camera
+    or its dict) and ``light`` (a point) replace the scene's own; ``out`` writes a PNG.
+    """
     sc = make_scene(scene) if isinstance(scene, str) else scene
     cam_dict = _camera_dict(camera if camera is not None else sc.meta.get("camera"), sc)
     light_pt = None if light is None and "light" not in sc.meta else \
