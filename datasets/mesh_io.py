@@ -33,7 +33,7 @@ def read_trimesh(path: str | os.PathLike[str]) -> trimesh.Trimesh:
     ValueError naming the file."""
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"path: no such mesh file {str(p)!r}")
+        raise ValueError(f"path: mesh file {str(p)!r} cannot be read (no such file)")
     try:
         # Not force="mesh": that path drops the normals a single-mesh file carries.
         mesh = trimesh.load(p, process=False)

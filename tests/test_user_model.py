@@ -164,7 +164,7 @@ def test_from_trimesh_rejects_bad_input() -> None:
     m = trimesh.creation.icosphere(0)
     with pytest.raises(ValueError, match=r"uv: expected \(12, 2\) per vertex or \(20, 3, 2\)"):
         db.Scene.from_trimesh(m, uv=np.zeros((5, 2)))
-    with pytest.raises(ValueError, match="path: no such mesh file"):
+    with pytest.raises(ValueError, match=r"path: mesh file .* cannot be read \(no such file\)"):
         db.scene("mesh", path="no/such/file.obj")
 
 

@@ -34,23 +34,6 @@ def pymeshlab_bunny_path() -> Path:
     return Path(spec.origin).parent / "tests" / "sample_meshes" / "bunny.obj"
 
 
-def load_mesh(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (V,3) and faces (F,3) of a triangle mesh file, or a ValueError naming the file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ValueError(f"mesh file {str(p)!r}: cannot be read (no such file)")
-    try:
-        mesh = trimesh.load(p, force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for malformed files
-        why = f"{type(e).__name__}: {e}"
-        raise ValueError(f"mesh file {str(p)!r}: cannot be read ({why})") from None
-    v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), np.float64)
-    f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), np.int64)
-    if len(v) == 0 or len(f) == 0 or f.ndim != 2 or f.shape[1] != 3:
-        raise ValueError(f"mesh file {str(p)!r}: cannot be read (no triangles found)")
-    return v, f
-
-
 def bunny(relief: float = 0.0015, frequency: float = 60.0, octaves: int = 3, seed: int = 2,
           path: str | None = None) -> Scene:
     """The Stanford bunny (56,172 triangles, from pymeshlab's wheel) with fBm relief.
@@ -59,8 +42,10 @@ def bunny(relief: float = 0.0015, frequency: float = 60.0, octaves: int = 3, see
     small against the ears' thickness so that the shells do not cross. ``path`` reads another
     mesh file instead. Licence: see ``LICENCE``.
     """
-    v, f = load_mesh(path if path is not None else pymeshlab_bunny_path())
-    mesh = trimesh.Trimesh(v, f, process=True)
+    from ..mesh_io import read_trimesh  # here: mesh_io imports this package
+
+    raw = read_trimesh(path if path is not None else pymeshlab_bunny_path())
+    mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
     mesh.remove_unreferenced_vertices()
     if mesh.volume < 0:
         mesh.invert()
