@@ -422,13 +422,47 @@ def test_plots_say_how_many_rows_they_draw(tmp_path: Path,
     assert legend.get_title().get_text().startswith("Drawn:")  # on the figure, not a log
 
 
+def test_cells_nodes_plot_counts_what_it_leaves_out(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """pretess (no work counters), a per-face row and a hier row missing its node counter are
+    each counted under the figure; every other row is drawn, at both thread counts."""
+    import json
+
+    from dispbench.harness.figures import plot_cells_nodes
+
+    monkeypatch.setattr(plot_cells_nodes, "save_figure",
+                        lambda fig, name, ctx: [Path(ctx.out_dir) / f"{name}.png"])
+    rows = []
+    for N in (16, 64, 256):
+        for th in (1, 2):
+            common = {"knob": "N", "knob_value": N, "params": json.dumps({"N": N}),
+                      "scene": "icosphere", "rayset": "primary", "status": "ok", "threads": th}
+            rows += [{**common, "method": "direct", "mean_cells": 0.3 * N},
+                     {**common, "method": "hier", "mean_cells": 6.0, "mean_nodes": 20.0,
+                      "mean_subs": 40.0},
+                     {**common, "method": "march", "mean_steps": 0.2 * N},
+                     {**common, "method": "pretess"}]
+    rows.append({**rows[1], "mean_nodes": None})
+    rows.append({**rows[0], "knob": "N", "knob_value": "per-face", "params": "{}"})
+    ctx = _ctx(tmp_path)
+    ctx.runs_csv.parent.mkdir(parents=True)
+    pd.DataFrame(rows).to_csv(ctx.runs_csv, index=False)
+    make_figure(plot_cells_nodes.NAME, ctx)
+    note = next(x for x in ctx.notes if x.startswith(plot_cells_nodes.NAME))
+    n = len(rows)
+    assert f"Drawn: {n - 8} of {n} rows" in note, note
+    assert "6 of methods with no work counters here (e.g. pretess)" in note
+    assert "1 with no single level N (per-face)" in note
+    assert "1 with a non-positive or missing work (log axis)" in note
+
+
 def test_log_ticks_read_as_plain_numbers() -> None:
-    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.plots import finish_axes
     from dispbench.harness.figures.style import plt
 
     fig, ax = plt.subplots()
     ax.plot([20, 40, 80, 160, 320, 640], [10.2, 10.3, 10.35, 10.4, 10.45, 10.5])
-    _finish(ax, "t", "N", "Mrays/s", x_values=np.array([20, 40, 80, 160, 320, 640]))
+    finish_axes(ax, "t", "N", "Mrays/s", x_values=np.array([20, 40, 80, 160, 320, 640]))
     fig.canvas.draw()
     xs = [t.get_text() for t in ax.get_xticklabels() if t.get_text()]
     ys = [t.get_text() for t in ax.get_yticklabels() + ax.get_yminorticklabels()
@@ -440,12 +474,12 @@ def test_log_ticks_read_as_plain_numbers() -> None:
 
 
 def test_swept_level_ticks_are_thinned_so_labels_never_touch() -> None:
-    from dispbench.harness.figures.plots import _finish
+    from dispbench.harness.figures.plots import finish_axes
     from dispbench.harness.figures.style import plt
 
     fig, ax = plt.subplots()
     levels = np.array([1, 4, 16, 64, 100, 256])
     ax.plot(levels, levels)
-    _finish(ax, "t", "N", "y", x_values=levels)
+    finish_axes(ax, "t", "N", "y", x_values=levels)
     assert list(ax.get_xticks()) == [1, 4, 16, 64, 256]  # 100 sits too close to 64
     plt.close(fig)

@@ -224,6 +224,39 @@ def test_direct_pretess_agreement_from_raw_files(tmp_path):
     assert float(row[6]) == pytest.approx(0.1)  # t differs by 0.2 on a scene of size 2
 
 
+def test_agreement_counts_unreadable_raw_files(tmp_path):
+    """A truncated raw file is counted as not compared, with a warning, never dropped."""
+    (tmp_path / "raw").mkdir()
+    (tmp_path / "raw" / "ka.npz").write_bytes(b"PK\x03\x04 truncated")
+    np.savez(tmp_path / "raw" / "kb.npz", t=np.array([1.0]))
+    rows = [{"method": m, "run_key": k, "knob_value": "16", "status": "ok", "threads": 1,
+             "scene": "s", "rayset": "primary", "trace_s_median": 1.0}
+            for m, k in (("direct", "ka"), ("pretess", "kb"))]
+    skipped: dict[str, int] = {}
+    with pytest.warns(RuntimeWarning, match="agreement: skipped ka.npz"):
+        assert tables.agreement_rows(_frame(rows), tmp_path, skipped=skipped) == []
+    assert skipped == {"unreadable raw or reference file": 1}
+    with pytest.warns(RuntimeWarning):
+        text = tables.agreement_table(_frame(rows), tmp_path)
+    assert "Not compared: 1 (scene, ray set, N) pair(s), unreadable raw or reference" in text
+
+
+def test_crossover_table_sets_each_method_against_pretess():
+    rows = []
+    for n, td, th, tp in [(16, 1.0, 0.5, 2.0), (64, 1.0, 0.5, 4.0)]:
+        rows += [_timed("direct", n, td), _timed("hier", n, th), _timed("pretess", n, tp)]
+    text = tables.crossover_table(_frame(rows))
+    lines = [ln for ln in text.splitlines() if ln.startswith("| direct") or
+             ln.startswith("| hier") or ln.startswith("| march")]
+    assert [ln.split(" | ")[0] for ln in lines] == ["| direct", "| hier"]  # no march rows
+    assert all("N >= 16" in ln for ln in lines)
+    assert "N=64: 8" in lines[1]  # pretess 4.0 s / hier 0.5 s
+    # Rows with too few rays: the table says "no claim", not "at no swept N".
+    few = [{**r, "n_rays": 576} for r in rows]
+    assert "at no swept N" not in tables.crossover_table(_frame(few))
+    assert "| no claim |" in tables.crossover_table(_frame(few))
+
+
 def test_one_byte_convention_everywhere():
     """Tables, figures and captions all print bytes in IEC units from harness/units.py."""
     from dispbench.harness import tables

@@ -65,7 +65,7 @@ def _work(df: pd.DataFrame, tally: Counter[str]) -> pd.DataFrame:
 
 def make(ctx: FigureContext) -> list[Path]:
     """Cells + nodes per ray against N, one panel per scene and ray set."""
-    df = load_runs(ctx, ("method", "scene", "rayset", "knob_value"), NAME)
+    df = load_runs(ctx, ("method", "scene", "rayset"), NAME)
     df = _work(df, ctx.not_drawn.setdefault(NAME, Counter()))
     if df.empty:
         raise ResultsMissing(f"{NAME}: no ok rows of {', '.join(WORK)} with their counters "
