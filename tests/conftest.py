@@ -7,9 +7,12 @@ entry-point path is exercised and the contract tests pick the method up with no 
 
 from __future__ import annotations
 
+import json
 import sys
 import tempfile
+from functools import cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -33,6 +36,21 @@ sys.path.insert(0, str(_dist))
 def rng_seed() -> int:
     """The seed every randomised test derives its generator from."""
     return 20001
+
+
+@cache
+def _shared_scene(name: str, params: str):
+    from dispbench.datasets import make_scene
+
+    return make_scene(name, **json.loads(params))
+
+
+def shared_scene(name: str, **params: Any):
+    """The named scene built once per test session, for tests that only read it: a build
+    computes tight per-face bounds (up to about a second for a smooth or noisy scene), and a
+    Scene's arrays are read-only, so sharing one cannot leak a change between tests (its
+    ``meta`` dict is not: a test that edits it builds its own scene)."""
+    return _shared_scene(name, json.dumps(params, sort_keys=True))
 
 
 def sphere_rays(n: int, seed: int, radius: float = 2.5, spread: float = 0.7):

@@ -9,39 +9,21 @@ other branch was redefined on purpose (closest approach, issue 9 item 4).
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 from dispbench.datasets import Scene, grid_barycentrics
 
-
-def _tilted_sphere(subdivisions: int, seed: int, tilt_deg: float = 25.0):
-    m = trimesh.creation.icosphere(subdivisions=subdivisions)
-    v = np.asarray(m.vertices, np.float64)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    rng = np.random.default_rng(seed)
-    t = np.cross(v, rng.normal(size=v.shape))
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    a = np.radians(rng.uniform(0, tilt_deg, len(v)))
-    n = np.cos(a)[:, None] * v + np.sin(a)[:, None] * t
-    n *= rng.uniform(0.8, 1.2, (len(v), 1))  # non-unit normals
-    return v, np.asarray(m.faces), n
+from meshes import square_grid, twisted_sphere_arrays
 
 
 def _plane(cells: int = 6):
-    g = np.linspace(0.0, 1.0, cells + 1)
-    X, Y = np.meshgrid(g, g, indexing="xy")
-    v = np.stack([X.ravel(), Y.ravel(), 0.1 * np.sin(3 * X.ravel())], axis=1)
-    idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    n = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    v, f, n = square_grid(cells)
+    v[:, 2] = 0.1 * np.sin(3 * v[:, 0])
     return v, f, n, 2.3 * v[:, :2] - 0.4
 
 
 def cases() -> dict[str, Scene]:
     """Named scenes covering every displacement type and both noise modes."""
-    v, f, n = _tilted_sphere(1, seed=3)
+    v, f, n = twisted_sphere_arrays(1, seed=3, lengths=(0.8, 1.2))
     pv, pf, pn, puv = _plane()
     img = np.random.default_rng(9).uniform(-1, 1, (7, 11))
     out = {

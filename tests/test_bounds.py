@@ -5,43 +5,22 @@ heights bitwise unchanged."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
-import trimesh
 from eval_cases import cases, points, sphere_hits
 
 from dispbench.datasets import Scene, grid_barycentrics
 from dispbench.datasets import _displacement as D
 
 from brute import sphere_h
-from meshes import tilted_icosphere
-
-
-def _twisted_sphere(subdivisions: int = 1, seed: int = 2, tilt_deg: float = 25.0,
-                    scale_n: bool = True):
-    """Icosphere with vertex normals tilted by up to ``tilt_deg`` and non-unit lengths."""
-    m = trimesh.creation.icosphere(subdivisions=subdivisions)
-    v = np.asarray(m.vertices, np.float64)
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    rng = np.random.default_rng(seed)
-    t = np.cross(v, rng.normal(size=v.shape))
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    a = np.radians(rng.uniform(0, tilt_deg, len(v)))
-    n = np.cos(a)[:, None] * v + np.sin(a)[:, None] * t
-    if scale_n:
-        n *= rng.uniform(0.8, 1.25, (len(v), 1))
-    return v, np.asarray(m.faces), n
+from meshes import level_cells, square_grid, tilted_icosphere, twisted_sphere_arrays
 
 
 def _plane(cells: int = 5):
-    g = np.linspace(0.0, 1.0, cells + 1)
-    X, Y = np.meshgrid(g, g, indexing="xy")
-    v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
-    idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    return v, f, np.tile([0.0, 0.0, 1.0], (len(v), 1)), 1.9 * v[:, :2] - 0.27
+    v, f, n = square_grid(cells)
+    return v, f, n, 1.9 * v[:, :2] - 0.27
 
 
 def _bounds(sc: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -78,7 +57,7 @@ SPECS = {
 
 @pytest.mark.parametrize("name", sorted(SPECS))
 def test_bounds_contain_dense_samples_on_twisted_normals(name: str) -> None:
-    v, f, n = _twisted_sphere()
+    v, f, n = twisted_sphere_arrays()
     sc = Scene(v, f, n, displacement=SPECS[name])
     lo, hi, proven = _bounds(sc)
     h = _dense(sc)
@@ -151,7 +130,7 @@ def test_sphere_closest_approach_where_the_normal_line_misses() -> None:
 
 def test_sphere_matches_numpy_formula_in_both_branches() -> None:
     """Random twisted mesh and a small off-centre sphere: many normal lines miss it."""
-    v, f, n = _twisted_sphere(seed=6)
+    v, f, n = twisted_sphere_arrays(seed=6)
     spec = SPECS["sphere-misses"]
     sc = Scene(v, f, n, displacement=spec)
     fid, b = points(sc, seed=2)
@@ -199,14 +178,7 @@ def test_torus_face_bounds_are_sane() -> None:
 
 def _grid_cells(N: int) -> np.ndarray:
     """(N^2, 3, 3): each level-N cell's three corner barycentrics (lower and upper cells)."""
-    cells = []
-    for i in range(N):
-        for j in range(N - i):
-            k = N - 1 - i - j
-            cells.append([(i + 1, j, k), (i, j + 1, k), (i, j, k + 1)])
-            if k >= 1:
-                cells.append([(i, j + 1, k), (i + 1, j, k), (i + 1, j + 1, k - 1)])
-    return np.asarray(cells, np.float64) / N
+    return level_cells(N) / N
 
 
 def _shell_heights(p: np.ndarray, nrm: np.ndarray, X: np.ndarray) -> list[np.ndarray]:
@@ -246,15 +218,25 @@ MICRO_SPECS = {
 }
 
 
+@functools.cache
+def _micro_scene(name: str) -> tuple:
+    """(v, f, normals, scene, h_lo, h_hi) of a MICRO_SPECS case, built once for every N (a
+    smooth program's tight bounds take about a second; the scene's arrays are read-only)."""
+    v, f, nv = twisted_sphere_arrays(subdivisions=0, seed=11)
+    sc = Scene(v, f, nv, displacement=MICRO_SPECS[name])
+    lo, hi, _ = _bounds(sc)
+    for a in (v, f, nv, lo, hi):
+        a.setflags(write=False)
+    return v, f, nv, sc, lo, hi
+
+
 @pytest.mark.parametrize("name", sorted(MICRO_SPECS))
 @pytest.mark.parametrize("N", [1, 2, 3, 5])
 def test_micro_triangle_points_lie_in_the_face_bounds(name: str, N: int) -> None:
     """Points of every level-N micro-triangle (normals tilted up to 25 degrees), written in the
     face's shell coordinates, have their height in [min h_i, max h_i] of the triangle's corners
     (the argument in displacement.hpp), hence in the face's [h_lo, h_hi], with zero margin."""
-    v, f, nv = _twisted_sphere(subdivisions=0, seed=11)
-    sc = Scene(v, f, nv, displacement=MICRO_SPECS[name])
-    lo, hi, _ = _bounds(sc)
+    v, f, nv, sc, lo, hi = _micro_scene(name)
     cells = _grid_cells(N)
     rng = np.random.default_rng(N)
     lam = np.concatenate([rng.dirichlet([1, 1, 1], 24), np.eye(3), [[1 / 3] * 3]])
@@ -287,7 +269,7 @@ def test_twisted_normals_do_push_corner_interpolation_out_of_range() -> None:
     """The reason the check above needs shell coordinates: at the micro-triangle's own
     barycentrics, P(lambda) + h n(lambda) misses the micro-triangle point by the second-order
     term sum lambda_i (h_i - hbar)(n_i - nbar), which is not small on these meshes."""
-    v, f, nv = _twisted_sphere(subdivisions=0, seed=11)
+    v, f, nv = twisted_sphere_arrays(subdivisions=0, seed=11)
     sc = Scene(v, f, nv, displacement=MICRO_SPECS["sphere"])
     g = _grid_cells(1).reshape(-1, 3)
     worst = 0.0

@@ -16,7 +16,7 @@ from dispbench.harness.suite import Named
 from dispbench.methods.cache import _cache
 
 from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
-from conftest import sphere_rays
+from conftest import shared_scene, sphere_rays
 from meshes import tilted_icosphere, wavy_sheet
 
 
@@ -94,7 +94,7 @@ def test_matches_brute_force_on_twisted_normals(make, faces):
 
 def test_bumpy_equals_direct():
     # Noise and the smoothing displacement (brute.py evaluates neither): against direct.
-    scene = db.scene("bumpy")
+    scene = shared_scene("bumpy")
     N = 5
     rays = _rays(scene, 1500, seed=4)
     d = db.method("direct", N=N, threads=1)

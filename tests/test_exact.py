@@ -11,7 +11,7 @@ import trimesh
 import dispbench as db
 
 from brute import brute_force, first_hits, micro_mesh_levels
-from conftest import assert_clean_walk
+from conftest import assert_clean_walk, shared_scene
 from meshes import tilted_icosphere
 
 
@@ -163,7 +163,7 @@ def test_centre_rays_through_edge_grid_points_hit_the_sphere(N):
 def test_smooth_level_transitions_have_no_cracks(rng_seed):
     """Per-face levels 2 and 37 on icosphere-smooth: the snapped edge point is evaluated at its
     own (coarse) barycentrics, so 10^5 rays from inside never leak."""
-    scene = db.scene("icosphere-smooth")
+    scene = shared_scene("icosphere-smooth")
     F = len(scene.faces)
     levels = np.where(np.arange(F) % 2 == 0, 2, 37).astype(np.int32)
     rng = np.random.default_rng(rng_seed)

@@ -17,19 +17,21 @@ compared with nothing here (tests/test_march.py covers it).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 import dispbench as db
 from dispbench.methods import registry
 
 from brute import brute_force, height
+from meshes import level_cells
 
 # ci does not shrink: a known (xfail) failure then costs one example, not a search.
 settings.register_profile("ci", max_examples=40, derandomize=True, database=None,
@@ -38,6 +40,11 @@ settings.register_profile("ci", max_examples=40, derandomize=True, database=None
 settings.register_profile("long", max_examples=300, derandomize=True, database=None,
                           deadline=None, suppress_health_check=list(HealthCheck))
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+# One example stream for every method's parametrization of a test (a fixed seed overrides
+# derandomize's per-test digest, which hypothesis's pytest plugin makes differ per
+# parametrization): each method still meets as many examples, the same ones, so a scene and
+# its brute-force answers are built once per example and shared (_reference, _levels_scene).
+EXAMPLES_SEED = 20001
 
 # Methods compared with the micro-surface, and their precision in t: |dt| <= tol * extent /
 # |cos|, extent the scene's largest coordinate. direct is double; pretess recomputes t in
@@ -57,7 +64,8 @@ GRAZING_COS = 1e-3
 # i.e. the line only touches the surface at that vertex: brute force's widened triangles call
 # it a hit, the watertight test a miss, and _ambiguous's 1e-6 nudge does not separate the two.
 # Counterexamples: each failure prints the example's parameters, the ray and both answers
-# (``pytest tests/test_properties.py --runxfail -k micro_surface``). The ci profile's first:
+# (``pytest tests/test_properties.py --runxfail -k micro_surface``). Counterexamples the ci profile
+# found (before EXAMPLES_SEED fixed one stream for all methods; each failure prints its own):
 # - direct: sheet (8 faces), tilt up to 1.9 deg (nseed 2375), noise, scale 1e4, N = 5, a ray
 #   through a grid vertex: o = (-18761.365220097046, -9656.180243018236, -82908.57433881405),
 #   d = (20751.821252060054, 15656.108378913448, 83416.59954293999): direct misses, brute force
@@ -159,14 +167,7 @@ def _build(p: dict) -> tuple[db.Scene, np.ndarray, np.ndarray, np.ndarray]:
         spec = {"type": "constant", "value": 0.0}
     sc = db.Scene(s * v, f, n, displacement=spec, name="prop")
     N = p["N"]
-    cells = []
-    for i in range(N):
-        for j in range(N - i):
-            k = N - 1 - i - j
-            cells.append([(i + 1, j, k), (i, j + 1, k), (i, j, k + 1)])
-            if k >= 1:
-                cells.append([(i, j + 1, k), (i + 1, j, k), (i + 1, j + 1, k - 1)])
-    g = np.asarray(cells, np.float64).reshape(-1, 3) / N
+    g = level_cells(N).reshape(-1, 3) / N
     F = len(f)
     fid = np.repeat(np.arange(F), len(g))
     bary = np.tile(g, (F, 1))
@@ -263,6 +264,7 @@ def _methods():
 
 
 @pytest.mark.parametrize("name", _methods())
+@seed(EXAMPLES_SEED)
 @given(p=scenes)
 def test_equals_the_micro_surface(name, p):
     """All rays, including those exactly through grid vertices and micro-edge midpoints."""
@@ -271,6 +273,7 @@ def test_equals_the_micro_surface(name, p):
 
 @pytest.mark.parametrize("name", [n if n not in SKIP else pytest.param(
     n, marks=pytest.mark.skip(reason=SKIP[n])) for n in METHODS])
+@seed(EXAMPLES_SEED)
 @given(p=scenes)
 def test_equals_the_micro_surface_off_the_grid(name, p):
     """Rays through random points of micro-triangles and random chords only: no known
@@ -278,22 +281,43 @@ def test_equals_the_micro_surface_off_the_grid(name, p):
     _check_method(name, p, through_grid=False)
 
 
+# The scene, rays and brute-force answers of each example, by example: hypothesis's
+# derandomized stream hands every method's parametrization the same examples, so each method
+# after the first reuses them instead of rebuilding the scene (its tight bounds) and rerunning
+# brute force five times. The arrays are read-only, so no method can alter another's input.
+_REFERENCES: dict[str, tuple] = {}
+
+
+def _reference(p: dict, through_grid: bool) -> tuple:
+    """(scene, micro-triangles, their base faces, o, d, brute-force t and triangle, extent,
+    ambiguous rays) of one example."""
+    key = json.dumps([p, through_grid], sort_keys=True)
+    if key not in _REFERENCES:
+        sc, tris, face_of, _ = _build(p)
+        o, d = _rays(sc, tris, p["rseed"])
+        if not through_grid:
+            # The first two groups aim at grid vertices and micro-edge midpoints.
+            o, d = o[2 * RAYS_PER_KIND:], d[2 * RAYS_PER_KIND:]
+        t_ref, idx = brute_force(tris, o, d)
+        extent = float(np.abs(sc.vertices).max() + np.abs(sc.h_hi).max()
+                       + np.abs(sc.h_lo).max())
+        amb = _ambiguous(tris, o, d, t_ref, extent, p["rseed"])
+        arrays = (tris, face_of, o, d, t_ref, idx, amb)
+        for a in arrays:
+            a.setflags(write=False)
+        _REFERENCES[key] = (sc, *arrays[:6], extent, amb)
+    return _REFERENCES[key]
+
+
 def _check_method(name: str, p: dict, through_grid: bool) -> None:
     if name == "vertexflat":
         p = {**p, "N": 1}
-    sc, tris, face_of, _ = _build(p)
-    o, d = _rays(sc, tris, p["rseed"])
-    if not through_grid:
-        # The first two groups aim at grid vertices and micro-edge midpoints.
-        o, d = o[2 * RAYS_PER_KIND:], d[2 * RAYS_PER_KIND:]
-    t_ref, idx = brute_force(tris, o, d)
+    sc, tris, face_of, o, d, t_ref, idx, extent, amb = _reference(p, through_grid)
     params = {"threads": 1} if name == "vertexflat" else {"N": p["N"], "threads": 1}
     m = db.method(name, **params)
     m.prepare(sc)
     h = m.trace(o, d)
     assert h.stats.get("overruns", 0) == 0, h.stats
-    extent = float(np.abs(sc.vertices).max() + np.abs(sc.h_hi).max() + np.abs(sc.h_lo).max())
-    amb = _ambiguous(tris, o, d, t_ref, extent, p["rseed"])
     # Most rays are scored, and many of them hit (the test has teeth).
     assert amb.mean() <= 0.5 and (np.isfinite(t_ref) & ~amb).sum() >= 0.25 * len(o), p
     bad = _wrong(h, t_ref, idx, tris, o, d, T_TOL.get(name, 1e-5), extent, amb)
@@ -312,6 +336,7 @@ def _levels(disp: list[str]):
 
 
 @pytest.mark.parametrize("name", ["direct", "pretess"])
+@seed(EXAMPLES_SEED)
 @given(p=_levels(["sphere", "sum"]))
 def test_per_face_levels_closed(name, p):
     """Per-face N (random per face): the closed micro-surface has no leak from the inside."""
@@ -323,18 +348,26 @@ def test_per_face_levels_closed(name, p):
 # ci profile draws a quarter of its examples here; the long profile keeps all of them.
 @settings(max_examples=max(10, settings.default.max_examples // 4)
           if os.environ.get("HYPOTHESIS_PROFILE", "ci") == "ci" else settings.default.max_examples)
+@seed(EXAMPLES_SEED)
 @given(p=_levels(["smooth"]))
 def test_per_face_levels_closed_smooth(name, p):
     """As above with the smooth displacement (tilted normals)."""
     _no_leak(name, p)
 
 
-def _no_leak(name: str, p: dict) -> None:
-    mesh = trimesh.creation.icosphere(subdivisions=p["sub"])
+@functools.cache
+def _levels_scene(sub: int, disp: str, seed: int) -> db.Scene:
+    """The closed scene of a per-face-levels example, built once for both methods (the same
+    derandomized examples reach each; a smooth scene's bounds take about a second)."""
+    mesh = trimesh.creation.icosphere(subdivisions=sub)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    spec = _spec(p["disp"], True, 1.0)
-    n = _normals(v, f, 15.0, p["seed"]) if p["disp"] == "smooth" else v
-    sc = db.Scene(v, f, n, displacement=spec, name="prop-levels")
+    n = _normals(v, f, 15.0, seed) if disp == "smooth" else v
+    return db.Scene(v, f, n, displacement=_spec(disp, True, 1.0), name="prop-levels")
+
+
+def _no_leak(name: str, p: dict) -> None:
+    sc = _levels_scene(p["sub"], p["disp"], p["seed"])
+    f = sc.faces
     rng = np.random.default_rng(p["seed"])
     lo, hi = sorted((p["lo"], p["hi"]))
     N = rng.integers(lo, hi + 1, len(f)).astype(np.int32)

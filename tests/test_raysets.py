@@ -9,10 +9,12 @@ import pytest
 from dispbench.datasets import RAYSETS, make_rays, make_scene
 from dispbench.datasets.raysets import bounding_sphere
 
+from conftest import shared_scene
+
 
 @pytest.fixture(scope="module")
 def scene():
-    return make_scene("bumpy", use_cache=False)
+    return shared_scene("bumpy")
 
 
 def _hits(n: int = 5000, seed: int = 3):

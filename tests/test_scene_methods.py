@@ -11,10 +11,12 @@ from dispbench.datasets import SCENES
 from dispbench.datasets.raysets import make_rays
 from dispbench.methods import registry
 
+from conftest import shared_scene
+
 
 @pytest.fixture(scope="module")
 def scenes():
-    return {name: db.scene(name) for name in SCENES}
+    return {name: shared_scene(name) for name in SCENES}
 
 
 @pytest.mark.parametrize("method", registry.names())

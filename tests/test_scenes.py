@@ -13,6 +13,8 @@ import trimesh
 from dispbench.datasets import SCENES, Camera, make_scene
 from dispbench.datasets.scenes import cache
 
+from conftest import shared_scene
+
 # Cheap parameters for the scenes whose defaults are large; sizes are checked at defaults below.
 SMALL = {"terrain": {"cells": 20}}
 
@@ -26,12 +28,12 @@ def _cache_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def scenes():
-    return {name: make_scene(name, **SMALL.get(name, {})) for name in SCENES}
+    return {name: shared_scene(name, **SMALL.get(name, {})) for name in SCENES}
 
 
 @pytest.fixture(scope="module")
 def terrain():
-    return make_scene("terrain")
+    return shared_scene("terrain")
 
 
 def test_paper_sizes(scenes, terrain) -> None:
@@ -129,8 +131,8 @@ def test_deterministic(scenes, name: str) -> None:
     assert again.key == scenes[name].key and again.name == scenes[name].name
 
 
-def test_names_encode_parameters() -> None:
-    a = make_scene("pottery", use_cache=False)
+def test_names_encode_parameters(scenes) -> None:
+    a = scenes["pottery"]
     b = make_scene("pottery", use_cache=False, seed=4)
     assert a.name != b.name and a.key != b.key
 
