@@ -43,7 +43,7 @@ class Hier(CoreTracerMethod):
     # Small parameters for a quick contract check.
     smoke_params: ClassVar[dict[str, Any]] = {"N": 8, "leaf": 2, "budget": 0.2, "threads": 1}
 
-    def __init__(self, N: Any = 16, leaf: Any = 8, budget: Any = 0.01, threads: int = 0,
+    def __init__(self, N: Any = 16, leaf: Any = 4, budget: Any = 0.01, threads: int = 0,
                  **unknown: Any) -> None:
         super().__init__(N=N, threads=threads, **unknown)
         if isinstance(leaf, (bool, np.bool_)) or not isinstance(leaf, (int, np.integer)):

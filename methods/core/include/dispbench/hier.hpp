@@ -43,6 +43,8 @@ namespace dispbench {
 
 // Largest leaf side the fixed per-ray row buffers hold.
 constexpr int kHierMaxLeaf = 64;
+// Leaves up to this side are scanned cell by cell; wider ones are descended on the fly.
+constexpr int kHierScanLeaf = 4;
 
 struct HierHit {
     double t;
@@ -58,21 +60,28 @@ struct HierStats {
     int64_t overruns = 0;  // stack overflows (impossible by construction: depth <= 3K + 4)
 };
 
+// A node's box, 8 bits a coordinate inside its parent's decoded box (HierAxis): 6 bytes
+// instead of 24, so the default budget holds one level more. Lower ends are encoded down and
+// upper ends up, each checked in the very arithmetic the traversal decodes with, so a decoded
+// box always contains the node's exact (padded) box. lo[0] > hi[0] marks a node with no real
+// cell (a virtual one), which no ray enters.
 struct HierNode {
-    float lo[3], hi[3];
+    uint8_t lo[3], hi[3];
 };
 
-// A leaf's grid heights, rounded outward: with the normals they bound where each of its
-// (unsnapped) displaced points can be, which culls cells before any height is evaluated.
+// A leaf's grid heights, 8 bits each inside the face's range [HierFace::hlo, hhi], encoded
+// outward as node boxes are: with the normals they bound where each of its (unsnapped)
+// displaced points can be, which culls cells before any height is evaluated.
 struct HierRange {
-    float lo, hi;
+    uint8_t lo, hi;
 };
 
 struct HierFace {
     int64_t first = 0;  // index of this face's level-1 nodes in HierScene::nodes
     int64_t rfirst = 0; // index of this face's leaves in HierScene::ranges (K >= 1)
-    HierRange root{};   // the range of a face that is a single leaf (K = 0): a per-face
-                        // record like direct's bounds, so a tree-less face stores no node
+    double blo[3] = {0, 0, 0}, bhi[3] = {0, 0, 0};  // the root's box (padded, exact), the
+                                                    // frame of the level-1 codes
+    double hlo = 0, hhi = 0;  // the face's grid heights' range, the frame of the leaf codes
     int32_t K = 0;      // levels below the root
     int32_t L = 1;      // leaf side in cells
     int32_t M = 1;      // virtual grid side, L 2^K
@@ -88,6 +97,34 @@ inline int64_t hier_node_bytes(int K) {
                   : hier_node_count(K) * int64_t(sizeof(HierNode)) +
                         (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
 }
+
+// An interval [lo, hi] cut in 255 steps for 8-bit codes: value(q) = min(lo + q step, hi),
+// with step rounded up until value(255) is hi, so value(0) = lo and value(255) = hi exactly
+// and value is monotone. Build and traversal use this one struct (no contraction,
+// -ffp-contract=off), so they get the same doubles; it has no branch on the code.
+struct HierAxis {
+    double lo, hi, step;
+    HierAxis(double l, double h) : lo(l), hi(h), step((h - l) * (1.0 / 255.0)) {
+        while (lo + 255.0 * step < hi) step = std::nextafter(step, INFINITY);
+    }
+    double at(int q) const { return std::min(lo + double(q) * step, hi); }
+    // The largest code whose value is <= x (x in [lo, hi]).
+    uint8_t down(double x) const {
+        int q = step > 0 ? int(std::floor((x - lo) / step)) : 0;
+        q = std::min(255, std::max(0, q));
+        while (q > 0 && at(q) > x) --q;
+        while (q < 255 && at(q + 1) <= x) ++q;
+        return uint8_t(q);
+    }
+    // The smallest code whose value is >= x (x in [lo, hi]).
+    uint8_t up(double x) const {
+        int q = step > 0 ? int(std::ceil((x - lo) / step)) : 255;
+        q = std::min(255, std::max(0, q));
+        while (q < 255 && at(q) < x) ++q;
+        while (q > 0 && at(q - 1) >= x) --q;
+        return uint8_t(q);
+    }
+};
 
 namespace detail {
 
@@ -236,26 +273,45 @@ struct PointCache {
     }
 };
 
-// Padded and rounded outward to float; an empty box (a virtual node) is marked lo > hi.
-inline void set_node_box(HierNode& nd, const Box& b) {
+// A decoded box in double.
+struct DBox {
+    double lo[3], hi[3];
+};
+
+// A parent's decoded box as three axes, for decoding (and encoding) its four children.
+struct DFrame {
+    HierAxis ax[3];
+    explicit DFrame(const DBox& p)
+        : ax{{p.lo[0], p.hi[0]}, {p.lo[1], p.hi[1]}, {p.lo[2], p.hi[2]}} {}
+    // Child nd's decoded box; false for a virtual node.
+    bool child(const HierNode& nd, DBox& c) const {
+        if (nd.lo[0] > nd.hi[0]) return false;
+        for (int a = 0; a < 3; ++a) c.lo[a] = ax[a].at(nd.lo[a]), c.hi[a] = ax[a].at(nd.hi[a]);
+        return true;
+    }
+};
+
+// Codes of the exact box b inside the parent's frame (b within it), rounded outward in
+// HierAxis's arithmetic; an empty b (a virtual node) gets the marker.
+inline void set_node_box(HierNode& nd, const DFrame& p, const Box& b) {
     if (!(b.lo.x <= b.hi.x)) {
-        for (int a = 0; a < 3; ++a) nd.lo[a] = 1.0f, nd.hi[a] = -1.0f;
+        for (int a = 0; a < 3; ++a) nd.lo[a] = 255, nd.hi[a] = 0;
         return;
     }
-    const Box p = padded(b);
     for (int a = 0; a < 3; ++a) {
-        nd.lo[a] = std::nextafter(float(p.lo[a]), -FLT_MAX);
-        nd.hi[a] = std::nextafter(float(p.hi[a]), FLT_MAX);
+        nd.lo[a] = p.ax[a].down(b.lo[a]);
+        nd.hi[a] = p.ax[a].up(b.hi[a]);
+        // Only a degenerate parent could invert them; then the whole parent range.
+        if (nd.lo[a] > nd.hi[a]) nd.lo[a] = 0, nd.hi[a] = 255;
     }
 }
 
-inline bool node_slab(const HierNode& nd, const Ray& r, double tbest, double& t0) {
-    if (nd.lo[0] > nd.hi[0]) return false;
+inline bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
     t0 = r.tmin;
     double t1 = tbest;
     for (int a = 0; a < 3; ++a) {
         const double inv = r.inv_d[a], o = r.o[a];
-        double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
+        double ta = (bx.lo[a] - o) * inv, tb = (bx.hi[a] - o) * inv;
         if (ta > tb) std::swap(ta, tb);
         // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
         if (ta > t0) t0 = ta;
@@ -314,7 +370,7 @@ struct HierScene {
         std::vector<Box> roots(size_t(mesh.num_faces));
         fmax_.assign(size_t(mesh.num_faces), 0.0);
         parallel_for(mesh.num_faces, threads, [&](int64_t b, int64_t e, int) {
-            for (int64_t f = b; f < e; ++f) roots[size_t(f)] = detail::padded(build_face(f));
+            for (int64_t f = b; f < e; ++f) roots[size_t(f)] = build_face(f);
         }, 1);
         bvh.build(roots);
     }
@@ -345,10 +401,18 @@ struct HierScene {
                    const Ray& r, HierHit& hit, double& tbest) const {
         const HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
-        const HierRange rg = hf.K == 0 ? hf.root : ranges[size_t(hf.rfirst + leaf)];
-        const double lo = rg.lo, hi = rg.hi;
+        double lo = hf.hlo, hi = hf.hhi;
+        if (hf.K > 0) {
+            const HierRange rg = ranges[size_t(hf.rfirst + leaf)];
+            const HierAxis hax(hf.hlo, hf.hhi);
+            lo = hax.at(rg.lo);
+            hi = hax.at(rg.hi);
+        }
         ++hit.leaves;
-        if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
+        // A small leaf is cheaper scanned cell by cell than descended (the 2D test of a
+        // sub-triangle costs several cells' culling tests).
+        if (t.s <= kHierScanLeaf || touches_coarser_edge(f, t))
+            return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         struct Sub {
             detail::HierTri t;
             detail::CornerProj c[3];
@@ -403,11 +467,20 @@ struct HierScene {
     bool scan_cells(int64_t f, const detail::HierTri& t, double lo, double hi,
                     const detail::FaceProj& fp, const Ray& r, HierHit& hit,
                     double& tbest) const {
+        // Row buffers sized for the leaf: the small ones are the common case.
+        return t.s <= 8 ? scan_cells_n<8>(f, t, lo, hi, fp, r, hit, tbest)
+                        : scan_cells_n<kHierMaxLeaf>(f, t, lo, hi, fp, r, hit, tbest);
+    }
+
+    template <int Cap>
+    bool scan_cells_n(int64_t f, const detail::HierTri& t, double lo, double hi,
+                      const detail::FaceProj& fp, const Ray& r, HierHit& hit,
+                      double& tbest) const {
         const HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
         const double invN = 1.0 / N;
         const int32_t* eN = mesh.edge_N ? mesh.edge_N + 3 * f : nullptr;
-        detail::LeafPoint rows[2][kHierMaxLeaf + 1];
+        detail::LeafPoint rows[2][Cap + 1];
         const int sg = t.up ? 1 : -1;
         auto fill = [&](detail::LeafPoint* row, int v) {
             const int x2 = t.v[2] + sg * v;
@@ -456,51 +529,75 @@ struct HierScene {
 
     void trace_face(int64_t f, const Ray& r, HierHit& hit, double& tbest,
                     HierStats& st) const {
-        ++hit.faces;
         const HierFace& hf = faces[size_t(f)];
-        const detail::FaceProj fp = detail::face_proj(mesh, f, r, face_hmax(f));
+        // The face's own box first: a top-level leaf may hold several faces.
+        detail::DBox rootb;
+        for (int a = 0; a < 3; ++a) rootb.lo[a] = hf.blo[a], rootb.hi[a] = hf.bhi[a];
+        double troot;
+        if (!detail::box_slab(rootb, r, tbest, troot)) return;
+        ++hit.faces;
+        // The ray's frame for the leaves' culling, computed when the first leaf is reached.
+        detail::FaceProj fp;
+        bool have_fp = false;
+        auto leaf = [&](const detail::HierTri& t, int64_t q) {
+            if (!have_fp) fp = detail::face_proj(mesh, f, r, face_hmax(f)), have_fp = true;
+            test_leaf(f, t, q, fp, r, hit, tbest);
+        };
         if (hf.K == 0) {
-            test_leaf(f, root(f), 0, fp, r, hit, tbest);
+            leaf(root(f), 0);
             return;
         }
+        // Small entries (the sub-triangle is rebuilt from q's digits at a leaf): the stack
+        // moves are a large part of a node's cost.
         struct Entry {
-            detail::HierTri t;
+            detail::DBox b;
+            double t0;
             int64_t q;  // index within its level
             int level;
-            double t0;
         };
         constexpr int kStack = 3 * 24 + 8;
         Entry stack[kStack];
         int sp = 0;
-        stack[sp++] = {root(f), 0, 0, r.tmin};
+        stack[sp++] = {rootb, troot, 0, 0};
         const HierNode* base = nodes.data() + hf.first;
         while (sp > 0) {
-            const Entry e = stack[--sp];
-            if (e.t0 > tbest) continue;
-            if (e.level == hf.K) {
-                test_leaf(f, e.t, e.q, fp, r, hit, tbest);
+            --sp;
+            if (stack[sp].t0 > tbest) continue;
+            const int level = stack[sp].level;
+            const int64_t q = stack[sp].q;
+            if (level == hf.K) {
+                leaf(leaf_tri(f, q), q);
                 continue;
             }
-            // Children entered, nearest last on the stack.
-            const int64_t first = hier_level_first(e.level + 1) + 4 * e.q;
-            Entry ch[4];
-            int n = 0;
-            for (int c = 0; c < 4; ++c) {
-                ++hit.nodes;
-                double t0;
-                if (!detail::node_slab(base[first + c], r, tbest, t0)) continue;
-                Entry x{detail::hier_child(e.t, c), 4 * e.q + c, e.level + 1, t0};
-                int k = n++;
-                while (k > 0 && ch[k - 1].t0 < t0) ch[k] = ch[k - 1], --k;
-                ch[k] = x;
-            }
-            if (sp + n > kStack) {
+            const int64_t first = hier_level_first(level + 1) + 4 * q;
+            const detail::DFrame fr(stack[sp].b);
+            // Children entered, decoded straight into the stack, then ordered nearest last.
+            if (sp + 4 > kStack) {
                 ++st.overruns;  // never by construction; counted, and the face is searched flat
+                if (!have_fp) fp = detail::face_proj(mesh, f, r, face_hmax(f)), have_fp = true;
                 test_leaf_flat(f, fp, r, hit, tbest);
                 return;
             }
-            for (int k = 0; k < n; ++k) stack[sp++] = ch[k];
+            const int start = sp;
+            for (int c = 0; c < 4; ++c) {
+                ++hit.nodes;
+                Entry& x = stack[sp];
+                if (!fr.child(base[first + c], x.b) || !detail::box_slab(x.b, r, tbest, x.t0))
+                    continue;
+                x.q = 4 * q + c;
+                x.level = level + 1;
+                for (int k = sp++; k > start && stack[k - 1].t0 < stack[k].t0; --k)
+                    std::swap(stack[k - 1], stack[k]);
+            }
         }
+    }
+
+    // The sub-triangle of leaf q (level K): q's base-4 digits from the root down.
+    detail::HierTri leaf_tri(int64_t f, int64_t q) const {
+        const int K = faces[size_t(f)].K;
+        detail::HierTri t = root(f);
+        for (int l = K - 1; l >= 0; --l) t = detail::hier_child(t, int((q >> (2 * l)) & 3));
+        return t;
     }
 
 private:
@@ -620,11 +717,11 @@ private:
         for (int c = 0; c < 4; ++c) for_each_leaf(detail::hier_child(t, c), depth - 1, 4 * q + c, visit);
     }
 
+    // Returns the root's box: the union of the padded leaf boxes.
     Box build_face(int64_t f) {
-        const HierFace& hf = faces[size_t(f)];
+        HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
-        HierRange* rg = hf.K == 0 ? &faces[size_t(f)].root : ranges.data() + hf.rfirst;
-        double hmax = 0;
+        std::vector<double> hlo(size_t(1) << (2 * hf.K)), hhi(hlo.size());
         auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
             double lo = INFINITY, hi = -INFINITY;
@@ -634,33 +731,61 @@ private:
                 b.grow(g.S);
                 lo = std::min(lo, g.h), hi = std::max(hi, g.h);
             });
-            if (lo <= hi) {
-                rg[q].lo = std::nextafter(float(lo), -FLT_MAX);
-                rg[q].hi = std::nextafter(float(hi), FLT_MAX);
-                hmax = std::max({hmax, std::fabs(double(rg[q].lo)), std::fabs(double(rg[q].hi))});
-            }
-            return b;
+            hlo[size_t(q)] = lo, hhi[size_t(q)] = hi;
+            return b.lo.x <= b.hi.x ? detail::padded(b) : b;
         };
-        if (hf.K == 0) {
-            const Box b = leaf_box(root(f), 0);
-            fmax_[size_t(f)] = hmax;
-            return b;
-        }
-        HierNode* base = nodes.data() + hf.first;
-        // Leaf boxes (kept in double until their parents are formed), then level by level up.
-        std::vector<Box> level(size_t(1) << (2 * hf.K));
+        // Leaf boxes and height ranges (exact, in double), then level by level up as unions.
+        std::vector<std::vector<Box>> levels(size_t(hf.K) + 1);
+        levels[size_t(hf.K)].resize(hlo.size());
         for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
-            level[size_t(q)] = leaf_box(t, q);
+            levels[size_t(hf.K)][size_t(q)] = leaf_box(t, q);
         });
-        fmax_[size_t(f)] = hmax;
+        hf.hlo = *std::min_element(hlo.begin(), hlo.end());
+        hf.hhi = *std::max_element(hhi.begin(), hhi.end());
+        fmax_[size_t(f)] = std::max(std::fabs(hf.hlo), std::fabs(hf.hhi));
         for (int l = hf.K; l >= 1; --l) {
-            const int64_t first = hier_level_first(l), count = int64_t(1) << (2 * l);
-            for (int64_t q = 0; q < count; ++q) detail::set_node_box(base[first + q], level[size_t(q)]);
-            std::vector<Box> up(size_t(count / 4));
-            for (int64_t q = 0; q < count; ++q) up[size_t(q / 4)].grow(level[size_t(q)]);
-            level.swap(up);
+            std::vector<Box>& up = levels[size_t(l) - 1];
+            up.assign(levels[size_t(l)].size() / 4, Box{});
+            for (size_t q = 0; q < levels[size_t(l)].size(); ++q) up[q / 4].grow(levels[size_t(l)][q]);
         }
-        return level[0];
+        const Box rootb = levels[0][0];
+        for (int a = 0; a < 3; ++a) hf.blo[a] = rootb.lo[a], hf.bhi[a] = rootb.hi[a];
+        if (hf.K == 0) return rootb;
+        // Leaf ranges inside the face's range.
+        HierRange* rg = ranges.data() + hf.rfirst;
+        const HierAxis hax(hf.hlo, hf.hhi);
+        for (size_t q = 0; q < hlo.size(); ++q) {
+            if (!(hlo[q] <= hhi[q])) {
+                rg[q] = {0, 255};  // a virtual leaf: never entered
+                continue;
+            }
+            rg[q].lo = hax.down(hlo[q]);
+            rg[q].hi = hax.up(hhi[q]);
+        }
+        // Codes top down, each inside its parent's decoded box (what the traversal sees).
+        HierNode* base = nodes.data() + hf.first;
+        std::vector<detail::DBox> parent(1), cur;
+        for (int a = 0; a < 3; ++a) parent[0].lo[a] = hf.blo[a], parent[0].hi[a] = hf.bhi[a];
+        std::vector<char> pvalid(1, 1), cvalid;
+        for (int l = 1; l <= hf.K; ++l) {
+            const int64_t first = hier_level_first(l), count = int64_t(1) << (2 * l);
+            cur.assign(size_t(count), detail::DBox{});
+            cvalid.assign(size_t(count), 0);
+            for (int64_t q = 0; q < count; ++q) {
+                HierNode& nd = base[first + q];
+                const Box& b = levels[size_t(l)][size_t(q)];
+                const detail::DFrame fr(parent[size_t(q / 4)]);
+                if (!pvalid[size_t(q / 4)]) {
+                    detail::set_node_box(nd, fr, Box{});
+                    continue;
+                }
+                detail::set_node_box(nd, fr, b);
+                cvalid[size_t(q)] = fr.child(nd, cur[size_t(q)]);
+            }
+            parent.swap(cur);
+            pvalid.swap(cvalid);
+        }
+        return rootb;
     }
 };
 
