@@ -7,23 +7,30 @@
 // grid, upright (points x >= a componentwise, side s) or inverted (points x <= c); its four
 // children are the three corner sub-triangles and the inverted centre one. Nodes are stored in
 // level order without pointers (children of node q at level l are 4q .. 4q + 3 at level l + 1);
-// the root lives in the top-level BVH as the face's box and is not stored.
+// the root's box is per face (HierFace), also the face's box in the top-level BVH.
 //
 // Bounds (exact by construction). A leaf's box is the axis-aligned box of the displaced points
 // S of its real grid points, as grid_point returns them: every micro-triangle of the leaf is
 // the convex hull of three of them, so it lies in the box, whatever the normals' twist and
 // including the points snapped to a coarser neighbour's edge (which are not convex
 // combinations of the node's corners, so no prism-of-heights argument would cover them). A
-// parent's box is the union of its children's. Boxes are padded by 1e-9 of their magnitude and
-// extent (far above the slab test's rounding) and rounded outward to float (24 bytes a node).
-// Virtual nodes with no real cell get an empty box, which no ray enters.
+// parent's box is the union of its children's. Leaf boxes are padded by 1e-9 of their
+// magnitude and extent (far above the slab test's rounding). Stored boxes are 8-bit codes
+// inside the parent's decoded box (6 bytes a node; the root's box is per face, in double):
+// lower ends are encoded down and upper ends up, each checked in the very arithmetic the
+// traversal decodes with (HierAxis), so the decoded box contains the padded exact one, and
+// the ray's slab test runs in double on the decoded box. Leaf height ranges are 16-bit codes
+// inside the face's range, encoded outward the same way. Virtual nodes with no real cell get
+// an empty marker, which no ray enters.
 //
-// Traversal. Front to back over the top-level BVH of root boxes, then per face a fixed stack:
-// a node's children are slab-tested, the ones entered are pushed far first, and a popped node
-// whose entry t passed the best hit is dropped. A leaf tests every one of its real cells'
-// micro-triangles with the watertight test of direct (intersect_triangle, ray.hpp) with corners
-// in direct's cell order (so t, the barycentrics and the normal's orientation come out as
-// direct's for the same cell). Since every micro-triangle lies in its leaf's box and every
+// Traversal. Front to back over the top-level BVH of root boxes, then per face its root box and
+// a fixed stack: a node's children are decoded and slab-tested, the ones entered are pushed
+// far first, and a popped node whose entry t passed the best hit is dropped. A leaf of at most
+// kHierScanLeaf cells a side is scanned cell by cell, a wider one descended on the fly (both
+// cull cells by the leaf's height range before evaluating any height); a cell is tested with
+// the watertight test of direct (intersect_triangle, ray.hpp) with corners in direct's order
+// (so t, the barycentrics and the normal's orientation come out as direct's for the same
+// cell). Since every micro-triangle lies in its leaf's box and every
 // leaf's box in its ancestors', a nearer hit can only be pruned if its own box's entry is past
 // the best t: the first hit is exact, not a heuristic.
 #pragma once
@@ -69,11 +76,13 @@ struct HierNode {
     uint8_t lo[3], hi[3];
 };
 
-// A leaf's grid heights, 8 bits each inside the face's range [HierFace::hlo, hhi], encoded
-// outward as node boxes are: with the normals they bound where each of its (unsnapped)
-// displaced points can be, which culls cells before any height is evaluated.
+// A leaf's grid heights, 16 bits each inside the face's range [HierFace::hlo, hhi] (8 would
+// leave a deep leaf's range many times its true width), encoded outward as node boxes are:
+// with the normals they bound where each of its (unsnapped) displaced points can be, which
+// culls cells before any height is evaluated.
+constexpr int kHierRangeSteps = 65535;
 struct HierRange {
-    uint8_t lo, hi;
+    uint16_t lo, hi;
 };
 
 struct HierFace {
@@ -98,31 +107,33 @@ inline int64_t hier_node_bytes(int K) {
                         (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
 }
 
-// An interval [lo, hi] cut in 255 steps for 8-bit codes: value(q) = min(lo + q step, hi),
-// with step rounded up until value(255) is hi, so value(0) = lo and value(255) = hi exactly
-// and value is monotone. Build and traversal use this one struct (no contraction,
+// An interval [lo, hi] cut in n steps (255 for 8-bit codes): value(q) = min(lo + q step, hi),
+// with step rounded up until value(n) is hi, so value(0) = lo and value(n) = hi exactly and
+// value is monotone. Build and traversal use this one struct (no contraction,
 // -ffp-contract=off), so they get the same doubles; it has no branch on the code.
 struct HierAxis {
     double lo, hi, step;
-    HierAxis(double l, double h) : lo(l), hi(h), step((h - l) * (1.0 / 255.0)) {
-        while (lo + 255.0 * step < hi) step = std::nextafter(step, INFINITY);
+    int n;
+    HierAxis(double l, double h, int steps = 255)
+        : lo(l), hi(h), step((h - l) * (1.0 / steps)), n(steps) {
+        while (lo + double(n) * step < hi) step = std::nextafter(step, INFINITY);
     }
     double at(int q) const { return std::min(lo + double(q) * step, hi); }
     // The largest code whose value is <= x (x in [lo, hi]).
-    uint8_t down(double x) const {
-        int q = step > 0 ? int(std::floor((x - lo) / step)) : 0;
-        q = std::min(255, std::max(0, q));
+    int down(double x) const {
+        int q = step > 0 ? int(std::min(double(n), std::floor((x - lo) / step))) : 0;
+        q = std::min(n, std::max(0, q));
         while (q > 0 && at(q) > x) --q;
-        while (q < 255 && at(q + 1) <= x) ++q;
-        return uint8_t(q);
+        while (q < n && at(q + 1) <= x) ++q;
+        return q;
     }
     // The smallest code whose value is >= x (x in [lo, hi]).
-    uint8_t up(double x) const {
-        int q = step > 0 ? int(std::ceil((x - lo) / step)) : 255;
-        q = std::min(255, std::max(0, q));
-        while (q < 255 && at(q) < x) ++q;
+    int up(double x) const {
+        int q = step > 0 ? int(std::min(double(n), std::ceil((x - lo) / step))) : n;
+        q = std::min(n, std::max(0, q));
+        while (q < n && at(q) < x) ++q;
         while (q > 0 && at(q - 1) >= x) --q;
-        return uint8_t(q);
+        return q;
     }
 };
 
@@ -299,11 +310,57 @@ inline void set_node_box(HierNode& nd, const DFrame& p, const Box& b) {
         return;
     }
     for (int a = 0; a < 3; ++a) {
-        nd.lo[a] = p.ax[a].down(b.lo[a]);
-        nd.hi[a] = p.ax[a].up(b.hi[a]);
+        nd.lo[a] = uint8_t(p.ax[a].down(b.lo[a]));
+        nd.hi[a] = uint8_t(p.ax[a].up(b.hi[a]));
         // Only a degenerate parent could invert them; then the whole parent range.
         if (nd.lo[a] > nd.hi[a]) nd.lo[a] = 0, nd.hi[a] = 255;
     }
+}
+
+// Two doubles, one per sibling of a pair: GCC/Clang vector extensions, one SSE2 register on
+// x86-64. The same IEEE operations as the scalar code.
+typedef double HierV2 __attribute__((vector_size(16)));
+typedef int64_t HierM2 __attribute__((vector_size(16)));
+
+// The four children of a node, two at a time: each decoded exactly as DFrame::child does
+// (HierAxis::at: the same operations, so the same doubles) and slab-tested exactly as
+// box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the
+// verdict changes nothing, since t0 only grows and t1 only shrinks). Returns the mask of
+// children entered; their boxes and entry t in cb, t0.
+inline int children_slab(const DFrame& fr, const HierNode* nd, const Ray& r, double tbest,
+                         DBox cb[4], double t0[4]) {
+    int mask = 0;
+    for (int p = 0; p < 4; p += 2) {
+        const HierNode& n0 = nd[p];
+        const HierNode& n1 = nd[p + 1];
+        HierV2 vt0 = {r.tmin, r.tmin}, vt1 = {tbest, tbest};
+        HierV2 vlo[3], vhi[3];
+        for (int a = 0; a < 3; ++a) {
+            const HierAxis& ax = fr.ax[a];
+            const HierV2 ql = {double(n0.lo[a]), double(n1.lo[a])};
+            const HierV2 qh = {double(n0.hi[a]), double(n1.hi[a])};
+            const HierV2 lo = ax.lo + ql * ax.step, hi = ax.lo + qh * ax.step;
+            const HierV2 top = {ax.hi, ax.hi};
+            // std::min(v, hi) is (hi < v) ? hi : v.
+            vlo[a] = top < lo ? top : lo;
+            vhi[a] = top < hi ? top : hi;
+            const double inv = r.inv_d[a], o = r.o[a];
+            const HierV2 ta = (vlo[a] - o) * inv, tb = (vhi[a] - o) * inv;
+            const HierM2 sw = ta > tb;
+            const HierV2 tn = sw ? tb : ta, tf = sw ? ta : tb;
+            vt0 = tn > vt0 ? tn : vt0;
+            vt1 = tf < vt1 ? tf : vt1;
+        }
+        const HierM2 in = vt0 <= vt1;
+        for (int c = 0; c < 2; ++c) {
+            const HierNode& n = nd[p + c];
+            if (!in[c] || n.lo[0] > n.hi[0]) continue;
+            mask |= 1 << (p + c);
+            t0[p + c] = vt0[c];
+            for (int a = 0; a < 3; ++a) cb[p + c].lo[a] = vlo[a][c], cb[p + c].hi[a] = vhi[a][c];
+        }
+    }
+    return mask;
 }
 
 inline bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
@@ -404,15 +461,12 @@ struct HierScene {
         double lo = hf.hlo, hi = hf.hhi;
         if (hf.K > 0) {
             const HierRange rg = ranges[size_t(hf.rfirst + leaf)];
-            const HierAxis hax(hf.hlo, hf.hhi);
+            const HierAxis hax(hf.hlo, hf.hhi, kHierRangeSteps);
             lo = hax.at(rg.lo);
             hi = hax.at(rg.hi);
         }
         ++hit.leaves;
-        // A small leaf is cheaper scanned cell by cell than descended (the 2D test of a
-        // sub-triangle costs several cells' culling tests).
-        if (t.s <= kHierScanLeaf || touches_coarser_edge(f, t))
-            return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
+        if (touches_coarser_edge(f, t)) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         struct Sub {
             detail::HierTri t;
             detail::CornerProj c[3];
@@ -423,8 +477,12 @@ struct HierScene {
         Sub& root = stack[sp++];
         root.t = t;
         for (int q = 0; q < 3; ++q) root.c[q] = corner_proj(t, q, N, M, fp);
+        // The leaf's own 2D test: many leaves whose box the ray enters it misses.
         ++hit.subs;
-        if (!ray_in_segments(root.c, lo, hi, fp, root.tlb)) return false;
+        if (!ray_in_segments(root.c, lo, hi, fp, root.tlb) || root.tlb > tbest) return false;
+        // A small leaf is cheaper scanned cell by cell than descended (the 2D test of a
+        // sub-triangle costs several cells' culling tests).
+        if (t.s <= kHierScanLeaf) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         detail::PointCache cache;
         bool better = false;
         while (sp > 0) {
@@ -579,11 +637,15 @@ struct HierScene {
                 return;
             }
             const int start = sp;
+            double t0[4];
+            detail::DBox cb[4];
+            const int entered = detail::children_slab(fr, base + first, r, tbest, cb, t0);
+            hit.nodes += 4;
             for (int c = 0; c < 4; ++c) {
-                ++hit.nodes;
+                if (!(entered & (1 << c))) continue;
                 Entry& x = stack[sp];
-                if (!fr.child(base[first + c], x.b) || !detail::box_slab(x.b, r, tbest, x.t0))
-                    continue;
+                x.b = cb[c];
+                x.t0 = t0[c];
                 x.q = 4 * q + c;
                 x.level = level + 1;
                 for (int k = sp++; k > start && stack[k - 1].t0 < stack[k].t0; --k)
@@ -753,14 +815,14 @@ private:
         if (hf.K == 0) return rootb;
         // Leaf ranges inside the face's range.
         HierRange* rg = ranges.data() + hf.rfirst;
-        const HierAxis hax(hf.hlo, hf.hhi);
+        const HierAxis hax(hf.hlo, hf.hhi, kHierRangeSteps);
         for (size_t q = 0; q < hlo.size(); ++q) {
             if (!(hlo[q] <= hhi[q])) {
-                rg[q] = {0, 255};  // a virtual leaf: never entered
+                rg[q] = {0, uint16_t(kHierRangeSteps)};  // a virtual leaf: never entered
                 continue;
             }
-            rg[q].lo = hax.down(hlo[q]);
-            rg[q].hi = hax.up(hhi[q]);
+            rg[q].lo = uint16_t(hax.down(hlo[q]));
+            rg[q].hi = uint16_t(hax.up(hhi[q]));
         }
         // Codes top down, each inside its parent's decoded box (what the traversal sees).
         HierNode* base = nodes.data() + hf.first;
