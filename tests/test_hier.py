@@ -229,17 +229,22 @@ def test_every_displacement_type_equals_brute_force(scene_name, N, rng_seed):
 
 
 @pytest.mark.parametrize("scene_name", ["icosphere", "tilted-icosphere", "wavy-sheet"])
-@pytest.mark.parametrize("N", [1, 4, 16, 64, 100])
-def test_hier_equals_direct_where_direct_is_exact(scene_name, N, rng_seed):
+@pytest.mark.parametrize("N, budget", [(1, 0.01), (4, 0.01), (16, 0.01), (64, 0.01),
+                                       (100, 0.01), (64, 0.001), (100, 0.0005)])
+def test_hier_equals_direct_where_direct_is_exact(scene_name, N, budget, rng_seed):
     """Same first hit as direct: hit/miss, t to 1e-12 of the scene size, the face except on a
     base edge. Where direct disagrees with brute force (a case the walk does not search, see
-    README), hier is held to brute force instead; that only happens on twisted meshes."""
+    README), hier is held to brute force instead; that only happens on twisted meshes. The
+    small budgets cap the depth, so leaves are wide and descended on the fly rather than
+    scanned."""
     scene = SCENES[scene_name]()
     o, d = sphere_rays(3000, rng_seed + N)
     a = db.method("direct", N=N, threads=2)
     a.prepare(scene)
-    b = _hier(N)
-    b.prepare(scene)
+    b = _hier(N, budget=budget)
+    st = b.prepare(scene)
+    if budget < 0.01 and scene.num_faces * N * N > 0:
+        assert st.extra["max_leaf"] > 4  # the descent path, not the scan
     ha, hb = a.trace(o, d), b.trace(o, d)
     assert hb.stats["overruns"] == 0
     same = ha.hit == hb.hit
@@ -305,6 +310,16 @@ def test_node_storage_within_budget(N, budget):
     assert st.extra["node_bytes"] == m.node_bytes()
     assert m.memory_bytes() > m.node_bytes()
     assert st.micro_triangles == micro
+
+
+@pytest.mark.parametrize("N, K", [(64, 4), (256, 6), (1024, 8)])
+def test_default_layout_keeps_leaves_of_four(N, K):
+    """At the default budget the 6-byte node boxes leave room for leaves of 4 cells a side:
+    the depth grows with log N (the cells per ray stay flat) within 1 % of pretess."""
+    m = _hier(N)
+    st = m.prepare(db.scene("icosphere"))
+    assert (st.extra["max_depth"], st.extra["max_leaf"]) == (K, 4)
+    assert m.node_bytes() <= 0.01 * PRETESS_BYTES_PER_TRI * 20 * N * N
 
 
 def test_budget_too_small_for_the_widest_leaf():
