@@ -42,46 +42,86 @@ struct DirectStats {
 
 namespace detail {
 
+// A cell corner as the walk keeps it: what the side test, the step, the lower bound and the
+// micro-triangle test read, with its displaced point already in the ray's sheared frame (a cell
+// shares two corners with the previous one, so each is transformed once). P and n are read
+// only where the corner is made.
 struct Corner {
     int g[3];         // grid coordinates, g[0] + g[1] + g[2] = N
-    GridPoint pt;
     bool plus;        // sigma >= 0 (zero counts as +, one fixed way, so ties cannot leak)
-    bool tiny;        // |sigma| at rounding level: the ray's line meets this ruling
     double proj;      // lowest t of the corner's shell segment projected on the ray
+    V3 S;             // displaced point
+    Sheared sh;       // S in the ray's sheared frame (the watertight test's)
 };
 
+constexpr int kNext[3] = {1, 2, 0}, kPrev[3] = {2, 0, 1};
+
+// The corner m whose opposite edge goes (-, +) in winding order (exit) or (+, -) (entry), from
+// the three signs as bits (bit m: corner m is +), or -1.
+constexpr int side_change(int signs, bool exit) {
+    for (int m = 0; m < 3; ++m) {
+        const bool a = (signs >> kNext[m]) & 1, b = (signs >> kPrev[m]) & 1;
+        if (exit ? (!a && b) : (a && !b)) return m;
+    }
+    return -1;
+}
+constexpr int8_t kExit[8] = {side_change(0, true), side_change(1, true), side_change(2, true),
+                             side_change(3, true), side_change(4, true), side_change(5, true),
+                             side_change(6, true), side_change(7, true)};
+constexpr int8_t kEntry[8] = {side_change(0, false), side_change(1, false),
+                              side_change(2, false), side_change(3, false),
+                              side_change(4, false), side_change(5, false),
+                              side_change(6, false), side_change(7, false)};
+
+// Corners in winding order are c[slot[0]], c[slot[1]], c[slot[2]]: a step reorders two slot
+// indices instead of moving two corners.
 struct Cell {
     int idx[3];
     bool upper;
+    int slot[3];
     Corner c[3];
+    const Corner& at(int m) const { return c[slot[m]]; }
+    int signs() const { return int(at(0).plus) | int(at(1).plus) << 1 | int(at(2).plus) << 2; }
 };
 
 struct Walker {
-    const ShellScene& sc;
     const Ray& r;
-    int64_t f;
+    FaceGrid grid;  // face f's level-N grid (grid.hpp), its constants read once per face
     int N;
     double inv_dd, dd;
     double h_lo, h_hi;
 
-    Corner corner(const int g[3]) const {
-        Corner k;
+    Walker(const ShellScene& sc, const Ray& ray, int64_t f, double inv_dd_, double lo,
+           double hi)
+        : r(ray), grid(sc.mesh, sc.prog, f, sc.mesh.N[f]), N(sc.mesh.N[f]), inv_dd(inv_dd_),
+          dd(1.0 / inv_dd_), h_lo(lo), h_hi(hi) {}
+
+    // Makes the corner at grid coordinates g. `tiny` (if asked for): |sigma| is at rounding
+    // level, the ray's line meets this ruling.
+    void corner(const int g[3], Corner& k, bool* tiny = nullptr) const {
         for (int q = 0; q < 3; ++q) k.g[q] = g[q];
-        k.pt = grid_point(sc.mesh, sc.prog, f, N, g[0], g[1], g[2]);
-        const V3 rel = k.pt.P - r.o;
-        const double sigma = dot(k.pt.n, cross(r.d, rel));
+        V3 P, n, S;
+        grid.place(g[0], g[1], g[2], P, n, S);
+        const V3 rel = P - r.o;
+        const double sigma = dot(n, cross(r.d, rel));
         k.plus = sigma >= 0;
-        k.tiny = sigma * sigma <= 1e-24 * dot(k.pt.n, k.pt.n) * dd * dot(rel, rel);
-        double base = dot(rel, r.d), slope = dot(k.pt.n, r.d);
+        if (tiny) *tiny = sigma * sigma <= 1e-24 * dot(n, n) * dd * dot(rel, rel);
+        double base = dot(rel, r.d), slope = dot(n, r.d);
         // The corner's shell segment, and S itself (off that segment on a level transition).
-        k.proj = std::min(base + std::min(h_lo * slope, h_hi * slope), dot(k.pt.S - r.o, r.d)) *
+        k.proj = std::min(base + std::min(h_lo * slope, h_hi * slope), dot(S - r.o, r.d)) *
                  inv_dd;
-        return k;
+        k.S = S;
+        k.sh = shear_point(r, S);
     }
 
-    void make_cell(Cell& cell, int i, int j, int k, bool upper) const {
+    // `degenerate` (if asked for): all three corner rulings meet the line (they are
+    // concurrent on it, e.g. a ray through the centre of a sphere with radial normals), so the
+    // side test carries no information.
+    void make_cell(Cell& cell, int i, int j, int k, bool upper,
+                   bool* degenerate = nullptr) const {
         cell.idx[0] = i, cell.idx[1] = j, cell.idx[2] = k;
         cell.upper = upper;
+        bool tiny[3];
         for (int m = 0; m < 3; ++m) {
             int g[3] = {i, j, k};
             if (upper) {
@@ -89,45 +129,34 @@ struct Walker {
             } else {
                 g[m] += 1;
             }
-            cell.c[m] = corner(g);
+            cell.slot[m] = m;
+            corner(g, cell.c[m], degenerate ? &tiny[m] : nullptr);
         }
+        if (degenerate) *degenerate = tiny[0] && tiny[1] && tiny[2];
     }
 
-    // All three corner rulings meet the line (they are concurrent on it, e.g. a ray through
-    // the centre of a sphere with radial normals): the side test carries no information.
-    static bool degenerate(const Cell& c) { return c.c[0].tiny && c.c[1].tiny && c.c[2].tiny; }
-
-    static bool mixed(const Cell& c) {
-        return !(c.c[0].plus == c.c[1].plus && c.c[1].plus == c.c[2].plus);
-    }
+    static bool mixed(const Cell& c) { return c.signs() != 0 && c.signs() != 7; }
     // Corner opposite the exit edge (signs (-, +) in winding order), or -1.
-    static int exit_corner(const Cell& c) {
-        for (int m = 0; m < 3; ++m)
-            if (!c.c[(m + 1) % 3].plus && c.c[(m + 2) % 3].plus) return m;
-        return -1;
-    }
-    static int entry_corner(const Cell& c) {
-        for (int m = 0; m < 3; ++m)
-            if (c.c[(m + 1) % 3].plus && !c.c[(m + 2) % 3].plus) return m;
-        return -1;
-    }
+    static int exit_corner(const Cell& c) { return kExit[c.signs()]; }
+    static int entry_corner(const Cell& c) { return kEntry[c.signs()]; }
     // A lower cell's edge opposite corner m lies on the base triangle's boundary iff idx[m]==0.
     static bool has_neighbor(const Cell& c, int m) { return c.upper || c.idx[m] > 0; }
 
     // Steps across the edge opposite corner m: the far corner is the reflection of corner m,
     // the two shared corners are reused (one new displacement evaluation per step).
     void step(Cell& c, int m) const {
-        int m1 = (m + 1) % 3, m2 = (m + 2) % 3;
+        const int m1 = kNext[m], m2 = kPrev[m];
+        const Corner &a = c.at(m), &b1 = c.at(m1), &b2 = c.at(m2);
         int g[3];
-        for (int q = 0; q < 3; ++q) g[q] = c.c[m1].g[q] + c.c[m2].g[q] - c.c[m].g[q];
+        for (int q = 0; q < 3; ++q) g[q] = b1.g[q] + b2.g[q] - a.g[q];
         if (c.upper) {
             c.idx[m] += 1;
         } else {
             c.idx[m] -= 1;
         }
         c.upper = !c.upper;
-        std::swap(c.c[m1], c.c[m2]);
-        c.c[m] = corner(g);
+        std::swap(c.slot[m1], c.slot[m2]);
+        corner(g, c.c[c.slot[m]]);
     }
 
     Cell neighbor(const Cell& c, int m) const {
@@ -137,7 +166,7 @@ struct Walker {
     }
 
     static double lower_bound(const Cell& c) {
-        return std::min(c.c[0].proj, std::min(c.c[1].proj, c.c[2].proj));
+        return std::min(c.at(0).proj, std::min(c.at(1).proj, c.at(2).proj));
     }
     static bool same(const Cell& a, const Cell& b) {
         return a.upper == b.upper && a.idx[0] == b.idx[0] && a.idx[1] == b.idx[1] &&
@@ -173,20 +202,21 @@ struct Walker {
     bool test(const Cell& c, DirectHit& hit, double& tbest) const {
         ++hit.cells;
         TriHit th;
-        if (!intersect_triangle(r, c.c[0].pt.S, c.c[1].pt.S, c.c[2].pt.S, r.tmin, tbest, th))
-            return false;
+        const Corner &A = c.at(0), &B = c.at(1), &C = c.at(2);
+        if (!intersect_sheared(A.sh, B.sh, C.sh, r.tmin, tbest, th)) return false;
         tbest = th.t;
         hit.t = th.t;
-        hit.prim = int32_t(f);
+        hit.prim = int32_t(grid.f);
+        // Base barycentrics of the corners as grid_point gives them (steps times 1/N).
         const double wq[3] = {th.u, th.v, th.w};
         double bb = 0, bc = 0;
         for (int m = 0; m < 3; ++m) {
-            bb += wq[m] * c.c[m].pt.bary[1];
-            bc += wq[m] * c.c[m].pt.bary[2];
+            bb += wq[m] * (c.at(m).g[1] * grid.invN);
+            bc += wq[m] * (c.at(m).g[2] * grid.invN);
         }
         hit.b = bb;
         hit.c = bc;
-        hit.normal = normalize(cross(c.c[1].pt.S - c.c[0].pt.S, c.c[2].pt.S - c.c[0].pt.S));
+        hit.normal = normalize(cross(B.S - A.S, C.S - A.S));
         return true;
     }
 
@@ -218,9 +248,10 @@ struct Walker {
     // column.
     bool test_with_border(const Cell& c, DirectHit& hit, double& tbest) const {
         bool own = test(c, hit, tbest);
+        if (!grid.coarser_edge) return own;
         for (int m = 0; m < 3; ++m) {
             if (c.idx[m] != 0) continue;
-            const int Ne = sc.mesh.edge_N ? sc.mesh.edge_N[3 * f + m] : N;
+            const int Ne = grid.Ne[m];
             if (Ne < N) {
                 own = false;
                 test_strip(c, m, Ne, hit, tbest);
@@ -242,10 +273,11 @@ struct Walker {
         int gi[3];
         bool up;
         locate(in.bary, gi, up);
-        make_cell(cell, gi[0], gi[1], gi[2], up);
+        bool degenerate;
+        make_cell(cell, gi[0], gi[1], gi[2], up, &degenerate);
         locate(out.bary, end.idx, end.upper);
 
-        if (degenerate(cell)) return false;
+        if (degenerate) return false;
         if (!mixed(cell)) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
@@ -314,6 +346,7 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
     // Hits in the closed interval [t_min, t_max] (README): the tests below are t < t_best.
     double tbest = std::nextafter(r.tmax, INFINITY);
     const double inv_dd = 1.0 / dot(r.d, r.d);
+    const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
         if (!sc.walkable[f]) {
             ++st.exact_faces;
@@ -321,9 +354,11 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
             search_face(sc, r, f, hit, tb);
             return;
         }
+        if (!sc.slabs[f].may_meet(r, o1, tb)) return;  // cheap first (shell_scene.hpp)
         ShellTri s = shell_tri(sc.mesh, f);
         ShellIntervals iv = line_shell(r, s);
-        detail::Walker w{sc, r, f, sc.mesh.N[f], inv_dd, 1.0 / inv_dd, s.h_lo, s.h_hi};
+        if (iv.count == 0) return;
+        detail::Walker w(sc, r, f, inv_dd, s.h_lo, s.h_hi);
         for (int q = 0; q < iv.count; ++q) {
             if (iv.out[q].t < r.tmin || iv.in[q].t > tb) continue;
             ++hit.shells;

@@ -44,12 +44,6 @@ struct HullNode {
 
 }  // namespace detail
 
-// The six (or, with snapped edges, more) prism corners of a node in the ray's sheared frame
-// (the frame of the watertight test: the ray is the Z axis through the origin and Z is t).
-struct Sheared {
-    double x, y, z;
-};
-
 // Whether the origin of the XY plane may lie in the convex hull of pts, conservatively: the
 // hull misses the origin iff some line through the origin and a point p_i has every other
 // point on one side of it or on it beyond the origin. Sides count only by more than the
@@ -89,9 +83,9 @@ struct HullSearch {
     int reach[3];          // snapped-point reach along the edge opposite each corner (0: none)
     int64_t cells = 0, nodes = 0;
 
-    Sheared shear(const V3& a) const {
-        return {a[r.kx] - r.Sx * a[r.kz], a[r.ky] - r.Sy * a[r.kz], r.Sz * a[r.kz]};
-    }
+    // The six (or, with snapped edges, more) prism corners of a node are taken in the ray's
+    // sheared frame (Sheared, ray.hpp).
+    Sheared shear(const V3& a) const { return shear_vec(r, a); }
 
     HullSearch(const MeshView& mesh, const DispProgram& pr, const Ray& ray, int64_t face)
         : m(mesh), prog(pr), r(ray), f(face), N(mesh.N[face]), h_lo(mesh.h_lo[face]),

@@ -41,20 +41,31 @@ struct TriHit {
     double u, v, w;  // weights of A, B, C
 };
 
-// Hit of triangle (A, B, C) with t in [tmin, tmax); false otherwise.
-inline bool intersect_triangle(const Ray& r, V3 A, V3 B, V3 C, double tmin, double tmax,
-                               TriHit& out) {
-    const V3 a = A - r.o, b = B - r.o, c = C - r.o;
-    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
-    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
-    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
-    const double U = Cx * By - Cy * Bx;
-    const double V = Ax * Cy - Ay * Cx;
-    const double W = Bx * Ay - By * Ax;
+// A point relative to the ray's origin in the ray's sheared frame (the frame of the watertight
+// test: the ray is the Z axis through the origin, and Z is t for points on the ray).
+struct Sheared {
+    double x, y, z;
+};
+
+// A vector in the sheared frame (no translation), and a point (relative to the origin).
+inline Sheared shear_vec(const Ray& r, const V3& a) {
+    const double az = a[r.kz];
+    return {a[r.kx] - r.Sx * az, a[r.ky] - r.Sy * az, r.Sz * az};
+}
+inline Sheared shear_point(const Ray& r, const V3& A) { return shear_vec(r, A - r.o); }
+
+// The watertight test on corners already in the sheared frame: a kernel that meets each
+// vertex in several triangles (direct's walk: a cell shares two corners with the previous
+// one) transforms it once. Bitwise the same as intersect_triangle on the untransformed corners.
+inline bool intersect_sheared(const Sheared& a, const Sheared& b, const Sheared& c, double tmin,
+                              double tmax, TriHit& out) {
+    const double U = c.x * b.y - c.y * b.x;
+    const double V = a.x * c.y - a.y * c.x;
+    const double W = b.x * a.y - b.y * a.x;
     if ((U < 0 || V < 0 || W < 0) && (U > 0 || V > 0 || W > 0)) return false;
     const double det = U + V + W;
     if (det == 0) return false;
-    const double T = U * (r.Sz * a[r.kz]) + V * (r.Sz * b[r.kz]) + W * (r.Sz * c[r.kz]);
+    const double T = U * a.z + V * b.z + W * c.z;
     const double t = T / det;
     if (!(t >= tmin && t < tmax)) return false;
     out.t = t;
@@ -62,6 +73,13 @@ inline bool intersect_triangle(const Ray& r, V3 A, V3 B, V3 C, double tmin, doub
     out.v = V / det;
     out.w = W / det;
     return true;
+}
+
+// Hit of triangle (A, B, C) with t in [tmin, tmax); false otherwise.
+inline bool intersect_triangle(const Ray& r, V3 A, V3 B, V3 C, double tmin, double tmax,
+                               TriHit& out) {
+    return intersect_sheared(shear_point(r, A), shear_point(r, B), shear_point(r, C), tmin, tmax,
+                             out);
 }
 
 // The infinite line through the ray against a triangle, with a relative edge tolerance:

@@ -1,6 +1,8 @@
 // What `direct` and `march` share: the base mesh, per-face bounds and the top-level BVH over
 // the faces' shell boxes. Nothing per micro-triangle is stored.
 #pragma once
+#include <algorithm>
+#include <cmath>
 #include <vector>
 
 #include "bvh.hpp"
@@ -57,24 +59,89 @@ inline bool columns_convex(const ShellTri& s) {
     return dot(r1, r1) + dot(r2, r2) <= tol * tol * (dot(D1, D1) + dot(D2, D2));
 }
 
+// Four slabs that hold a face's shell: along the base triangle's normal m and along the three
+// in-plane edge normals m x (p_b - p_a), each from the lowest to the highest of the six shell
+// corners (their convex hull holds the shell and every micro-triangle), padded by 1e-9 of the
+// corners' coordinate scale, millions of ulps above the rounding of the test. A ray that meets
+// none of its face's micro-triangles in [t_min, t_best] is usually outside one of them: much
+// cheaper to find out than the shell's five surfaces (line_shell), and most faces whose box a
+// ray meets are missed. (cache.hpp tests the same slabs before tessellating a face.)
+struct ShellSlabs {
+    V3 u[4];
+    double lo[4], hi[4];
+    double pad[4];  // per unit of |o|_1: the padding for the rounding of u . o
+
+    static ShellSlabs make(const ShellTri& s) {
+        ShellSlabs fs;
+        const V3 m = cross(s.p[1] - s.p[0], s.p[2] - s.p[0]);
+        fs.u[0] = m;
+        for (int q = 0; q < 3; ++q) fs.u[q + 1] = cross(m, s.p[(q + 2) % 3] - s.p[(q + 1) % 3]);
+        V3 c[6];
+        double scale = 0;
+        for (int q = 0; q < 3; ++q) {
+            c[2 * q] = s.p[q] + s.h_lo * s.n[q];
+            c[2 * q + 1] = s.p[q] + s.h_hi * s.n[q];
+            for (int k = 0; k < 2; ++k)
+                scale = std::max(scale, std::fabs(c[2 * q + k].x) + std::fabs(c[2 * q + k].y) +
+                                            std::fabs(c[2 * q + k].z));
+        }
+        for (int k = 0; k < 4; ++k) {
+            double lo = INFINITY, hi = -INFINITY;
+            for (const V3& x : c) lo = std::min(lo, dot(fs.u[k], x)), hi = std::max(hi, dot(fs.u[k], x));
+            const double u1 = std::fabs(fs.u[k].x) + std::fabs(fs.u[k].y) + std::fabs(fs.u[k].z);
+            const double padding = 1e-9 * u1 * scale;
+            fs.lo[k] = lo - padding;
+            fs.hi[k] = hi + padding;
+            fs.pad[k] = 1e-9 * u1;
+        }
+        return fs;
+    }
+
+    // False only if the ray misses the slabs' intersection for t in [t_min, t_best].
+    bool may_meet(const Ray& r, double o1, double tbest) const {
+        double t0 = r.tmin, t1 = tbest;
+        for (int k = 0; k < 4; ++k) {
+            const double pk = pad[k] * o1;
+            const double a = dot(u[k], r.o), b = dot(u[k], r.d);
+            const double lo_k = lo[k] - pk - a, hi_k = hi[k] + pk - a;  // bounds on t b
+            if (b == 0) {
+                if (lo_k > 0 || hi_k < 0) return false;
+                continue;
+            }
+            const double inv = 1.0 / b;
+            double ta = lo_k * inv, tb = hi_k * inv;
+            if (ta > tb) std::swap(ta, tb);
+            if (ta > t0) t0 = ta;
+            if (tb < t1) t1 = tb;
+            if (t0 > t1) return false;
+        }
+        return true;
+    }
+};
+
 struct ShellScene {
     MeshView mesh;
     DispProgram prog;
     Bvh bvh;
     std::vector<uint8_t> walkable;  // (F,): columns_convex, so the walk alone is exact there
+    std::vector<ShellSlabs> slabs;   // (F,): a cheap first test of each face's shell
     bool walk = true;                // false: every face is searched exactly (direct's `walk`)
 
     void build() {
         walkable.assign(size_t(mesh.num_faces), 0);
         std::vector<Box> boxes(size_t(mesh.num_faces));
+        slabs.resize(size_t(mesh.num_faces));
         for (int64_t f = 0; f < mesh.num_faces; ++f) {
             const ShellTri s = shell_tri(mesh, f);
+            slabs[f] = ShellSlabs::make(s);
             walkable[f] = walk && columns_convex(s);
             boxes[f] = shell_box(s);
         }
         bvh.build(boxes);
     }
-    size_t memory_bytes() const { return bvh.memory_bytes() + walkable.capacity(); }
+    size_t memory_bytes() const {
+        return bvh.memory_bytes() + walkable.capacity() + slabs.capacity() * sizeof(ShellSlabs);
+    }
 };
 
 }  // namespace dispbench
