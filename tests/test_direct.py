@@ -146,3 +146,34 @@ def test_counters_and_memory():
         mems.append(m.memory_bytes())
     assert mems[0] == mems[1] == mems[2]
     assert mems[0] < 64 * 1024
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e5])
+@pytest.mark.parametrize("N", [3, 16])
+def test_far_scene_and_far_rays_match_brute_force(offset, N, rng_seed):
+    """An icosphere moved `offset` away from the origin, shot from 100x farther still: the
+    face tests before the walk (slabs padded against the rounding of u . o, shell_scene.hpp)
+    and the walk's side tests keep every hit of brute force, at the same face and t."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=1)
+    v = np.asarray(mesh.vertices)
+    c = np.array([offset, -0.5 * offset, 0.25 * offset])
+    scene = db.Scene(v + c, mesh.faces, v / np.linalg.norm(v, axis=1, keepdims=True),
+                     displacement={"type": "sphere", "radius": 1.05, "center": c.tolist()})
+    rng = np.random.default_rng(rng_seed + N)
+    n = 1500
+    target = c + rng.normal(size=(n, 3)) * 0.7
+    o = c + rng.normal(size=(n, 3)) * 100 * offset
+    d = target - o
+    tris, face_of, _ = micro_mesh(scene, N)
+    t_ref, i_ref = brute_force(tris, o, d)
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    ref = np.isfinite(t_ref)
+    assert ref.sum() > 0.3 * n
+    np.testing.assert_array_equal(h.hit, ref)
+    np.testing.assert_array_equal(h.prim[ref], face_of[i_ref[ref]])
+    np.testing.assert_allclose(h.t[ref], t_ref[ref], rtol=1e-9)

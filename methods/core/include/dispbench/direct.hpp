@@ -174,17 +174,29 @@ struct Walker {
     }
 
     // The cell containing barycentrics (a, b, c), clamped into the grid.
-    void locate(const double bary_in[3], int out[3], bool& upper) const {
+    // `depth` (if asked for): how far inside the cell the point lies, in grid steps from its
+    // nearest edge, or -1 where the point had to be moved into the grid.
+    void locate(const double bary_in[3], int out[3], bool& upper, double* depth = nullptr) const {
         double w[3], s = 0;
         for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, bary_in[q]));
         double frac[3];
         int sum = 0;
+        bool clamped = false;
         for (int q = 0; q < 3; ++q) {
             double x = (s > 0 ? w[q] / s : 1.0 / 3) * N;
-            int v = std::clamp(int(std::floor(x)), 0, N - 1);
+            const int fl = int(std::floor(x));
+            int v = std::clamp(fl, 0, N - 1);
+            clamped |= v != fl;
             out[q] = v;
             frac[q] = x - v;
             sum += v;
+        }
+        if (depth) {
+            *depth = -1;
+            if (!clamped && sum == N - 1)  // lower cell: x_q >= out_q
+                *depth = std::min({frac[0], frac[1], frac[2]});
+            else if (!clamped && sum == N - 2)  // upper cell: x_q <= out_q + 1
+                *depth = std::min({1 - frac[0], 1 - frac[1], 1 - frac[2]});
         }
         while (sum > N - 1) {  // a grid vertex: any lower cell touching it
             int q = (out[0] > 0) ? 0 : (out[1] > 0 ? 1 : 2);
@@ -272,13 +284,15 @@ struct Walker {
         Cell cell, end;
         int gi[3];
         bool up;
-        locate(in.bary, gi, up);
+        double depth;
+        locate(in.bary, gi, up, &depth);
         bool degenerate;
         make_cell(cell, gi[0], gi[1], gi[2], up, &degenerate);
         locate(out.bary, end.idx, end.upper);
 
         if (degenerate) return false;
-        if (!mixed(cell)) {
+        const bool found_at_once = mixed(cell);
+        if (!found_at_once) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
             test_with_border(cell, hit, tbest);
@@ -300,9 +314,14 @@ struct Walker {
             if (!found) return false;
         }
         // The cell before the entry cell: the entry barycentrics are rounded, and the interval
-        // may begin a cell early or late.
+        // may begin a cell early or late. Not where the entry point lies well inside the entry
+        // cell (millions of times its rounding): the line then crosses into the entry cell's
+        // convex column before it enters the shell, so it meets the cell before only outside
+        // the shell, where no micro-triangle of that cell lies (snapped strips excepted).
+        const bool entry_inside = found_at_once && depth > 1e-6 && !grid.coarser_edge;
         const int back = entry_corner(cell);
-        if (has_neighbor(cell, back)) test_with_border(neighbor(cell, back), hit, tbest);
+        if (!entry_inside && has_neighbor(cell, back))
+            test_with_border(neighbor(cell, back), hit, tbest);
 
         const int cap = 2 * N + 8;
         int after_end = -1;
@@ -348,13 +367,16 @@ inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
     const double inv_dd = 1.0 / dot(r.d, r.d);
     const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+        // Most faces whose box the ray meets are missed: the four slabs around the shell
+        // (shell_scene.hpp) tell most of them apart before the shell's five surfaces or the
+        // exact search are set up.
+        if (!sc.slabs[f].may_meet(r, o1, tb)) return;
         if (!sc.walkable[f]) {
             ++st.exact_faces;
             ++hit.shells;
             search_face(sc, r, f, hit, tb);
             return;
         }
-        if (!sc.slabs[f].may_meet(r, o1, tb)) return;  // cheap first (shell_scene.hpp)
         ShellTri s = shell_tri(sc.mesh, f);
         ShellIntervals iv = line_shell(r, s);
         if (iv.count == 0) return;
