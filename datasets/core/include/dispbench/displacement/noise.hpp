@@ -34,6 +34,7 @@
 #pragma once
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 #include "program.hpp"
 
@@ -60,19 +61,44 @@ inline double noise_fade(double t) { return t * t * t * (t * (t * 6.0 - 15.0) + 
 
 inline double noise_lerp(double t, double a, double b) { return a + t * (b - a); }
 
-// Perlin's 12 cube-edge gradients (and 4 repeats), (+-1, +-1, 0) in some order.
+// Perlin's 12 cube-edge gradients (and 4 repeats), (+-1, +-1, 0) in some order: hash h picks
+// u = h < 8 ? x : y, v = h < 4 ? y : (h == 12 || h == 14 ? x : z), negated by bits 0 and 1.
+// The choices are table lookups rather than branches: the hash is random, so branches on it
+// mispredict about half the time (9 per octave, the largest cost of the noise). Multiplying by
+// +-1.0 is exact and gives -u bitwise, so the values are those of the branches.
+inline constexpr int8_t kGradU[16] = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1};
+inline constexpr int8_t kGradV[16] = {1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2, 2, 0, 2, 0, 2};
+inline constexpr double kGradSignU[16] = {1, -1, 1, -1, 1, -1, 1, -1, 1, -1, 1, -1, 1, -1, 1, -1};
+inline constexpr double kGradSignV[16] = {1, 1, -1, -1, 1, 1, -1, -1, 1, 1, -1, -1, 1, 1, -1, -1};
+
 inline double noise_grad(int hash, double x, double y, double z) {
-    int h = hash & 15;
-    double u = h < 8 ? x : y;
-    double v = h < 4 ? y : (h == 12 || h == 14 ? x : z);
-    return ((h & 1) == 0 ? u : -u) + ((h & 2) == 0 ? v : -v);
+    const int h = hash & 15;
+    const double c[3] = {x, y, z};
+    return kGradSignU[h] * c[kGradU[h]] + kGradSignV[h] * c[kGradV[h]];
+}
+
+// std::floor(x) and its integer without the libm call (a call clobbers every xmm register, so
+// the octave's live values are spilled around each of its three floors). Exact: truncation is
+// exact below 2^52, one step down for negative non-integers, and copysign keeps floor(-0.0) =
+// -0.0; std::floor beyond 2^52 (already integers) and for NaN.
+inline double noise_floor(double x, int64_t& i) {
+    if (!(std::fabs(x) < 0x1p52)) {
+        const double f = std::floor(x);
+        i = int64_t(f);
+        return f;
+    }
+    int64_t t = int64_t(x);
+    t -= double(t) > x;
+    i = t;
+    return std::copysign(double(t), x);
 }
 
 // Improved Perlin noise at (x, y, z); the lattice repeats every 256 units.
 inline double perlin3(const double* perm, double x, double y, double z) {
     auto p = [perm](int i) { return int(perm[i & 255]); };
-    double fx = std::floor(x), fy = std::floor(y), fz = std::floor(z);
-    int X = int(int64_t(fx) & 255), Y = int(int64_t(fy) & 255), Z = int(int64_t(fz) & 255);
+    int64_t ix, iy, iz;
+    const double fx = noise_floor(x, ix), fy = noise_floor(y, iy), fz = noise_floor(z, iz);
+    int X = int(ix & 255), Y = int(iy & 255), Z = int(iz & 255);
     x -= fx;
     y -= fy;
     z -= fz;
