@@ -332,3 +332,84 @@ def test_texture_without_uv_names_the_field() -> None:
     spec = {"type": "sum", "terms": [NOISE, {"type": "texture", "image": [[0.0, 1.0]]}]}
     with pytest.raises(ValueError, match=r"uv: displacement\.terms\[1\] is a texture"):
         _scene(spec, uv=False)
+
+
+# -- noise against a scalar reference of its definition --------------------------------------
+def _perlin_reference(perm: list[int], x: float, y: float, z: float) -> float:
+    """Perlin's improved noise exactly as written in 2002 (branches on the hash, math.floor),
+    in Python doubles with the evaluator's order of operations."""
+    import math
+
+    def p(i: int) -> int:
+        return perm[i & 255]
+
+    def fade(t: float) -> float:
+        return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+    def lerp(t: float, a: float, b: float) -> float:
+        return a + t * (b - a)
+
+    def grad(h: int, x: float, y: float, z: float) -> float:
+        h &= 15
+        u = x if h < 8 else y
+        v = y if h < 4 else (x if h in (12, 14) else z)
+        return (u if h & 1 == 0 else -u) + (v if h & 2 == 0 else -v)
+
+    fx, fy, fz = float(math.floor(x)), float(math.floor(y)), float(math.floor(z))
+    X, Y, Z = int(fx) & 255, int(fy) & 255, int(fz) & 255
+    x, y, z = x - fx, y - fy, z - fz
+    u, v, w = fade(x), fade(y), fade(z)
+    A, B = p(X) + Y, p(X + 1) + Y
+    AA, AB, BA, BB = p(A) + Z, p(A + 1) + Z, p(B) + Z, p(B + 1) + Z
+    return lerp(w, lerp(v, lerp(u, grad(p(AA), x, y, z), grad(p(BA), x - 1, y, z)),
+                        lerp(u, grad(p(AB), x, y - 1, z), grad(p(BB), x - 1, y - 1, z))),
+                lerp(v, lerp(u, grad(p(AA + 1), x, y, z - 1), grad(p(BA + 1), x - 1, y, z - 1)),
+                     lerp(u, grad(p(AB + 1), x, y - 1, z - 1),
+                          grad(p(BB + 1), x - 1, y - 1, z - 1))))
+
+
+def _noise_reference(spec: dict, P: np.ndarray) -> float:
+    perm = noise_permutation(spec["seed"])
+    total, weight, freq = 0.0, 1.0, spec["frequency"]
+    for o in range(spec["octaves"]):
+        sx, sy, sz = o * 31.7, o * 17.3, o * 11.9
+        n = _perlin_reference(perm, freq * P[0] + sx, freq * P[1] + sy, freq * P[2] + sz)
+        total += weight * (abs(n) if spec["turbulence"] else n)
+        weight *= spec["gain"]
+        freq *= spec["lacunarity"]
+    return spec["amplitude"] * total
+
+
+@pytest.mark.parametrize("turbulence", [False, True])
+def test_noise_bitwise_equals_the_branchy_reference(turbulence: bool) -> None:
+    """The evaluator's table-driven gradients and inline floor give, bit for bit, the heights of
+    Perlin's branchy code with libm floor: at lattice points, just off them (one ulp either
+    side), negative coordinates, around 2^31 and beyond 2^52 (where floor is the identity)."""
+    rng = np.random.default_rng(11)
+    pts = [rng.uniform(-300, 300, 3) for _ in range(40)]
+    pts += [np.array(q, float) for q in ([0, 0, 0], [1, 2, 3], [-1, -2, -3], [-0.5, 0.5, -7.0],
+                                          [2.0**31, -(2.0**31), 2.0**31 - 1],
+                                          [2.0**52, 3e16, -5e17],
+                                          [2.0**52 - 0.5, -(2.0**52) + 0.5, 1e15 + 0.25])]
+    ints = rng.integers(-50, 50, (20, 3)).astype(float)
+    pts += [np.nextafter(ints[i], ints[i] + s) for i in range(20) for s in (-1.0, 1.0)]
+    pts += list(ints)
+    spec = {"type": "noise", "amplitude": 0.7, "frequency": 1.0, "octaves": 4, "seed": 3,
+            "lacunarity": 2.0, "gain": 0.5, "turbulence": turbulence}
+    # One triangle per point, the point its first corner; at barycentrics (1, 0, 0) the
+    # evaluator's P = 1 * p0 + 0 * p1 + 0 * p2 is p0 exactly. Small and large points in two
+    # scenes, the other corners a hundredth of the scene's extent away (not degenerate).
+    h, ref = [], []
+    small = [q for q in pts if np.abs(q).max() < 1e6]
+    for group in (small, [q for q in pts if np.abs(q).max() >= 1e6]):
+        e = max(1.0, 1e-2 * max(np.abs(q).max() for q in group))
+        V = np.concatenate([np.stack([q, q + [e, 0, 0], q + [0, e, 0]]) for q in group])
+        F = np.arange(len(V), dtype=np.int32).reshape(-1, 3)
+        sc = Scene(V, F, np.tile([0.0, 0.0, 1.0], (len(V), 1)), displacement=spec)
+        h.append(sc.heights(np.arange(len(group), dtype=np.int32),
+                            np.tile([1.0, 0.0, 0.0], (len(group), 1))))
+        P = V[F[:, 0]] * 1.0 + V[F[:, 1]] * 0.0 + V[F[:, 2]] * 0.0
+        ref.append(np.array([_noise_reference(spec, q) for q in P]))
+    h, ref = np.concatenate(h), np.concatenate(ref)
+    assert np.isfinite(ref).all() and len(ref) == len(pts)
+    assert h.tobytes() == ref.tobytes()

@@ -9,8 +9,14 @@ from pathlib import Path
 import numpy as np
 
 from ..units import human_bytes
-from .common import (FigureContext, bytes_per_micro_triangle, human_count, render_scene,
-                     require_method, require_scene)
+from .common import (
+    FigureContext,
+    bytes_per_micro_triangle,
+    human_count,
+    render_scene,
+    require_method,
+    require_scene,
+)
 
 NAME = "fig10_terrain"
 METHOD = "hier"
