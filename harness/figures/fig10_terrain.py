@@ -33,9 +33,10 @@ def make(ctx: FigureContext) -> list[Path]:
     if "N_per_face" not in scene.meta:
         raise ValueError(f"{NAME}: scene {scene.name!r} has no meta['N_per_face']")
     levels = np.asarray(scene.meta["N_per_face"])
-    # Its cost on 2 threads is dominated by hier's build (every level-N grid height of the
-    # about 5e7 grid points is one 10-octave noise evaluation): the trace of the 307,200
-    # primary rays and their shadow rays takes seconds (README, section on the terrain).
+    # Cost, measured on the 2-core VM with 2 threads: hier's build evaluates 6.0e7 level-N grid
+    # heights (10-octave noise, about 18 s of CPU, nearly all of it the evaluator), the 307,200
+    # primary and about 195,000 shadow rays take about 4 s of CPU; 90 s wall for the whole
+    # figure on the shared, loaded machine.
     img, info = render_scene(ctx, scene, METHOD, levels, WIDTH, HEIGHT, 1, "shade")
     bpt, source = bytes_per_micro_triangle(ctx)
     caption = (
