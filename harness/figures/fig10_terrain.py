@@ -35,8 +35,8 @@ def make(ctx: FigureContext) -> list[Path]:
     levels = np.asarray(scene.meta["N_per_face"])
     # Cost, measured on the 2-core VM with 2 threads: hier's build evaluates 6.0e7 level-N grid
     # heights (10-octave noise, about 18 s of CPU, nearly all of it the evaluator), the 307,200
-    # primary and about 195,000 shadow rays take about 4 s of CPU; 90 s wall for the whole
-    # figure on the shared, loaded machine.
+    # primary and about 195,000 shadow rays take about 4 s of CPU; the whole figure 18 s wall
+    # (33 s CPU, 330 MB peak RSS) on a quiet machine, 90 s when it was shared and loaded.
     img, info = render_scene(ctx, scene, METHOD, levels, WIDTH, HEIGHT, 1, "shade")
     bpt, source = bytes_per_micro_triangle(ctx)
     caption = (
