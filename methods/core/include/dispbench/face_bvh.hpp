@@ -202,9 +202,10 @@ inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, Fa
     const int N = g.N;
     g.face = int32_t(f);
     // The displaced grid points, from the shared evaluator.
+    const FaceGrid fg(m, prog, f, N);
     for (int i = 0; i <= N; ++i)
         for (int j = 0; j <= N - i; ++j) {
-            const GridPoint p = grid_point(m, prog, f, N, i, j, N - i - j);
+            const GridPoint p = fg.point(i, j, N - i - j);
             double* o = g.points + 3 * point_index(N, i, j);
             o[0] = p.S.x, o[1] = p.S.y, o[2] = p.S.z;
         }

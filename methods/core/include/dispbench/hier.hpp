@@ -232,16 +232,14 @@ void hier_rows(const HierTri& t, int M, F&& visit) {
         }
 }
 
-inline GridPoint hier_grid_point(const MeshView& m, const DispProgram& prog, int64_t f, int N,
-                                 int M, int x0, int x1, int x2) {
-    return grid_point(m, prog, f, N, x0 - (M - N), x1, x2);
+inline GridPoint hier_grid_point(const FaceGrid& fg, int M, int x0, int x1, int x2) {
+    return fg.point(x0 - (M - fg.N), x1, x2);
 }
 
 // The point's displaced position, evaluated on first use.
-inline void hier_eval(const MeshView& m, const DispProgram& prog, int64_t f, int N,
-                      LeafPoint& p) {
+inline void hier_eval(const FaceGrid& fg, LeafPoint& p) {
     if (p.have) return;
-    const GridPoint g = grid_point(m, prog, f, N, p.g[0], p.g[1], p.g[2]);
+    const GridPoint g = fg.point(p.g[0], p.g[1], p.g[2]);
     p.S = g.S;
     p.b = g.bary[1];
     p.c = g.bary[2];
@@ -270,15 +268,14 @@ struct PointCache {
     PointCache() {
         for (auto& k : key) k[0] = -1;
     }
-    const LeafPoint& get(const MeshView& m, const DispProgram& prog, int64_t f, int N,
-                         const int g[3]) {
+    const LeafPoint& get(const FaceGrid& fg, const int g[3]) {
         const int slot = (g[1] * 7 + g[2]) & (kSize - 1);
         LeafPoint& p = pt[slot];
         if (key[slot][0] != g[1] || key[slot][1] != g[2]) {
             key[slot][0] = g[1], key[slot][1] = g[2];
             for (int q = 0; q < 3; ++q) p.g[q] = g[q];
             p.have = false;
-            hier_eval(m, prog, f, N, p);
+            hier_eval(fg, p);
         }
         return p;
     }
@@ -484,6 +481,7 @@ struct HierScene {
         // sub-triangle costs several cells' culling tests).
         if (t.s <= kHierScanLeaf) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         detail::PointCache cache;
+        const FaceGrid fg(mesh, prog, f, N);  // the face's constants once per leaf visit
         bool better = false;
         while (sp > 0) {
             if (stack[sp - 1].tlb > tbest) {
@@ -492,7 +490,7 @@ struct HierScene {
             }
             const Sub u = stack[--sp];
             if (u.t.s == 1) {
-                better |= test_unit(f, u.t, N, M, cache, r, hit, tbest);
+                better |= test_unit(fg, u.t, M, cache, r, hit, tbest);
             } else if (u.t.s % 2 == 1) {
                 better |= scan_cells(f, u.t, lo, hi, fp, r, hit, tbest);
             } else {
@@ -538,6 +536,7 @@ struct HierScene {
         const int N = mesh.N[f], M = hf.M;
         const double invN = 1.0 / N;
         const int32_t* eN = mesh.edge_N ? mesh.edge_N + 3 * f : nullptr;
+        const FaceGrid fg(mesh, prog, f, N);  // the face's constants once per scan
         detail::LeafPoint rows[2][Cap + 1];
         const int sg = t.up ? 1 : -1;
         auto fill = [&](detail::LeafPoint* row, int v) {
@@ -577,9 +576,9 @@ struct HierScene {
                 // (u + 1, v + 1), (u, v + 1). Upright, A is a lower cell of the face and B an
                 // upper one; inverted, the other way round. This local order is direct's
                 // corner order in all four cases.
-                better |= test_cell(f, N, p0[u], p0[u + 1], p1[u], r, hit, tbest);
+                better |= test_cell(fg, p0[u], p0[u + 1], p1[u], r, hit, tbest);
                 if (u + v + 1 < t.s)
-                    better |= test_cell(f, N, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
+                    better |= test_cell(fg, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
             }
         }
         return better;
@@ -663,7 +662,7 @@ struct HierScene {
     }
 
 private:
-    bool test_cell(int64_t f, int N, detail::LeafPoint& a, detail::LeafPoint& b,
+    bool test_cell(const FaceGrid& fg, detail::LeafPoint& a, detail::LeafPoint& b,
                    detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) const {
         if (!(a.real && b.real && c.real)) return false;
         if (!(a.snapped || b.snapped || c.snapped)) {
@@ -672,11 +671,11 @@ private:
                 std::min({a.y0, b.y0, c.y0}) > 0 || std::max({a.y1, b.y1, c.y1}) < 0)
                 return false;
         }
-        detail::hier_eval(mesh, prog, f, N, a);
-        detail::hier_eval(mesh, prog, f, N, b);
-        detail::hier_eval(mesh, prog, f, N, c);
+        detail::hier_eval(fg, a);
+        detail::hier_eval(fg, b);
+        detail::hier_eval(fg, c);
         ++hit.cells;
-        return hit_cell(f, a, b, c, r, hit, tbest);
+        return hit_cell(fg.f, a, b, c, r, hit, tbest);
     }
 
     static bool hit_cell(int64_t f, const detail::LeafPoint& a, const detail::LeafPoint& b,
@@ -743,18 +742,19 @@ private:
 
     // The one cell of a side-1 sub-triangle: corner q is v +- e_q, direct's corner order for
     // a lower (upright) and an upper (inverted) cell alike.
-    bool test_unit(int64_t f, const detail::HierTri& t, int N, int M, detail::PointCache& cache,
-                   const Ray& r, HierHit& hit, double& tbest) const {
+    bool test_unit(const FaceGrid& fg, const detail::HierTri& t, int M,
+                   detail::PointCache& cache, const Ray& r, HierHit& hit, double& tbest) const {
+        const int N = fg.N;
         const detail::LeafPoint* p[3];
         for (int q = 0; q < 3; ++q) {
             int g[3] = {t.v[0], t.v[1], t.v[2]};
             g[q] += t.up ? 1 : -1;
             if (g[0] < M - N) return false;  // a virtual cell
             g[0] -= M - N;
-            p[q] = &cache.get(mesh, prog, f, N, g);
+            p[q] = &cache.get(fg, g);
         }
         ++hit.cells;
-        return hit_cell(f, *p[0], *p[1], *p[2], r, hit, tbest);
+        return hit_cell(fg.f, *p[0], *p[1], *p[2], r, hit, tbest);
     }
 
     // The whole face leaf by leaf (the stack-overflow fallback; unreachable by construction).
@@ -784,12 +784,13 @@ private:
         HierFace& hf = faces[size_t(f)];
         const int N = mesh.N[f], M = hf.M;
         std::vector<double> hlo(size_t(1) << (2 * hf.K)), hhi(hlo.size());
+        const FaceGrid fg(mesh, prog, f, N);
         auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
             double lo = INFINITY, hi = -INFINITY;
             detail::hier_rows(t, M, [&](int, int, int x0, int x1, int x2) {
                 if (x0 < M - N) return;
-                const GridPoint g = detail::hier_grid_point(mesh, prog, f, N, M, x0, x1, x2);
+                const GridPoint g = detail::hier_grid_point(fg, M, x0, x1, x2);
                 b.grow(g.S);
                 lo = std::min(lo, g.h), hi = std::max(hi, g.h);
             });

@@ -81,6 +81,7 @@ struct HullSearch {
     Sheared sp[3], sn[3];  // base corners (relative to the origin) and normals, sheared
     double eta;            // rounding of a sheared corner: far above the ulps, far below a cell
     int reach[3];          // snapped-point reach along the edge opposite each corner (0: none)
+    FaceGrid grid;         // the face's constants for the grid points the search evaluates
     int64_t cells = 0, nodes = 0;
 
     // The six (or, with snapped edges, more) prism corners of a node are taken in the ray's
@@ -89,7 +90,7 @@ struct HullSearch {
 
     HullSearch(const MeshView& mesh, const DispProgram& pr, const Ray& ray, int64_t face)
         : m(mesh), prog(pr), r(ray), f(face), N(mesh.N[face]), h_lo(mesh.h_lo[face]),
-          h_hi(mesh.h_hi[face]) {
+          h_hi(mesh.h_hi[face]), grid(mesh, pr, face, mesh.N[face]) {
         double scale = 0;
         const double hmax = std::max(std::fabs(h_lo), std::fabs(h_hi));
         for (int c = 0; c < 3; ++c) {
@@ -181,7 +182,7 @@ struct HullSearch {
         Slot& s = cache[(unsigned(g[0]) * 2654435761u + unsigned(g[1]) * 40503u) & (kCache - 1)];
         if (s.i != g[0] || s.j != g[1]) {
             s.i = g[0], s.j = g[1];
-            s.g = grid_point(m, prog, f, N, g[0], g[1], g[2]);
+            s.g = grid.point(g[0], g[1], g[2]);
             ++evals;
         }
         return s.g;

@@ -108,8 +108,9 @@ inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t*
         int64_t(std::upper_bound(face_offset, face_offset + F + 1, id) - face_offset) - 1;
     const int N = m.N[f];
     const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    const FaceGrid fg(m, prog, f, N);  // the face's constants once for its three corners
     GridPoint g[3];
-    for (int q = 0; q < 3; ++q) g[q] = grid_point(m, prog, f, N, cc.g[q][0], cc.g[q][1], cc.g[q][2]);
+    for (int q = 0; q < 3; ++q) g[q] = fg.point(cc.g[q][0], cc.g[q][1], cc.g[q][2]);
     // The watertight test's sheared edge functions, without its inside check.
     const V3 a = g[0].S - r.o, b = g[1].S - r.o, c = g[2].S - r.o;
     const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
@@ -289,12 +290,13 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
     parallel_for(F, threads, [&](int64_t fb, int64_t fe, int) {
         for (int64_t f = fb; f < fe; ++f) {
             const int N = m.N[f];
+            const FaceGrid fg(m, prog, f, N);
             // Grid points this face owns, displaced by the shared evaluator.
             for (int i = 0; i <= N; ++i)
                 for (int j = 0; j <= N - i; ++j) {
                     const int k = N - i - j;
                     if (!detail::writes_point(m, L, f, i, j, k)) continue;
-                    const GridPoint g = grid_point(m, prog, f, N, i, j, k);
+                    const GridPoint g = fg.point(i, j, k);
                     float* out = &T.vertices[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
                     out[0] = float(g.S.x);
                     out[1] = float(g.S.y);
