@@ -94,7 +94,10 @@ def terrain(
         "closed": False,
         "camera": Camera(tuple(eye.tolist()), tuple(target.tolist()), (0.0, 0.0, 1.0),
                          fov_deg).as_dict(),
-        "light": [0.5 * side, -0.5 * side, 4.0 * amplitude + 0.5 * side],
+        # A low sun (about 12 degrees over the far terrain): at the old 35 degrees no visible
+        # point was in shadow (0 of 12,171 shadow rays at 160x120 blocked), so the shadow rays
+        # measured nothing; here about 10 % are.
+        "light": [0.5 * side, -0.5 * side, 2.0 * amplitude + 0.17 * side],
         "reference": numeric_reference("turbulence has no closed form"),
         "N_per_face": levels,
         "N_cap": N_CAP,
