@@ -11,6 +11,8 @@ from dispbench.datasets import Scene, grid_barycentrics
 from dispbench.datasets import _displacement as D
 from dispbench.datasets.displacement import _splitmix64, noise_permutation
 
+from meshes import square_grid
+
 
 def _sphere_mesh(subdivisions: int = 2, tilt: float = 0.0, seed: int = 0, scale_n: bool = False):
     """Icosphere with unit radial normals, optionally tilted and rescaled per vertex."""
@@ -29,14 +31,7 @@ def _sphere_mesh(subdivisions: int = 2, tilt: float = 0.0, seed: int = 0, scale_
 
 def _plane_mesh(cells: int = 12, tiles: float = 1.7):
     """A flat square grid in z = 0 with +z normals and uv = tiles * (x, y) (non-integer tiling)."""
-    g = np.linspace(0.0, 1.0, cells + 1)
-    X, Y = np.meshgrid(g, g, indexing="xy")
-    v = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=1)
-    idx = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    n = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    v, f, n = square_grid(cells)
     return v, f, n, tiles * v[:, :2] - 0.31  # offset: negative uv exercises the wrap
 
 

@@ -17,20 +17,7 @@ from dispbench.methods.pretess.method import BVH_BYTES_PER_TRI, EMBREE_TRIANGLE_
 
 from brute import brute_force, height
 from conftest import sphere_rays
-from meshes import tilted_icosphere, wavy_sheet
-
-
-def _cells(N: int) -> np.ndarray:
-    """(N^2, 3 corners, 3) integer grid coordinates of every cell, direct's corner order."""
-    cells = []
-    for i in range(N):
-        for j in range(N - i):
-            k = N - 1 - i - j
-            cells.append([(i + 1, j, k), (i, j + 1, k), (i, j, k + 1)])
-            if k >= 1:
-                kk = k - 1
-                cells.append([(i, j + 1, kk + 1), (i + 1, j, kk + 1), (i + 1, j + 1, kk)])
-    return np.asarray(cells, np.int64)
+from meshes import level_cells, tilted_icosphere, wavy_sheet
 
 
 def _adjacency(faces: np.ndarray) -> np.ndarray:
@@ -60,7 +47,7 @@ def micro_surface(scene: db.Scene, levels: np.ndarray, analytic: bool):
     tris, face_of = [], []
     for f in range(len(F)):
         N = int(levels[f])
-        g = _cells(N).reshape(-1, 3)
+        g = level_cells(N).reshape(-1, 3)
         w = g / N
         P = w @ V[F[f]]
         n = w @ Nrm[F[f]]

@@ -172,16 +172,17 @@ def render_levels(ctx: FigureContext, name: str, scene_name: str, levels: tuple[
 
 
 def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, title: str,
-                        width: int, height: int, spp: int, mode: str = "ao") -> list[Path]:
-    """A ``direct`` render with the paper's memory caption: micro-triangles represented,
-    the memory ``direct`` used, and the memory storing the micro-triangles would need."""
+                        width: int, height: int, spp: int, mode: str = "ao",
+                        method: str = "direct") -> list[Path]:
+    """A render by ``method`` with the paper's memory caption: micro-triangles represented,
+    the memory the method used, and the memory storing the micro-triangles would need."""
     from .style import plt, save_figure
 
-    img, info = render_scene(ctx, scene, "direct", N, width, height, spp, mode)
+    img, info = render_scene(ctx, scene, method, N, width, height, spp, mode)
     bpt, source = bytes_per_micro_triangle(ctx)
     caption = (
         f"{scene.num_faces:,} base triangles, {human_count(info.micro_triangles)} micro-"
-        f"triangles represented; direct used {human_bytes(info.memory_bytes)}; storing them "
+        f"triangles represented; {method} used {human_bytes(info.memory_bytes)}; storing them "
         f"would need {human_bytes(info.micro_triangles * bpt)} ({source}).")
     # Wrapped here, not by matplotlib (whose wrap cuts text at the figure's edge), with room
     # below the image for every line.
