@@ -9,8 +9,9 @@ Resumable: rays go in seeded chunks (chunk k of a row always holds the same rays
 row's running totals are written atomically to ``<results>/leaks/<row>.json`` after every
 chunk, so a killed run loses at most one chunk and a rerun continues where it stopped. Each
 row records the fingerprint of the code that traced it (``code_fingerprint``: the compiled
-extensions and the Python sources of ``methods/`` and ``datasets/``); a row traced by other
-code is started again, never topped up.
+extensions and the Python sources of the data floor, of ``methods/*.py`` and of the row's
+method); a row traced by other code is started again, never topped up, and a change to one
+method retraces only that method's rows.
 ``<results>/leaks.md`` is rewritten from those files after every row. A configuration that
 cannot be built (pretess's memory guard) becomes a row saying so.
 """
@@ -44,25 +45,35 @@ VERTEX_FAMILY_MAX_TRIANGLES = 50_000_000
 
 
 @functools.cache
-def code_fingerprint() -> str:
-    """12 hex digits of sha256 over the loaded compiled extensions and the Python sources of
-    the methods and datasets packages: what decides a row's answers (git state is not enough:
-    a wheel install has none, and a rebuild with other flags changes answers too)."""
+def code_fingerprint(method: str, family: str = "uniform") -> str:
+    """12 hex digits of sha256 over what decides one row's answers: the data floor (the
+    datasets package: its Python and its compiled extension), the methods package's shared
+    Python (``methods/*.py``) and the method's own folder (its Python and extension), plus
+    pretess's folder for the vertices family (its tessellation makes the rays). Git state is
+    not enough: a wheel install has none, and a rebuild with other flags changes answers too.
+    Per method, so a change to one method retraces only its rows."""
     import importlib
     import pkgutil
     import sys
 
-    files: set[Path] = set()
-    for pkg_name in ("methods", "datasets"):
-        pkg = importlib.import_module(f"..{pkg_name}", __package__)
+    methods = importlib.import_module("..methods", __package__)
+    datasets = importlib.import_module("..datasets", __package__)
+    own = [method] + (["pretess"] if family == "vertices" and method != "pretess" else [])
+    prefixes = [datasets.__name__ + "."] + [f"{methods.__name__}.{m}." for m in own]
+    for pkg in [datasets] + [importlib.import_module(f"{methods.__name__}.{m}") for m in own]:
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
             if info.name.rsplit(".", 1)[-1].startswith("_") or info.ispkg:
                 importlib.import_module(info.name)  # extensions and plug-in packages
-        for name, mod in list(sys.modules.items()):
-            f = getattr(mod, "__file__", None)
-            if name.startswith(pkg.__name__ + ".") and f:
-                files.add(Path(f))
-        files.update(p for d in pkg.__path__ for p in Path(d).rglob("*.py"))
+    files: set[Path] = set()
+    for name, mod in list(sys.modules.items()):
+        f = getattr(mod, "__file__", None)
+        if f and any(name.startswith(p) for p in prefixes):
+            files.add(Path(f))
+    files.update(p for d in datasets.__path__ for p in Path(d).rglob("*.py"))
+    for d in methods.__path__:
+        files.update(Path(d).glob("*.py"))
+        for m in own:
+            files.update((Path(d) / m).rglob("*.py"))
     h = hashlib.sha256()
     for p in sorted(files, key=lambda p: p.name + str(p)):
         if "__pycache__" not in p.parts:
@@ -121,7 +132,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     base = {"scene": scene_name, "N": str(level), "method": method_name, "rays": 0,
             "misses": 0, "chunks": 0, "trace_s": 0.0, "build_s": 0.0, "status": "ok",
             "threads": threads, "chunk": CHUNK, "family": family, "target": rays}
-    code = code_fingerprint()
+    code = code_fingerprint(method_name, family)
     if row and row.get("code") != code:
         row = {}  # traced by other code: its counts say nothing about this code
     row = {**base, "code": code, **row}

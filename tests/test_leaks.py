@@ -30,7 +30,7 @@ def test_rows_resume_and_the_table_is_written(tmp_path, monkeypatch):
     leaks.write_table(out, tmp_path / "leaks.md")
     text = (tmp_path / "leaks.md").read_text()
     assert "| uniform | icosphere | 4 | direct | 1,500 | 0 | ok |" in text
-    assert leaks.code_fingerprint() in text
+    assert leaks.code_fingerprint("direct") in text
     assert "| vertices | icosphere | 23 | pretess | 5,292 |" in text
     saved = json.loads((out / "icosphere-N4-direct.json").read_text())
     assert saved["chunks"] == 3
@@ -47,12 +47,20 @@ def test_a_row_traced_by_other_code_is_started_again(tmp_path, monkeypatch):
     monkeypatch.setattr(leaks, "CHUNK", 200)
     with tqdm(disable=True) as bar:
         row = leaks.run_row("icosphere", 4, "direct", 200, 1, tmp_path, bar)
-    assert row["code"] == leaks.code_fingerprint()
+    assert row["code"] == leaks.code_fingerprint("direct")
     path = tmp_path / "icosphere-N4-direct.json"
     stale = {**json.loads(path.read_text()), "code": "000000000000", "misses": 7}
     path.write_text(json.dumps(stale))
     with tqdm(disable=True) as bar:
         row = leaks.run_row("icosphere", 4, "direct", 200, 1, tmp_path, bar)
     # Retraced from chunk 0 by this code: the stale misses are gone, not topped up.
-    assert row["code"] == leaks.code_fingerprint()
+    assert row["code"] == leaks.code_fingerprint("direct")
     assert row["misses"] == 0 and row["rays"] == 200 and row["chunks"] == 1
+
+
+def test_fingerprints_are_per_method():
+    # Each method's rows hang on its own code (and the shared floor), not on the others'.
+    prints = {m: leaks.code_fingerprint(m) for m in leaks.METHODS}
+    assert len(set(prints.values())) == len(prints)
+    assert leaks.code_fingerprint("direct", "vertices") != prints["direct"]
+    assert leaks.code_fingerprint("pretess", "vertices") == prints["pretess"]
