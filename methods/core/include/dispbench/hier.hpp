@@ -38,6 +38,10 @@
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include <vector>
 
 #include "dispbench/adjacency.hpp"
@@ -67,13 +71,15 @@ struct HierStats {
     int64_t overruns = 0;  // stack overflows (impossible by construction: depth <= 3K + 4)
 };
 
-// A node's box, 8 bits a coordinate inside its parent's decoded box (HierAxis): 6 bytes
-// instead of 24, so the default budget holds one level more. Lower ends are encoded down and
-// upper ends up, each checked in the very arithmetic the traversal decodes with, so a decoded
-// box always contains the node's exact (padded) box. lo[0] > hi[0] marks a node with no real
-// cell (a virtual one), which no ray enters.
-struct HierNode {
-    uint8_t lo[3], hi[3];
+// The boxes of four siblings (the children of one node), 8 bits a coordinate inside their
+// parent's decoded box (HierAxis): 6 bytes a node instead of 24, so the default budget holds
+// one level more. Lower ends are encoded down and upper ends up, each checked in the very
+// arithmetic the traversal decodes with, so a decoded box always contains the node's exact
+// (padded) box. Stored by axis, then child (lo[a][c]): one 4-byte load gives an axis of all
+// four children to the vector test (children_slab). lo[0][c] > hi[0][c] marks a child with no
+// real cell (a virtual one), which no ray enters.
+struct HierQuad {
+    uint8_t lo[3][4], hi[3][4];
 };
 
 // A leaf's grid heights, 16 bits each inside the face's range [HierFace::hlo, hhi] (8 would
@@ -103,7 +109,7 @@ inline int64_t hier_level_first(int l) { return hier_node_count(l - 1); }
 // Bytes of a face's tree of depth K: node boxes and leaf ranges.
 inline int64_t hier_node_bytes(int K) {
     return K == 0 ? 0
-                  : hier_node_count(K) * int64_t(sizeof(HierNode)) +
+                  : hier_node_count(K) / 4 * int64_t(sizeof(HierQuad)) +
                         (int64_t(1) << (2 * K)) * int64_t(sizeof(HierRange));
 }
 
@@ -116,7 +122,17 @@ struct HierAxis {
     int n;
     HierAxis(double l, double h, int steps = 255)
         : lo(l), hi(h), step((h - l) * (1.0 / steps)), n(steps) {
-        while (lo + double(n) * step < hi) step = std::nextafter(step, INFINITY);
+        while (lo + double(n) * step < hi) step = next_up(step);
+    }
+    // std::nextafter(x, INFINITY) without the library call for x > 0 finite (step is): the
+    // next double up is the next bit pattern.
+    static double next_up(double x) {
+        if (!(x > 0) || !std::isfinite(x)) return std::nextafter(x, INFINITY);
+        uint64_t b;
+        std::memcpy(&b, &x, 8);
+        ++b;
+        std::memcpy(&x, &b, 8);
+        return x;
     }
     double at(int q) const { return std::min(lo + double(q) * step, hi); }
     // The largest code whose value is <= x (x in [lo, hi]).
@@ -291,71 +307,89 @@ struct DFrame {
     HierAxis ax[3];
     explicit DFrame(const DBox& p)
         : ax{{p.lo[0], p.hi[0]}, {p.lo[1], p.hi[1]}, {p.lo[2], p.hi[2]}} {}
-    // Child nd's decoded box; false for a virtual node.
-    bool child(const HierNode& nd, DBox& c) const {
-        if (nd.lo[0] > nd.hi[0]) return false;
-        for (int a = 0; a < 3; ++a) c.lo[a] = ax[a].at(nd.lo[a]), c.hi[a] = ax[a].at(nd.hi[a]);
+    // Child c's decoded box; false for a virtual node.
+    bool child(const HierQuad& qd, int c, DBox& b) const {
+        if (qd.lo[0][c] > qd.hi[0][c]) return false;
+        for (int a = 0; a < 3; ++a) b.lo[a] = ax[a].at(qd.lo[a][c]), b.hi[a] = ax[a].at(qd.hi[a][c]);
         return true;
     }
 };
 
 // Codes of the exact box b inside the parent's frame (b within it), rounded outward in
 // HierAxis's arithmetic; an empty b (a virtual node) gets the marker.
-inline void set_node_box(HierNode& nd, const DFrame& p, const Box& b) {
+inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
     if (!(b.lo.x <= b.hi.x)) {
-        for (int a = 0; a < 3; ++a) nd.lo[a] = 255, nd.hi[a] = 0;
+        for (int a = 0; a < 3; ++a) qd.lo[a][c] = 255, qd.hi[a][c] = 0;
         return;
     }
     for (int a = 0; a < 3; ++a) {
-        nd.lo[a] = uint8_t(p.ax[a].down(b.lo[a]));
-        nd.hi[a] = uint8_t(p.ax[a].up(b.hi[a]));
+        uint8_t& lo = qd.lo[a][c];
+        uint8_t& hi = qd.hi[a][c];
+        lo = uint8_t(p.ax[a].down(b.lo[a]));
+        hi = uint8_t(p.ax[a].up(b.hi[a]));
         // Only a degenerate parent could invert them; then the whole parent range.
-        if (nd.lo[a] > nd.hi[a]) nd.lo[a] = 0, nd.hi[a] = 255;
+        if (lo > hi) lo = 0, hi = 255;
     }
 }
 
-// Two doubles, one per sibling of a pair: GCC/Clang vector extensions, one SSE2 register on
-// x86-64. The same IEEE operations as the scalar code.
+// Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is compiled
+// twice (target_clones): for AVX2 (one ymm register; the loader picks it where the CPU has
+// it) and for baseline x86-64 (two SSE2 registers). Both run the same IEEE operations as the
+// scalar code, so the same doubles come out on every machine.
+typedef double HierV4 __attribute__((vector_size(32)));
+typedef int64_t HierM4 __attribute__((vector_size(32)));
+typedef int32_t HierI4 __attribute__((vector_size(16)));
+// Two doubles (x and y of one point): one SSE2 register.
 typedef double HierV2 __attribute__((vector_size(16)));
-typedef int64_t HierM2 __attribute__((vector_size(16)));
 
-// The four children of a node, two at a time: each decoded exactly as DFrame::child does
+// Four 8-bit codes as doubles (exact). GCC widens bytes one by one from a vector
+// conversion; two SSE2 unpacks do it in two instructions.
+inline HierV4 codes4(const uint8_t* p) {
+#if defined(__SSE2__)
+    int32_t w;
+    std::memcpy(&w, p, 4);
+    const __m128i z = _mm_setzero_si128();
+    const __m128i x = _mm_unpacklo_epi16(_mm_unpacklo_epi8(_mm_cvtsi32_si128(w), z), z);
+    return __builtin_convertvector(HierI4(x), HierV4);
+#else
+    return HierV4{double(p[0]), double(p[1]), double(p[2]), double(p[3])};
+#endif
+}
+
+// The four children of a node at once: each decoded exactly as DFrame::child does
 // (HierAxis::at: the same operations, so the same doubles) and slab-tested exactly as
 // box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the
 // verdict changes nothing, since t0 only grows and t1 only shrinks). Returns the mask of
 // children entered; their boxes and entry t in cb, t0.
-inline int children_slab(const DFrame& fr, const HierNode* nd, const Ray& r, double tbest,
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+inline int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r, double tbest,
                          DBox cb[4], double t0[4]) {
+    HierV4 vt0 = {r.tmin, r.tmin, r.tmin, r.tmin}, vt1 = {tbest, tbest, tbest, tbest};
+    HierV4 vlo[3], vhi[3];
+    for (int a = 0; a < 3; ++a) {
+        const HierAxis& ax = fr.ax[a];
+        const HierV4 ql = codes4(qd.lo[a]), qh = codes4(qd.hi[a]);
+        const HierV4 lo = ax.lo + ql * ax.step, hi = ax.lo + qh * ax.step;
+        const HierV4 top = {ax.hi, ax.hi, ax.hi, ax.hi};
+        // std::min(v, hi) is (hi < v) ? hi : v.
+        vlo[a] = top < lo ? top : lo;
+        vhi[a] = top < hi ? top : hi;
+        const double inv = r.inv_d[a], o = r.o[a];
+        const HierV4 ta = (vlo[a] - o) * inv, tb = (vhi[a] - o) * inv;
+        const HierM4 sw = ta > tb;
+        const HierV4 tn = sw ? tb : ta, tf = sw ? ta : tb;
+        vt0 = tn > vt0 ? tn : vt0;
+        vt1 = tf < vt1 ? tf : vt1;
+    }
+    const HierM4 in = vt0 <= vt1;
     int mask = 0;
-    for (int p = 0; p < 4; p += 2) {
-        const HierNode& n0 = nd[p];
-        const HierNode& n1 = nd[p + 1];
-        HierV2 vt0 = {r.tmin, r.tmin}, vt1 = {tbest, tbest};
-        HierV2 vlo[3], vhi[3];
-        for (int a = 0; a < 3; ++a) {
-            const HierAxis& ax = fr.ax[a];
-            const HierV2 ql = {double(n0.lo[a]), double(n1.lo[a])};
-            const HierV2 qh = {double(n0.hi[a]), double(n1.hi[a])};
-            const HierV2 lo = ax.lo + ql * ax.step, hi = ax.lo + qh * ax.step;
-            const HierV2 top = {ax.hi, ax.hi};
-            // std::min(v, hi) is (hi < v) ? hi : v.
-            vlo[a] = top < lo ? top : lo;
-            vhi[a] = top < hi ? top : hi;
-            const double inv = r.inv_d[a], o = r.o[a];
-            const HierV2 ta = (vlo[a] - o) * inv, tb = (vhi[a] - o) * inv;
-            const HierM2 sw = ta > tb;
-            const HierV2 tn = sw ? tb : ta, tf = sw ? ta : tb;
-            vt0 = tn > vt0 ? tn : vt0;
-            vt1 = tf < vt1 ? tf : vt1;
-        }
-        const HierM2 in = vt0 <= vt1;
-        for (int c = 0; c < 2; ++c) {
-            const HierNode& n = nd[p + c];
-            if (!in[c] || n.lo[0] > n.hi[0]) continue;
-            mask |= 1 << (p + c);
-            t0[p + c] = vt0[c];
-            for (int a = 0; a < 3; ++a) cb[p + c].lo[a] = vlo[a][c], cb[p + c].hi[a] = vhi[a][c];
-        }
+    for (int c = 0; c < 4; ++c) {
+        if (!in[c] || qd.lo[0][c] > qd.hi[0][c]) continue;
+        mask |= 1 << c;
+        t0[c] = vt0[c];
+        for (int a = 0; a < 3; ++a) cb[c].lo[a] = vlo[a][c], cb[c].hi[a] = vhi[a][c];
     }
     return mask;
 }
@@ -381,7 +415,7 @@ struct HierScene {
     MeshView mesh;
     DispProgram prog;
     std::vector<HierFace> faces;
-    std::vector<HierNode> nodes;
+    std::vector<HierQuad> quads;  // per face from HierFace::first / 4: levels 1 .. K
     std::vector<HierRange> ranges;  // per leaf: its grid heights' [lo, hi]
     Bvh bvh;
 
@@ -414,7 +448,7 @@ struct HierScene {
                 return false;
             }
         }
-        nodes.assign(size_t(off), HierNode{});
+        quads.assign(size_t(off / 4), HierQuad{});
         ranges.assign(size_t(roff), HierRange{});
         return true;
     }
@@ -430,7 +464,7 @@ struct HierScene {
     }
 
     size_t node_bytes() const {
-        return nodes.capacity() * sizeof(HierNode) + ranges.capacity() * sizeof(HierRange);
+        return quads.capacity() * sizeof(HierQuad) + ranges.capacity() * sizeof(HierRange);
     }
     size_t memory_bytes() const {
         return node_bytes() + faces.capacity() * sizeof(HierFace) +
@@ -539,8 +573,22 @@ struct HierScene {
         const FaceGrid fg(mesh, prog, f, N);  // the face's constants once per scan
         detail::LeafPoint rows[2][Cap + 1];
         const int sg = t.up ? 1 : -1;
+        // Along a row (x2 fixed) a step in u moves x1 by sg and x0 by -sg, so the projected
+        // P and n are affine in u: each row starts from the interpolation and steps by the
+        // same increments (a few roundings of the face's magnitude, far below fp.pad).
+        const detail::HierV2 dP = {sg * (fp.px[1] - fp.px[0]) * invN,
+                                   sg * (fp.py[1] - fp.py[0]) * invN};
+        const detail::HierV2 dn = {sg * (fp.nx[1] - fp.nx[0]) * invN,
+                                   sg * (fp.ny[1] - fp.ny[0]) * invN};
+        const detail::HierV2 vlo = {lo, lo}, vhi = {hi, hi}, vpad = {fp.pad, fp.pad};
         auto fill = [&](detail::LeafPoint* row, int v) {
             const int x2 = t.v[2] + sg * v;
+            // The row's first point (u = 0), real or virtual (then extrapolated: still affine).
+            const double w[3] = {(M - t.v[1] - x2 - (M - N)) * invN, t.v[1] * invN, x2 * invN};
+            const detail::HierV2 P0 = {w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2],
+                                       w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2]};
+            const detail::HierV2 n0 = {w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2],
+                                       w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2]};
             for (int u = 0; u + v <= t.s; ++u) {
                 detail::LeafPoint& p = row[u];
                 const int x1 = t.v[1] + sg * u, x0 = M - x1 - x2;
@@ -554,15 +602,13 @@ struct HierScene {
                     const int e = p.g[0] == 0 ? 0 : (p.g[1] == 0 ? 1 : 2);
                     p.snapped = eN[e] < N;
                 }
-                const double w[3] = {p.g[0] * invN, p.g[1] * invN, p.g[2] * invN};
-                const double px = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
-                const double py = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
-                const double nx = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
-                const double ny = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
-                p.x0 = px + std::min(lo * nx, hi * nx) - fp.pad;
-                p.x1 = px + std::max(lo * nx, hi * nx) + fp.pad;
-                p.y0 = py + std::min(lo * ny, hi * ny) - fp.pad;
-                p.y1 = py + std::max(lo * ny, hi * ny) + fp.pad;
+                // (x, y) of P and n, and the box of P + [lo, hi] n, both axes at once.
+                const double fu = double(u);
+                const detail::HierV2 P = P0 + fu * dP, n = n0 + fu * dn;
+                const detail::HierV2 a = vlo * n, b = vhi * n;
+                const detail::HierV2 mn = b < a ? b : a, mx = a < b ? b : a;
+                const detail::HierV2 bl = P + mn - vpad, bh = P + mx + vpad;
+                p.x0 = bl[0], p.y0 = bl[1], p.x1 = bh[0], p.y1 = bh[1];
             }
         };
         bool better = false;
@@ -616,7 +662,7 @@ struct HierScene {
         Entry stack[kStack];
         int sp = 0;
         stack[sp++] = {rootb, troot, 0, 0};
-        const HierNode* base = nodes.data() + hf.first;
+        const HierQuad* base = quads.data() + hf.first / 4;
         while (sp > 0) {
             --sp;
             if (stack[sp].t0 > tbest) continue;
@@ -626,7 +672,8 @@ struct HierScene {
                 leaf(leaf_tri(f, q), q);
                 continue;
             }
-            const int64_t first = hier_level_first(level + 1) + 4 * q;
+            // Node q's children are 4q .. 4q + 3 of the next level: one quad.
+            const int64_t quad = (hier_level_first(level + 1) + 4 * q) / 4;
             const detail::DFrame fr(stack[sp].b);
             // Children entered, decoded straight into the stack, then ordered nearest last.
             if (sp + 4 > kStack) {
@@ -635,20 +682,26 @@ struct HierScene {
                 test_leaf_flat(f, fp, r, hit, tbest);
                 return;
             }
-            const int start = sp;
             double t0[4];
             detail::DBox cb[4];
-            const int entered = detail::children_slab(fr, base + first, r, tbest, cb, t0);
+            const int entered = detail::children_slab(fr, base[quad], r, tbest, cb, t0);
             hit.nodes += 4;
+            // Entered children ordered far to near (the near one is popped next; equal entries
+            // keep child order), by index, so each entry is written once.
+            int ord[4], n = 0;
             for (int c = 0; c < 4; ++c) {
                 if (!(entered & (1 << c))) continue;
-                Entry& x = stack[sp];
+                int k = n++;
+                for (; k > 0 && t0[ord[k - 1]] < t0[c]; --k) ord[k] = ord[k - 1];
+                ord[k] = c;
+            }
+            for (int k = 0; k < n; ++k) {
+                const int c = ord[k];
+                Entry& x = stack[sp++];
                 x.b = cb[c];
                 x.t0 = t0[c];
                 x.q = 4 * q + c;
                 x.level = level + 1;
-                for (int k = sp++; k > start && stack[k - 1].t0 < stack[k].t0; --k)
-                    std::swap(stack[k - 1], stack[k]);
             }
         }
     }
@@ -826,7 +879,7 @@ private:
             rg[q].hi = uint16_t(hax.up(hhi[q]));
         }
         // Codes top down, each inside its parent's decoded box (what the traversal sees).
-        HierNode* base = nodes.data() + hf.first;
+        HierQuad* base = quads.data() + hf.first / 4;
         std::vector<detail::DBox> parent(1), cur;
         for (int a = 0; a < 3; ++a) parent[0].lo[a] = hf.blo[a], parent[0].hi[a] = hf.bhi[a];
         std::vector<char> pvalid(1, 1), cvalid;
@@ -835,15 +888,16 @@ private:
             cur.assign(size_t(count), detail::DBox{});
             cvalid.assign(size_t(count), 0);
             for (int64_t q = 0; q < count; ++q) {
-                HierNode& nd = base[first + q];
+                HierQuad& qd = base[(first + q) / 4];
+                const int c = int(q % 4);
                 const Box& b = levels[size_t(l)][size_t(q)];
                 const detail::DFrame fr(parent[size_t(q / 4)]);
                 if (!pvalid[size_t(q / 4)]) {
-                    detail::set_node_box(nd, fr, Box{});
+                    detail::set_node_box(qd, c, fr, Box{});
                     continue;
                 }
-                detail::set_node_box(nd, fr, b);
-                cvalid[size_t(q)] = fr.child(nd, cur[size_t(q)]);
+                detail::set_node_box(qd, c, fr, b);
+                cvalid[size_t(q)] = fr.child(qd, c, cur[size_t(q)]);
             }
             parent.swap(cur);
             pvalid.swap(cvalid);
