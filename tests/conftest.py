@@ -62,6 +62,16 @@ def sphere_rays(n: int, seed: int, radius: float = 2.5, spread: float = 0.7):
     return o, d
 
 
+def inside_rays(n: int, seed: int, half_width: float = 0.45):
+    """Seeded rays from inside the unit icosphere's displaced surface: half from the centre,
+    half from uniform points in a cube of ``half_width`` (so most are not radial)."""
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    o = np.zeros((n, 3))
+    o[n // 2:] = rng.uniform(-half_width, half_width, size=(n - n // 2, 3))
+    return o, d
+
+
 def assert_clean_walk(hits) -> None:
     """Every direct trace must report zero walk overruns (a cut walk is a bug, never a miss)."""
     assert hits.stats.get("overruns", 0) == 0, hits.stats

@@ -8,7 +8,7 @@ import pytest
 import dispbench as db
 
 from brute import brute_force, micro_mesh
-from conftest import assert_clean_walk, sphere_rays
+from conftest import assert_clean_walk, inside_rays, sphere_rays
 from meshes import tilted_icosphere, wavy_sheet
 
 
@@ -31,6 +31,25 @@ def _rays(scene: db.Scene, kind: str, seed: int):
     return o, d
 
 
+def _direct_matches_brute_force(scene: db.Scene, N: int, o: np.ndarray, d: np.ndarray,
+                                min_hit_fraction: float):
+    """Traces with direct (2 threads) and asserts the brute force's hit/miss, base face and t
+    (to 1e-9 relative: both are double precision, only rounding differs); returns the hits
+    and the mask of rays both hit."""
+    tris, face_of, _ = micro_mesh(scene, N)
+    t_ref, i_ref = brute_force(tris, o, d)
+    m = db.method("direct", N=N, threads=2)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert_clean_walk(h)
+    ref = np.isfinite(t_ref)
+    assert ref.sum() > min_hit_fraction * len(o)
+    np.testing.assert_array_equal(h.hit, ref)
+    np.testing.assert_array_equal(h.prim[ref], face_of[i_ref[ref]])
+    np.testing.assert_allclose(h.t[ref], t_ref[ref], rtol=1e-9)
+    return h, ref & h.hit
+
+
 @pytest.mark.parametrize("scene_name", list(_scenes()))
 @pytest.mark.parametrize("N", [1, 2, 3, 8, 17])
 @pytest.mark.parametrize("kind", ["random", "camera"])
@@ -39,18 +58,7 @@ def test_direct_equals_brute_force(scene_name, N, kind, rng_seed):
     and t to 1e-9 relative (both are double precision; only rounding differs)."""
     scene = _scenes()[scene_name]()
     o, d = _rays(scene, kind, rng_seed + N)
-    tris, face_of, _ = micro_mesh(scene, N)
-    t_ref, i_ref = brute_force(tris, o, d)
-    m = db.method("direct", N=N, threads=2)
-    m.prepare(scene)
-    h = m.trace(o, d)
-    assert_clean_walk(h)
-    ref_hit = np.isfinite(t_ref)
-    np.testing.assert_array_equal(h.hit, ref_hit)
-    both = ref_hit & h.hit
-    assert both.sum() > 0.2 * len(o)
-    np.testing.assert_array_equal(h.prim[both], face_of[i_ref[both]])
-    np.testing.assert_allclose(h.t[both], t_ref[both], rtol=1e-9)
+    h, both = _direct_matches_brute_force(scene, N, o, d, min_hit_fraction=0.2)
     # Reported base barycentrics put the hit on the micro-triangle's base point.
     b = h.bary[both]
     assert np.all(b >= -1e-9) and np.all(b.sum(axis=1) <= 1 + 1e-9)
@@ -86,11 +94,8 @@ def test_watertight_from_inside(N, rng_seed):
     """10^5 rays from inside the closed displaced icosphere never miss (half from the
     centre, half from random interior points, so most are not radial)."""
     scene = db.scene("icosphere")
-    rng = np.random.default_rng(rng_seed + N)
     n = 100_000
-    d = rng.normal(size=(n, 3))
-    o = np.zeros((n, 3))
-    o[n // 2:] = rng.uniform(-0.45, 0.45, size=(n - n // 2, 3))
+    o, d = inside_rays(n, rng_seed + N)
     m = db.method("direct", N=N, threads=2)
     m.prepare(scene)
     h = m.trace(o, d)
@@ -166,14 +171,4 @@ def test_far_scene_and_far_rays_match_brute_force(offset, N, rng_seed):
     target = c + rng.normal(size=(n, 3)) * 0.7
     o = c + rng.normal(size=(n, 3)) * 100 * offset
     d = target - o
-    tris, face_of, _ = micro_mesh(scene, N)
-    t_ref, i_ref = brute_force(tris, o, d)
-    m = db.method("direct", N=N, threads=2)
-    m.prepare(scene)
-    h = m.trace(o, d)
-    assert_clean_walk(h)
-    ref = np.isfinite(t_ref)
-    assert ref.sum() > 0.3 * n
-    np.testing.assert_array_equal(h.hit, ref)
-    np.testing.assert_array_equal(h.prim[ref], face_of[i_ref[ref]])
-    np.testing.assert_allclose(h.t[ref], t_ref[ref], rtol=1e-9)
+    _direct_matches_brute_force(scene, N, o, d, min_hit_fraction=0.3)

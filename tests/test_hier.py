@@ -16,7 +16,7 @@ from dispbench.methods.hier.method import PRETESS_BYTES_PER_TRI
 from dispbench.methods.pretess.method import BVH_BYTES_PER_TRI, EMBREE_TRIANGLE_BYTES
 
 from brute import brute_force, height
-from conftest import sphere_rays
+from conftest import inside_rays, sphere_rays
 from meshes import level_cells, tilted_icosphere, wavy_sheet
 
 
@@ -258,11 +258,8 @@ def test_hier_equals_direct_where_direct_is_exact(scene_name, N, budget, rng_see
 def test_watertight_from_inside(N, rng_seed):
     """10^5 rays from inside the closed displaced icosphere never leak."""
     scene = db.scene("icosphere")
-    rng = np.random.default_rng(rng_seed + N)
     n = 100_000
-    d = rng.normal(size=(n, 3))
-    o = np.zeros((n, 3))
-    o[n // 2:] = rng.uniform(-0.45, 0.45, size=(n - n // 2, 3))
+    o, d = inside_rays(n, rng_seed + N)
     m = _hier(N)
     m.prepare(scene)
     h = m.trace(o, d)
