@@ -72,4 +72,5 @@ dispbench_module(_direct dispbench/methods/direct METHODS methods/direct/bind.cp
 dispbench_module(_pretess dispbench/methods/pretess METHODS methods/pretess/bind.cpp)
 dispbench_module(_march dispbench/methods/march METHODS methods/march/bind.cpp)
 dispbench_module(_hier dispbench/methods/hier METHODS methods/hier/bind.cpp)
+dispbench_module(_hierstore dispbench/methods/hierstore METHODS methods/hierstore/bind.cpp)
 dispbench_module(_cache dispbench/methods/cache METHODS methods/cache/bind.cpp)

@@ -33,7 +33,7 @@ from ..datasets.atomic import write_text_atomic
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
-METHODS = ("direct", "hier", "pretess", "march")
+METHODS = ("direct", "hier", "hierstore", "pretess", "march")
 CHUNK = 100_000
 # Random per-face levels: uniform in [1, RANDOM_N_MAX], seeded by the scene name.
 RANDOM_N_MAX = 64
@@ -44,21 +44,29 @@ FAMILIES = ("uniform", "vertices")
 VERTEX_FAMILY_MAX_TRIANGLES = 50_000_000
 
 
+# Shared files of the methods package that decide no answer (code_fingerprint leaves them out).
+NOT_ANSWERS = frozenset({"registry.py", "__init__.py"})
+
+
 @functools.cache
 def code_fingerprint(method: str, family: str = "uniform") -> str:
     """12 hex digits of sha256 over what decides one row's answers: the data floor (the
     datasets package: its Python and its compiled extension), the methods package's shared
-    Python (``methods/*.py``) and the method's own folder (its Python and extension), plus
-    pretess's folder for the vertices family (its tessellation makes the rays). Git state is
-    not enough: a wheel install has none, and a rebuild with other flags changes answers too.
-    Per method, so a change to one method retraces only its rows."""
+    Python (``methods/*.py`` but the registry and the package's ``__init__``, which only map
+    names to classes and decide no answer, so that adding a method retraces nothing) and the
+    method's own folder (its Python and extension) and those of the classes it derives from
+    (hierstore is hier's traversal), plus pretess's folder for the vertices
+    family (its tessellation makes the rays). Git state is not enough: a wheel install has
+    none, and a rebuild with other flags changes answers too. Per method, so a change to one
+    method retraces only its rows."""
     import importlib
     import pkgutil
     import sys
 
     methods = importlib.import_module("..methods", __package__)
     datasets = importlib.import_module("..datasets", __package__)
-    own = [method] + (["pretess"] if family == "vertices" and method != "pretess" else [])
+    own = _method_folders(method)
+    own += ["pretess"] if family == "vertices" and "pretess" not in own else []
     prefixes = [datasets.__name__ + "."] + [f"{methods.__name__}.{m}." for m in own]
     for pkg in [datasets] + [importlib.import_module(f"{methods.__name__}.{m}") for m in own]:
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
@@ -71,7 +79,7 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
             files.add(Path(f))
     files.update(p for d in datasets.__path__ for p in Path(d).rglob("*.py"))
     for d in methods.__path__:
-        files.update(Path(d).glob("*.py"))
+        files.update(p for p in Path(d).glob("*.py") if p.name not in NOT_ANSWERS)
         for m in own:
             files.update((Path(d) / m).rglob("*.py"))
     h = hashlib.sha256()
@@ -80,6 +88,24 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
             h.update(p.name.encode())
             h.update(p.read_bytes())
     return h.hexdigest()[:12]
+
+
+def _method_folders(method: str) -> list[str]:
+    """The method folders (methods/<folder>/) holding the method's class and its bases."""
+    import importlib
+
+    methods = importlib.import_module("..methods", __package__)
+    registry = importlib.import_module("..methods.registry", __package__)
+    prefix = methods.__name__ + "."
+    out: list[str] = []
+    for cls in registry.get(method).__mro__:
+        mod = cls.__module__
+        if not mod.startswith(prefix):
+            continue
+        folder = mod[len(prefix):].split(".")[0]
+        if folder not in out and any((Path(d) / folder).is_dir() for d in methods.__path__):
+            out.append(folder)
+    return out or [method]
 
 
 def row_key(scene: str, level: int | str, method: str, family: str = "uniform") -> str:
@@ -124,6 +150,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
             out: Path, bar: tqdm, family: str = "uniform") -> dict[str, Any]:
     """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
     ``family``: uniform directions, or rays through the level-N grid vertices."""
+    from ..methods.hierstore.method import HierStoreMemoryError
     from ..methods.pretess import PretessMemoryError
     from .api import method, scene
 
@@ -156,7 +183,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     t0 = time.perf_counter()
     try:
         m.prepare(sc)
-    except PretessMemoryError as e:
+    except (PretessMemoryError, HierStoreMemoryError) as e:
         row.update(status="refused", reason=f"memory guard: {e}")
         _write(path, row)
         bar.update(rays)

@@ -304,7 +304,7 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
 
 
 # The methods the crossover table sets against pretess, each where it has rows.
-CROSSOVER_METHODS = ("direct", "hier", "march")
+CROSSOVER_METHODS = ("direct", "hier", "hierstore", "march")
 
 
 def crossover_table(df: pd.DataFrame) -> str:

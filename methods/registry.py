@@ -18,6 +18,7 @@ BUILTIN: dict[str, str] = {
     "pretess": ".pretess:Pretess",
     "march": ".march:March",
     "hier": ".hier:Hier",
+    "hierstore": ".hierstore:HierStore",
     "cache": ".cache:Cache",
 }
 

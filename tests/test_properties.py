@@ -57,12 +57,13 @@ METHODS = registry.names()
 # scored (nor rays that only touch a silhouette vertex or edge: see _ambiguous).
 GRAZING_COS = 1e-3
 
-# Known disagreements with brute force, keyed on the method and strict. For direct, the
-# counterexamples that showed wrong walks are fixed (tests/test_exact.py); the one the ci
-# profile still finds is a ray through a base vertex of an icosphere at scale 1e-4 (N = 1,
-# tilt 3e-219 rad) where the fan's far-edge functions have mixed signs in the watertight test,
-# i.e. the line only touches the surface at that vertex: brute force's widened triangles call
-# it a hit, the watertight test a miss, and _ambiguous's 1e-6 nudge does not separate the two.
+# Known disagreements with brute force, keyed on the method. For direct, the counterexamples
+# that showed wrong walks are fixed (tests/test_exact.py). The ones the ci profile found after
+# that (direct, hier, cache; a ray through a base vertex of an icosphere at scale 1e-4, of a
+# sheet's border, of a box) were lines that only touch the surface at that vertex: brute
+# force's widened triangles call them hits, the watertight test misses, and _ambiguous's
+# random 1e-6 nudges did not always separate the two. Its eight fixed nudges across the ray
+# now do, so the watertight methods have no known failure here.
 # Counterexamples: each failure prints the example's parameters, the ray and both answers
 # (``pytest tests/test_properties.py --runxfail -k micro_surface``). Counterexamples the ci profile
 # found (before EXAMPLES_SEED fixed one stream for all methods; each failure prints its own):
@@ -80,17 +81,7 @@ GRAZING_COS = 1e-3
 #   midpoint): the watertight test on Embree's own float32 triangles and ray hits the
 #   triangle Embree skips.
 # - vertexflat: sheet, tilt 11 deg, noise, scale 1e-2, N = 1: t = 1.274 for brute force's 1.0.
-TOUCHING = ("direct", "hier", "cache")
 KNOWN: dict[str, str] = {
-    "direct": "a ray that only touches the micro-surface at a base vertex (icosphere, scale "
-              "1e-4, N = 1) counts as a hit for brute force's widened test and a miss for the "
-              "watertight one (see above)",
-    "hier": "as direct: a ray through a base vertex that only touches the micro-surface (sheet, "
-            "scale 1e-4, N = 1) is a hit for brute force's widened test, a miss for the "
-            "watertight one",
-    "cache": "as direct: a ray through a base vertex that only touches the micro-surface (box, "
-             "scale 1e-2, N = 1; every method misses it) is a hit for brute force's widened "
-             "test, a miss for the watertight one",
     "pretess": "Embree (robust flag on) is not watertight at edges and vertices "
                "(harness/tools/embree_leak_repro.py): a property of the baseline (see above)",
     "vertexflat": "Embree through trimesh: not watertight at edges and vertices, as pretess",
@@ -208,13 +199,22 @@ def _rays(sc: db.Scene, tris: np.ndarray, seed: int, count: int = RAYS_PER_KIND)
 
 def _ambiguous(tris, o, d, t_ref, extent, seed, copies: int = 4):
     """Rays whose brute-force hit or miss flips, or whose first hit jumps, when the ray is
-    moved by 1e-6 of the extent (a few copies, seeded): lines that only touch the surface at
-    a silhouette vertex or edge, where any rounding may go either way. Not scored."""
+    moved by 1e-6 of the extent (a few seeded copies and eight fixed ones): lines that only
+    touch the surface at a silhouette vertex or edge, where any rounding may go either way.
+    Not scored."""
     rng = np.random.default_rng(seed)
     flip = np.zeros(len(o), bool)
-    for _ in range(copies):
-        shift = rng.normal(size=o.shape)
-        shift *= 1e-6 * extent / np.linalg.norm(shift, axis=1, keepdims=True)
+    # Random shifts, then eight across the ray 45 degrees apart: a line through a vertex of an
+    # open border (the sheets) flips for some shift whenever the border's outside spans more
+    # than 45 degrees around it, which random shifts alone can miss.
+    dn = d / np.linalg.norm(d, axis=1, keepdims=True)
+    e1 = np.cross(dn, np.where(np.abs(dn[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]]))
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(dn, e1)
+    across = [np.cos(a) * e1 + np.sin(a) * e2 for a in np.arange(8) * np.pi / 4]
+    for k in range(copies + len(across)):
+        shift = rng.normal(size=o.shape) if k < copies else across[k - copies]
+        shift = shift * (1e-6 * extent / np.linalg.norm(shift, axis=1, keepdims=True))
         t, _ = brute_force(tris, o + shift, d)
         flip |= np.isfinite(t) != np.isfinite(t_ref)
         # The first hit jumps (the line touches a fold at a vertex or edge, then enters on).
@@ -252,11 +252,8 @@ def _methods():
         if name in SKIP:
             out.append(pytest.param(name, marks=pytest.mark.skip(reason=SKIP[name])))
         elif name in KNOWN:
-            # Strict for Embree's leaks, which every example stream finds; not strict for the
-            # vertex-touching rays of the watertight methods, which the derandomized stream
-            # meets in the editable install but not in the wheel install CI also runs.
-            strict = name not in TOUCHING
-            out.append(pytest.param(name, marks=pytest.mark.xfail(strict=strict,
+            # Embree's leaks: every example stream finds them.
+            out.append(pytest.param(name, marks=pytest.mark.xfail(strict=True,
                                                                   reason=KNOWN[name])))
         else:
             out.append(name)

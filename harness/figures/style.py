@@ -40,8 +40,8 @@ RC: dict[str, object] = {
 
 # Fixed colours for the project's methods, so a method looks the same in every plot.
 METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c",
-                                  "hier": "#ff7f0e"}
-_EXTRA = ["#9467bd", "#8c564b", "#17becf", "#e377c2", "#7f7f7f", "#bcbd22"]
+                                  "hier": "#ff7f0e", "hierstore": "#9467bd"}
+_EXTRA = ["#8c564b", "#17becf", "#e377c2", "#7f7f7f", "#bcbd22"]
 
 
 # Marks per method. direct is drawn wide and translucent beneath the others, so that where
@@ -51,6 +51,7 @@ METHOD_MARKS: dict[str, dict[str, object]] = {
     "pretess": {"marker": "s", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
     "march": {"marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
     "hier": {"marker": "v", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
+    "hierstore": {"marker": "P", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
 }
 _EXTRA_MARK = {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
 

@@ -58,9 +58,12 @@ class Hier(CoreTracerMethod):
         self.budget = float(budget)
         self._tracer: HierTracer | None = None
 
+    # The C++ tracer class built by prepare (hierstore's keeps the grid heights).
+    tracer_class: ClassVar[Any] = HierTracer
+
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
-        self._build(scene, HierTracer, leaf=self.leaf,
+        self._build(scene, self.tracer_class, leaf=self.leaf,
                     max_bytes_per_tri=self.budget * PRETESS_BYTES_PER_TRI, threads=self.threads)
         layout = self._tracer.layout()
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro, extra={

@@ -252,10 +252,44 @@ inline GridPoint hier_grid_point(const FaceGrid& fg, int M, int x0, int x1, int 
     return fg.point(x0 - (M - fg.N), x1, x2);
 }
 
-// The point's displaced position, evaluated on first use.
-inline void hier_eval(const FaceGrid& fg, LeafPoint& p) {
+// Slots of a face's stored grid (hierstore): every point (i, j, k) by rows of k, and the 3N
+// boundary points (some coordinate 0) apart: the k = 0 row, then j = 0, then i = 0.
+inline int64_t hier_point_index(int N, int j, int k) {
+    return int64_t(k) * (N + 1) - int64_t(k) * (k - 1) / 2 + j;
+}
+inline int64_t hier_edge_index(int N, int j, int k) {
+    return k == 0 ? j : (j == 0 ? N + k : 2 * N + k);
+}
+
+// A face's grid as the leaves read it: its constants, and with stored heights (hierstore) the
+// face's slice of them. Null h: every point is evaluated (hier).
+struct LeafGrid {
+    FaceGrid fg;
+    const double* h;  // interior points' heights by hier_point_index
+    const V3* edge;   // boundary points' displaced positions by hier_edge_index
+};
+
+// The point's displaced position, on first use. Stored heights give the same doubles as
+// evaluation: an interior point's S is grid_point's own expression P + h n on the stored h
+// (grid.hpp), and a boundary point (which may be snapped to a coarser edge) is stored whole.
+inline void hier_eval(const LeafGrid& lg, LeafPoint& p) {
     if (p.have) return;
-    const GridPoint g = fg.point(p.g[0], p.g[1], p.g[2]);
+    if (lg.h) {
+        const FaceGrid& fg = lg.fg;
+        const int i = p.g[0], j = p.g[1], k = p.g[2];
+        p.b = j * fg.invN;
+        p.c = k * fg.invN;
+        if (i != 0 && j != 0 && k != 0) {
+            EvalPoint e;
+            fg.interior(i, j, k, e);
+            p.S = e.P + lg.h[hier_point_index(fg.N, j, k)] * e.n;
+        } else {
+            p.S = lg.edge[hier_edge_index(fg.N, j, k)];
+        }
+        p.have = true;
+        return;
+    }
+    const GridPoint g = lg.fg.point(p.g[0], p.g[1], p.g[2]);
     p.S = g.S;
     p.b = g.bary[1];
     p.c = g.bary[2];
@@ -284,14 +318,14 @@ struct PointCache {
     PointCache() {
         for (auto& k : key) k[0] = -1;
     }
-    const LeafPoint& get(const FaceGrid& fg, const int g[3]) {
+    const LeafPoint& get(const LeafGrid& lg, const int g[3]) {
         const int slot = (g[1] * 7 + g[2]) & (kSize - 1);
         LeafPoint& p = pt[slot];
         if (key[slot][0] != g[1] || key[slot][1] != g[2]) {
             key[slot][0] = g[1], key[slot][1] = g[2];
             for (int q = 0; q < 3; ++q) p.g[q] = g[q];
             p.have = false;
-            hier_eval(fg, p);
+            hier_eval(lg, p);
         }
         return p;
     }
@@ -418,6 +452,12 @@ struct HierScene {
     std::vector<HierQuad> quads;  // per face from HierFace::first / 4: levels 1 .. K
     std::vector<HierRange> ranges;  // per leaf: its grid heights' [lo, hi]
     Bvh bvh;
+    // hierstore: the level-N grid kept from the build (set before plan), so that leaves read
+    // heights instead of evaluating them. Per face f from hoff[f] / eoff[f].
+    bool store_heights = false;
+    std::vector<double> heights;   // every grid point's h (hier_point_index; boundary unused)
+    std::vector<V3> edge_points;   // boundary points' displaced S (hier_edge_index)
+    std::vector<int64_t> hoff, eoff;
 
     // Depth per face: the smallest K with leaves of at most `leaf` cells a side, reduced while
     // the nodes would take more than max_bytes_per_tri per micro-triangle. False (and the face
@@ -450,6 +490,17 @@ struct HierScene {
         }
         quads.assign(size_t(off / 4), HierQuad{});
         ranges.assign(size_t(roff), HierRange{});
+        if (store_heights) {
+            hoff.assign(size_t(mesh.num_faces) + 1, 0);
+            eoff.assign(size_t(mesh.num_faces) + 1, 0);
+            for (int64_t f = 0; f < mesh.num_faces; ++f) {
+                const int64_t N = mesh.N[f];
+                hoff[size_t(f) + 1] = hoff[size_t(f)] + (N + 1) * (N + 2) / 2;
+                eoff[size_t(f) + 1] = eoff[size_t(f)] + 3 * N;
+            }
+            heights.assign(size_t(hoff.back()), 0.0);
+            edge_points.assign(size_t(eoff.back()), V3(0, 0, 0));
+        }
         return true;
     }
 
@@ -466,9 +517,20 @@ struct HierScene {
     size_t node_bytes() const {
         return quads.capacity() * sizeof(HierQuad) + ranges.capacity() * sizeof(HierRange);
     }
+    // The stored grid alone (hierstore; zero for hier).
+    size_t height_bytes() const {
+        return heights.capacity() * sizeof(double) + edge_points.capacity() * sizeof(V3) +
+               (hoff.capacity() + eoff.capacity()) * sizeof(int64_t);
+    }
     size_t memory_bytes() const {
-        return node_bytes() + faces.capacity() * sizeof(HierFace) +
+        return node_bytes() + height_bytes() + faces.capacity() * sizeof(HierFace) +
                fmax_.capacity() * sizeof(double) + bvh.memory_bytes();
+    }
+
+    detail::LeafGrid leaf_grid(int64_t f, int N) const {
+        if (!store_heights) return {FaceGrid(mesh, prog, f, N), nullptr, nullptr};
+        return {FaceGrid(mesh, prog, f, N), heights.data() + hoff[size_t(f)],
+                edge_points.data() + eoff[size_t(f)]};
     }
 
     detail::HierTri root(int64_t f) const {
@@ -515,7 +577,7 @@ struct HierScene {
         // sub-triangle costs several cells' culling tests).
         if (t.s <= kHierScanLeaf) return scan_cells(f, t, lo, hi, fp, r, hit, tbest);
         detail::PointCache cache;
-        const FaceGrid fg(mesh, prog, f, N);  // the face's constants once per leaf visit
+        const detail::LeafGrid lg = leaf_grid(f, N);  // the face's constants once per leaf visit
         bool better = false;
         while (sp > 0) {
             if (stack[sp - 1].tlb > tbest) {
@@ -524,7 +586,7 @@ struct HierScene {
             }
             const Sub u = stack[--sp];
             if (u.t.s == 1) {
-                better |= test_unit(fg, u.t, M, cache, r, hit, tbest);
+                better |= test_unit(lg, u.t, M, cache, r, hit, tbest);
             } else if (u.t.s % 2 == 1) {
                 better |= scan_cells(f, u.t, lo, hi, fp, r, hit, tbest);
             } else {
@@ -570,7 +632,7 @@ struct HierScene {
         const int N = mesh.N[f], M = hf.M;
         const double invN = 1.0 / N;
         const int32_t* eN = mesh.edge_N ? mesh.edge_N + 3 * f : nullptr;
-        const FaceGrid fg(mesh, prog, f, N);  // the face's constants once per scan
+        const detail::LeafGrid lg = leaf_grid(f, N);  // the face's constants once per scan
         detail::LeafPoint rows[2][Cap + 1];
         const int sg = t.up ? 1 : -1;
         // Along a row (x2 fixed) a step in u moves x1 by sg and x0 by -sg, so the projected
@@ -622,9 +684,9 @@ struct HierScene {
                 // (u + 1, v + 1), (u, v + 1). Upright, A is a lower cell of the face and B an
                 // upper one; inverted, the other way round. This local order is direct's
                 // corner order in all four cases.
-                better |= test_cell(fg, p0[u], p0[u + 1], p1[u], r, hit, tbest);
+                better |= test_cell(lg, p0[u], p0[u + 1], p1[u], r, hit, tbest);
                 if (u + v + 1 < t.s)
-                    better |= test_cell(fg, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
+                    better |= test_cell(lg, p1[u + 1], p1[u], p0[u + 1], r, hit, tbest);
             }
         }
         return better;
@@ -715,7 +777,7 @@ struct HierScene {
     }
 
 private:
-    bool test_cell(const FaceGrid& fg, detail::LeafPoint& a, detail::LeafPoint& b,
+    bool test_cell(const detail::LeafGrid& lg, detail::LeafPoint& a, detail::LeafPoint& b,
                    detail::LeafPoint& c, const Ray& r, HierHit& hit, double& tbest) const {
         if (!(a.real && b.real && c.real)) return false;
         if (!(a.snapped || b.snapped || c.snapped)) {
@@ -724,11 +786,11 @@ private:
                 std::min({a.y0, b.y0, c.y0}) > 0 || std::max({a.y1, b.y1, c.y1}) < 0)
                 return false;
         }
-        detail::hier_eval(fg, a);
-        detail::hier_eval(fg, b);
-        detail::hier_eval(fg, c);
+        detail::hier_eval(lg, a);
+        detail::hier_eval(lg, b);
+        detail::hier_eval(lg, c);
         ++hit.cells;
-        return hit_cell(fg.f, a, b, c, r, hit, tbest);
+        return hit_cell(lg.fg.f, a, b, c, r, hit, tbest);
     }
 
     static bool hit_cell(int64_t f, const detail::LeafPoint& a, const detail::LeafPoint& b,
@@ -795,19 +857,19 @@ private:
 
     // The one cell of a side-1 sub-triangle: corner q is v +- e_q, direct's corner order for
     // a lower (upright) and an upper (inverted) cell alike.
-    bool test_unit(const FaceGrid& fg, const detail::HierTri& t, int M,
+    bool test_unit(const detail::LeafGrid& lg, const detail::HierTri& t, int M,
                    detail::PointCache& cache, const Ray& r, HierHit& hit, double& tbest) const {
-        const int N = fg.N;
+        const int N = lg.fg.N;
         const detail::LeafPoint* p[3];
         for (int q = 0; q < 3; ++q) {
             int g[3] = {t.v[0], t.v[1], t.v[2]};
             g[q] += t.up ? 1 : -1;
             if (g[0] < M - N) return false;  // a virtual cell
             g[0] -= M - N;
-            p[q] = &cache.get(fg, g);
+            p[q] = &cache.get(lg, g);
         }
         ++hit.cells;
-        return hit_cell(fg.f, *p[0], *p[1], *p[2], r, hit, tbest);
+        return hit_cell(lg.fg.f, *p[0], *p[1], *p[2], r, hit, tbest);
     }
 
     // The whole face leaf by leaf (the stack-overflow fallback; unreachable by construction).
@@ -838,12 +900,20 @@ private:
         const int N = mesh.N[f], M = hf.M;
         std::vector<double> hlo(size_t(1) << (2 * hf.K)), hhi(hlo.size());
         const FaceGrid fg(mesh, prog, f, N);
+        double* H = store_heights ? heights.data() + hoff[size_t(f)] : nullptr;
+        V3* E = store_heights ? edge_points.data() + eoff[size_t(f)] : nullptr;
         auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
             double lo = INFINITY, hi = -INFINITY;
             detail::hier_rows(t, M, [&](int, int, int x0, int x1, int x2) {
                 if (x0 < M - N) return;
                 const GridPoint g = detail::hier_grid_point(fg, M, x0, x1, x2);
+                if (H) {
+                    if (x0 - (M - N) != 0 && x1 != 0 && x2 != 0)
+                        H[detail::hier_point_index(N, x1, x2)] = g.h;
+                    else
+                        E[detail::hier_edge_index(N, x1, x2)] = g.S;
+                }
                 b.grow(g.S);
                 lo = std::min(lo, g.h), hi = std::max(hi, g.h);
             });

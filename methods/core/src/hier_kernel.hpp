@@ -1,0 +1,58 @@
+// The kernel of the tracers over hier.hpp (hier, hierstore): the HierScene planned and built
+// once, with its node bytes and per-face layout (tracer_binding.hpp binds it).
+#pragma once
+#include <stdexcept>
+#include <string>
+
+#include "dispbench/hier.hpp"
+#include "tracer_binding.hpp"
+
+namespace dispbench::bind {
+
+struct HierKernel : Kernel {
+    HierScene sc;
+    HierKernel(const MeshView& m, const DispProgram& p, int leaf, double max_bytes_per_tri,
+               int threads, bool store_heights) {
+        sc.mesh = m;
+        sc.prog = p;
+        sc.store_heights = store_heights;
+        int64_t bad = -1;
+        if (!sc.plan(leaf, max_bytes_per_tri, bad))
+            throw std::invalid_argument(
+                "budget: too small for face " + std::to_string(bad) + " at N = " +
+                std::to_string(m.N[bad]) + ": its leaves would exceed " +
+                std::to_string(kHierMaxLeaf) + " cells a side");
+        sc.build(resolve_threads(threads));
+    }
+    void trace(const Ray& r, int64_t, int, HierHit& h, HierStats& s) const {
+        trace_hier_ray(sc, r, h, s);
+    }
+    size_t memory_bytes() const { return sc.memory_bytes(); }
+    // Per face: levels below the root (K) and leaf side in cells (L).
+    nanobind::dict layout() const {
+        std::vector<int32_t> K, L;
+        for (const auto& f : sc.faces) K.push_back(f.K), L.push_back(f.L);
+        nanobind::dict r;
+        r["K"] = out(std::move(K), {sc.faces.size()});
+        r["L"] = out(std::move(L), {sc.faces.size()});
+        return r;
+    }
+};
+
+// Binds a HierKernel subclass K (its constructor takes leaf, max_bytes_per_tri, threads) as
+// `name` in module m, with hier's counters, stats, node_bytes, height_bytes and layout.
+template <class K>
+void hier_tracer(nanobind::module_& m, const char* name, const char* doc) {
+    namespace nb = nanobind;
+    tracer<K, int, double, int>(
+        m, name, doc,
+        {{"cells", &HierHit::cells}, {"nodes", &HierHit::nodes}, {"subs", &HierHit::subs},
+         {"leaves", &HierHit::leaves}, {"faces", &HierHit::faces}},
+        {{"overruns", &HierStats::overruns}}, nb::arg("leaf"), nb::arg("max_bytes_per_tri"),
+        nb::arg("threads") = 0)
+        .def("node_bytes", [](const Tracer<K>& t) { return t.kernel().sc.node_bytes(); })
+        .def("height_bytes", [](const Tracer<K>& t) { return t.kernel().sc.height_bytes(); })
+        .def("layout", [](const Tracer<K>& t) { return t.kernel().layout(); });
+}
+
+}  // namespace dispbench::bind

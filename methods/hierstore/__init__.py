@@ -1,0 +1,5 @@
+"""The ``hierstore`` method folder."""
+
+from .method import HierStore
+
+__all__ = ["HierStore"]

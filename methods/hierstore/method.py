@@ -1,0 +1,79 @@
+"""``hierstore``: ``hier``'s quadtree traversal over the level-N grid heights kept from the
+build (methods/core/include/dispbench/hier.hpp, ``HierScene::store_heights``).
+
+``hier`` evaluates a grid point's displacement where a leaf needs it, so on procedural
+displacements (noise, smoothing) evaluation is most of its time. ``hierstore`` keeps what the
+build computes anyway: one double per grid point (its height h; an interior point's position
+is rebuilt as P + h n, grid_point's own expression) and the displaced position of each of the
+3N boundary points per face (which may be snapped to a coarser neighbour's edge). The
+micro-surface and the hits are bitwise ``hier``'s; the memory is about 4 B per micro-triangle
+more (8 B per grid point), reported in ``memory_bytes`` and ``height_bytes``: a point on the
+speed-memory plot between ``hier`` (no stored micro-geometry) and ``pretess`` (about 85 B per
+micro-triangle), as displaced micro-meshes store one scalar per micro-vertex.
+
+Memory guard: before anything is allocated, the stored grid's bytes are computed from the
+(F,) levels alone and ``HierStoreMemoryError`` (a ``MemoryError``) is raised when they exceed
+the available memory (``MemAvailable``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ...datasets import Scene
+from ..base import BuildStats
+from ..hier.method import Hier
+from ..pretess.method import available_bytes
+from ._hierstore import HierStoreTracer
+
+# Stored per face at level N: (N + 1)(N + 2) / 2 heights (double) and 3N boundary points
+# (3 doubles), plus two int64 offsets (hier.hpp, HierScene::height_bytes).
+HEIGHT_BYTES = 8
+EDGE_POINT_BYTES = 24
+OFFSET_BYTES = 16
+
+
+class HierStoreMemoryError(MemoryError):
+    """A hierstore configuration's stored grid would not fit in the available memory."""
+
+
+def height_bytes(levels: np.ndarray) -> int:
+    """Bytes of the stored grid at these per-face levels; O(F), allocates nothing else."""
+    n = np.asarray(levels, np.int64)
+    return int(np.sum((n + 1) * (n + 2) // 2 * HEIGHT_BYTES + 3 * n * EDGE_POINT_BYTES)
+               + (len(n) + 1) * OFFSET_BYTES)
+
+
+def check_memory(levels: np.ndarray, available: int | None = None) -> int:
+    """Raise ``HierStoreMemoryError`` if the stored grid exceeds ``available`` bytes."""
+    need = height_bytes(levels)
+    have = available_bytes() if available is None else int(available)
+    if need > have:
+        raise HierStoreMemoryError(
+            f"hierstore: the level-N grid heights need {need / 2**30:.2f} GiB ({need:,} bytes) "
+            f"but only {have / 2**30:.2f} GiB ({have:,} bytes) is available; lower N, or use "
+            "method 'hier', which stores no heights")
+    return need
+
+
+class HierStore(Hier):
+    """``hier`` reading the level-N heights stored at build instead of evaluating them."""
+
+    name: ClassVar[str] = "hierstore"
+    description: ClassVar[str] = (
+        "hier's quadtree over each face's level-N grid, with the grid heights stored at build "
+        "(8 B per grid point)"
+    )
+    tracer_class: ClassVar[Any] = HierStoreTracer
+
+    def prepare(self, scene: Scene) -> BuildStats:
+        check_memory(self.levels(scene))
+        stats = super().prepare(scene)
+        stats.extra["height_bytes"] = self.height_bytes()
+        return stats
+
+    def height_bytes(self) -> int:
+        """Bytes of the stored grid heights and boundary points (included in memory_bytes)."""
+        return 0 if self._tracer is None else int(self._tracer.height_bytes())
