@@ -399,10 +399,11 @@ def test_bounce_from_tiled_reference_hits(tmp_path):
                                   make_rays("primary", scene, **prim).directions)
 
 
-@pytest.mark.xfail(strict=True, reason="direct misses the near hit of about 10 % of rays aimed "
-                   "exactly at level-N grid points of the 80-face icosphere (interior and edge "
-                   "points alike) and reports the far side; cache and brute force find t = 1")
 def test_direct_on_rays_through_grid_points(ico):
+    """Rays aimed exactly at level-N grid points (interior and edge points alike): direct once
+    missed the near hit of about 10 % of them (its walk skipped the fan cell whose watertight
+    test takes the shared point), now it searches a corner's fan where the line meets its
+    ruling (direct.hpp, Walker::test_cell)."""
     N = 4
     tris, _, _ = micro_mesh(ico, N)
     pts = tris.reshape(-1, 3)[::3]

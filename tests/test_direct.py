@@ -172,3 +172,33 @@ def test_far_scene_and_far_rays_match_brute_force(offset, N, rng_seed):
     o = c + rng.normal(size=(n, 3)) * 100 * offset
     d = target - o
     _direct_matches_brute_force(scene, N, o, d, min_hit_fraction=0.3)
+
+
+@pytest.mark.parametrize("method", ["direct", "hier", "hierstore"])
+@pytest.mark.parametrize("scale", [1e-4, 1.0, 1e2])
+@pytest.mark.parametrize("subdivisions, N", [(0, 3), (1, 4), (1, 7)])
+def test_rays_through_every_grid_point_hit_it(method, scale, subdivisions, N, rng_seed):
+    """A ray from outside aimed exactly at each level-N grid point (vertices, edge and interior
+    points) of a scaled icosphere hits it at t = 1. The line meets that point's ruling, where
+    the side test cannot order the columns of its fan: direct used to miss about 10 % of these
+    and report the far side (tests/test_cache_method.py::test_direct_on_rays_through_grid_points
+    has the 80-face case)."""
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    v = np.asarray(mesh.vertices) * scale
+    scene = db.Scene(v, mesh.faces, v / np.linalg.norm(v, axis=1, keepdims=True),
+                     displacement={"type": "constant", "value": 0.03 * scale})
+    tris, _, _ = micro_mesh(scene, N)
+    pts = np.unique(tris.reshape(-1, 3), axis=0)
+    rng = np.random.default_rng(rng_seed + N)
+    o = pts * 3.0 + rng.normal(size=pts.shape) * 0.2 * scale
+    d = pts - o
+    t_ref, _ = brute_force(tris, o, d)
+    np.testing.assert_allclose(t_ref, 1.0, atol=1e-9)  # each aimed point is the first hit
+    m = db.method(method, N=N, threads=1)
+    m.prepare(scene)
+    h = m.trace(o, d)
+    assert h.stats.get("overruns", 0) == 0
+    bad = np.flatnonzero(~(np.abs(h.t - 1.0) <= 1e-9))
+    assert bad.size == 0, f"{bad.size} of {len(o)} rays: t = {h.t[bad[:5]]}"

@@ -49,6 +49,7 @@ namespace detail {
 struct Corner {
     int g[3];         // grid coordinates, g[0] + g[1] + g[2] = N
     bool plus;        // sigma >= 0 (zero counts as +, one fixed way, so ties cannot leak)
+    bool tiny;        // |sigma| at rounding level: the ray's line meets this corner's ruling
     double proj;      // lowest t of the corner's shell segment projected on the ray
     V3 S;             // displaced point
     Sheared sh;       // S in the ray's sheared frame (the watertight test's)
@@ -96,16 +97,15 @@ struct Walker {
         : r(ray), grid(sc.mesh, sc.prog, f, sc.mesh.N[f]), N(sc.mesh.N[f]), inv_dd(inv_dd_),
           dd(1.0 / inv_dd_), h_lo(lo), h_hi(hi) {}
 
-    // Makes the corner at grid coordinates g. `tiny` (if asked for): |sigma| is at rounding
-    // level, the ray's line meets this ruling.
-    void corner(const int g[3], Corner& k, bool* tiny = nullptr) const {
+    // Makes the corner at grid coordinates g.
+    void corner(const int g[3], Corner& k) const {
         for (int q = 0; q < 3; ++q) k.g[q] = g[q];
         V3 P, n, S;
         grid.place(g[0], g[1], g[2], P, n, S);
         const V3 rel = P - r.o;
         const double sigma = dot(n, cross(r.d, rel));
         k.plus = sigma >= 0;
-        if (tiny) *tiny = sigma * sigma <= 1e-24 * dot(n, n) * dd * dot(rel, rel);
+        k.tiny = sigma * sigma <= 1e-24 * dot(n, n) * dd * dot(rel, rel);
         double base = dot(rel, r.d), slope = dot(n, r.d);
         // The corner's shell segment, and S itself (off that segment on a level transition).
         k.proj = std::min(base + std::min(h_lo * slope, h_hi * slope), dot(S - r.o, r.d)) *
@@ -121,7 +121,6 @@ struct Walker {
                    bool* degenerate = nullptr) const {
         cell.idx[0] = i, cell.idx[1] = j, cell.idx[2] = k;
         cell.upper = upper;
-        bool tiny[3];
         for (int m = 0; m < 3; ++m) {
             int g[3] = {i, j, k};
             if (upper) {
@@ -130,9 +129,9 @@ struct Walker {
                 g[m] += 1;
             }
             cell.slot[m] = m;
-            corner(g, cell.c[m], degenerate ? &tiny[m] : nullptr);
+            corner(g, cell.c[m]);
         }
-        if (degenerate) *degenerate = tiny[0] && tiny[1] && tiny[2];
+        if (degenerate) *degenerate = cell.c[0].tiny && cell.c[1].tiny && cell.c[2].tiny;
     }
 
     static bool mixed(const Cell& c) { return c.signs() != 0 && c.signs() != 7; }
@@ -272,6 +271,48 @@ struct Walker {
         return own;
     }
 
+    // test_with_border, and where the line meets a corner's ruling (within rounding) the other
+    // cells of that grid point's fan too. The side test cannot order the columns that meet
+    // only along that ruling, and the watertight test accepts a ray through the shared
+    // displaced point in one micro-triangle of the fan only: it may be one the walk's path
+    // skips. `fan` remembers the last fan searched, since consecutive cells share it.
+    bool test_cell(const Cell& c, DirectHit& hit, double& tbest, int fan[3]) const {
+        if (test_with_border(c, hit, tbest)) return true;
+        if (c.c[0].tiny | c.c[1].tiny | c.c[2].tiny) test_fans(c, hit, tbest, fan);
+        return false;
+    }
+
+    __attribute__((noinline)) void test_fans(const Cell& c, DirectHit& hit, double& tbest,
+                                             int fan[3]) const {
+        for (int m = 0; m < 3; ++m) {
+            const Corner& k = c.at(m);
+            if (!k.tiny || (k.g[0] == fan[0] && k.g[1] == fan[1] && k.g[2] == fan[2])) continue;
+            for (int q = 0; q < 3; ++q) fan[q] = k.g[q];
+            test_fan(c, k.g, hit, tbest);
+        }
+    }
+
+    // The cells around grid point g but c: lower cells g - e_m, upper cells g - (1,1,1) + e_m.
+    void test_fan(const Cell& c, const int g[3], DirectHit& hit, double& tbest) const {
+        for (int up = 0; up < 2; ++up) {
+            for (int m = 0; m < 3; ++m) {
+                int idx[3];
+                bool ok = true;
+                for (int q = 0; q < 3; ++q) {
+                    idx[q] = up ? g[q] - 1 + (q == m) : g[q] - (q == m);
+                    ok &= idx[q] >= 0;
+                }
+                if (!ok) continue;
+                Cell k;
+                k.idx[0] = idx[0], k.idx[1] = idx[1], k.idx[2] = idx[2];
+                k.upper = up == 1;
+                if (same(k, c)) continue;
+                make_cell(k, idx[0], idx[1], idx[2], up == 1);
+                test_with_border(k, hit, tbest);
+            }
+        }
+    }
+
     // One inside interval of a walkable face's shell, from the cell at its entry to one past
     // its exit. Columns are convex and disjoint and each holds its own micro-triangle, so they
     // are visited in ray order: a hit on the current cell's own micro-triangle lies in its
@@ -282,6 +323,7 @@ struct Walker {
     bool walk(const Crossing& in, const Crossing& out, DirectHit& hit, double& tbest,
               DirectStats& st) const {
         Cell cell, end;
+        int fan[3] = {-1, -1, -1};
         int gi[3];
         bool up;
         double depth;
@@ -295,7 +337,7 @@ struct Walker {
         if (!found_at_once) {
             // Rounding put the entry in a cell the ray's path only grazes: look around it.
             ++st.locate_fallbacks;
-            test_with_border(cell, hit, tbest);
+            test_cell(cell, hit, tbest, fan);
             bool found = false;
             for (int m = 0; m < 3 && !found; ++m) {
                 if (!has_neighbor(cell, m)) continue;
@@ -321,7 +363,7 @@ struct Walker {
         const bool entry_inside = found_at_once && depth > 1e-6 && !grid.coarser_edge;
         const int back = entry_corner(cell);
         if (!entry_inside && has_neighbor(cell, back))
-            test_with_border(neighbor(cell, back), hit, tbest);
+            test_cell(neighbor(cell, back), hit, tbest, fan);
 
         const int cap = 2 * N + 8;
         int after_end = -1;
@@ -331,7 +373,7 @@ struct Walker {
                 return false;
             }
             if (lower_bound(cell) > tbest) return true;  // nothing later along the path is nearer
-            if (test_with_border(cell, hit, tbest)) return true;
+            if (test_cell(cell, hit, tbest, fan)) return true;
             if (after_end == 0) return true;
             if (same(cell, end)) after_end = 0;  // test one cell past the exit cell, then stop
             const int m = exit_corner(cell);
