@@ -415,3 +415,34 @@ def test_direct_on_rays_through_grid_points(ico):
     d = db.method("direct", N=N, threads=1)
     d.prepare(ico)
     np.testing.assert_allclose(d.trace(rays).t, t, rtol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["cache", "direct", "hier", "hierstore"])
+@pytest.mark.parametrize("N", [1, 3])
+def test_flat_sheet_edges_on_coordinate_planes(method, N):
+    """A flat sheet in z = 0 with no displacement, rays aimed exactly at its interior edges on
+    x = 0 and y = 0: every micro-triangle box there is flat and has a face at 0, where float
+    rounding alone leaves no margin. cache's face BVH culled such a ray from both faces (2 %
+    of these rays missed) until its boxes were padded (face_bvh.hpp, set_face_box)."""
+    n = 2
+    xs = np.linspace(-1, 1, n + 1)
+    X, Y = np.meshgrid(xs, xs)
+    v = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel()], axis=1)
+    f = []
+    for i in range(n):
+        for j in range(n):
+            a = i * (n + 1) + j
+            f += [[a, a + 1, a + n + 2], [a, a + n + 2, a + n + 1]]
+    sc = db.Scene(v, np.asarray(f), np.tile([0, 0, 1.0], (len(v), 1)),
+                  displacement={"type": "constant", "value": 0.0})
+    rng = np.random.default_rng(5)
+    k = 4000
+    t = np.column_stack([rng.uniform(-0.9, 0.9, (k, 2)), np.zeros(k)])
+    t[: k // 2, 0] = 0.0
+    t[k // 2:, 1] = 0.0
+    o = t + np.column_stack([rng.normal(size=(k, 2)) * 2, rng.uniform(1, 5, k)])
+    m = db.method(method, N=N, threads=1)
+    m.prepare(sc)
+    h = m.trace(o, t - o)
+    assert h.hit.all(), f"{(~h.hit).sum()} of {k} rays missed"
+    np.testing.assert_allclose(h.t, 1.0, atol=1e-9)

@@ -82,10 +82,18 @@ struct FaceHit {
 
 namespace detail {
 
+// The box grown by 1e-9 of its magnitude and extent, then rounded outward to float. The float
+// rounding alone is relative to each coordinate: a box face at 0 (a flat micro-triangle in a
+// coordinate plane, as on a height-field sheet) kept no margin, and a ray through a shared
+// edge there could be culled from both faces' boxes.
 inline void set_face_box(BvhNode& nd, const double lo[3], const double hi[3]) {
+    double mag = 0, ext = 0;
+    for (int a = 0; a < 3; ++a)
+        mag = std::max({mag, std::fabs(lo[a]), std::fabs(hi[a])}), ext = std::max(ext, hi[a] - lo[a]);
+    const double pad = 1e-9 * (mag + ext);
     for (int a = 0; a < 3; ++a) {
-        nd.lo[a] = std::nextafter(float(lo[a]), -FLT_MAX);
-        nd.hi[a] = std::nextafter(float(hi[a]), FLT_MAX);
+        nd.lo[a] = std::nextafter(float(lo[a] - pad), -FLT_MAX);
+        nd.hi[a] = std::nextafter(float(hi[a] + pad), FLT_MAX);
     }
 }
 
