@@ -17,7 +17,7 @@ from dispbench.methods.cache import _cache
 
 from brute import brute_force, micro_mesh  # tests/ is on sys.path (no package)
 from conftest import shared_scene, sphere_rays
-from meshes import tilted_icosphere, wavy_sheet
+from meshes import square_grid, tilted_icosphere, wavy_sheet
 
 
 def _budget_mb(N: int, faces: int) -> float:
@@ -424,20 +424,11 @@ def test_flat_sheet_edges_on_coordinate_planes(method, N):
     x = 0 and y = 0: every micro-triangle box there is flat and has a face at 0, where float
     rounding alone leaves no margin. cache's face BVH culled such a ray from both faces (2 %
     of these rays missed) until its boxes were padded (face_bvh.hpp, set_face_box)."""
-    n = 2
-    xs = np.linspace(-1, 1, n + 1)
-    X, Y = np.meshgrid(xs, xs)
-    v = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel()], axis=1)
-    f = []
-    for i in range(n):
-        for j in range(n):
-            a = i * (n + 1) + j
-            f += [[a, a + 1, a + n + 2], [a, a + n + 2, a + n + 1]]
-    sc = db.Scene(v, np.asarray(f), np.tile([0, 0, 1.0], (len(v), 1)),
-                  displacement={"type": "constant", "value": 0.0})
+    v, f, nrm = square_grid(2)
+    sc = db.Scene(v - [0.5, 0.5, 0.0], f, nrm, displacement={"type": "constant", "value": 0.0})
     rng = np.random.default_rng(5)
     k = 4000
-    t = np.column_stack([rng.uniform(-0.9, 0.9, (k, 2)), np.zeros(k)])
+    t = np.column_stack([rng.uniform(-0.45, 0.45, (k, 2)), np.zeros(k)])
     t[: k // 2, 0] = 0.0
     t[k // 2:, 1] = 0.0
     o = t + np.column_stack([rng.normal(size=(k, 2)) * 2, rng.uniform(1, 5, k)])
