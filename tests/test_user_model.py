@@ -374,16 +374,18 @@ def test_every_option_has_help_with_its_default(capsys: pytest.CaptureFixture[st
 
 
 README = Path(__file__).resolve().parent.parent / "README.md"
+BENCH_DOC = README.parent / "docs" / "benchmarks.md"
 
 
-@pytest.mark.skipif(not README.exists(), reason="README.md is not beside the tests")
+@pytest.mark.skipif(not BENCH_DOC.exists(), reason="README.md and docs/ are not beside the tests")
 def test_readme_your_own_model_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The README's "Your own model" code and its suite example run as written."""
+    """The README's "Your own model" code and the suite example of docs/benchmarks.md run as
+    written."""
     import re
 
     from dispbench.harness.suite import load_suite
 
-    text = README.read_text()
+    text = README.read_text() + BENCH_DOC.read_text()
     code = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if '"mesh"' in b)
     toml = next(b for b in re.findall(r"```toml\n(.*?)```", text, re.S) if '"mesh"' in b)
     monkeypatch.chdir(tmp_path)
