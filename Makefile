@@ -8,7 +8,7 @@ SUITE  ?= default
 SOURCES := $(shell find dispbench harness methods datasets -name '*.py' -o -name '*.cpp' -o -name '*.hpp') \
            CMakeLists.txt pyproject.toml
 
-.PHONY: setup test lint bench figures clean
+.PHONY: setup test test-slow lint bench figures clean
 
 setup: $(VENV)/.installed
 
@@ -23,12 +23,16 @@ $(VENV)/.installed: $(VENV)/.created $(SOURCES) Makefile
 	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test,dask]"
 	touch $@
 
-test: setup
-	$(BIN)/ruff check dispbench harness methods datasets tests
+test: lint
 	$(BIN)/python -m pytest -q
+
+# The tests marked slow (CI runs them after `make test`).
+test-slow: setup
+	$(BIN)/python -m pytest -q -m slow
 
 lint: setup
 	$(BIN)/ruff check dispbench harness methods datasets tests
+	$(BIN)/lint-imports
 
 bench: setup
 	$(BIN)/dispbench bench --suite $(SUITE)
