@@ -193,7 +193,7 @@ def first_hits(scene, N: int, o: np.ndarray, d: np.ndarray):
 def micro_mesh_levels(scene, levels):
     """micro_mesh with one level per face: on an edge towards a coarser neighbour (level Ne),
     each displaced edge point is snapped to the neighbour's nearest level-Ne point, counted
-    from the edge's lower-index vertex (the conforming rule of the README). Returns (T,3,3)
+    from the edge's lower-index vertex (the conforming rule of docs/methods.md). Returns (T,3,3)
     corners and (T,) face ids; the sphere/constant/sum/scale specs only."""
     V, F, Nrm = scene.vertices, scene.faces, scene.normals
     levels = np.asarray(levels, np.int64)

@@ -221,7 +221,7 @@ def test_every_displacement_type_equals_brute_force(scene_name, N, rng_seed):
 def test_hier_equals_direct_where_direct_is_exact(scene_name, N, budget, rng_seed):
     """Same first hit as direct: hit/miss, t to 1e-12 of the scene size, the face except on a
     base edge. Where direct disagrees with brute force (a case the walk does not search, see
-    README), hier is held to brute force instead; that only happens on twisted meshes. The
+    docs/methods.md), hier is held to brute force instead; that only happens on twisted meshes. The
     small budgets cap the depth, so leaves are wide and descended on the fly rather than
     scanned."""
     scene = SCENES[scene_name]()

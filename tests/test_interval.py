@@ -1,6 +1,6 @@
 """The interval contract and the secondary-ray rule, for every registered method.
 
-Contract (README, "The interval contract"): a hit is reported only if its t lies in the
+Contract (docs/methods.md, "The interval contract"): a hit is reported only if its t lies in the
 CLOSED interval [t_min, t_max], compared bitwise; so t_max = t* (a hit's own distance)
 returns that hit with the same t, and t_max just below t* does not. Secondary rays follow the
 one rule of ``dispbench.datasets.secondary`` and never re-hit the micro-triangle they leave

@@ -1,1 +1,1 @@
-"""An example external method package (see README, "Add a new method")."""
+"""An example external method package (see docs/new-method.md)."""

@@ -1,7 +1,7 @@
 """``vertexflat``: the level-1 micro-surface (each base triangle with its three displaced
 corners), traced with trimesh's Embree-backed ray intersector (``trimesh.ray.ray_pyembree``).
 
-It is the README's worked example of a method module: a class with ``name``, ``knob``,
+It is the worked example of a method module in docs/new-method.md: a class with ``name``, ``knob``,
 ``description`` and ``params``, validated parameters, ``prepare``, ``_trace`` and
 ``memory_bytes``; registered here through the ``dispbench.methods`` entry-point group.
 """
