@@ -10,7 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
-pytestmark = pytest.mark.skipif(not DOCS.is_dir(), reason="docs/ is in the repository, not the wheel")
+pytestmark = pytest.mark.skipif(not DOCS.is_dir(),
+                                reason="docs/ is in the repository, not in the wheel")
 
 
 def test_api_reference_is_fresh() -> None:

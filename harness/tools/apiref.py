@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     text = render()
     if args.check:
         same = out.is_file() and out.read_text() == text
-        print(f"{out}: {'up to date' if same else 'stale: run python -m dispbench.harness.tools.apiref'}")
+        fix = "stale: run python -m dispbench.harness.tools.apiref"
+        print(f"{out}: {'up to date' if same else fix}")
         return 0 if same else 1
     out.write_text(text)
     print(f"wrote {out}")
