@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import abc
+import contextlib
+import functools
 import os
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -20,10 +25,14 @@ MAX_THREADS = 1024
 class Hits:
     """First hits of a ray set, in base-triangle terms so that methods compare ray by ray.
 
-    t (n,) float64, +inf for a miss; prim (n,) int32 base triangle, -1 for a miss;
-    bary (n,2) float64 base barycentrics (b, c) of the hit; normal (n,3) float64 unit geometric
-    normal of the hit (zero for a miss); counters: per-ray int32 arrays (cells, steps, ...);
-    stats: whole-trace diagnostic totals (walk overruns, ...).
+    t (n,) float64, the ray parameter of the hit point o + t d (not a distance: directions
+    need not be unit), +inf for a miss; prim (n,) int32 base triangle, -1 for a miss;
+    bary (n,2) float64 base barycentrics (b, c) of the hit (the hit point's a p0 + b p1 + c p2
+    with a = 1 - b - c; (0, 0) for a miss); normal (n,3) float64 unit geometric normal of the
+    hit micro-triangle, oriented like its base face (towards the side of
+    (p1 - p0) x (p2 - p0), whichever side the ray comes from; zero for a miss); counters:
+    per-ray int32 (n,) arrays (cells, steps, ...); stats: whole-trace diagnostic totals (walk
+    overruns, ...).
     """
 
     t: np.ndarray
@@ -95,7 +104,30 @@ class Method(abc.ABC):
       ``N``), ``hit_agreement`` (the least fraction of rays agreeing on hit or miss) and
       ``t_rel_p99`` (the largest p99 of |dt| |d| / scene size on rays both hit). A method
       that intersects the level-N micro-surface states tight values; one that approximates
-      another surface names the ``direct`` level it is closest to and a looser bound.
+      another surface names the ``direct`` level it is closest to and looser bounds. The kit
+      compares every field of the hits, against ``direct`` and against its brute-force oracle
+      (``harness/oracle.py``) at that level, with these further keys (defaults in
+      ``DIRECT_AGREEMENT``): ``bary_p99`` (the largest p99 of max(|db|, |dc|) on rays hitting
+      the same face), ``normal_deg_p99`` (the largest p99 of the angle between the normals,
+      in degrees) and ``edge_bary`` (a hit may name another base face than the reference's
+      only where the reference's hit lies within this barycentric distance of its face's
+      edge: a hit on a shared edge belongs to either face).
+
+    Concurrency (contract): one method object may be shared by several Python threads.
+    ``trace`` calls from several threads give, bitwise, the hits that the same calls made one
+    after the other give; ``prepare`` waits for the traces running on the object and traces
+    started during a ``prepare`` wait for it (``Method.trace`` and every subclass's
+    ``prepare`` hold a per-object guard; a thread may nest calls, e.g. a ``prepare`` that
+    traces). A class states which guard its traces need in ``concurrent_trace``:
+
+    - ``True``: ``_trace`` only reads what ``prepare`` built (per-call state lives in the call,
+      as in the C++ tracers, whose kernels are ``const`` per ray or, for ``cache``, lock their
+      own mutable state), so traces run at once.
+    - ``False`` (the default, safe for a plug-in that keeps scratch state on ``self``):
+      ``Method.trace`` runs one call at a time on the object; other callers wait.
+
+    A method may instead refuse a concurrent call with a RuntimeError saying so. The testing
+    kit's ``concurrent`` check traces from two threads at once and compares bitwise.
     """
 
     name: ClassVar[str]
@@ -106,6 +138,14 @@ class Method(abc.ABC):
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = ()
     direct_agreement: ClassVar[dict[str, Any]] = {
         "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 1e-5}
+    concurrent_trace: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        prep = cls.__dict__.get("prepare")
+        if prep is not None and not getattr(prep, "__isabstractmethod__", False) and \
+                not getattr(prep, "_call_guarded", False):
+            cls.prepare = _guarded_prepare(prep)  # type: ignore[method-assign]
 
     def __init__(self, threads: int = 0, **unknown: Any) -> None:
         if unknown:
@@ -148,7 +188,8 @@ class Method(abc.ABC):
             if directions is None:
                 raise ValueError("directions: required unless origins is a Rays")
             rays = Rays.make(origins, directions, t_min, t_max)
-        return self._trace(rays)
+        with _call_guard(self).hold(exclusive=not self.concurrent_trace):
+            return self._trace(rays)
 
     def config(self) -> dict[str, Any]:
         """The parameters this instance was made with (for results rows)."""
@@ -157,6 +198,86 @@ class Method(abc.ABC):
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.config().items())
         return f"{type(self).__name__}({args})"
+
+
+class _CallGuard:
+    """Per-object readers-writer guard of ``trace`` and ``prepare``: shared holders (traces of
+    a ``concurrent_trace`` method) run together, an exclusive holder (``prepare``, or a trace
+    of any other method) runs alone; a thread already holding the guard may take it again
+    (nested calls), and a waiting exclusive holder goes before new shared ones, so that a
+    stream of traces cannot starve a ``prepare``."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._owner: int | None = None   # thread holding it exclusively
+        self._depth = 0                  # its nesting depth
+        self._shared: Counter[int] = Counter()  # thread -> shared nesting depth
+        self._writers_waiting = 0
+
+    @contextlib.contextmanager
+    def hold(self, exclusive: bool) -> Iterator[None]:
+        me = threading.get_ident()
+        with self._cond:
+            if self._owner == me:
+                self._depth += 1
+                mode = "nested"
+            elif exclusive:
+                if self._shared[me]:
+                    raise RuntimeError("prepare called from inside trace on the same object "
+                                       "(it would wait for itself)")
+                self._writers_waiting += 1
+                try:
+                    while self._owner is not None or self._shared:
+                        self._cond.wait()
+                finally:
+                    self._writers_waiting -= 1
+                self._owner, self._depth = me, 1
+                mode = "exclusive"
+            else:
+                if not self._shared[me]:
+                    while self._owner is not None or self._writers_waiting:
+                        self._cond.wait()
+                self._shared[me] += 1
+                mode = "shared"
+        try:
+            yield
+        finally:
+            with self._cond:
+                if mode == "shared":
+                    self._shared[me] -= 1
+                    if not self._shared[me]:
+                        del self._shared[me]
+                else:
+                    self._depth -= 1
+                    if not self._depth:
+                        self._owner = None
+                self._cond.notify_all()
+
+
+_GUARD_LOCK = threading.Lock()
+
+
+def _call_guard(m: Method) -> _CallGuard:
+    """The object's guard, made on first use (so that a subclass need not call
+    ``Method.__init__`` first)."""
+    g = m.__dict__.get("_call_guard_")
+    if g is None:
+        with _GUARD_LOCK:
+            g = m.__dict__.setdefault("_call_guard_", _CallGuard())
+    return g
+
+
+def _guarded_prepare(prepare: Callable[..., BuildStats]) -> Callable[..., BuildStats]:
+    """``prepare`` holding the object's guard exclusively (Method.__init_subclass__ wraps
+    every subclass's own ``prepare`` with it)."""
+
+    @functools.wraps(prepare)
+    def guarded(self: Method, *args: Any, **kwargs: Any) -> BuildStats:
+        with _call_guard(self).hold(exclusive=True):
+            return prepare(self, *args, **kwargs)
+
+    guarded._call_guarded = True  # type: ignore[attr-defined]
+    return guarded
 
 
 class LevelMethod(Method):
@@ -189,10 +310,15 @@ class CoreTracerMethod(LevelMethod):
     """A LevelMethod whose prepared state is one C++ tracer object (``self._tracer``, bound
     through ``methods/core/src/tracer_binding.hpp``) with ``trace(origins, directions, tmin,
     tmax, threads)`` and ``memory_bytes()``; subclasses name the per-ray counters and
-    whole-trace stats its result dict carries, and build it with ``_build``."""
+    whole-trace stats its result dict carries, and build it with ``_build``. Its traces run
+    concurrently (``concurrent_trace``): a kernel with state that rays write must guard it
+    (``begin_trace`` in tracer_binding.hpp returns a lock held over the call)."""
 
     counter_names: ClassVar[tuple[str, ...]] = ()
     stat_names: ClassVar[tuple[str, ...]] = ()
+    # A C++ tracer's trace writes only per-call state (kernels' per-ray trace is const, or
+    # locks what it writes, as cache's does), and the GIL is released over the rays.
+    concurrent_trace: ClassVar[bool] = True
     _tracer: Any = None
     _micro: int = 0
 

@@ -1,6 +1,8 @@
 // dispbench.methods.cache._cache: the geometry-caching tracer (cache.hpp) bound through the
-// one tracer binding (tracer_binding.hpp): per-thread caches, fixed at construction.
+// one tracer binding (tracer_binding.hpp): per-thread caches, fixed at construction, written
+// by one trace call at a time.
 #include <algorithm>
+#include <mutex>
 #include <stdexcept>
 #include <string>
 
@@ -20,6 +22,7 @@ struct Cache : bind::ShellKernel {
     int64_t slot_bytes = 0, peak_bytes = 0;
     std::vector<FaceSlabs> slabs;
     std::vector<FaceCache> caches;
+    std::mutex busy;
 
     Cache(const MeshView& m, const DispProgram& p, int threads_, int64_t slots_per_thread,
           bool keep_)
@@ -37,8 +40,19 @@ struct Cache : bind::ShellKernel {
                                         std::to_string(threads) + " thread(s)");
         return threads;
     }
-    void begin_trace() {
+    // The caches are what a trace call writes: a call holds `busy` over all of its rays and
+    // its result, so calls from several Python threads run one after the other, each with the
+    // whole budget (per-call caches would multiply the bytes held by the number of calls, and
+    // allocate within the timed trace). The lock is taken with the GIL released: the call
+    // holding it needs the GIL to finish.
+    std::unique_lock<std::mutex> begin_trace() {
+        std::unique_lock<std::mutex> lock(busy, std::defer_lock);
+        {
+            nb::gil_scoped_release release;
+            lock.lock();
+        }
         for (auto& c : caches) keep ? c.new_trace() : c.reset();
+        return lock;
     }
     void trace(const Ray& r, int64_t, int tid, CacheHit& h, CacheStats&) {
         trace_cache_ray(sc, slabs, caches[size_t(tid)], r, h);

@@ -5,6 +5,10 @@ of a preallocated arena, with a small BVH over its micro-triangles; faces stay c
 the least recently used one is evicted to make room. The budget is given in MB
 (``budget_mb``, 1 MB = 10^6 bytes) or as a fraction of the bytes of the whole tessellation
 (``budget_fraction``, resolved at ``prepare`` from the per-face bytes).
+
+The caches are the state a trace writes: trace calls on one object from several Python
+threads run one after the other in C++ (a mutex taken with the GIL released), each with the
+whole budget, and give the hits they give one at a time.
 """
 
 from __future__ import annotations
@@ -44,7 +48,8 @@ class Cache(CoreTracerMethod):
                            "(instead of budget_mb)",
         "keep": "keep the cached faces from one trace to the next (default False: every "
                 "trace starts with an empty cache)",
-        "threads": "worker threads (0 = all cores); each has its own cache of budget / threads",
+        "threads": "worker threads (0 = all cores); each has its own cache of budget / threads "
+                   "(trace calls from several Python threads take turns with the caches)",
     }
     # Small parameters for a quick contract check.
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4, "budget_mb": 1.0, "threads": 1}

@@ -105,8 +105,10 @@ private:
 struct Kernel {
     // Threads of a trace call (0 = all cores).
     int trace_threads(int threads) const { return resolve_threads(threads); }
-    // Before the rays of a trace call.
-    void begin_trace() {}
+    // Before the rays of a trace call; what it returns is held until the call's result is
+    // built, also when it throws (a kernel whose rays write shared state returns a lock).
+    struct NoGuard {};
+    NoGuard begin_trace() { return {}; }
     // After them, with the per-thread stats (summed afterwards into the named totals) and the
     // wall time of the rays; may add entries to the result.
     template <class S>
@@ -149,7 +151,7 @@ public:
         HitArrays hits{n};
         std::vector<std::vector<int32_t>> per_ray(counters.size(), std::vector<int32_t>(n));
         std::vector<Stats> stats(size_t(std::max(nt, 1)));
-        k.begin_trace();
+        [[maybe_unused]] auto guard = k.begin_trace();
         const auto start = std::chrono::steady_clock::now();
         for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
             Hit h;

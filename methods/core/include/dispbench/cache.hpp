@@ -13,6 +13,10 @@
 // Budget: every slot has the bytes of one face at the scene's largest level (points, cells,
 // BVH nodes, bookkeeping), so a budget of B bytes holds floor(B / slot_bytes) faces. The
 // arena is allocated once at construction; nothing is allocated per ray or per tessellation.
+//
+// Threads: a FaceCache is written by every ray that uses it (LRU links, slots, stats), so it
+// belongs to one thread of one trace call at a time; the binding (methods/cache/bind.cpp)
+// gives each worker thread its own and lets one trace call at a time use them.
 #pragma once
 #include <algorithm>
 #include <chrono>
