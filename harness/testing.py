@@ -4,8 +4,13 @@ plugged in, with no test edits (as scikit-learn's ``check_estimator`` does for e
 
 What a method is checked with comes from its class attributes (documented in
 ``methods/base.py``): ``smoke_params`` (a small instance it accepts), ``bad_params``
-(parameter sets its constructor must reject) and ``direct_agreement`` (how closely its hits
-follow ``direct``'s). The checks never name a method.
+(parameter sets its constructor must reject), ``direct_agreement`` (how closely its hits
+follow ``direct``'s, field by field) and ``concurrent_trace``. The checks never name a
+method. Every field of the hits is checked: the contract's shapes and dtypes, the miss
+encoding, t, prim, both barycentrics, the normal (unit, oriented like the base face), the
+counters, the closed [t_min, t_max] interval, and agreement with ``direct`` and with the
+brute-force oracle of ``harness/oracle.py``; and traces from two threads at once. A failure
+names the method, the check and the first offending ray.
 
     from dispbench.testing import check_method
     check_method("direct")              # or a Method subclass, or check_method("march", N=8)
@@ -13,6 +18,7 @@ follow ``direct``'s). The checks never name a method.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -20,14 +26,22 @@ import numpy as np
 
 from ..datasets import Rays, Scene, make_scene
 from ..methods import registry
-from ..methods.base import BuildStats, Hits, Method
-from . import metrics
+from ..methods.base import DIRECT_AGREEMENT, BuildStats, Hits, Method
+from . import oracle
 
 # The kit's scene and rays: the 20-face icosphere, and seeded rays from a sphere of radius
 # 2.5 towards points near the centre, so that the set holds both hits and misses.
 KIT_SCENE = "icosphere"
 KIT_RAYS = 600
 KIT_SEED = 11
+# Above this level the brute-force oracle takes every BRUTE_STRIDE-th kit ray only (it tries
+# about N^2 / 40 micro-triangles per ray and face met: a second at N = 256 on 150 rays).
+BRUTE_FULL_LEVEL = 64
+BRUTE_STRIDE = 4
+# A per-ray difference above GROSS times a p99 bound fails on its own.
+GROSS = 100.0
+# Calls per thread in the concurrency check.
+CONCURRENT_ROUNDS = 4
 
 
 class MethodCheckError(AssertionError):
@@ -110,47 +124,107 @@ def check_attributes(c: _Context) -> None:
                  f"got {bad!r}")
 
 
+def _first(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def _expect_rays(c: _Context, bad: np.ndarray, check: str, why: Callable[[int], str]) -> None:
+    """Fails ``check`` when any ray is ``bad``, naming the first one and how many."""
+    if bad.any():
+        i = _first(bad)
+        raise c.fail(check, f"{why(i)} (first offending ray {i}; {int(bad.sum())} of "
+                     f"{len(bad)} rays)")
+
+
+def _face_normals(scene: Scene, prim: np.ndarray) -> np.ndarray:
+    """Unit (p1 - p0) x (p2 - p0) of each base face named."""
+    p = scene.vertices[scene.faces[prim]]
+    g = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle between rows, in degrees (atan2: exact near 0 and 180, unlike arccos)."""
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1),
+                                 np.einsum("ij,ij->i", a, b)))
+
+
 def check_hits_contract(c: _Context) -> None:
-    """prepare returns BuildStats; trace returns Hits of the contract's shapes and dtypes,
-    misses encoded as t = +inf and prim = -1, hits inside [t_min, t_max], on a valid face,
-    with a unit normal and base barycentrics inside the triangle; memory_bytes > 0."""
+    """prepare returns BuildStats; trace returns Hits of the contract's shapes and dtypes;
+    misses encoded as t = +inf, prim = -1, bary (0, 0) and normal zero; hits with a finite t
+    in [t_min, t_max], on a base face, base barycentrics inside the triangle, a unit normal
+    oriented like the base face; counters int32 (n,) and >= 0; stats numbers;
+    memory_bytes > 0; an empty ray set gives empty Hits."""
     m = c.make(1)
     stats = m.prepare(c.scene)
     c.expect(isinstance(stats, BuildStats) and stats.build_s >= 0, "hits_contract",
              f"prepare must return BuildStats with build_s >= 0, got {stats!r}")
     h = m.trace(c.rays)
-    n = len(c.rays)
-    c.expect(isinstance(h, Hits), "hits_contract", f"trace must return Hits, got {type(h)}")
-    for field, shape, dtype in (("t", (n,), np.float64), ("prim", (n,), np.int32),
-                                ("bary", (n, 2), np.float64), ("normal", (n, 3), np.float64)):
-        a = getattr(h, field)
-        c.expect(a.shape == shape and a.dtype == dtype, "hits_contract",
-                 f"Hits.{field}: expected {shape} {np.dtype(dtype)}, got {a.shape} {a.dtype}")
-    miss = h.prim < 0
-    c.expect(0 < miss.sum() < n, "hits_contract",
-             f"{int((~miss).sum())} of {n} kit rays hit; the set holds both hits and misses")
-    c.expect(np.all(np.isinf(h.t[miss])) and np.all(h.prim[miss] == -1), "hits_contract",
-             "a miss must have t = +inf and prim = -1")
-    hit = ~miss
-    c.expect(np.all(np.isfinite(h.t[hit])), "hits_contract", "a hit must have a finite t")
-    c.expect(np.all(h.prim[hit] < c.scene.num_faces), "hits_contract",
-             "prim must index a base triangle")
-    c.expect(np.all((h.t[hit] >= c.rays.t_min[hit]) & (h.t[hit] <= c.rays.t_max[hit])),
-             "hits_contract", "a hit's t must lie in [t_min, t_max]")
-    lengths = np.linalg.norm(h.normal[hit], axis=1)
-    c.expect(np.allclose(lengths, 1.0, atol=1e-5), "hits_contract",
-             f"hit normals must be unit (worst length {lengths[np.argmax(abs(lengths - 1))]})")
-    b = h.bary[hit]
-    c.expect(np.all(b >= -1e-6) and np.all(b.sum(axis=1) <= 1 + 1e-6), "hits_contract",
-             "base barycentrics (b, c) must lie inside the triangle")
-    for key, v in h.counters.items():
-        c.expect(np.shape(v) == (n,), "hits_contract", f"counter {key!r}: expected ({n},)")
+    _expect_hits(c, h, c.rays, "hits_contract")
+    hit = h.prim >= 0
+    c.expect(0 < hit.sum() < len(hit), "hits_contract",
+             f"{int(hit.sum())} of {len(hit)} kit rays hit; the set holds both hits and misses")
     mem = m.memory_bytes()
     c.expect(isinstance(mem, int) and mem > 0, "hits_contract",
              f"memory_bytes() must be an int > 0, got {mem!r}")
     empty = m.trace(np.zeros((0, 3)), np.zeros((0, 3)))
-    c.expect(len(empty) == 0 and empty.prim.dtype == np.int32, "hits_contract",
-             "an empty ray set must give empty Hits")
+    _expect_hits(c, empty, Rays.make(np.zeros((0, 3)), np.zeros((0, 3))), "hits_contract")
+
+
+def _expect_hits(c: _Context, h: Any, rays: Rays, check: str) -> None:
+    """The contract of one trace's Hits on ``rays`` (everything that needs no reference)."""
+    n = len(rays)
+    c.expect(isinstance(h, Hits), check, f"trace must return Hits, got {type(h)}")
+    for field, shape, dtype in (("t", (n,), np.float64), ("prim", (n,), np.int32),
+                                ("bary", (n, 2), np.float64), ("normal", (n, 3), np.float64)):
+        a = getattr(h, field)
+        c.expect(isinstance(a, np.ndarray) and a.shape == shape and a.dtype == dtype, check,
+                 f"Hits.{field}: expected a {shape} {np.dtype(dtype)} array, got "
+                 f"{type(a).__name__} {getattr(a, 'shape', '')} {getattr(a, 'dtype', '')}")
+    c.expect(isinstance(h.counters, dict) and isinstance(h.stats, dict), check,
+             "Hits.counters and Hits.stats must be dicts")
+    for key, v in h.counters.items():
+        c.expect(isinstance(v, np.ndarray) and v.shape == (n,) and v.dtype == np.int32, check,
+                 f"counter {key!r}: expected a ({n},) int32 array, got {type(v).__name__} "
+                 f"{getattr(v, 'shape', '')} {getattr(v, 'dtype', '')}")
+        _expect_rays(c, v < 0, check, lambda i, v=v, key=key:
+                     f"counter {key!r} is a count, got {v[i]}")
+    for key, v in h.stats.items():
+        c.expect(isinstance(v, (int, float, np.integer, np.floating)) and
+                 not isinstance(v, bool) and np.isfinite(v), check,
+                 f"stat {key!r} must be a finite number (a whole-trace total), got {v!r}")
+    miss = h.prim < 0
+    _expect_rays(c, miss & (h.prim != -1), check, lambda i: f"a miss has prim -1, got "
+                 f"{h.prim[i]}")
+    _expect_rays(c, miss & ~(h.t == np.inf), check, lambda i: f"a miss has t = +inf, got "
+                 f"t = {h.t[i]!r}")
+    _expect_rays(c, miss & np.any(h.bary != 0, axis=1), check,
+                 lambda i: f"a miss has bary (0, 0), got {h.bary[i]}")
+    _expect_rays(c, miss & np.any(h.normal != 0, axis=1), check,
+                 lambda i: f"a miss has a zero normal, got {h.normal[i]}")
+    hit = ~miss
+    _expect_rays(c, hit & ~np.isfinite(h.t), check, lambda i: f"a hit (prim {h.prim[i]}) "
+                 f"has a finite t, got {h.t[i]}")
+    _expect_rays(c, hit & (h.prim >= c.scene.num_faces), check,
+                 lambda i: f"prim must index a base triangle (< {c.scene.num_faces}), got "
+                 f"{h.prim[i]}")
+    with np.errstate(invalid="ignore"):
+        out = hit & ~((h.t >= rays.t_min) & (h.t <= rays.t_max))
+    _expect_rays(c, out, check, lambda i: f"a hit's t lies in [t_min, t_max] = "
+                 f"[{rays.t_min[i]}, {rays.t_max[i]}], got {h.t[i]}")
+    b = h.bary
+    a = 1 - b[:, 0] - b[:, 1]
+    _expect_rays(c, hit & ~((b[:, 0] >= -1e-6) & (b[:, 1] >= -1e-6) & (a >= -1e-6)), check,
+                 lambda i: f"base barycentrics (b, c) lie inside the triangle, got {b[i]}")
+    length = np.linalg.norm(h.normal, axis=1)
+    _expect_rays(c, hit & ~(np.abs(length - 1) <= 1e-5), check,
+                 lambda i: f"a hit's normal is unit, got length {length[i]!r}")
+    if hit.any():
+        side = np.zeros(n)
+        side[hit] = np.einsum("ij,ij->i", h.normal[hit], _face_normals(c.scene, h.prim[hit]))
+        _expect_rays(c, hit & ~(side > 0), check, lambda i: "the normal is oriented like "
+                     f"the base face ((p1 - p0) x (p2 - p0) of face {h.prim[i]}), whichever "
+                     f"side the ray comes from; normal . face normal = {side[i]:.3g}")
 
 
 def check_deterministic(c: _Context) -> None:
@@ -162,47 +236,220 @@ def check_deterministic(c: _Context) -> None:
         runs.append(m.trace(c.rays))
     for other in runs[1:]:
         for field in ("prim", "t", "bary", "normal"):
-            c.expect(np.array_equal(getattr(runs[0], field), getattr(other, field)),
-                     "deterministic", f"Hits.{field} differs between runs or thread counts")
+            a, b = getattr(runs[0], field), getattr(other, field)
+            diff = ~((a == b) | (np.isnan(a) & np.isnan(b)))
+            if diff.ndim > 1:
+                diff = diff.any(axis=1)
+            _expect_rays(c, diff, "deterministic", lambda i, a=a, b=b, field=field:
+                         f"Hits.{field} differs between runs or thread counts: {a[i]} vs "
+                         f"{b[i]}")
+
+
+def _spec(c: _Context) -> dict[str, Any]:
+    return {**DIRECT_AGREEMENT, **dict(getattr(c.cls, "direct_agreement", None) or {})}
+
+
+def _direct_params(c: _Context) -> dict[str, Any]:
+    dparams = _spec(c).get("direct_params")
+    if dparams is None:
+        dparams = {"N": c.params["N"]} if "N" in c.params else {}
+    return dict(dparams)
+
+
+def _compare(c: _Context, check: str, what: str, h: Any, ref: Any, rays: Rays) -> None:
+    """Every field of ``h`` against a reference's hits on the same rays, within the class's
+    ``direct_agreement`` bounds: hit or miss, t, base face, both barycentrics, the normal."""
+    spec = _spec(c)
+    n = len(rays)
+    hit, rhit = h.prim >= 0, ref.prim >= 0
+    need = float(spec["hit_agreement"])
+    agree = float(np.mean(hit == rhit)) if n else 1.0
+    if agree < need:
+        i = _first(hit != rhit)
+        raise c.fail(check, f"hit/miss agreement with {what} is {agree:.5f} < {need} (first "
+                     f"offending ray {i}: {'hit' if hit[i] else 'miss'} where {what} "
+                     f"{'hits' if rhit[i] else 'misses'})")
+    both = hit & rhit
+    c.expect(both.any(), check, f"no ray hit with both the method and {what}")
+
+    def p99_and_gross(err: np.ndarray, mask: np.ndarray, tol: float, name: str,
+                      show: Callable[[int], str]) -> None:
+        e = np.where(mask, err, 0.0)
+        p99 = float(np.percentile(err[mask], 99)) if mask.any() else 0.0
+        if p99 > tol:
+            raise c.fail(check, f"p99 {name} against {what} is {p99:.3g} > {tol:.3g} (first "
+                         f"offending ray {_first(e > tol)}: {show(_first(e > tol))})")
+        _expect_rays(c, e > GROSS * tol, check, lambda i: f"{name} against {what} is "
+                     f"{e[i]:.3g} > {GROSS:g} x {tol:.3g} on one ray: {show(i)}")
+
+    dlen = np.linalg.norm(rays.directions, axis=1)
+    with np.errstate(invalid="ignore"):
+        dt = np.abs(h.t - ref.t) * dlen / c.scene.size
+    p99_and_gross(dt, both, float(spec["t_rel_p99"]), "|dt| |d| / scene size",
+                  lambda i: f"t = {h.t[i]!r}, {what} {ref.t[i]!r}")
+    # A hit on an edge shared by two faces may name either face, with barycentrics near the
+    # edge of each; anywhere else the face must be the reference's.
+    bary_tol = float(spec["bary_p99"])
+
+    def edge_distance(b: np.ndarray) -> np.ndarray:
+        return np.minimum(np.minimum(b[:, 0], b[:, 1]), 1 - b[:, 0] - b[:, 1])
+
+    other = both & (h.prim != ref.prim)
+    near_edge = (edge_distance(h.bary) <= GROSS * bary_tol) & \
+        (edge_distance(ref.bary) <= GROSS * bary_tol)
+    _expect_rays(c, other & ~near_edge, check, lambda i: f"base face {h.prim[i]} where "
+                 f"{what} hits face {ref.prim[i]} away from their edges (bary {h.bary[i]}, "
+                 f"{what} {ref.bary[i]})")
+    same = both & (h.prim == ref.prim)
+    db = np.abs(h.bary - ref.bary).max(axis=1)
+    p99_and_gross(db, same, bary_tol, "max(|db|, |dc|)",
+                  lambda i: f"bary (b, c) = {h.bary[i]}, {what} {ref.bary[i]}")
+    ang = np.zeros(n)
+    ang[both] = _angle_deg(h.normal[both], ref.normal[both])
+    p99_and_gross(ang, both, float(spec["normal_deg_p99"]), "normal angle (degrees)",
+                  lambda i: f"normal {h.normal[i]}, {what} {ref.normal[i]}")
+
+
+def _reference(c: _Context, rays: Rays) -> Hits:
+    ref = registry.create("direct", **{**_direct_params(c), "threads": 1})
+    ref.prepare(c.scene)
+    return ref.trace(rays)
 
 
 def check_t_range(c: _Context) -> None:
-    """A hit beyond t_max is not reported, and t_min cuts the hits before it."""
+    """The closed interval [t_min, t_max]: a hit beyond t_max is not reported, one at
+    exactly t_max or t_min is (unless ``direct_agreement["closed_interval"]`` is False);
+    with t_min past a ray's first hit the next surface along it is reported (all fields as
+    ``direct`` with the same bounds)."""
     m = c.make(1)
     m.prepare(c.scene)
     full = m.trace(c.rays)
     hit = full.hit
     r = c.rays
     cut = m.trace(r.origins, r.directions, t_max=np.where(hit, 0.5 * full.t, np.inf))
-    c.expect(not cut.hit[hit].any(), "t_range", "a hit beyond t_max was reported")
-    later = m.trace(r.origins, r.directions, t_min=np.where(hit, full.t * (1 + 1e-6) + 1e-9,
-                                                             0.0))
-    c.expect(np.all(~later.hit[hit] | (later.t[hit] > full.t[hit])), "t_range",
-             "a hit before t_min was reported")
+    _expect_rays(c, hit & cut.hit, "t_range", lambda i: f"a hit at t = {cut.t[i]} beyond "
+                 f"t_max = {0.5 * full.t[i]} was reported")
+    if _spec(c)["closed_interval"]:
+        at_max = m.trace(r.origins, r.directions, t_max=np.where(hit, full.t, 1.0))
+        _expect_rays(c, hit & ~(at_max.t == full.t), "t_range", lambda i: f"with t_max = "
+                     f"its hit's t = {full.t[i]!r} (closed interval) the hit became "
+                     f"{at_max.t[i]!r}")
+        at_min = m.trace(r.origins, r.directions, t_min=np.where(hit, full.t, 0.0))
+        _expect_rays(c, hit & ~(at_min.t == full.t), "t_range", lambda i: f"with t_min = "
+                     f"its hit's t = {full.t[i]!r} (closed interval) the hit became "
+                     f"{at_min.t[i]!r}")
+    # Past the first hit (inside the closed surface) the ray leaves by the far side. The step
+    # past it is well beyond the t bound, so that the reference's first hit is behind too.
+    past = GROSS * float(_spec(c)["t_rel_p99"]) * c.scene.size / np.linalg.norm(
+        r.directions, axis=1)
+    later = Rays.make(r.origins, r.directions,
+                      np.where(hit, full.t * (1 + 1e-6) + past, 0.0),
+                      np.where(hit, np.inf, 0.5))
+    h = m.trace(later)
+    _expect_hits(c, h, later, "t_range")
+    _expect_rays(c, hit & h.hit & ~(h.t > full.t), "t_range", lambda i: f"a hit at "
+                 f"t = {h.t[i]} before t_min = {later.t_min[i]} was reported")
+    _compare(c, "t_range", "direct with the same t_min, t_max", h, _reference(c, later), later)
 
 
 def check_agrees_with_direct(c: _Context) -> None:
-    """On the kit's rays, hits agree with ``direct`` as the class's ``direct_agreement``
-    states: the fraction of rays agreeing on hit or miss, and the p99 distance |dt| |d|
-    relative to the scene size on rays both hit."""
-    spec = dict(getattr(c.cls, "direct_agreement", None) or {})
-    dparams = spec.get("direct_params")
-    if dparams is None:
-        dparams = {"N": c.params["N"]} if "N" in c.params else {}
-    ref = registry.create("direct", **{**dparams, "threads": 1})
-    ref.prepare(c.scene)
+    """On the kit's rays every field agrees with ``direct`` as the class's
+    ``direct_agreement`` states (see ``_compare``)."""
     m = c.make(1)
     m.prepare(c.scene)
-    a, b = m.trace(c.rays), ref.trace(c.rays)
-    pw = metrics.pairwise(vars(a), vars(b), c.rays.directions, c.scene.size)
-    need = float(spec.get("hit_agreement", 0.999))
-    c.expect(pw["hit_agreement"] >= need, "agrees_with_direct",
-             f"hit/miss agreement with direct {dparams} is {pw['hit_agreement']:.5f} < {need}")
-    c.expect(pw["n_common_hits"] > 0, "agrees_with_direct", "no ray hit with both methods")
-    tol = float(spec.get("t_rel_p99", 1e-5))
-    c.expect(pw["t_diff_p99"] <= tol, "agrees_with_direct",
-             f"p99 |dt| |d| / scene size against direct {dparams} is {pw['t_diff_p99']:.3g} "
-             f"> {tol}")
+    _compare(c, "agrees_with_direct", f"direct {_direct_params(c)}", m.trace(c.rays),
+             _reference(c, c.rays), c.rays)
+
+
+def check_agrees_with_brute_force(c: _Context) -> None:
+    """Every field agrees with the brute-force oracle (``harness/oracle.py``: every
+    micro-triangle of the level-N surface, in numpy) at the level ``direct`` is compared at,
+    within the same bounds; above level BRUTE_FULL_LEVEL on every BRUTE_STRIDE-th ray."""
+    N = _direct_params(c).get("N", c.params.get("N", 1))
+    c.expect(isinstance(N, (int, np.integer)), "agrees_with_brute_force",
+             f"the oracle needs one level for all faces, got N = {N!r}")
+    rays = c.rays
+    if N > BRUTE_FULL_LEVEL:
+        rays = rays.subset(np.arange(0, len(rays), BRUTE_STRIDE))
+    m = c.make(1)
+    m.prepare(c.scene)
+    ref = oracle.first_hits(oracle.micro_surface(c.scene, int(N)), rays)
+    _compare(c, "agrees_with_brute_force", f"brute force at N = {N}", m.trace(rays), ref,
+             rays)
+
+
+def _same_hits(a: Hits, b: Hits, counters: bool) -> str | None:
+    """Why ``a`` and ``b`` are not bitwise the same (None when they are)."""
+    for field in ("t", "prim", "bary", "normal"):
+        x, y = getattr(a, field), getattr(b, field)
+        if x.shape != y.shape or x.dtype != y.dtype:
+            return f"Hits.{field} has shape/dtype {x.shape} {x.dtype}, not {y.shape} {y.dtype}"
+        diff = x.view(np.uint8).reshape(len(x), -1) != y.view(np.uint8).reshape(len(y), -1)
+        if diff.any():
+            i = _first(diff.any(axis=1))
+            return f"Hits.{field} differs (first offending ray {i}: {x[i]} vs {y[i]})"
+    if counters:
+        for key in b.counters:
+            x, y = a.counters.get(key), b.counters[key]
+            if x is None or not np.array_equal(x, y):
+                return f"counter {key!r} differs"
+    return None
+
+
+def check_concurrent(c: _Context) -> None:
+    """One object traced from two threads at once, CONCURRENT_ROUNDS calls each on three ray
+    sets, gives bitwise the hits of the same calls one after the other (the counters too
+    where two sequential runs agree), or a RuntimeError that says it refuses concurrent
+    calls; a prepare during traces waits for them (or is refused) and the traces around it
+    give the same hits (see the Method docstring's concurrency contract)."""
+    m = c.make(2)
+    m.prepare(c.scene)
+    n = len(c.rays)
+    sets = [c.rays.subset(np.arange(k, n, 3)) for k in range(3)]
+    seq = [m.trace(r) for r in sets]
+    again = [m.trace(r) for r in sets]
+    counters = all(_same_hits(a, b, True) is None for a, b in zip(again, seq, strict=True))
+    got: list[tuple[int, Hits]] = []
+    errors: list[BaseException] = []
+    start = threading.Barrier(2)
+    lock = threading.Lock()
+
+    def work(order: list[int], prepare_midway: bool = False) -> None:
+        try:
+            start.wait()
+            for _ in range(CONCURRENT_ROUNDS):
+                for k in order:
+                    h = m.trace(sets[k])
+                    with lock:
+                        got.append((k, h))
+                if prepare_midway:
+                    m.prepare(c.scene)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            with lock:
+                errors.append(e)
+
+    for second in (False, True):  # then: one thread prepares between its rounds
+        got.clear()
+        errors.clear()
+        threads = [threading.Thread(target=work, args=([0, 1, 2],)),
+                   threading.Thread(target=work, args=([2, 1, 0], second))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=120)
+        c.expect(not any(t.is_alive() for t in threads), "concurrent",
+                 "two threads tracing one object did not finish within 120 s (deadlock?)")
+        for e in errors:
+            refused = isinstance(e, RuntimeError) and "concurren" in str(e).lower()
+            c.expect(refused, "concurrent", f"a call from a second thread raised "
+                     f"{type(e).__name__}: {e} (a method may refuse concurrent calls only "
+                     f"with a RuntimeError saying so)")
+        for k, h in got:
+            why = _same_hits(h, seq[k], counters)
+            c.expect(why is None, "concurrent", f"ray set {k} traced from two threads at "
+                     f"once{' around a prepare' if second else ''}: {why}")
+    c.expect(_same_hits(m.trace(sets[0]), seq[0], counters) is None, "concurrent",
+             "after the concurrent calls a sequential trace gives other hits")
 
 
 def check_bad_input(c: _Context) -> None:
@@ -236,6 +483,8 @@ CHECKS: dict[str, Callable[[_Context], None]] = {
     "deterministic": check_deterministic,
     "t_range": check_t_range,
     "agrees_with_direct": check_agrees_with_direct,
+    "agrees_with_brute_force": check_agrees_with_brute_force,
+    "concurrent": check_concurrent,
     "bad_input": check_bad_input,
 }
 

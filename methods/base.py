@@ -20,6 +20,14 @@ from ..datasets.validation import MAX_LEVEL, check_int, check_int_array
 # Most threads a method may be asked for (each is a real std::thread / Python thread).
 MAX_THREADS = 1024
 
+# The testing kit's default bounds on agreement with ``direct`` (and its brute-force oracle)
+# for a method tracing the level-N micro-surface; a class's ``direct_agreement`` overrides
+# some or all keys (see Method). Exact double methods agree to ~1e-15; these leave room for
+# a float32 plug-in (Embree: t, barycentrics ~1e-7, normals ~1e-5 degrees).
+DIRECT_AGREEMENT: dict[str, Any] = {
+    "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 1e-5, "bary_p99": 1e-5,
+    "normal_deg_p99": 1e-3, "closed_interval": True}
+
 
 @dataclass
 class Hits:
@@ -106,12 +114,15 @@ class Method(abc.ABC):
       that intersects the level-N micro-surface states tight values; one that approximates
       another surface names the ``direct`` level it is closest to and looser bounds. The kit
       compares every field of the hits, against ``direct`` and against its brute-force oracle
-      (``harness/oracle.py``) at that level, with these further keys (defaults in
-      ``DIRECT_AGREEMENT``): ``bary_p99`` (the largest p99 of max(|db|, |dc|) on rays hitting
-      the same face), ``normal_deg_p99`` (the largest p99 of the angle between the normals,
-      in degrees) and ``edge_bary`` (a hit may name another base face than the reference's
-      only where the reference's hit lies within this barycentric distance of its face's
-      edge: a hit on a shared edge belongs to either face).
+      (``harness/oracle.py``) at that level, with two further keys: ``bary_p99`` (the largest
+      p99 of max(|db|, |dc|) on rays hitting the same face), ``normal_deg_p99`` (the
+      largest p99 of the angle between the normals, in degrees) and ``closed_interval``
+      (True: a hit at exactly t_min or t_max is reported, with its t unchanged; False for a
+      method whose root at t_min may fall either side of it). Keys left out take the
+      defaults of ``DIRECT_AGREEMENT``. No single ray may differ by more than 100 times a p99
+      bound, and a hit may name another base face than the reference's only where both lie
+      within 100 ``bary_p99`` of their faces' edges (a hit on a shared edge belongs to
+      either face).
 
     Concurrency (contract): one method object may be shared by several Python threads.
     ``trace`` calls from several threads give, bitwise, the hits that the same calls made one
@@ -136,8 +147,7 @@ class Method(abc.ABC):
     params: ClassVar[dict[str, str]]
     smoke_params: ClassVar[dict[str, Any]] = {}
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = ()
-    direct_agreement: ClassVar[dict[str, Any]] = {
-        "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 1e-5}
+    direct_agreement: ClassVar[dict[str, Any]] = DIRECT_AGREEMENT
     concurrent_trace: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs: Any) -> None:

@@ -40,9 +40,12 @@ class March(CoreTracerMethod):
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = (
         {"N": 0}, {"step": -1.0}, {"refine": -1}, {"jitter": "yes"}, {"seed": -1})
     # The limit surface, not the level-N one: closest to direct at a fine level (measured on
-    # the kit's rays: hit/miss 0.9983, t p99 5.7e-6 of the scene size against N = 256).
+    # the kit's rays against N = 256: hit/miss 0.9983, t p99 5.7e-6 of the scene size,
+    # barycentrics p99 1.4e-5, normals p99 0.15 degrees, the level-256 facets' own tilt). A
+    # root at exactly t_min may fall on either side of it (closed_interval False).
     direct_agreement: ClassVar[dict[str, Any]] = {
-        "direct_params": {"N": 256}, "hit_agreement": 0.995, "t_rel_p99": 5e-5}
+        "direct_params": {"N": 256}, "hit_agreement": 0.995, "t_rel_p99": 5e-5,
+        "bary_p99": 1e-4, "normal_deg_p99": 0.5, "closed_interval": False}
 
     def __init__(
         self,
