@@ -8,7 +8,6 @@ from __future__ import annotations
 import threading
 import time
 
-import brute
 import numpy as np
 import pytest
 
@@ -16,6 +15,8 @@ from dispbench.harness import oracle
 from dispbench.methods import registry
 from dispbench.methods.base import Hits, LevelMethod
 from dispbench.testing import CHECKS, MethodCheckError, check_method, kit_rays, kit_scene
+
+import brute
 
 
 class Wrapped(LevelMethod):
