@@ -40,8 +40,9 @@ BRUTE_FULL_LEVEL = 64
 BRUTE_STRIDE = 4
 # A per-ray difference above GROSS times a p99 bound fails on its own.
 GROSS = 100.0
-# Calls per thread in the concurrency check.
-CONCURRENT_ROUNDS = 4
+# The concurrency check's long calls (of 3 CONCURRENT_RAYS rays) and their rays per third.
+CONCURRENT_ROUNDS = 3
+CONCURRENT_RAYS = 2000
 
 
 class MethodCheckError(AssertionError):
@@ -397,42 +398,62 @@ def _same_hits(a: Hits, b: Hits, counters: bool) -> str | None:
 
 
 def check_concurrent(c: _Context) -> None:
-    """One object traced from two threads at once, CONCURRENT_ROUNDS calls each on three ray
-    sets, gives bitwise the hits of the same calls one after the other (the counters too
-    where two sequential runs agree), or a RuntimeError that says it refuses concurrent
-    calls; a prepare during traces waits for them (or is refused) and the traces around it
-    give the same hits (see the Method docstring's concurrency contract)."""
+    """One object traced from two threads at once gives bitwise the hits (and, where two
+    sequential runs agree on them, the counters) of the same calls made one after the other:
+    one thread traces a long ray set CONCURRENT_ROUNDS times while the other traces short
+    ones until it is done, so that their calls overlap whatever their speed; then again with
+    the second thread calling ``prepare`` midway (it must wait for, or be refused during,
+    the running trace). A method may refuse a concurrent call with a RuntimeError saying
+    so (see the Method docstring's concurrency contract)."""
     m = c.make(2)
     m.prepare(c.scene)
-    n = len(c.rays)
-    sets = [c.rays.subset(np.arange(k, n, 3)) for k in range(3)]
-    seq = [m.trace(r) for r in sets]
-    again = [m.trace(r) for r in sets]
-    counters = all(_same_hits(a, b, True) is None for a, b in zip(again, seq, strict=True))
-    got: list[tuple[int, Hits]] = []
+    big = kit_rays(3 * CONCURRENT_RAYS, seed=KIT_SEED + 1)
+    sets = [big.subset(np.arange(k, len(big), 3)) for k in range(3)]
+    seq = {"long": m.trace(big), **{k: m.trace(r) for k, r in enumerate(sets)}}
+    again = {"long": m.trace(big), **{k: m.trace(r) for k, r in enumerate(sets)}}
+    counters = all(_same_hits(again[k], seq[k], True) is None for k in seq)
+    got: list[tuple[Any, Hits]] = []
     errors: list[BaseException] = []
-    start = threading.Barrier(2)
     lock = threading.Lock()
 
-    def work(order: list[int], prepare_midway: bool = False) -> None:
-        try:
-            start.wait()
-            for _ in range(CONCURRENT_ROUNDS):
-                for k in order:
-                    h = m.trace(sets[k])
-                    with lock:
-                        got.append((k, h))
-                if prepare_midway:
-                    m.prepare(c.scene)
-        except BaseException as e:  # noqa: BLE001 - reported below
-            with lock:
-                errors.append(e)
+    def run(fn: Callable[[], None], done: threading.Event) -> Callable[[], None]:
+        def target() -> None:
+            try:
+                fn()
+            except BaseException as e:  # noqa: BLE001 - reported below
+                with lock:
+                    errors.append(e)
+            finally:
+                done.set()
+        return target
 
-    for second in (False, True):  # then: one thread prepares between its rounds
+    for midway in (False, True):
         got.clear()
         errors.clear()
-        threads = [threading.Thread(target=work, args=([0, 1, 2],)),
-                   threading.Thread(target=work, args=([2, 1, 0], second))]
+        start, long_done, short_done = threading.Barrier(2), threading.Event(), \
+            threading.Event()
+
+        def long_calls(start: threading.Barrier = start) -> None:
+            start.wait()
+            for _ in range(CONCURRENT_ROUNDS):
+                h = m.trace(big)
+                with lock:
+                    got.append(("long", h))
+
+        def short_calls(midway: bool = midway, long_done: threading.Event = long_done,
+                        start: threading.Barrier = start) -> None:
+            start.wait()
+            k = 0
+            while not long_done.is_set() or k < 3:
+                h = m.trace(sets[k % 3])
+                with lock:
+                    got.append((k % 3, h))
+                k += 1
+                if midway and k == 1:
+                    m.prepare(c.scene)
+
+        threads = [threading.Thread(target=run(long_calls, long_done)),
+                   threading.Thread(target=run(short_calls, short_done))]
         for t in threads:
             t.start()
         for t in threads:
@@ -446,8 +467,8 @@ def check_concurrent(c: _Context) -> None:
                      f"with a RuntimeError saying so)")
         for k, h in got:
             why = _same_hits(h, seq[k], counters)
-            c.expect(why is None, "concurrent", f"ray set {k} traced from two threads at "
-                     f"once{' around a prepare' if second else ''}: {why}")
+            c.expect(why is None, "concurrent", f"ray set {k!r} traced while another thread "
+                     f"{'prepared and ' if midway else ''}traced the same object: {why}")
     c.expect(_same_hits(m.trace(sets[0]), seq[0], counters) is None, "concurrent",
              "after the concurrent calls a sequential trace gives other hits")
 

@@ -7,7 +7,7 @@ import contextlib
 import functools
 import os
 import threading
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -213,16 +213,17 @@ class Method(abc.ABC):
 class _CallGuard:
     """Per-object readers-writer guard of ``trace`` and ``prepare``: shared holders (traces of
     a ``concurrent_trace`` method) run together, an exclusive holder (``prepare``, or a trace
-    of any other method) runs alone; a thread already holding the guard may take it again
-    (nested calls), and a waiting exclusive holder goes before new shared ones, so that a
-    stream of traces cannot starve a ``prepare``."""
+    of any other method) runs alone. Exclusive holders are served in the order they asked
+    (so that a thread calling ``trace`` in a loop cannot starve another), and go before new
+    shared ones (so that a stream of traces cannot starve a ``prepare``); a thread already
+    holding the guard may take it again (nested calls)."""
 
     def __init__(self) -> None:
         self._cond = threading.Condition()
         self._owner: int | None = None   # thread holding it exclusively
         self._depth = 0                  # its nesting depth
         self._shared: Counter[int] = Counter()  # thread -> shared nesting depth
-        self._writers_waiting = 0
+        self._queue: deque[object] = deque()    # exclusive holders waiting, in order
 
     @contextlib.contextmanager
     def hold(self, exclusive: bool) -> Iterator[None]:
@@ -235,17 +236,19 @@ class _CallGuard:
                 if self._shared[me]:
                     raise RuntimeError("prepare called from inside trace on the same object "
                                        "(it would wait for itself)")
-                self._writers_waiting += 1
+                turn = object()
+                self._queue.append(turn)
                 try:
-                    while self._owner is not None or self._shared:
+                    while self._owner is not None or self._shared or self._queue[0] is not turn:
                         self._cond.wait()
                 finally:
-                    self._writers_waiting -= 1
+                    self._queue.remove(turn)
+                    self._cond.notify_all()
                 self._owner, self._depth = me, 1
                 mode = "exclusive"
             else:
                 if not self._shared[me]:
-                    while self._owner is not None or self._writers_waiting:
+                    while self._owner is not None or self._queue:
                         self._cond.wait()
                 self._shared[me] += 1
                 mode = "shared"
