@@ -100,7 +100,7 @@ class Method(abc.ABC):
 
     Three more class attributes tell the testing kit (``dispbench.testing.check_method``,
     run on every registered method by ``tests/test_contract.py``) how to test the method, so
-    that no test names it:
+    that no test names it (and ``concurrent_trace``, below, what its traces may share):
 
     - ``smoke_params``: parameters (without ``threads``) of a small instance the method
       accepts, traced on the kit's 20-face icosphere; e.g. ``{"N": 4}``, or ``{"N": 8}`` for a
@@ -114,7 +114,7 @@ class Method(abc.ABC):
       that intersects the level-N micro-surface states tight values; one that approximates
       another surface names the ``direct`` level it is closest to and looser bounds. The kit
       compares every field of the hits, against ``direct`` and against its brute-force oracle
-      (``harness/oracle.py``) at that level, with two further keys: ``bary_p99`` (the largest
+      (``harness/oracle.py``) at that level, with three further keys: ``bary_p99`` (the largest
       p99 of max(|db|, |dc|) on rays hitting the same face), ``normal_deg_p99`` (the
       largest p99 of the angle between the normals, in degrees) and ``closed_interval``
       (True: a hit at exactly t_min or t_max is reported, with its t unchanged; False for a

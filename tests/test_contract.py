@@ -1,7 +1,10 @@
 """The Method contract, run by the testing kit (``dispbench.testing``) on every registered
 method, built-in or plugged in (tests/conftest.py adds ``vertexflat`` through an entry
 point), with no edits here: what each method is tested with comes from its class attributes
-(``smoke_params``, ``bad_params``, ``direct_agreement``)."""
+(``smoke_params``, ``bad_params``, ``direct_agreement``, ``concurrent_trace``). Every field of
+the hits is compared with ``direct`` and with the kit's brute-force oracle, and each method is
+traced from two threads at once (tests/test_testing_kit.py checks that the kit fails mutants
+of a correct plug-in)."""
 
 from __future__ import annotations
 
