@@ -34,8 +34,8 @@ from . import oracle
 KIT_SCENE = "icosphere"
 KIT_RAYS = 600
 KIT_SEED = 11
-# Above this level the brute-force oracle takes every BRUTE_STRIDE-th kit ray only (it tries
-# about N^2 / 40 micro-triangles per ray and face met: a second at N = 256 on 150 rays).
+# Above this level the brute-force oracle takes every BRUTE_STRIDE-th kit ray only (its cost
+# grows as N^2 per face a ray meets: about a second at N = 256 on 150 rays on a 2-core VM).
 BRUTE_FULL_LEVEL = 64
 BRUTE_STRIDE = 4
 # A per-ray difference above GROSS times a p99 bound fails on its own.
