@@ -13,17 +13,43 @@ def _split(items: list[str] | None) -> list[str]:
     return [x for it in (items or []) for x in it.split(",") if x]
 
 
+def empty_selection(suite: Any, sel: Any) -> str:
+    """Why a selection matches no run of ``suite``: the first filter whose values match
+    nothing, with the values the suite has, or that the filters match only apart."""
+    from .labels import describe
+
+    jobs = suite.jobs
+    have = {
+        "--method": ({j.method.name for j in jobs}, sel.methods),
+        "--scene": ({j.scene.name for j in jobs}, sel.scenes),
+        "--rayset": ({j.rayset.name for j in jobs}, sel.raysets),
+        "--threads": ({str(j.threads) for j in jobs}, [str(t) for t in sel.threads]),
+        "--N": ({str(j.knob_value) for j in jobs}, sel.levels),
+    }
+    for flag, (exists, wanted) in have.items():
+        missing = [w for w in wanted if w not in exists]
+        if missing:
+            return (f"suite {suite.name!r}: {flag} {','.join(missing)} matches no run; the "
+                    f"suite has {flag} {describe(exists)}")
+    used = ", ".join(f"{flag} {','.join(w)}" for flag, (_, w) in have.items() if w)
+    return (f"suite {suite.name!r}: each filter matches some run but no run matches them all "
+            f"({used}); `dispbench bench --suite {suite.path} --dry-run` lists the runs")
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     """Handler of ``dispbench bench``."""
     from . import results, tables
     from .runner import Options, Selection, run_suite
-    from .suite import builtin_suites, load_suite
+    from .suite import builtin_suites, default_results_dir, load_suite
     from .worker import import_plugins
 
     if args.list_suites:
         print("\n".join(builtin_suites()))
         return 0
-    opts = Options(results_dir=Path(args.results), cache_dir=Path(args.cache),
+    # A suite file writes to a folder of its own unless --results says otherwise, never into
+    # the committed results/ of the built-in suites.
+    results_dir = Path(args.results) if args.results else default_results_dir(args.suite)
+    opts = Options(results_dir=results_dir, cache_dir=Path(args.cache),
                    force=args.force, plugins=_split(args.plugin), executor=args.executor,
                    scheduler=args.scheduler, progress=not args.no_progress,
                    time_limit_s=args.time_limit, repeats=args.repeats)
@@ -38,6 +64,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
                   file=sys.stderr)
         return 0
     if args.tables_only:
+        if not results.read_rows(opts.results_dir / "runs.csv"):
+            raise ValueError(f"--tables-only: no runs in {opts.results_dir / 'runs.csv'} "
+                             "(missing or empty); run `dispbench bench` first or pass "
+                             "--results FOLDER")
         for p in tables.write_all(opts.results_dir, opts.cache_dir):
             print(p)
         return 0
@@ -51,7 +81,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
                     _split(args.N))
     selected = [j for j in suite.jobs if sel.keep(j)]
     if not selected:
-        raise ValueError(f"suite {suite.name!r}: the selection matches no run")
+        raise ValueError(empty_selection(suite, sel))
     if args.dry_run:
         for j in selected:
             print(j.run_key, j.label())
@@ -63,9 +93,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print("\ndispbench: interrupted; finished rows are in "
               f"{opts.results_dir / 'runs.csv'} and a rerun resumes", file=sys.stderr)
         return 130
+    from .runner import current_set
+
     keys = {j.run_key for j in selected}
+    _, here = current_set()
+    # The selected runs as this machine and commit measured them (other sets' rows of the
+    # same configurations are reported apart in the results README, not here).
     rows: list[dict[str, Any]] = [r for r in results.read_rows(opts.results_dir / "runs.csv")
-                                  if r["run_key"] in keys]
+                                  if r["run_key"] in keys and results.set_key(r) == here]
     print(tables.summary(rows))
     skipped = len(selected) - len(written)
     bad = [r for r in rows if r.get("status") != "ok"]
@@ -96,7 +131,9 @@ def add_parser(sub: Any) -> None:
                    help="built-in suite name (quick, default, paper) or a path to a .toml")
     for flag, what in _FILTERS:
         s.add_argument(flag, action="append", help=f"only these {what}")
-    s.add_argument("--results", default="results", help="results folder (default: results)")
+    s.add_argument("--results", default=None,
+                   help="results folder (default: results for a built-in suite, "
+                   "dispbench-results/<suite file stem> for a suite file)")
     s.add_argument("--cache", default=".cache",
                    help="cache folder for ray sets and references (default: .cache)")
     s.add_argument("--plugin", action="append",

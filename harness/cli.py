@@ -142,6 +142,7 @@ SUBCOMMAND_MODULES: tuple[str, ...] = (
     ".render_cli",
     ".figures_cli",
     ".leaks",
+    ".compare",
 )
 
 

@@ -13,6 +13,11 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         for name in FIGURES:
             print(name)
         return 0
+    runs = Path(args.results) / "runs.csv"
+    if not runs.is_file():
+        # Before anything is rendered or written: the plots need the benchmark's rows.
+        raise ValueError(f"figures: no {runs}; run `make bench` (or `dispbench bench "
+                         "--results FOLDER`) first, or pass --results FOLDER")
     ctx = FigureContext(
         results_dir=Path(args.results), out_dir=Path(args.out or Path(args.results) / "figures"),
         width=args.width, height=args.height, spp=args.spp, seed=args.seed,

@@ -17,10 +17,23 @@ from typing import Any
 from ..datasets.atomic import write_npz_atomic, write_text_atomic
 
 # Column groups of the results contract (docs/architecture.md, "Results").
-IDENTITY = ("run_key", "method", "knob", "knob_value", "params", "scene", "scene_params",
-            "scene_key", "rayset", "rayset_params", "n_rays", "threads", "thread_env")
+# ``level`` is the knob value as an integer (0 where the row uses one level per face, then
+# ``per_face`` is true), so that ``pandas.read_csv`` types it int64; ``knob_value`` keeps the
+# text ("per-face" or the number) that older files have alone.
+IDENTITY = ("run_key", "method", "knob", "knob_value", "level", "per_face", "params", "scene",
+            "scene_params", "scene_key", "rayset", "rayset_params", "n_rays", "threads",
+            "thread_env")
+# ``suite_path``: the suite file as given on the command line, for a suite that is not
+# built in (the reproducing command of a generated README names it).
 ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python", "suite",
-               "environment")
+               "suite_path", "environment")
+# The columns that name one result set: the machine and the code that measured a row. Rows
+# of different sets are never pooled (docs/results.md).
+SET_COLUMNS = ("host", "cpu", "git_sha", "git_dirty")
+# A results folder's primary set (the one its tables show), pinned when its first rows are
+# written (docs/results.md).
+PRIMARY_FILE = "primary_set.json"
+PER_FACE = "per-face"
 # trace_s_min and trace_s_max: the fastest and slowest of the timed repeats (the spread a
 # speed claim must exceed, harness/tables.py ``speed_verdict``).
 TIMING = ("build_s", "trace_s_median", "trace_s_min", "trace_s_max", "repeats", "warmup",
@@ -64,11 +77,12 @@ def _num(s: str) -> tuple[int, float, str]:
 
 
 def sort_key(row: Mapping[str, str]) -> tuple[Any, ...]:
-    """Scene, ray set, method, knob value (numbers first), params, threads."""
+    """Scene, ray set, method, knob value (numbers first), params, threads, result set."""
     return (row.get("scene", ""), row.get("scene_params", ""), row.get("rayset", ""),
             row.get("rayset_params", ""), row.get("method", ""),
             _num(row.get("knob_value", "")), row.get("params", ""),
-            _num(row.get("threads", "")), row.get("run_key", ""))
+            _num(row.get("threads", "")), row.get("run_key", ""),
+            *(row.get(c, "") for c in SET_COLUMNS))
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -87,11 +101,56 @@ def columns_for(rows: Iterable[Mapping[str, Any]]) -> list[str]:
     return head + extra + list(TAIL)
 
 
+def level_columns(knob_value: Any) -> dict[str, Any]:
+    """``level`` (int, 0 for one level per face) and ``per_face`` of a knob value."""
+    if knob_value == PER_FACE:
+        return {"level": 0, "per_face": True}
+    try:
+        f = float(knob_value)
+    except (TypeError, ValueError):
+        return {"level": "", "per_face": ""}
+    if not f.is_integer():
+        return {"level": "", "per_face": ""}
+    return {"level": int(f), "per_face": False}
+
+
+def with_level(row: Mapping[str, Any]) -> dict[str, Any]:
+    """``row`` with ``level`` and ``per_face`` filled from ``knob_value`` where they are
+    missing (rows of files written before those columns)."""
+    r = dict(row)
+    if r.get("level") in (None, "") and "knob_value" in r:
+        r.update(level_columns(r["knob_value"]))
+    return r
+
+
+def set_key(row: Mapping[str, Any]) -> tuple[str, ...]:
+    """The result set of a row: (host, cpu, git_sha, git_dirty) as text."""
+    return tuple("" if row.get(c) is None else fmt(row.get(c)) for c in SET_COLUMNS)
+
+
+def read_primary(results_dir: Path) -> tuple[str, ...] | None:
+    """The pinned primary set of a results folder (None when none is pinned or the file
+    cannot be read)."""
+    p = Path(results_dir) / PRIMARY_FILE
+    try:
+        d = json.loads(p.read_text())
+        return tuple(str(d[c]) for c in SET_COLUMNS)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def write_primary(results_dir: Path, key: tuple[str, ...]) -> None:
+    """Pin ``key`` as the primary set of ``results_dir``."""
+    text = json.dumps(dict(zip(SET_COLUMNS, key, strict=True)), indent=1, sort_keys=True)
+    write_text_atomic(Path(results_dir) / PRIMARY_FILE, text + "\n")
+
+
 def write_rows(path: Path, rows: list[Mapping[str, Any]]) -> None:
     """Write all rows, sorted, atomically."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    formatted = [{k: (v if isinstance(v, str) else fmt(v)) for k, v in r.items()} for r in rows]
+    formatted = [{k: (v if isinstance(v, str) else fmt(v)) for k, v in with_level(r).items()}
+                 for r in rows]
     formatted.sort(key=sort_key)
     cols = columns_for(formatted)
     buf = io.StringIO()
@@ -103,18 +162,25 @@ def write_rows(path: Path, rows: list[Mapping[str, Any]]) -> None:
 
 
 def upsert(path: Path, row: Mapping[str, Any]) -> None:
-    """Insert or replace the row with the same run_key, then rewrite the table."""
+    """Insert or replace the row with the same run_key in the same result set (machine and
+    commit, ``set_key``), then rewrite the table: rows of other sets are kept."""
+    key = set_key(row)
     rows: list[Mapping[str, Any]] = [r for r in read_rows(path)
-                                     if r.get("run_key") != row["run_key"]]
+                                     if r.get("run_key") != row["run_key"] or set_key(r) != key]
     rows.append(dict(row))
     write_rows(path, rows)
 
 
-def finished_keys(path: Path, git_sha: str | None = None) -> set[str]:
-    """Run keys with a finished status (ok, out of memory, timeout), measured by commit
-    ``git_sha`` when one is given."""
-    return {r["run_key"] for r in read_rows(path) if r.get("status") in FINISHED
-            and (git_sha is None or r.get("git_sha") == git_sha)}
+def finished_keys(path: Path, key: tuple[str, ...] | str | None = None) -> set[str]:
+    """Run keys with a finished status (ok, out of memory, timeout), measured in result set
+    ``key`` (``set_key``; a plain string matches the commit only) when one is given."""
+    def mine(r: Mapping[str, Any]) -> bool:
+        if key is None:
+            return True
+        if isinstance(key, str):
+            return r.get("git_sha") == key
+        return set_key(r) == tuple(key)
+    return {r["run_key"] for r in read_rows(path) if r.get("status") in FINISHED and mine(r)}
 
 
 def reference_of_raw(meta: Mapping[str, Any], cache_dir: Path) -> Path:
@@ -133,3 +199,36 @@ def save_npz_atomic(path: Path, **arrays: Any) -> None:
 def save_text_atomic(path: Path, text: str) -> None:
     """Write text atomically."""
     write_text_atomic(path, text)
+
+
+def primary_key(rows: Iterable[Mapping[str, Any]], results_dir: Path | None = None
+                ) -> tuple[str, ...] | None:
+    """The result set a folder's tables show: the pinned one (``PRIMARY_FILE``) when it has
+    rows, else the clean set (git_dirty false) with the most rows, ties to the one measured
+    first; a folder with only dirty sets shows the largest of them. None without rows."""
+    counts: dict[tuple[str, ...], int] = {}
+    first: dict[tuple[str, ...], str] = {}
+    for r in rows:
+        k = set_key(r)
+        counts[k] = counts.get(k, 0) + 1
+        d = str(r.get("date") or "")
+        first[k] = min(first.get(k, d), d)
+    if not counts:
+        return None
+    pinned = read_primary(results_dir) if results_dir is not None else None
+    if pinned in counts:
+        return pinned
+    clean = [k for k in counts if k[3] == "false"] or list(counts)
+    return sorted(clean, key=lambda k: (-counts[k], first[k], k))[0]
+
+
+def raw_file(results_dir: Path, run_key: str, key: tuple[str, ...],
+             primary: tuple[str, ...] | None) -> Path:
+    """Where the raw per-ray outputs of a run are: ``raw/<run_key>.npz`` for the folder's
+    primary set, ``raw/<set slug>/<run_key>.npz`` for any other set (so that a run on
+    another machine or commit never replaces the primary set's outputs)."""
+    from .labels import set_slug
+
+    raw = Path(results_dir) / "raw"
+    return raw / f"{run_key}.npz" if primary is None or key == primary else (
+        raw / set_slug(key) / f"{run_key}.npz")

@@ -202,8 +202,10 @@ def make_executor(opts: Options) -> Executor:
 
 # -- the sweep ---------------------------------------------------------------------------------
 
-def job_dict(j: Job, opts: Options, kind: str = "run") -> dict[str, Any]:
-    """The JSON a worker receives."""
+def job_dict(j: Job, opts: Options, kind: str = "run", raw_path: Path | None = None
+             ) -> dict[str, Any]:
+    """The JSON a worker receives (raw outputs to ``raw_path``, by default
+    ``RESULTS/raw/<run_key>.npz``)."""
     limit = opts.time_limit_s if opts.time_limit_s is not None else j.time_limit_s
     if kind == "reference":
         limit = max(limit, float(j.reference.get("time_limit_s", limit)))
@@ -215,7 +217,8 @@ def job_dict(j: Job, opts: Options, kind: str = "run") -> dict[str, Any]:
         "reference": j.reference, "repeats": opts.repeats or j.repeats, "warmup": j.warmup,
         "time_limit_s": limit, "memory_limit_gb": j.memory_limit_gb,
         "cache": str(Path(opts.cache_dir).resolve()),
-        "raw_path": str((Path(opts.results_dir) / "raw" / f"{j.run_key}.npz").resolve()),
+        "raw_path": str((raw_path or Path(opts.results_dir) / "raw" / f"{j.run_key}.npz"
+                         ).resolve()),
         "plugins": [str(Path(p).resolve()) if p.endswith(".py") else p for p in opts.plugins],
     }
 
@@ -224,7 +227,8 @@ def identity(j: Job) -> dict[str, Any]:
     """The identity columns a job fixes before it runs."""
     return {
         "run_key": j.run_key, "method": j.method.name, "knob": j.knob,
-        "knob_value": j.knob_value, "params": canonical(j.params), "scene": j.scene.name,
+        "knob_value": j.knob_value, **results.level_columns(j.knob_value),
+        "params": canonical(j.params), "scene": j.scene.name,
         "scene_params": j.scene.json(), "rayset": j.rayset.name,
         "rayset_params": j.rayset.json(), "threads": j.threads,
     }
@@ -235,20 +239,36 @@ def _ref_group(j: Job) -> str:
                       j.reference])
 
 
-def prune_stale(results_dir: Path, suite: Suite) -> int:
-    """Drop rows (and raw files) last written by ``suite`` whose configuration the suite no
-    longer contains (its file was edited); returns how many were dropped."""
+def prune_stale(results_dir: Path, suite: Suite, key: tuple[str, ...] | None = None) -> int:
+    """Drop rows (and raw files) last written by ``suite`` in result set ``key`` (all sets
+    when None) whose configuration the suite no longer contains (its file was edited);
+    returns how many were dropped. Rows of other machines and commits are kept."""
     csv_path = Path(results_dir) / "runs.csv"
     keys = {j.run_key for j in suite.jobs}
     rows = results.read_rows(csv_path)
-    keep = [r for r in rows if r.get("suite") != suite.name or r["run_key"] in keys]
+
+    def stale(r: dict[str, str]) -> bool:
+        return (r.get("suite") == suite.name and r["run_key"] not in keys
+                and (key is None or results.set_key(r) == key))
+    keep = [r for r in rows if not stale(r)]
     if len(keep) == len(rows):
         return 0
+    live = {r["run_key"] for r in keep}
     for r in rows:
-        if r.get("suite") == suite.name and r["run_key"] not in keys:
+        if stale(r) and r["run_key"] not in live:
             (Path(results_dir) / "raw" / f"{r['run_key']}.npz").unlink(missing_ok=True)
     results.write_rows(csv_path, keep)
     return len(rows) - len(keep)
+
+
+def current_set() -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The environment columns every row of a run on this machine and checkout carries
+    (host, cpu, cores, python, git_sha, git_dirty), and the result set they name."""
+    from .environment import machine
+
+    sha, dirty = git_state()
+    cols = {**machine(), "git_sha": sha, "git_dirty": dirty}
+    return cols, results.set_key(cols)
 
 
 def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
@@ -260,20 +280,30 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
     selection = selection or Selection()
     jobs = [j for j in suite.jobs if selection.keep(j)]
     csv_path = Path(opts.results_dir) / "runs.csv"
-    prune_stale(Path(opts.results_dir), suite)
-    sha, dirty = git_state()
-    # Only rows measured by this commit count as finished: a fresh clone (or new code)
-    # measures again instead of trusting the committed numbers of another revision.
-    done = set() if opts.force else results.finished_keys(csv_path, sha)
+    here, key = current_set()
+    prune_stale(Path(opts.results_dir), suite, key)
+    # A folder's primary set (the one its tables show) is pinned by its first run here: this
+    # set in a new folder, else the one its tables already showed. A later run on another
+    # machine or commit is reported apart and never replaces it (docs/results.md).
+    if results.read_primary(opts.results_dir) is None:
+        before = results.primary_key(results.read_rows(csv_path))
+        results.write_primary(opts.results_dir, before or key)
+    # Only rows measured by this machine and commit count as finished: a fresh clone (or new
+    # code) measures again instead of trusting the committed numbers of another revision,
+    # and its rows sit beside the committed ones instead of replacing them.
+    done = set() if opts.force else results.finished_keys(csv_path, key)
     todo = [j for j in jobs if j.run_key not in done]
     executor = make_executor(opts)
-    env_cols = {"git_sha": sha, "git_dirty": dirty, "suite": suite.name}
+    env_cols = {"git_sha": here["git_sha"], "git_dirty": here["git_dirty"],
+                "suite": suite.name, "suite_path": "" if suite.builtin else suite.path}
 
     groups: dict[str, Job] = {}
     for j in todo:
         groups.setdefault(_ref_group(j), j)
     written: list[dict[str, Any]] = []
-    bar = tqdm(total=len(groups) + len(todo), desc=f"bench {suite.name}", unit="run",
+    from .labels import clip
+
+    bar = tqdm(total=len(groups) + len(todo), desc=f"bench {clip(suite.name)}", unit="run",
                disable=not opts.progress, dynamic_ncols=True, file=sys.stderr)
     try:
         # 1. Ray sets and references, once per (scene, ray set).
@@ -290,14 +320,17 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
         runnable = [j for j in todo if _ref_group(j) not in ref_fail]
         for j in todo:
             if _ref_group(j) in ref_fail:
-                row = {**identity(j), **env_cols, "status": "error",
+                row = {**here, **identity(j), **env_cols, "status": "error",
                        "reason": ref_fail[_ref_group(j)], "date": _now()}
                 results.upsert(csv_path, row)
                 written.append(row)
                 bar.update(1)
         if runnable:
             bar.set_postfix_str(runnable[0].label())
-        run_dicts = [job_dict(j, opts) for j in runnable]
+        primary = results.primary_key(results.read_rows(csv_path), opts.results_dir) or key
+        run_dicts = [job_dict(j, opts, raw_path=results.raw_file(opts.results_dir, j.run_key,
+                                                                  key, primary))
+                     for j in runnable]
         for i, res in executor(run_dicts):
             j = runnable[i]
             res.pop("rayset_source", None)
@@ -336,6 +369,7 @@ def recompute_metrics(results_dir: Path, cache_dir: Path = Path(".cache")
 
     csv_path = Path(results_dir) / "runs.csv"
     rows = results.read_rows(csv_path)
+    primary = results.primary_key(rows, results_dir)
     n = 0
     skipped: dict[str, int] = {}
 
@@ -343,7 +377,7 @@ def recompute_metrics(results_dir: Path, cache_dir: Path = Path(".cache")
         skipped[reason] = skipped.get(reason, 0) + 1
 
     for r in rows:
-        raw = Path(results_dir) / "raw" / f"{r['run_key']}.npz"
+        raw = results.raw_file(results_dir, r["run_key"], results.set_key(r), primary)
         if r.get("status") != "ok":
             continue
         if not raw.exists():

@@ -105,9 +105,13 @@ class Job:
         return hashlib.sha1(canonical(ident).encode()).hexdigest()[:16]
 
     def label(self) -> str:
-        """One line naming the configuration (for progress bars and logs)."""
-        return (f"{self.method.label()} {self.knob}={self.knob_value} {self.scene.label()} "
-                f"{self.rayset.name} t{self.threads}")
+        """One short line naming the configuration (for progress bars and logs): the scene
+        and ray set by their short labels (harness/labels.py)."""
+        from .labels import rayset_short_label, scene_label
+
+        return (f"{self.method.label()} {self.knob}={self.knob_value} "
+                f"{scene_label(self.scene.name, self.scene.params)} "
+                f"{rayset_short_label(self.rayset.name, self.rayset.params)} t{self.threads}")
 
 
 @dataclass
@@ -118,6 +122,7 @@ class Suite:
     description: str
     jobs: list[Job]
     path: str
+    builtin: bool = False
 
 
 def canonical(obj: Any) -> str:
@@ -139,6 +144,25 @@ def builtin_suites() -> list[str]:
     """Names of the suites shipped in ``harness/suites``."""
     d = resources.files(__package__) / "suites"
     return sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".toml"))
+
+
+def is_builtin(name_or_path: str) -> bool:
+    """Whether ``name_or_path`` names a built-in suite (not a path to a file)."""
+    p = Path(str(name_or_path))
+    return p.suffix != ".toml" and not p.exists() and str(name_or_path) in builtin_suites()
+
+
+# Where a suite that is not built in writes by default: a folder of its own, never the
+# committed results/.
+USER_RESULTS = Path("dispbench-results")
+
+
+def default_results_dir(suite: str | Suite) -> Path:
+    """``results`` for a built-in suite; ``dispbench-results/<stem>`` for a suite file or a
+    suite given as a table (never into the committed results/)."""
+    if isinstance(suite, Suite):
+        return Path("results") if suite.builtin else USER_RESULTS / suite.name
+    return Path("results") if is_builtin(suite) else USER_RESULTS / Path(str(suite)).stem
 
 
 def suite_path(name_or_path: str) -> Path:
@@ -234,13 +258,25 @@ def knob_of(method: str) -> str:
     return registry.get(method).knob
 
 
-def load_suite(name_or_path: str) -> Suite:
-    """Parse a suite file and expand it into jobs (duplicates removed, order kept)."""
+def load_suite(name_or_path: str | dict[str, Any], name: str | None = None) -> Suite:
+    """Parse a suite (a built-in name, a path to a ``.toml`` file, or the parsed table
+    itself) and expand it into jobs (duplicates removed, order kept). A table's suite is
+    called ``name`` (default ``suite-<hash of the table>``)."""
+    if isinstance(name_or_path, dict):
+        data = name_or_path
+        stem = name or f"suite-{hashlib.sha1(canonical(data).encode()).hexdigest()[:8]}"
+        return _expand(data, Path(f"{stem}.toml"), builtin=False)
     path = suite_path(name_or_path)
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"suite {path}: {e}") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"suite {path}: not a UTF-8 text file") from None
+    return _expand(data, path, builtin=is_builtin(str(name_or_path)))
+
+
+def _expand(data: dict[str, Any], path: Path, builtin: bool) -> Suite:
     unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
     if unknown:
         raise ValueError(f"suite {path}: unknown top-level key(s) {sorted(unknown)}")
@@ -309,7 +345,7 @@ def load_suite(name_or_path: str) -> Suite:
         j.reference = reference_config(jobs, j.scene, defaults, per_scene_ref)
     seen: set[str] = set()
     unique = [j for j in jobs if not (j.run_key in seen or seen.add(j.run_key))]
-    return Suite(path.stem, str(data.get("description", "")), unique, str(path))
+    return Suite(path.stem, str(data.get("description", "")), unique, str(path), builtin)
 
 
 def reference_config(jobs: list[Job], scene: Named, defaults: dict[str, Any],

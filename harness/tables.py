@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import metrics
-from .results import read_rows, reference_of_raw, save_text_atomic
+from . import labels, metrics, results
+from .results import fmt, read_rows, reference_of_raw, save_text_atomic
 from .tables_cache import cache_table
 from .units import bytes_per_micro_triangle, human_bytes
 
@@ -34,45 +34,81 @@ MIN_RAYS_FOR_SPEED_CLAIM = 10_000
 FIRST, SECOND, NO_DIFFERENCE, NO_CLAIM = "first", "second", "no measurable difference", None
 
 
-def load_frame(results_dir: Path) -> pd.DataFrame:
-    """runs.csv as a DataFrame with numeric columns parsed (``N`` numeric or NaN)."""
-    df = pd.DataFrame(read_rows(Path(results_dir) / "runs.csv"))
+def prepare_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """Rows of a runs.csv (text cells) with numeric columns parsed (``knob_value_num``, and
+    ``level``/``per_face`` derived where an older file lacks them), the short labels of
+    harness/labels.py (``scene_label``, ``rayset_label`` unique per full identity,
+    ``method_label``) and the result set of each row (``set_label``, ``set_slug``)."""
     if df.empty:
         return df
+    df = df.copy()
+    if "level" not in df.columns or "per_face" not in df.columns:
+        lv = [results.level_columns(v) for v in df.get("knob_value", pd.Series("", df.index))]
+        df["level"] = [x["level"] for x in lv]
+        df["per_face"] = [fmt(x["per_face"]) for x in lv]
+    else:
+        missing = df["level"].fillna("").astype(str) == ""
+        for i in df.index[missing]:
+            x = results.level_columns(df.at[i, "knob_value"])
+            df.at[i, "level"], df.at[i, "per_face"] = x["level"], fmt(x["per_face"])
     for c in df.columns:
         if c in NUMERIC or c.startswith("mean_"):
             df[c + "_num" if c == "knob_value" else c] = pd.to_numeric(df[c], errors="coerce")
-    df["scene_label"] = [s if p in ("", "{}") else f"{s} {p}"
-                         for s, p in zip(df["scene"], df["scene_params"], strict=True)]
-    df["rayset_label"] = [rayset_label(r, p)
-                          for r, p in zip(df["rayset"], df["rayset_params"], strict=True)]
+    for c in ("scene", "scene_params", "scene_key", "rayset", "rayset_params", "params",
+              "knob", *results.SET_COLUMNS, "suite", "suite_path", "date", "status"):
+        if c not in df.columns:
+            df[c] = ""
+        df[c] = df[c].fillna("").astype(str)
+    df["scene_label"] = labels.scene_labels(df)
+    df["rayset_label"] = labels.rayset_labels(df)
     df["method_label"] = [_method_label(m, k, p) for m, k, p in
                           zip(df["method"], df["knob"], df["params"], strict=True)]
+    keys = labels.set_keys(df)
+    df["set_label"] = [labels.set_label(k) for k in keys]
+    df["set_slug"] = [labels.set_slug(k) for k in keys]
     # Newest first, ok before failures: where a configuration appears twice, tables use it.
     df = df.assign(_bad=df["status"] != "ok").sort_values(["_bad", "date"],
                                                           ascending=[True, False])
     return df.drop(columns="_bad")
 
 
+def load_all(results_dir: Path) -> pd.DataFrame:
+    """Every row of ``results_dir/runs.csv``, every result set, prepared (``prepare_frame``),
+    with ``primary`` true on the rows of the set the folder's tables show."""
+    rows = read_rows(Path(results_dir) / "runs.csv")
+    df = prepare_frame(pd.DataFrame(rows))
+    if df.empty:
+        return df
+    pk = results.primary_key(rows, results_dir)
+    df["primary"] = [k == pk for k in labels.set_keys(df)]
+    return df
+
+
+def load_frame(results_dir: Path, all_sets: bool = False) -> pd.DataFrame:
+    """runs.csv as a DataFrame with numeric columns parsed (``N`` numeric or NaN), labels
+    unique per scene and ray-set identity, and, unless ``all_sets``, only the rows of the
+    folder's primary result set (one machine, one commit: ``results.primary_key``); rows of
+    other sets are reported apart (``other_sets``), never pooled."""
+    df = load_all(results_dir)
+    if df.empty or all_sets:
+        return df
+    return df[df["primary"]]
+
+
+def other_sets(results_dir: Path) -> list[tuple[str, pd.DataFrame]]:
+    """(set label, rows) of every result set of ``results_dir`` but the primary one."""
+    df = load_all(results_dir)
+    if df.empty:
+        return []
+    rest = df[~df["primary"]]
+    return [(str(sub["set_label"].iloc[0]), sub)
+            for _, sub in rest.groupby("set_slug", sort=True)]
+
+
 def rayset_label(name: str, params: str) -> str:
-    """``primary 96x96``, ``random n=8192 seed=1``, ``shadow of primary 96x96``."""
-    try:
-        p = json.loads(params) if params else {}
-    except json.JSONDecodeError:
-        return name
-
-    def flat(q: dict[str, Any]) -> str:
-        if set(q) >= {"width", "height"}:
-            rest = {k: v for k, v in q.items() if k not in ("width", "height")}
-            return " ".join([f"{q['width']}x{q['height']}", *(f"{k}={v}" for k, v in
-                                                               sorted(rest.items()))])
-        return " ".join(f"{k}={v}" for k, v in sorted(q.items()) if not isinstance(v, dict))
-
-    text = " ".join(x for x in (name, flat(p)) if x)
-    for k, v in sorted(p.items()):
-        if isinstance(v, dict):
-            text += f" of {k} {flat(v)}".rstrip()
-    return text
+    """``primary 96x96``, ``random count=8192 seed=1``, ``shadow offset=0.002 of primary
+    96x96``: a ray set with all its parameters (``labels.rayset_full_label``)."""
+    return labels.rayset_full_label(name, params)
 
 
 def _method_label(method: str, knob: str, params: str) -> str:
@@ -374,7 +410,8 @@ def speed_sentence(c: dict[str, Any], first: str = "direct", second: str = "pret
 
 def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
                    b: str = "pretess", cache_dir: Path = Path(".cache"),
-                   skipped: dict[str, int] | None = None) -> list[list[Any]]:
+                   skipped: dict[str, int] | None = None, raw_dir: Path | None = None
+                   ) -> list[list[Any]]:
     """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs. Pairs that
     cannot be compared (a raw output or the cached reference missing, or a file that cannot
     be read) are counted by reason into ``skipped``, the unreadable ones with a warning."""
@@ -387,7 +424,8 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
             continue
         ka = ra.sort_values("threads")["run_key"].iloc[0]
         kb = rb.sort_values("threads")["run_key"].iloc[0]
-        pa, pb = (Path(results_dir) / "raw" / f"{k}.npz" for k in (ka, kb))
+        raw = Path(raw_dir) if raw_dir is not None else Path(results_dir) / "raw"
+        pa, pb = (raw / f"{k}.npz" for k in (ka, kb))
         if not (pa.exists() and pb.exists()):
             skipped["raw output missing"] = skipped.get("raw output missing", 0) + 1
             continue
@@ -413,19 +451,21 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
     return rows
 
 
-def agreement_table(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(".cache")
-                    ) -> str:
+def agreement_table(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(".cache"),
+                    raw_dir: Path | None = None) -> str:
     """direct vs pretess at equal N, ray by ray; pairs that cannot be compared are counted."""
     head = ("# Agreement of direct with pretess at equal N (raw per-ray outputs)\n\n"
             "Both intersect the same level-N micro-surface, so they should agree ray by ray. "
             "t diff relative to scene size, on rays both hit.\n\n")
     skipped: dict[str, int] = {}
-    rows = agreement_rows(df, results_dir, cache_dir=cache_dir, skipped=skipped)
+    rows = agreement_rows(df, results_dir, cache_dir=cache_dir, skipped=skipped,
+                          raw_dir=raw_dir)
+    raw = Path(raw_dir) if raw_dir is not None else Path(results_dir) / "raw"
     note = ""
     if skipped:
         note = ("\nNot compared: " + "; ".join(f"{k} (scene, ray set, N) pair(s), {why}"
                                                for why, k in sorted(skipped.items()))
-                + f" (raw outputs in `{Path(results_dir) / 'raw'}`, references under "
+                + f" (raw outputs in `{raw}`, references under "
                 f"`{cache_dir}`; `make bench` writes both).\n")
     if not rows:
         return head + "No (scene, ray set, N) has ok rows of both methods compared.\n" + note
@@ -433,34 +473,59 @@ def agreement_table(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(
                             "t diff p99", "t diff max", "normal diff p99 deg"], rows) + note
 
 
-def _scene_rows(ok: pd.DataFrame, scene: str, method: str) -> pd.DataFrame:
-    return ok[(ok["scene"] == scene) & (ok["method"] == method)]
+def _shown(path: Path | str) -> str:
+    """A folder as a command would name it: relative to the working directory when inside."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve())) if p.is_absolute() else str(p)
+    except ValueError:
+        return str(p)
 
 
-def claims_table(df: pd.DataFrame) -> str:
-    """The paper's claims beside what this project measured, with the reproducing command."""
+def reproduce_commands(df: pd.DataFrame, results_dir: Path | str = "results") -> list[str]:
+    """The exact commands that write ``df``'s rows into ``results_dir``: one ``dispbench
+    bench`` per suite (a suite file by the path it was given as)."""
+    if df.empty:
+        return []
+    pairs = sorted({(str(s), str(p)) for s, p in zip(df["suite"], df["suite_path"],
+                                                     strict=True)})
+    out = []
+    for suite, path in pairs:
+        name = path or suite or "default"
+        out.append(f"dispbench bench --suite {name} --results {_shown(results_dir)}")
+    return list(dict.fromkeys(out))
+
+
+def _cmd_of(sub: pd.DataFrame, results_dir: Path | str) -> str:
+    return "; ".join(reproduce_commands(sub, results_dir)) or "dispbench bench"
+
+
+def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
+    """The paper's claims beside what this project measured (one phrase per scene identity,
+    ``scene_label``), with the command that reproduces each row into ``results_dir``."""
     ok = df[df["status"] == "ok"]
     rows: list[list[str]] = []
 
-    def add(claim: str, paper: str, ours: str, cmd: str) -> None:
-        rows.append([claim, paper, ours, f"`{cmd}`"])
+    def add(claim: str, paper: str, ours: str, sub: pd.DataFrame) -> None:
+        rows.append([claim, paper, ours, f"`{_cmd_of(sub, results_dir)}`"])
 
     d = ok[ok["method"] == "direct"]
     per_scene = []
-    for sc, sub in d.groupby("scene"):
+    for sc, sub in d.groupby("scene_label"):
         if not sub["knob_value_num"].notna().any():
             continue
         lo, hi = sub["memory_bytes"].min(), sub["memory_bytes"].max()
         span = human_bytes(lo) if lo == hi else f"{human_bytes(lo)} to {human_bytes(hi)}"
-        per_scene.append(f"{sc}: {span} for N = {g(sub['knob_value_num'].min())} to "
-                         f"{g(sub['knob_value_num'].max())}")
+        nlo, nhi = sub["knob_value_num"].min(), sub["knob_value_num"].max()
+        ns = f"N = {g(nlo)}" if nlo == nhi else f"N = {g(nlo)} to {g(nhi)}"
+        per_scene.append(f"{sc}: {span} for {ns}")
     if per_scene:
         add("direct stores nothing per micro-triangle", "zero storage beyond the base mesh",
-            "; ".join(per_scene), "make bench")
+            "; ".join(per_scene), d)
     bpt_median, bpt_source = bytes_per_micro_triangle(df)
     if (ok["method"] == "pretess").any():
         add("pre-tessellation memory grows as N^2 per base triangle", "(stated, not measured)",
-            bpt_source, "make bench")
+            bpt_source, ok[ok["method"] == "pretess"])
     cross = crossover_rows(df)
     if cross:
         def kinds(c: dict[str, Any]) -> set[str | None]:
@@ -488,55 +553,56 @@ def claims_table(df: pd.DataFrame) -> str:
             parts.append(f"pretess out of memory on {', '.join(oom)}")
         text = "; ".join(parts)
         add("pre-tessellation is faster when the displaced geometry is small",
-            "(expected, not measured)", text, "make bench; make bench SUITE=paper")
-    pot = _scene_rows(ok, "pottery", "direct")
-    if len(pot):
+            "(expected, not measured)", text, ok[ok["method"].isin(("direct", "pretess"))])
+    for sc, pot in ok[(ok["scene"] == "pottery") & (ok["method"] == "direct")].groupby(
+            "scene_label"):
         at80 = pot[pot["knob_value_num"] == 80]
         r = (at80 if len(at80) else pot).sort_values("micro_triangles").iloc[-1]
         add("pottery: 4,680 base triangles at N = 80, about 30 million micro-triangles",
             "4,680 x 80^2 = 30.0 M",
-            f"{g(r['micro_triangles'])} micro-triangles in {human_bytes(r['memory_bytes'])} "
-            f"(direct, N = {r['knob_value']})", "make bench SUITE=paper")
-    ter = _scene_rows(ok, "terrain", "direct")
-    if len(ter):
+            f"{sc}: {g(r['micro_triangles'])} micro-triangles in "
+            f"{human_bytes(r['memory_bytes'])} (direct, N = {r['knob_value']})", pot)
+    for sc, ter in ok[(ok["scene"] == "terrain") & (ok["method"] == "direct")].groupby(
+            "scene_label"):
         r = ter.sort_values("micro_triangles").iloc[-1]
         add("terrain: about 110,000 base triangles, N up to 3,162, about 10^12 potential "
             "micro-triangles (100 TB if stored)", "110,000 triangles; N <= 3,162",
-            f"{g(r['micro_triangles'])} micro-triangles represented in "
+            f"{sc}: {g(r['micro_triangles'])} micro-triangles represented in "
             f"{human_bytes(r['memory_bytes'])} (direct, per-face N); storing them would need "
-            f"{human_bytes(r['micro_triangles'] * bpt_median)} ({bpt_source})",
-            "make bench SUITE=paper")
+            f"{human_bytes(r['micro_triangles'] * bpt_median)} ({bpt_source})", ter)
     head = "## The paper's claims beside ours\n\n"
     if not rows:
         return head + "No ok rows yet.\n"
     return head + md_table(["claim", "paper", "measured here", "reproduce"], rows)
 
 
-def readme(df: pd.DataFrame) -> str:
-    """The generated results/README.md: machine, threads, headline numbers, the tables."""
-    ok = df[df["status"] == "ok"]
-    cpus = sorted(set(df["cpu"].dropna()) - {""})
-    hosts = sorted(set(df["host"].dropna()) - {""})
+def _header(df: pd.DataFrame, results_dir: Path | str) -> list[str]:
+    cpus = sorted(set(df["cpu"]) - {""})
+    hosts = sorted(set(df["host"]) - {""})
     cores = sorted({int(c) for c in df["cores"].dropna()})
     threads = sorted({int(t) for t in df["threads"].dropna()})
-    shas = sorted(set(df["git_sha"].dropna()) - {""})
-    dirty = "true" in set(df.get("git_dirty", pd.Series(dtype=str)))
-    dates = sorted(set(df["date"].dropna()) - {""})
+    shas = sorted(set(df["git_sha"]) - {""})
+    dirty = "true" in set(df["git_dirty"])
+    dates = sorted(set(df["date"]) - {""})
     counts = df["status"].value_counts().to_dict()
-    lines = [
-        "# Benchmark results\n",
-        "Generated by `dispbench bench` from `runs.csv`; do not edit by hand.\n",
+    cmds = reproduce_commands(df, results_dir)
+    at = f"on a checkout of git {', '.join(shas)}" if shas else "on this code"
+    return [
         f"- machine: {', '.join(cpus) or '?'}; {', '.join(map(str, cores)) or '?'} cores; "
         f"host(s) {', '.join(hosts) or '?'}",
         f"- thread counts: {', '.join(map(str, threads))} (library thread variables pinned "
         "to the same count in each worker)",
         f"- code: git {', '.join(shas) or '?'}{' (dirty)' if dirty else ''}; suite(s) "
-        f"{', '.join(sorted(set(df['suite'].dropna()) - {''})) or '?'}",
+        f"{', '.join(sorted(set(df['suite']) - {''})) or '?'}",
         f"- runs: {len(df)} ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}); "
         f"{dates[0] if dates else '?'} to {dates[-1] if dates else '?'}",
-        "",
-        "## Headline: primary rays, 1 thread\n",
+        f"- reproduce ({at}): " + "; ".join(f"`{c}`" for c in cmds),
     ]
+
+
+def headline(df: pd.DataFrame) -> str:
+    """The headline table: ok primary-ray rows at 1 thread, at N in HEADLINE_N."""
+    ok = df[df["status"] == "ok"]
     prim = ok[(ok["rayset"] == "primary") & (ok["threads"] == 1)]
     head_rows = []
     for (sc, rs, m), sub in prim.groupby(["scene_label", "rayset_label", "method_label"],
@@ -548,11 +614,35 @@ def readme(df: pd.DataFrame) -> str:
                 head_rows.append([sc, rs, m, n, g(r["mrays_per_s"]), g(r["build_s"]),
                                   human_bytes(r["memory_bytes"]), g(100 * r["hit_agreement"], 5),
                                   g(r["t_err_p99"])])
-    if head_rows:
-        lines.append(md_table(["scene", "rays", "method", "N", "Mrays/s", "build s", "memory",
-                               "hit agr. %", "t err p99"], head_rows))
-    else:
-        lines.append("No ok primary-ray rows at 1 thread yet.\n")
+    if not head_rows:
+        n_prim = int(((ok["rayset"] == "primary") & (ok["threads"] == 1)).sum())
+        return (f"No ok primary-ray rows at 1 thread and N in {', '.join(map(str, HEADLINE_N))}"
+                f" ({n_prim} ok primary-ray row(s) at 1 thread at other N: see "
+                "tables/speed.md).\n" if n_prim else
+                "No ok primary-ray rows at 1 thread yet.\n")
+    return md_table(["scene", "rays", "method", "N", "Mrays/s", "build s", "memory",
+                     "hit agr. %", "t err p99"], head_rows)
+
+
+TABLE_FILES = ("speed", "build", "memory", "accuracy", "crossover", "agreement", "cache")
+
+
+def readme(df: pd.DataFrame, results_dir: Path | str = "results",
+           others: Sequence[tuple[str, pd.DataFrame]] = ()) -> str:
+    """The generated results/README.md: machine, threads, the reproducing command, headline
+    numbers, the tables, and each other result set of the folder in a section of its own."""
+    ok = df[df["status"] == "ok"]
+    lines = [
+        "# Benchmark results\n",
+        "Generated by `dispbench bench` from `runs.csv`; do not edit by hand. Every table and "
+        "sentence below comes from one result set (one machine, one commit)"
+        + (f"; {len(others)} other set(s) in runs.csv are reported apart at the end" if others
+           else "") + ".\n",
+        *_header(df, results_dir),
+        "",
+        "## Headline: primary rays, 1 thread\n",
+        headline(df),
+    ]
     for fast in CROSSOVER_METHODS:
         cr = [c for c in crossover_rows(df, fast)
               if c["rayset"].startswith("primary") and c["threads"] == 1]
@@ -563,7 +653,8 @@ def readme(df: pd.DataFrame) -> str:
                             if str(lv).isdigit() and int(lv) in HEADLINE_N)
             lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c, fast)}"
                          + (f"; pretess/{fast} median time {rat}" if rat else ""))
-    lines += ["", claims_table(df), "",
+    del ok
+    lines += ["", claims_table(df, results_dir), "",
               "Figures (paper and comparison plots): [figures/README.md](figures/README.md), "
               "regenerated by `make figures`.", "", "## Tables\n",
               "- [speed](tables/speed.md), [build time](tables/build.md), "
@@ -572,7 +663,28 @@ def readme(df: pd.DataFrame) -> str:
               "- every row with its environment: [runs.csv](runs.csv); raw per-ray outputs in "
               "`raw/` (git-ignored: `make bench` writes them; `dispbench bench "
               "--recompute-metrics` rescores from them)", ""]
+    if others:
+        lines += ["## Other result sets in runs.csv (not in the tables above)\n",
+                  "Rows of another machine, another commit or a dirty tree: kept in runs.csv, "
+                  "never pooled with the set above into a median or a verdict. Each set has "
+                  "its own tables (`dispbench compare` sets two of them side by side).\n"]
+        for label, sub in others:
+            slug = str(sub["set_slug"].iloc[0])
+            links = ", ".join(f"[{t}](tables/sets/{slug}/{t}.md)" for t in TABLE_FILES)
+            lines += [f"### {label}\n", *_header(sub, results_dir), f"- tables: {links}", "",
+                      headline(sub), ""]
     return "\n".join(lines)
+
+
+def set_tables(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(".cache"),
+               raw_dir: Path | None = None) -> dict[str, str]:
+    """The markdown tables of one result set, by name (``TABLE_FILES``)."""
+    return {
+        "speed": speed_table(df), "build": build_table(df), "memory": memory_table(df),
+        "accuracy": accuracy_table(df), "crossover": crossover_table(df),
+        "agreement": agreement_table(df, results_dir, cache_dir, raw_dir),
+        "cache": cache_table(df),
+    }
 
 
 def gallery(results_dir: Path) -> str:
@@ -589,19 +701,23 @@ def gallery(results_dir: Path) -> str:
 
 def write_all(results_dir: Path, cache_dir: Path = Path(".cache")) -> list[Path]:
     """Regenerate every table and the README from runs.csv (and, for the agreement table,
-    the raw outputs and the references cached under ``cache_dir``); returns the files."""
+    the raw outputs and the references cached under ``cache_dir``); returns the files. The
+    tables show the folder's primary result set; every other set gets its own tables under
+    ``tables/sets/<set>/`` and a section of the README."""
     results_dir = Path(results_dir)
-    df = load_frame(results_dir)
-    if df.empty:
+    everything = load_all(results_dir)
+    if everything.empty:
         return []
-    files = {
-        "tables/speed.md": speed_table(df), "tables/build.md": build_table(df),
-        "tables/memory.md": memory_table(df), "tables/accuracy.md": accuracy_table(df),
-        "tables/crossover.md": crossover_table(df),
-        "tables/agreement.md": agreement_table(df, results_dir, cache_dir),
-        "tables/cache.md": cache_table(df),
-        "README.md": readme(df) + gallery(results_dir),
-    }
+    df = everything[everything["primary"]]
+    rest = everything[~everything["primary"]]
+    others = [(str(sub["set_label"].iloc[0]), sub)
+              for _, sub in rest.groupby("set_slug", sort=True)]
+    files = {f"tables/{k}.md": v for k, v in set_tables(df, results_dir, cache_dir).items()}
+    for _, sub in others:
+        slug = str(sub["set_slug"].iloc[0])
+        files.update({f"tables/sets/{slug}/{k}.md": v for k, v in set_tables(
+            sub, results_dir, cache_dir, results_dir / "raw" / slug).items()})
+    files["README.md"] = readme(df, results_dir, others) + gallery(results_dir)
     out = []
     for name, text in files.items():
         p = results_dir / name
@@ -612,28 +728,36 @@ def write_all(results_dir: Path, cache_dir: Path = Path(".cache")) -> list[Path]
 
 def summary(rows: Sequence[dict[str, Any]]) -> str:
     """A compact plain-text table of rows (printed at the end of ``dispbench bench``): one
-    line per scene, ray set, method and thread count, Mrays/s by knob value (or the failure),
-    then each distinct failure reason once."""
+    line per scene identity, ray set, method and thread count (short labels, one per full
+    identity: harness/labels.py), Mrays/s by knob value (or the failure), then each distinct
+    failure reason once. Rows of several result sets (machines, commits) get a block each."""
     if not rows:
         return "(no rows)"
-    df = pd.DataFrame(list(rows))
-    df["knob_value_num"] = pd.to_numeric(df["knob_value"], errors="coerce")
-    df["mrays_per_s"] = pd.to_numeric(df.get("mrays_per_s"), errors="coerce")
-    levels = _levels(df)
-    heads = ["scene", "rays", "method", "thr"] + [f"{df['knob'].iloc[0]}={lv}" for lv in levels]
-    body = []
-    keys = ["scene", "rayset", "method", "threads"]
-    for k, sub in df.groupby(keys, sort=True):
-        line = [str(x) for x in k]
-        for lv in levels:
-            at = sub[sub["knob_value"] == lv]
-            line.append(_cell(at.iloc[0], "mrays_per_s") if len(at) else "")
-        body.append(line)
-    widths = [max(len(str(x)) for x in col) for col in zip(heads, *body, strict=False)]
-    fmt_row = "  ".join(f"{{:<{w}}}" for w in widths)
-    text = ["Mrays/s (median of the repeats); OOM = out of memory",
-            *(fmt_row.format(*r) for r in [heads, *body])]
-    bad = df[df["status"] != "ok"]
-    for (st, why), grp in bad.groupby(["status", "reason"], sort=True):
-        text.append(f"  {len(grp)} x {st}: {why}")
+    raw = pd.DataFrame([{k: (v if isinstance(v, str) else fmt(v)) for k, v in r.items()}
+                        for r in rows])
+    full = prepare_frame(raw)
+    text = ["Mrays/s (median of the repeats); OOM = out of memory"]
+    blocks = list(full.groupby("set_label", sort=True))
+    for set_name, df in blocks:
+        if len(blocks) > 1:
+            text.append(f"[{set_name}]")
+        levels = _levels(df)
+        heads = (["scene", "rays", "method", "thr"]
+                 + [f"{df['knob'].iloc[0]}={lv}" for lv in levels])
+        body = []
+        keys = ["scene_label", "rayset_label", "method_label", "threads"]
+        for k, sub in df.groupby(keys, sort=True):
+            line = [str(x) if not isinstance(x, float) else g(x) for x in k]
+            for lv in levels:
+                at = sub[sub["knob_value"] == lv]
+                line.append(_cell(at.iloc[0], "mrays_per_s") if len(at) else "")
+            body.append(line)
+        widths = [max(len(str(x)) for x in col) for col in zip(heads, *body, strict=False)]
+        fmt_row = "  ".join(f"{{:<{w}}}" for w in widths)
+        text += [fmt_row.format(*r) for r in [heads, *body]]
+        bad = df[df["status"] != "ok"]
+        if "reason" in bad.columns:
+            for (st, why), grp in bad.fillna({"reason": ""}).groupby(["status", "reason"],
+                                                                     sort=True):
+                text.append(f"  {len(grp)} x {st}: {why}")
     return "\n".join(text)
