@@ -188,9 +188,7 @@ def _col(df: pd.DataFrame, name: str) -> list[str]:
 def scene_labels(df: pd.DataFrame) -> list[str]:
     """The ``scene_label`` of every row of ``df``: short, and one per full scene identity."""
     ids = scene_identities(df)
-    table = unique_labels(ids, [lambda i: scene_label(i[0], i[1]),
-                                lambda i: clip(f"{i[0]} {scene_label(i[0], i[1])}")
-                                if i[0] == "mesh" else scene_label(i[0], i[1])])
+    table = unique_labels(ids, [lambda i: scene_label(i[0], i[1])])
     return [table[i] for i in ids]
 
 

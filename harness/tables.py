@@ -487,8 +487,7 @@ def reproduce_commands(df: pd.DataFrame, results_dir: Path | str = "results") ->
     bench`` per suite (a suite file by the path it was given as)."""
     if df.empty:
         return []
-    pairs = sorted({(str(s), str(p)) for s, p in zip(df["suite"], df["suite_path"],
-                                                     strict=True)})
+    pairs = sorted(set(zip(_text(df, "suite"), _text(df, "suite_path"), strict=True)))
     out = []
     for suite, path in pairs:
         name = path or suite or "default"
@@ -576,14 +575,21 @@ def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
     return head + md_table(["claim", "paper", "measured here", "reproduce"], rows)
 
 
+def _text(df: pd.DataFrame, col: str) -> pd.Series:
+    """Column ``col`` as text ("" where missing or NaN)."""
+    if col not in df.columns:
+        return pd.Series("", index=df.index, dtype=str)
+    return df[col].fillna("").astype(str)
+
+
 def _header(df: pd.DataFrame, results_dir: Path | str) -> list[str]:
-    cpus = sorted(set(df["cpu"]) - {""})
-    hosts = sorted(set(df["host"]) - {""})
-    cores = sorted({int(c) for c in df["cores"].dropna()})
+    cpus = sorted(set(_text(df, "cpu")) - {""})
+    hosts = sorted(set(_text(df, "host")) - {""})
+    cores = sorted({int(float(c)) for c in set(_text(df, "cores")) - {""}})
     threads = sorted({int(t) for t in df["threads"].dropna()})
-    shas = sorted(set(df["git_sha"]) - {""})
-    dirty = "true" in set(df["git_dirty"])
-    dates = sorted(set(df["date"]) - {""})
+    shas = sorted(set(_text(df, "git_sha")) - {""})
+    dirty = "true" in set(_text(df, "git_dirty"))
+    dates = sorted(set(_text(df, "date")) - {""})
     counts = df["status"].value_counts().to_dict()
     cmds = reproduce_commands(df, results_dir)
     at = f"on a checkout of git {', '.join(shas)}" if shas else "on this code"
@@ -593,7 +599,7 @@ def _header(df: pd.DataFrame, results_dir: Path | str) -> list[str]:
         f"- thread counts: {', '.join(map(str, threads))} (library thread variables pinned "
         "to the same count in each worker)",
         f"- code: git {', '.join(shas) or '?'}{' (dirty)' if dirty else ''}; suite(s) "
-        f"{', '.join(sorted(set(df['suite']) - {''})) or '?'}",
+        f"{', '.join(sorted(set(_text(df, 'suite')) - {''})) or '?'}",
         f"- runs: {len(df)} ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))}); "
         f"{dates[0] if dates else '?'} to {dates[-1] if dates else '?'}",
         f"- reproduce ({at}): " + "; ".join(f"`{c}`" for c in cmds),
@@ -708,6 +714,11 @@ def write_all(results_dir: Path, cache_dir: Path = Path(".cache")) -> list[Path]
     everything = load_all(results_dir)
     if everything.empty:
         return []
+    if results.read_primary(results_dir) is None:
+        # Pin the set these tables show, so that a later, larger set of another machine or
+        # commit is reported beside it instead of taking its place.
+        results.write_primary(results_dir, labels.set_keys(
+            everything[everything["primary"]].head(1))[0])
     df = everything[everything["primary"]]
     rest = everything[~everything["primary"]]
     others = [(str(sub["set_label"].iloc[0]), sub)
