@@ -97,10 +97,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     keys = {j.run_key for j in selected}
     _, here = current_set()
-    # The selected runs as this machine and commit measured them (other sets' rows of the
-    # same configurations are reported apart in the results README, not here).
+    # The selected runs as this machine and commit measured them (with Dask: the hosts that
+    # ran them); other sets' rows of the same configurations are reported apart in the
+    # results README, not here.
+    sets = {results.set_key(r) for r in written} | {here}
     rows: list[dict[str, Any]] = [r for r in results.read_rows(opts.results_dir / "runs.csv")
-                                  if r["run_key"] in keys and results.set_key(r) == here]
+                                  if r["run_key"] in keys and results.set_key(r) in sets]
     print(tables.summary(rows))
     skipped = len(selected) - len(written)
     bad = [r for r in rows if r.get("status") != "ok"]

@@ -291,7 +291,9 @@ def run_suite(suite: Suite, opts: Options, selection: Selection | None = None
     # Only rows measured by this machine and commit count as finished: a fresh clone (or new
     # code) measures again instead of trusting the committed numbers of another revision,
     # and its rows sit beside the committed ones instead of replacing them.
-    done = set() if opts.force else results.finished_keys(csv_path, key)
+    # (Dask rows carry the host that ran them, so there a finished row is one of this commit.)
+    done = set() if opts.force else results.finished_keys(
+        csv_path, key if opts.executor == "local" else here["git_sha"])
     todo = [j for j in jobs if j.run_key not in done]
     executor = make_executor(opts)
     env_cols = {"git_sha": here["git_sha"], "git_dirty": here["git_dirty"],
