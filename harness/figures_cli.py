@@ -14,7 +14,10 @@ def _cmd_figures(args: argparse.Namespace) -> int:
             print(name)
         return 0
     runs = Path(args.results) / "runs.csv"
-    if not runs.is_file():
+    # The plots read the benchmark's rows; only a selection of paper figures (diagrams and
+    # renders, --only fig...) can be made without them.
+    needs_runs = not args.only or any(n.startswith("plot_") for n in args.only)
+    if needs_runs and not runs.is_file():
         # Before anything is rendered or written: the plots need the benchmark's rows.
         raise ValueError(f"figures: no {runs}; run `make bench` (or `dispbench bench "
                          "--results FOLDER`) first, or pass --results FOLDER")

@@ -370,7 +370,7 @@ def test_cache_table_and_plot(tmp_path):
         FIGURES["plot_cache"](ctx)
     _cache_runs(res / "runs.csv")
     text = cache_table(load_frame(res))
-    assert "## icosphere {\"subdivisions\":2}, N = 64, primary 32x32, 1 thread(s)" in text
+    assert "## icosphere(subdivisions=2), N = 64, primary 32x32, 1 thread(s)" in text
     # budget 1 %, tiles: hit rate 1 - 4 / 4 = 0; 4,000 tessellations per 1,000 rays; 0.1 x direct.
     assert "| 1 % | cold | tiles | 0.0000 | 4000.0 | 97.7 | 0.050 | 0.10 | 300000 | 0.50 |" in text
     assert "| 100 % | cold | shuffled | 0.9500 | 200.0 |" in text
