@@ -316,10 +316,12 @@ def test_figures_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     rc = main(["figures", "--only", "fig06_cell_indexing", "--results", str(tmp_path),
                "--out", str(out), "--quiet"])
     assert rc == 0 and (out / "fig06_cell_indexing.png").exists()
+    before = sorted(out.iterdir())
     rc = main(["figures", "--only", "plot_build_vs_n", "--results", str(tmp_path),
                "--out", str(out), "--quiet"])
-    assert rc == 1
-    assert "make bench" in capsys.readouterr().out
+    # Without runs.csv a plot fails before anything is written (issue 20, item 9).
+    assert rc == 2 and sorted(out.iterdir()) == before
+    assert "make bench" in capsys.readouterr().err
     assert main(["figures", "--only", "nope", "--out", str(out)]) == 2
 
 
