@@ -13,6 +13,14 @@ def _cmd_figures(args: argparse.Namespace) -> int:
         for name in FIGURES:
             print(name)
         return 0
+    runs = Path(args.results) / "runs.csv"
+    # The plots read the benchmark's rows; only a selection of paper figures (diagrams and
+    # renders, --only fig...) can be made without them.
+    needs_runs = not args.only or any(n.startswith("plot_") for n in args.only)
+    if needs_runs and not runs.is_file():
+        # Before anything is rendered or written: the plots need the benchmark's rows.
+        raise ValueError(f"figures: no {runs}; run `make bench` (or `dispbench bench "
+                         "--results FOLDER`) first, or pass --results FOLDER")
     ctx = FigureContext(
         results_dir=Path(args.results), out_dir=Path(args.out or Path(args.results) / "figures"),
         width=args.width, height=args.height, spp=args.spp, seed=args.seed,
