@@ -266,12 +266,21 @@ def test_memory_bytes_and_build_stats():
     st = m.prepare(scene)
     nt, nv = 20 * 64, 12 + 30 * 7 + 20 * 21
     assert st.micro_triangles == nt and st.extra["micro_vertices"] == nv
+    core = m._core.memory_bytes()
     expect = (nv * pretess_method.EMBREE_VERTEX_BYTES
               + nt * (pretess_method.EMBREE_TRIANGLE_BYTES + pretess_method.BVH_BYTES_PER_TRI)
-              + 21 * 8 + 20 * 4 + m._mapper.memory_bytes())
-    # The hit mapper holds the base scene (for the double-precision t) and face_offset.
-    assert 21 * 8 < m._mapper.memory_bytes() < 10_000
+              + 20 * 4 + core)
+    # The core holds the base scene, face_offset and (refine_t) the double points (24 B per
+    # vertex) and the vertex layout.
+    refine = st.extra["refine_bytes"]
+    assert nv * pretess_method.REFINE_BYTES_PER_VERTEX <= refine < nv * 24 + 10_000
+    assert 21 * 8 + refine < core < 21 * 8 + refine + 10_000
     assert m.memory_bytes() == st.memory_bytes == expect
+    # Without refine_t nothing of the refinement is held.
+    fast = db.method("pretess", N=8, refine_t=False)
+    st_fast = fast.prepare(scene)
+    assert st_fast.extra["refine_bytes"] == 0
+    assert fast.memory_bytes() == expect - refine
     assert st.extra["bvh_build_s"] >= 0 and st.build_s >= st.extra["tessellate_s"]
     # The lazy BVH build happened inside prepare, not in the first trace.
     assert m._embree.is_committed

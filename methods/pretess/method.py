@@ -3,14 +3,37 @@
 The micro-surface comes from ``methods/core/include/dispbench/tessellate.hpp``, which builds
 every point with the same ``grid_point`` as ``direct``, so both intersect one surface (here
 rounded to float32, as Embree takes it). Grid points shared by neighbouring base triangles are
-welded. Embree's hits (micro-triangle id, u, v) are mapped back to (base triangle, base
-barycentrics) in C++: face f's micro-triangles are contiguous and the local index alone names
-the cell, so no per-triangle mapping array is stored.
+welded.
+
+The float32 frame. Embree's image of the micro-surface is taken in a frame centred on the
+micro-surface's bounding box and scaled by a power of two (exact) to a half-extent in [0.5, 1),
+so the image is rounded to 2^-24 of the scene's size at any scale and position (scenes of size
+1e-19 or 1e15, or far from the world origin). Each ray's origin is moved along the ray to just
+before that box (one rounding of the exact o + s d, by fma), so that Embree's float32 origin is
+near the scene however far the double origin is (1e10, 1e15); Embree's t is a length in the
+frame and is mapped back to the ray's t in double, t = s + scale t_embree / |d|. A scene whose
+float32 image merges two distinct corners of a micro-triangle (it spans more float32 ulps of its
+own size than the image resolves) is refused at ``prepare`` with a ValueError.
+
+Trace and refinement (docs/timing.md). The trace answers in base-triangle terms from Embree's
+hit alone: the micro-triangle id names the base face and the cell (face f's micro-triangles
+are contiguous, in rows of the grid index: ``cell_of_local``), Embree's (u, v) weight the
+cell's grid counts into base barycentrics, the unit normal is Embree's Ng normalised, t is
+Embree's float32 t mapped back in double; this decode is arithmetic on the grid index (no
+displacement evaluation), in C++ with the GIL released, per embreex chunk. With ``refine_t``
+(the default) an optional precision step follows: each hit is recomputed in double on the
+micro-triangle Embree named, from the stored double points of the tessellation (grid_point's S,
+24 B per vertex, counted in ``memory_bytes``; no displacement evaluation), with the watertight
+test's arithmetic, so t and the normal are ``direct``'s bit for bit on the same triangle. Its
+wall time is reported as ``Hits.stats["refine_s"]``; the harness records it in its own column
+and excludes it from the trace time (docs/timing.md), so speed tables compare traversal with
+traversal while accuracy and agreement tables see the exact t.
 
 Memory accounting (``memory_bytes``). embreex copies the arrays it is given into Embree-owned
 buffers (16 B per vertex: x, y, z and a pad; 12 B per triangle), so our own numpy copies are
-dropped once the scene is built. Held afterwards: those Embree buffers, Embree's BVH, and the
-mapping arrays (``face_offset`` int64 and the per-face levels int32, F + 1 and F entries).
+dropped once the scene is built. Held afterwards: those Embree buffers, Embree's BVH, the
+mapping arrays (``face_offset`` int64 and the per-face levels int32, F + 1 and F entries) and,
+with ``refine_t``, the double points and the vertex layout (``BuildStats.extra["refine_bytes"]``).
 Embree does not report its BVH size, so the BVH share is an estimate: ``BVH_BYTES_PER_TRI``
 bytes per micro-triangle, measured on this machine (2 cores, AVX-512, Embree 4.4 via embreex
 4.4.0) as the growth of the process's resident set from just after ``TriangleMesh`` (buffers
@@ -21,27 +44,25 @@ The constant takes the largest (73 B/tri), so the estimate errs high on big scen
 13 %. The script is ``harness/measure_bvh.py``.
 
 Memory guard. Before anything is allocated, ``estimate_bytes`` predicts the PEAK of ``prepare``
-(our tessellation arrays, 12 B per vertex + 12 B per triangle, live while embreex copies them,
-plus Embree's buffers, plus the BVH builder's peak): ``PEAK_BYTES_PER_TRI`` per micro-triangle
-(the peak RSS of the runs above was 115.6-125.9 B/tri over the RSS before tessellating), plus
-28 B per vertex of an upper bound on the vertex count (a margin for meshes with more vertices
-per triangle than a welded fine grid's 0.5, e.g. unwelded level changes). It refuses with
-``PretessMemoryError`` when that exceeds the available memory (``MemAvailable`` of
-/proc/meminfo). It reads only the (F,) levels, so it is O(F) and allocates nothing else.
+(the tessellation, its double points 24 B per vertex and float32 image 12 B per vertex plus
+12 B per triangle, live while embreex copies them, plus Embree's buffers, plus the BVH
+builder's peak): ``PEAK_BYTES_PER_TRI`` per micro-triangle (the peak RSS of the runs above was
+115.6-125.9 B/tri over the RSS before tessellating), plus 52 B per vertex of an upper bound on
+the vertex count. It refuses with ``PretessMemoryError`` when that exceeds the available memory
+(``MemAvailable`` of /proc/meminfo). It reads only the (F,) levels, so it is O(F) and allocates
+nothing else.
 
 Rays and the interval. embreex's ``run`` takes no per-ray tnear (it sets tnear = 0) but does
-take per-ray tfar (``dists``); so each ray is traced from o + s d with s a little before t_min,
-over [0, t_max - s] reaching a little past t_max (``embree_ray`` in tessellate.hpp: 2^-17 of the
-span plus the origin's magnitude, far above float32 rounding), and HitMapper keeps a hit only if
-its double t lies in the closed interval [t_min, t_max]. With ``refine_t`` (the default) that t
-is recomputed in double on the micro-triangle Embree names (``micro_hit``), so it is direct's t
-bit for bit on the same triangle; without it, t = s + Embree's float32 t. A hit before t_min is
+take per-ray tfar (``dists``); so each ray is traced from o + s d, s the later of the box entry
+and a little before t_min, over [0, tfar] reaching a little past t_max or the box's exit
+(``embree_ray`` in tessellate.hpp: 2^-17 frame units, far above float32 rounding), and a hit
+is kept only if its double t lies in the closed interval [t_min, t_max]. A hit before t_min is
 retraced from t_min, then from a little further on (at most RETRACE_ROUNDS rounds; the rays
 that still end before t_min are dropped and counted in ``stats``).
 
 Threads. embreex's ``run`` traces on the calling thread and releases the GIL, so ``threads``
-Python threads trace chunks of the rays concurrently. Embree's own BVH build uses its internal
-(TBB) threads: all cores, whatever ``threads`` says.
+Python threads trace chunks of the rays concurrently, each decoding its own chunk. Embree's own
+BVH build uses its internal (TBB) threads: all cores, whatever ``threads`` says.
 """
 
 from __future__ import annotations
@@ -67,20 +88,20 @@ BVH_BYTES_PER_TRI = 73
 # Measured peak of prepare() per micro-triangle over the process's resident set before it
 # (tessellation arrays + Embree's copy + BVH build): 115.6-125.9 B/tri; rounded up for safety.
 PEAK_BYTES_PER_TRI = 140
+# Per vertex of the bound: the double points (24 B, kept with refine_t), the float32 image
+# (12 B) and Embree's vertex buffer (16 B).
+PEAK_BYTES_PER_VERTEX = 24 + 12 + EMBREE_VERTEX_BYTES
+# Bytes per welded vertex that refine_t keeps (the double points).
+REFINE_BYTES_PER_VERTEX = 24
 # Rays per embreex call at most: large enough to amortise the call, small enough to balance
 # threads; a smaller ray set is split evenly so that every thread gets work.
 CHUNK_RAYS = 16384
-# Embree's tfar reaches this fraction of (t span + origin magnitude / |d|) past t_max:
-# 64 float32 ulps, far above the rounding of Embree's float32 t.
+# Embree's tfar reaches this many frame units (the scene's half-extent is 0.5 to 1) past
+# t_max, scaled by the origin's size in the frame: 2^7 float32 ulps, far above the rounding of
+# Embree's float32 t; the back-off before t_min is the same.
 TFAR_MARGIN = 2.0 ** -17
 # Rounds of retracing the rays whose first Embree hit lies before t_min in double.
 RETRACE_ROUNDS = 4
-
-
-def _reach(o: np.ndarray, d: np.ndarray, t: Any) -> np.ndarray:
-    """|o + t d|_inf / |d| per ray: the float32 rounding of a point there, in units of t."""
-    p = o + np.asarray(t, np.float64).reshape(-1, 1) * d
-    return np.abs(p).max(axis=1) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
 
 
 class PretessMemoryError(MemoryError):
@@ -100,7 +121,7 @@ def micro_counts(levels: np.ndarray, num_vertices: int) -> tuple[int, int]:
 def estimate_bytes(levels: np.ndarray, num_vertices: int) -> int:
     """Predicted peak bytes of ``Pretess.prepare`` for these per-face levels."""
     tris, verts = micro_counts(levels, num_vertices)
-    return tris * PEAK_BYTES_PER_TRI + verts * (12 + EMBREE_VERTEX_BYTES)
+    return tris * PEAK_BYTES_PER_TRI + verts * PEAK_BYTES_PER_VERTEX
 
 
 def available_bytes() -> int:
@@ -129,6 +150,22 @@ def check_memory(levels: np.ndarray, num_vertices: int, available: int | None = 
     return need
 
 
+class _Out:
+    """The output rows of one trace pass (Hits arrays, Embree's micro id, the below flag)."""
+
+    def __init__(self, n: int) -> None:
+        self.t = np.empty(n)
+        self.prim = np.empty(n, np.int32)
+        self.bary = np.empty((n, 2))
+        self.normal = np.empty((n, 3))
+        self.micro = np.empty(n, np.int32)
+        self.below = np.empty(n, np.uint8)
+
+    def put(self, rows: np.ndarray, other: _Out) -> None:
+        for key in ("t", "prim", "bary", "normal", "micro", "below"):
+            getattr(self, key)[rows] = getattr(other, key)
+
+
 class Pretess(LevelMethod):
     """Tessellates the level-N micro-surface once and traces it with Embree."""
 
@@ -143,8 +180,9 @@ class Pretess(LevelMethod):
 
     params: ClassVar[dict[str, str]] = {
         **LevelMethod.params,
-        "refine_t": "recompute each hit in double on the micro-triangle Embree names (bool; "
-                    "False keeps Embree's float32 t, u, v and normal)",
+        "refine_t": "recompute each hit in double on the stored micro-triangle Embree names, "
+                    "timed apart as stats['refine_s'] (bool; False keeps Embree's float32 t, "
+                    "u, v and normal and stores no double points)",
     }
 
     def __init__(self, N: Any = 16, threads: int = 0, refine_t: Any = True,
@@ -154,53 +192,45 @@ class Pretess(LevelMethod):
             raise ValueError(f"refine_t: must be a bool, got {refine_t!r}")
         self.refine_t = bool(refine_t)
         self._embree: Any = None
-        self._face_offset: np.ndarray | None = None
-        self._mapper: Any = None
+        self._core: Any = None
         self._levels: np.ndarray | None = None
-        self._num_vertices = 0
-        self._num_triangles = 0
+        self._scale = 1.0
 
     def prepare(self, scene: Scene) -> BuildStats:
         """Tessellate, build the Embree scene and force its BVH build (all timed here)."""
         t0 = time.perf_counter()
         levels = self.levels(scene)
         need = check_memory(levels, len(scene.vertices))
-        tess = _pretess.tessellate(
-            **core_tracer_args(scene, levels),
-            threads=self.threads,
-        )
+        core = _pretess.Core(**core_tracer_args(scene, levels), keep_points=self.refine_t,
+                             threads=self.threads)
         t_tess = time.perf_counter()
-        vertices, indices = tess.pop("vertices"), tess.pop("indices")
+        mesh = core.take_mesh()
         # The robust flag (embreex's default, set explicitly): without it, 1,264 of the 5,292
         # rays from the centre through the vertices of the level-23 icosphere miss; with it, 24
         # still do (Embree's test is not watertight at vertices; harness/tools/
         # embree_leak_repro.py shows one standalone).
         embree = _ers.EmbreeScene(robust=True)
-        _emc.TriangleMesh(embree, vertices, indices)
-        self._num_vertices, self._num_triangles = len(vertices), len(indices)
+        _emc.TriangleMesh(embree, mesh["vertices"], mesh["indices"])
         # Embree now holds its own copies.
-        del vertices, indices
+        del mesh
         t_mesh = time.perf_counter()
         # Embree builds the BVH lazily on the first query: force it here, with one ray.
         embree.run(np.zeros((1, 3), np.float32), np.array([[0.0, 0.0, 1.0]], np.float32))
         t_end = time.perf_counter()
-        self._embree = embree
-        self._face_offset = np.ascontiguousarray(tess["face_offset"], np.int64)
-        self._mapper = _pretess.HitMapper(**core_tracer_args(scene, levels),
-                                          face_offset=self._face_offset)
-        self._levels = levels
+        self._embree, self._core, self._levels = embree, core, levels
+        self._scale = float(core.frame()["scale"])
         self.scene = scene
         return BuildStats(
-            t_end - t0, self.memory_bytes(), self._num_triangles,
+            t_end - t0, self.memory_bytes(), int(core.num_triangles),
             extra={
                 "tessellate_s": t_tess - t0, "embree_mesh_s": t_mesh - t_tess,
-                "bvh_build_s": t_end - t_mesh, "micro_vertices": self._num_vertices,
-                "estimated_peak_bytes": need,
+                "bvh_build_s": t_end - t_mesh, "micro_vertices": int(core.num_vertices),
+                "estimated_peak_bytes": need, "refine_bytes": int(core.refine_bytes()),
             },
         )
 
     def _trace(self, rays: Rays) -> Hits:
-        assert self._embree is not None and self._mapper is not None
+        assert self._embree is not None and self._core is not None
         t0 = np.ascontiguousarray(rays.t_min, np.float64)
         bad = np.flatnonzero(~np.isfinite(t0))
         if bad.size:
@@ -209,80 +239,112 @@ class Pretess(LevelMethod):
                 f"has {t0[bad[0]]}"
             )
         o, d, t1 = rays.origins, rays.directions, np.ascontiguousarray(rays.t_max, np.float64)
-        # Start a little before t_min, so that a hit at exactly t_min (closed interval) is not
-        # lost to float32 rounding; the double check drops what lies before t_min.
-        r = self._first_hits(o, d, t0, t0, t1, back_off=True)
-        retraced = dropped = 0
-        below = np.flatnonzero(r["below"])
-        # Hits the double triangle puts before t_min: retrace from a little further on.
+        counts = {"retraced": 0, "dropped_below_t_min": 0, "degenerate": 0}
+        r = self._hits(o, d, t0, t1, counts)
+        stats: dict[str, Any] = dict(counts)
+        if self.refine_t:
+            # The optional precision step, timed apart (docs/timing.md).
+            t_ref = time.perf_counter()
+            counts2 = {"retraced": 0, "dropped_below_t_min": 0, "degenerate": 0}
+            self._refine(o, d, t0, t1, r, counts2)
+            stats["refine_s"] = time.perf_counter() - t_ref
+            stats["refine_retraced"] = counts2["retraced"]
+            stats["dropped_below_t_min"] += counts2["dropped_below_t_min"]
+            stats["degenerate"] += counts2["degenerate"]
+        return Hits(t=r.t, prim=r.prim, bary=r.bary, normal=r.normal, stats=stats)
+
+    def _refine(self, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray, r: _Out,
+                counts: dict[str, int]) -> None:
+        """Recompute r's hits in double in place; hits that then lie before t_min are traced
+        again from past them (and refined), at most RETRACE_ROUNDS rounds."""
+        counts["degenerate"] += int(self._core.refine(r.micro, o, d, t0, t1, self.threads, r.t,
+                                                      r.prim, r.bary, r.normal, r.below))
+        below = np.flatnonzero(r.below)
         for k in range(RETRACE_ROUNDS):
             if below.size == 0:
-                break
-            retraced += int(below.size)
+                return
+            counts["retraced"] += int(below.size)
             ob, db_ = o[below], d[below]
-            skip = 0.0 if k == 0 else \
-                2.0 ** (k - 21) * (np.abs(t0[below]) + _reach(ob, db_, t0[below]))
-            rb = self._first_hits(ob, db_, t0[below] + skip, t0[below], t1[below])
-            for key in ("t", "prim", "bary", "normal"):
-                r[key][below] = rb[key]
-            below = below[rb["below"] != 0]
-        dropped = int(below.size)
-        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
-                    stats={"retraced": retraced, "dropped_below_t_min": dropped,
-                           "degenerate": int(r["degenerate"])})
+            skip = self._skip(k + 1, t0[below], db_)
+            rb = self._hits(ob, db_, t0[below], t1[below], counts, start=t0[below] + skip)
+            counts["degenerate"] += int(self._core.refine(
+                rb.micro, ob, db_, t0[below], t1[below], self.threads, rb.t, rb.prim, rb.bary,
+                rb.normal, rb.below))
+            r.put(below, rb)
+            below = below[rb.below != 0]
+        counts["dropped_below_t_min"] += int(below.size)
 
-    def _first_hits(self, o: np.ndarray, d: np.ndarray, start: np.ndarray, t_min: np.ndarray,
-                    t_max: np.ndarray, back_off: bool = False) -> dict[str, Any]:
-        """Embree's first hit of each ray from o + start d (from a little before it with
-        ``back_off``) out to a little beyond t_max (``embree_ray`` in tessellate.hpp), mapped
-        by HitMapper, which keeps it only inside [t_min, t_max]."""
-        r = _pretess.embree_rays(o, d, np.ascontiguousarray(start, np.float64), t_max,
-                                 TFAR_MARGIN, back_off, self.threads)
+    def _skip(self, k: int, t0: np.ndarray, d: np.ndarray) -> np.ndarray | float:
+        """How far past t_min retrace round k starts (0 for the first): 2^(k - 21) frame
+        units, and a few ulps of t_min."""
+        if k == 0:
+            return 0.0
+        return 2.0 ** (k - 21) * (self._scale / np.linalg.norm(d, axis=1)) \
+            + 2.0 ** (k - 50) * np.abs(t0)
+
+    def _hits(self, o: np.ndarray, d: np.ndarray, t0: np.ndarray, t1: np.ndarray,
+              counts: dict[str, int], start: np.ndarray | None = None) -> _Out:
+        """Embree's first hits in base terms inside [t0, t1], from a little before t0 (or from
+        ``start``), retracing the hits before t0 from t0 on."""
+        r = self._pass(o, d, t0 if start is None else start, t0, t1, back_off=start is None)
+        below = np.flatnonzero(r.below)
+        for k in range(RETRACE_ROUNDS):
+            if below.size == 0:
+                return r
+            counts["retraced"] += int(below.size)
+            ob, db_ = o[below], d[below]
+            rb = self._pass(ob, db_, t0[below] + self._skip(k, t0[below], db_), t0[below],
+                            t1[below])
+            r.put(below, rb)
+            below = below[rb.below != 0]
+        counts["dropped_below_t_min"] += int(below.size)
+        r.below[below] = 0
+        return r
+
+    def _pass(self, o: np.ndarray, d: np.ndarray, start: np.ndarray, t_min: np.ndarray,
+              t_max: np.ndarray, back_off: bool = False) -> _Out:
+        """One Embree pass: float32 rays in the frame from o + start d (from a little before
+        it with ``back_off``), embreex over ``threads`` Python threads, each chunk decoded in
+        C++ into base terms as soon as Embree returns it."""
         n = len(start)
-        prim = np.empty(n, np.int32)
-        if self.refine_t:
-            self._run_chunks(r["origins"], r["directions"], r["tfar"], prim)
-            e32 = np.empty(0, np.float32)
-            return self._mapper.map(prim, o, d, t_min, t_max, self.threads, e32, e32, e32, e32,
-                                    np.empty(0))
-        u, v, ng = np.empty(n, np.float32), np.empty(n, np.float32), np.empty((n, 3), np.float32)
-        self._run_chunks(r["origins"], r["directions"], r["tfar"], prim, (u, v, ng))
-        return self._mapper.map(prim, o, d, t_min, t_max, self.threads, u, v, ng, r["tfar"],
-                                r["start"])
-
-    def _run_chunks(self, o32: np.ndarray, d32: np.ndarray, tfar: np.ndarray,
-                    prim: np.ndarray, uvn: tuple[np.ndarray, ...] | None = None) -> None:
-        """embreex over ``threads`` Python threads; each takes the next chunk of rays.
-        Writes primID into ``prim``, the hit distance into ``tfar`` and, if given, u, v and
-        Ng into ``uvn``."""
-        n = len(tfar)
+        o32, d32 = np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)
+        tfar, s = np.empty(n, np.float32), np.empty(n)
+        core = self._core
+        core.rays(o, d, np.ascontiguousarray(start, np.float64), t_max, TFAR_MARGIN, back_off,
+                  self.threads, o32, d32, tfar, s)
+        out = _Out(n)
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
         starts = list(range(0, n, chunk))
+        run = self._embree.run
+
+        def one(b: int) -> None:
+            e = min(n, b + chunk)
+            # embreex writes the hit distances into the dists array it is given (tfar[b:e]).
+            h = run(o32[b:e], d32[b:e], dists=tfar[b:e], output=1)
+            core.decode(b, h["primID"], h["u"], h["v"], h["Ng"], tfar[b:e], s, d, t_min,
+                        t_max, out.t, out.prim, out.bary, out.normal, out.micro, out.below)
+
+        nt = max(1, min(self.threads, len(starts)))
+        if nt == 1:
+            for b in starts:
+                one(b)
+            return out
         lock = threading.Lock()
         cursor = [0]
         errors: list[BaseException] = []
 
         def worker() -> None:
             try:
-                take_chunks()
+                while True:
+                    with lock:
+                        if cursor[0] >= len(starts):
+                            return
+                        b = starts[cursor[0]]
+                        cursor[0] += 1
+                    one(b)
             except BaseException as exc:  # re-raised on the calling thread below
                 errors.append(exc)
 
-        def take_chunks() -> None:
-            while True:
-                with lock:
-                    if cursor[0] >= len(starts):
-                        return
-                    s = starts[cursor[0]]
-                    cursor[0] += 1
-                e = min(n, s + chunk)
-                # embreex writes the hit distances into the dists array it is given (tfar[s:e]).
-                r = self._embree.run(o32[s:e], d32[s:e], dists=tfar[s:e], output=True)
-                prim[s:e] = r["primID"]
-                if uvn is not None:
-                    uvn[0][s:e], uvn[1][s:e], uvn[2][s:e] = r["u"], r["v"], r["Ng"]
-
-        nt = max(1, min(self.threads, len(starts)))
         pool = [threading.Thread(target=worker) for _ in range(nt - 1)]
         for th in pool:
             th.start()
@@ -291,17 +353,19 @@ class Pretess(LevelMethod):
             th.join()
         if errors:
             raise errors[0]
+        return out
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "refine_t": self.refine_t}
 
     def memory_bytes(self) -> int:
-        """Embree's vertex and index buffers + the BVH estimate + the mapping arrays."""
+        """Embree's vertex and index buffers + the BVH estimate + the mapping arrays (+ with
+        refine_t the double points and vertex layout)."""
         if self._embree is None:
             return 0
-        assert self._face_offset is not None and self._levels is not None
+        assert self._core is not None and self._levels is not None
         return int(
-            self._num_vertices * EMBREE_VERTEX_BYTES
-            + self._num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
-            + self._face_offset.nbytes + self._levels.nbytes + self._mapper.memory_bytes()
+            self._core.num_vertices * EMBREE_VERTEX_BYTES
+            + self._core.num_triangles * (EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
+            + self._levels.nbytes + self._core.memory_bytes()
         )

@@ -29,11 +29,15 @@
 
 namespace dispbench {
 
+// The welded micro-surface in double (every point is grid_point's S, bitwise), so that the
+// float32 image Embree takes can be made in any frame (world_f32, Frame) and a hit can be
+// recomputed in double on the stored points without evaluating the displacement again.
 struct Tessellation {
-    std::vector<float> vertices;       // (num_vertices, 3)
+    std::vector<double> points;        // (num_vertices, 3), world coordinates, double
+    std::vector<uint8_t> used;         // (num_vertices,) 0 for an unreferenced base vertex
     std::vector<int32_t> indices;      // (num_triangles, 3), wound like the base face
     std::vector<int64_t> face_offset;  // (F + 1,) first micro-triangle of each face
-    int64_t num_vertices() const { return int64_t(vertices.size() / 3); }
+    int64_t num_vertices() const { return int64_t(points.size() / 3); }
     int64_t num_triangles() const { return int64_t(indices.size() / 3); }
 };
 
@@ -85,86 +89,6 @@ inline void micro_to_base(const int64_t* face_offset, int64_t num_faces, const i
     face = int32_t(f);
     b = s1 / N;
     c = s2 / N;
-}
-
-// The double-precision hit of a ray on the micro-triangle that Embree named (id): the cell's
-// three corners are rebuilt with grid_point (so this is the very triangle `direct` tests, not
-// its float32 rounding) and intersected with the shear transform of the watertight test. Embree
-// decides hit or miss on the float32 surface; this gives t, barycentrics and normal to double
-// precision. A ray that passed inside the float32 triangle but, by its rounding, just outside
-// the double one gets the double plane's t and its weights clamped into the triangle.
-// False only for a triangle that is degenerate as seen along the ray (det == 0).
-struct MicroHit {
-    double t;
-    int32_t face;
-    double b, c;
-    V3 normal;
-};
-
-inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t* face_offset,
-                      const Ray& r, int64_t id, MicroHit& out) {
-    const int64_t F = m.num_faces;
-    const int64_t f =
-        int64_t(std::upper_bound(face_offset, face_offset + F + 1, id) - face_offset) - 1;
-    const int N = m.N[f];
-    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
-    const FaceGrid fg(m, prog, f, N);  // the face's constants once for its three corners
-    GridPoint g[3];
-    for (int q = 0; q < 3; ++q) g[q] = fg.point(cc.g[q][0], cc.g[q][1], cc.g[q][2]);
-    // The watertight test's sheared edge functions, without its inside check.
-    const V3 a = g[0].S - r.o, b = g[1].S - r.o, c = g[2].S - r.o;
-    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
-    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
-    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
-    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
-    const double det = w[0] + w[1] + w[2];
-    if (det == 0) return false;
-    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
-    out.t = T / det;
-    // Weights of the corners; outside by rounding: clamp and renormalise.
-    double s = 0;
-    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
-    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
-    double bb = 0, bc = 0;
-    for (int q = 0; q < 3; ++q) {
-        bb += w[q] * g[q].bary[1];
-        bc += w[q] * g[q].bary[2];
-    }
-    out.face = int32_t(f);
-    out.b = bb / s;
-    out.c = bc / s;
-    out.normal = normalize(cross(g[1].S - g[0].S, g[2].S - g[0].S));
-    return true;
-}
-
-// Embree's float32 ray for one double ray traced over [t_start, t_max]: the origin moved to
-// o + s d, the direction, and tfar = t_max - s reaching past t_max by `margin` of
-// (|t span| + |o + s d|_inf / |d|), then rounded up, so that a hit at exactly t_max is not lost
-// to float32 rounding (the double check drops what lies beyond). With back_off, s also starts
-// that margin before t_start (a hit at exactly t_start is kept likewise).
-inline void embree_ray(V3 o, V3 d, double t_start, double t_max, double margin, bool back_off,
-                       float o32[3], float d32[3], float& tfar, double& start) {
-    const double inv_len = 1.0 / std::max(std::sqrt(dot(d, d)), 1e-300);
-    auto reach = [&](double t) {
-        const V3 p = o + t * d;
-        return std::max({std::fabs(p.x), std::fabs(p.y), std::fabs(p.z)}) * inv_len;
-    };
-    double s = t_start;
-    if (back_off) s -= margin * (std::fabs(t_start) + reach(t_start));
-    start = s;
-    const V3 p = o + s * d;
-    o32[0] = float(p.x), o32[1] = float(p.y), o32[2] = float(p.z);
-    // A unit direction: a float32 |d| of 1e-18 or 1e39 would under- or overflow; Embree's t
-    // (and tfar) are then lengths, t = start + tfar_embree / |d|.
-    d32[0] = float(d.x * inv_len), d32[1] = float(d.y * inv_len), d32[2] = float(d.z * inv_len);
-    const double span = t_max - s;
-    const double far = (span + margin * (std::fabs(span) + reach(s))) / inv_len;
-    const double fmax = double(std::numeric_limits<float>::max());
-    if (!(far < fmax)) {
-        tfar = std::numeric_limits<float>::max();
-        return;
-    }
-    tfar = std::nextafter(float(far), std::numeric_limits<float>::infinity());
 }
 
 // Micro-triangles and welded vertices of a mesh at the levels in m.N (sizes before allocation).
@@ -267,8 +191,10 @@ inline bool writes_point(const MeshView& m, const Layout& L, int64_t f, int i, i
 
 }  // namespace detail
 
-// Builds the welded level-N micro-surface (levels per face in m.N) over `threads` threads.
-inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads) {
+// Builds the welded level-N micro-surface with the vertex layout already computed (a refiner
+// keeps it to find the vertices of a micro-triangle from its id).
+inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads,
+                               const detail::Layout& L) {
     const int64_t F = m.num_faces;
     Tessellation T;
     T.face_offset.resize(size_t(F + 1));
@@ -276,12 +202,14 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
     for (int64_t f = 0; f < F; ++f) T.face_offset[size_t(f + 1)] =
         T.face_offset[size_t(f)] + int64_t(m.N[f]) * m.N[f];
     const int64_t nt = T.face_offset[size_t(F)];
-    const detail::Layout L = detail::layout(m);
     if (L.num_vertices > std::numeric_limits<int32_t>::max() ||
         nt > std::numeric_limits<int32_t>::max())
         throw std::length_error("tessellate: more than 2^31 - 1 vertices or micro-triangles");
-    // Unreferenced base vertices stay at the origin; Embree never reads them.
-    T.vertices.assign(size_t(3 * L.num_vertices), 0.0f);
+    // Unreferenced base vertices stay at the origin (used = 0); Embree never reads them.
+    T.points.assign(size_t(3 * L.num_vertices), 0.0);
+    T.used.assign(size_t(L.num_vertices), 1);
+    for (int64_t v = 0; v < m.num_vertices; ++v)
+        if (L.vert_owner[size_t(v)] < 0) T.used[size_t(v)] = 0;
     T.indices.resize(size_t(3 * nt));
 
     // Faces are the work items; a chunk holds about 4096 micro-triangles.
@@ -297,10 +225,10 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
                     const int k = N - i - j;
                     if (!detail::writes_point(m, L, f, i, j, k)) continue;
                     const GridPoint g = fg.point(i, j, k);
-                    float* out = &T.vertices[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
-                    out[0] = float(g.S.x);
-                    out[1] = float(g.S.y);
-                    out[2] = float(g.S.z);
+                    double* out = &T.points[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
+                    out[0] = g.S.x;
+                    out[1] = g.S.y;
+                    out[2] = g.S.z;
                 }
             // Cells in the local order that cell_of_local decodes.
             int32_t* tri = &T.indices[size_t(3 * T.face_offset[size_t(f)])];
@@ -314,6 +242,252 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
         }
     }, chunk);
     return T;
+}
+
+// Builds the welded level-N micro-surface (levels per face in m.N) over `threads` threads.
+inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads) {
+    return tessellate(m, prog, threads, detail::layout(m));
+}
+
+
+// ---- pretess's float32 frame, Embree rays, the hit decode and the refinement ----
+//
+// Embree is float32. Its image of the micro-surface is taken in a frame centred on the
+// micro-surface's bounding box and scaled by a power of two (exact) to a half-extent in
+// [0.5, 1): the image's rounding is then 2^-24 of the scene's size at any scale (1e-19 or 1e15)
+// and any position. Each ray's origin is moved along the ray to just before the box (fma: one
+// rounding of the exact o + s d), so that the float32 origin is near the scene too, however far
+// the double origin is; Embree's t (a length in the frame) is mapped back to the ray's t in
+// double, t = s + scale * t_embree / |d|.
+struct Frame {
+    double centre[3] = {0, 0, 0};
+    double scale = 1, inv_scale = 1;  // world = centre + scale * frame
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // the padded box (world coordinates)
+};
+
+// Box padding in frame units (the half-extent is 0.5 to 1): far above the float32 rounding of
+// the image (2^-24) and the double rounding of a slab test.
+constexpr double kFramePad = 1.0 / 1024;
+
+// The frame of a tessellation's used points; invalid_argument for a non-finite or a
+// single-point micro-surface.
+inline Frame frame_of(const Tessellation& T) {
+    const double inf = std::numeric_limits<double>::infinity();
+    double lo[3] = {inf, inf, inf}, hi[3] = {-inf, -inf, -inf};
+    const int64_t nv = T.num_vertices();
+    for (int64_t v = 0; v < nv; ++v) {
+        if (!T.used[size_t(v)]) continue;
+        for (int k = 0; k < 3; ++k) {
+            const double x = T.points[size_t(3 * v + k)];
+            lo[k] = std::min(lo[k], x);
+            hi[k] = std::max(hi[k], x);
+        }
+    }
+    double ext = 0;
+    Frame F;
+    for (int k = 0; k < 3; ++k) {
+        if (!(std::isfinite(lo[k]) && std::isfinite(hi[k])))
+            throw std::invalid_argument("pretess: the micro-surface has non-finite points");
+        F.centre[k] = 0.5 * lo[k] + 0.5 * hi[k];
+        ext = std::max(ext, 0.5 * hi[k] - 0.5 * lo[k]);
+    }
+    if (!(ext > 0))
+        throw std::invalid_argument("pretess: the micro-surface is a single point");
+    int e = 0;
+    std::frexp(ext, &e);  // ext in [2^(e-1), 2^e)
+    F.scale = std::ldexp(1.0, e);
+    F.inv_scale = std::ldexp(1.0, -e);
+    const double pad = kFramePad * F.scale;
+    for (int k = 0; k < 3; ++k) {
+        F.lo[k] = lo[k] - pad;
+        F.hi[k] = hi[k] + pad;
+    }
+    return F;
+}
+
+// float32 image of the points in frame F (unused points at the frame's origin).
+inline std::vector<float> frame_image(const Tessellation& T, const Frame& F) {
+    const int64_t nv = T.num_vertices();
+    std::vector<float> out(size_t(3 * nv), 0.0f);
+    for (int64_t v = 0; v < nv; ++v) {
+        if (!T.used[size_t(v)]) continue;
+        for (int k = 0; k < 3; ++k)
+            out[size_t(3 * v + k)] =
+                float((T.points[size_t(3 * v + k)] - F.centre[k]) * F.inv_scale);
+    }
+    return out;
+}
+
+// Micro-triangles whose float32 image merges two corners that are distinct in double (the
+// image cannot hold the triangle: the scene spans too many float32 ulps of its own size), and
+// the first of them (-1 if none).
+inline int64_t merged_triangles(const Tessellation& T, const std::vector<float>& image,
+                                int64_t& first) {
+    int64_t count = 0;
+    first = -1;
+    const int64_t nt = T.num_triangles();
+    for (int64_t t = 0; t < nt; ++t) {
+        const int32_t* tri = &T.indices[size_t(3 * t)];
+        for (int e = 0; e < 3; ++e) {
+            const size_t a = size_t(tri[e]), b = size_t(tri[(e + 1) % 3]);
+            const bool same32 = image[3 * a] == image[3 * b] &&
+                                image[3 * a + 1] == image[3 * b + 1] &&
+                                image[3 * a + 2] == image[3 * b + 2];
+            const bool same64 = T.points[3 * a] == T.points[3 * b] &&
+                                T.points[3 * a + 1] == T.points[3 * b + 1] &&
+                                T.points[3 * a + 2] == T.points[3 * b + 2];
+            if (same32 && !same64) {
+                if (first < 0) first = t;
+                ++count;
+                break;
+            }
+        }
+    }
+    return count;
+}
+
+// Embree's float32 ray in frame F for one double ray traced over [t_start, t_max]. The start
+// s is the later of t_start and the ray's entry into the padded box (less a slack above the
+// slab test's rounding); with back_off and s = t_start, s moves `margin` frame units (scaled by
+// the origin's size in the frame) before t_start, so that a hit at exactly t_start is not lost
+// to float32 rounding. tfar reaches the box's exit or t_max, whichever is first, plus `margin`
+// of (span + origin) and the double rounding of the span, rounded up (a hit at exactly t_max
+// is kept; the double check drops what lies beyond). A ray that cannot meet the box within
+// [t_start, t_max] gets tfar = -1: Embree reports no hit without traversing.
+inline void embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+                       bool back_off, float o32[3], float d32[3], float& tfar, double& start) {
+    const double len = std::sqrt(dot(d, d));
+    const double inv_len = 1.0 / len;
+    double t_in = -std::numeric_limits<double>::infinity();
+    double t_out = std::numeric_limits<double>::infinity();
+    bool miss = false;
+    for (int k = 0; k < 3; ++k) {
+        if (d[k] == 0) {
+            miss |= o[k] < F.lo[k] || o[k] > F.hi[k];
+            continue;
+        }
+        double ta = (F.lo[k] - o[k]) / d[k], tb = (F.hi[k] - o[k]) / d[k];
+        if (ta > tb) std::swap(ta, tb);
+        t_in = std::max(t_in, ta);
+        t_out = std::min(t_out, tb);
+    }
+    const double o_inf = std::max({std::fabs(o.x), std::fabs(o.y), std::fabs(o.z)});
+    const double box_t = 0.5 * kFramePad * F.scale * inv_len;  // half the pad, in t
+    auto slack = [&](double t) { return box_t + 0x1p-48 * (std::fabs(t) + o_inf * inv_len); };
+    t_in -= slack(t_in);
+    t_out += slack(t_out);
+    auto frame_point = [&](double s, double p[3]) {
+        for (int k = 0; k < 3; ++k) p[k] = (std::fma(s, d[k], o[k]) - F.centre[k]) * F.inv_scale;
+        return std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2]), 1.0});
+    };
+    for (int k = 0; k < 3; ++k) d32[k] = float(d[k] * inv_len);
+    double s = t_start, p[3];
+    if (t_in > t_start) {
+        s = t_in;
+    } else if (back_off) {
+        const double reach = frame_point(t_start, p);
+        s = t_start - (margin * reach * F.scale * inv_len + 0x1p-50 * std::fabs(t_start));
+    }
+    const double t_end = std::min(t_max, t_out);
+    start = s;
+    if (miss || !(t_end >= t_start) || !(t_out >= t_in)) {
+        o32[0] = o32[1] = o32[2] = 0.0f;
+        tfar = -1.0f;
+        return;
+    }
+    const double reach = frame_point(s, p);
+    for (int k = 0; k < 3; ++k) o32[k] = float(p[k]);
+    const double span = (t_end - s) * len * F.inv_scale;
+    const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * len * F.inv_scale;
+    const double far = span + margin * (std::fabs(span) + reach) + round;
+    const double fmax = double(std::numeric_limits<float>::max());
+    tfar = far < fmax ? std::nextafter(float(far), std::numeric_limits<float>::infinity())
+                      : std::numeric_limits<float>::max();
+}
+
+// A hit in base-triangle terms.
+struct MicroHit {
+    double t;
+    int32_t face;
+    double b, c;
+    V3 normal;
+};
+
+// The face and local index of micro-triangle id (face f owns face_offset[f] .. [f + 1]); with
+// one level N for all faces (uniform_N > 0) a division, else a binary search.
+inline int64_t face_of_micro(const int64_t* face_offset, int64_t num_faces, int uniform_N,
+                             int64_t id) {
+    if (uniform_N > 0) return id / (int64_t(uniform_N) * uniform_N);
+    return int64_t(std::upper_bound(face_offset, face_offset + num_faces + 1, id) -
+                   face_offset) - 1;
+}
+
+// Embree's hit (micro-triangle id, its u, v, Ng and t_embree, a length in the frame) in base
+// terms, by arithmetic on the grid index alone: the cell's corners' grid counts weighted by
+// (1 - u - v, u, v) give the base barycentrics; the unit normal is Ng's direction (as embreex
+// returns it, along the winding's (v1 - v0) x (v2 - v0)); t = start +
+// t_scale * t_embree with t_scale = scale / |d|.
+inline void decode_hit(const int64_t* face_offset, int64_t num_faces, const int32_t* levels,
+                       int uniform_N, int64_t id, float u, float v, const float ng[3],
+                       float t_embree, double start, double t_scale, MicroHit& h) {
+    const int64_t f = face_of_micro(face_offset, num_faces, uniform_N, id);
+    const int N = levels[f];
+    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    const double w[3] = {1.0 - double(u) - double(v), double(u), double(v)};
+    const double s1 = w[0] * cc.g[0][1] + w[1] * cc.g[1][1] + w[2] * cc.g[2][1];
+    const double s2 = w[0] * cc.g[0][2] + w[1] * cc.g[1][2] + w[2] * cc.g[2][2];
+    h.face = int32_t(f);
+    h.b = s1 / N;
+    h.c = s2 / N;
+    const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
+    const double l2 = dot(g, g);
+    h.normal = l2 > 0 ? (1.0 / std::sqrt(l2)) * g : V3(0, 0, 0);
+    h.t = start + double(t_embree) * t_scale;
+}
+
+// The double-precision hit of a ray on the micro-triangle Embree named (id), from the stored
+// double points (grid_point's S, so this is the very triangle `direct` tests, not its float32
+// rounding; no displacement is evaluated), with the shear transform of the watertight test.
+// Embree decides hit or miss on the float32 image; this gives t, barycentrics and normal to
+// double precision. A ray that passed inside the float32 triangle but, by its rounding, just
+// outside the double one gets the double plane's t and its weights clamped into the triangle.
+// False only for a triangle that is degenerate as seen along the ray (det == 0).
+inline bool refine_hit(const MeshView& m, const detail::Layout& L, const int64_t* face_offset,
+                       int uniform_N, const double* points, const Ray& r, int64_t id,
+                       MicroHit& out) {
+    const int64_t f = face_of_micro(face_offset, m.num_faces, uniform_N, id);
+    const int N = m.N[f];
+    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    V3 S[3];
+    for (int q = 0; q < 3; ++q)
+        S[q] = load3(points + 3 * detail::vertex_id(m, L, f, N, cc.g[q][0], cc.g[q][1],
+                                                    cc.g[q][2]));
+    // The watertight test's sheared edge functions, without its inside check.
+    const V3 a = S[0] - r.o, b = S[1] - r.o, c = S[2] - r.o;
+    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
+    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
+    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
+    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
+    const double det = w[0] + w[1] + w[2];
+    if (det == 0) return false;
+    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
+    out.t = T / det;
+    // Weights of the corners; outside by rounding: clamp and renormalise.
+    double s = 0;
+    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
+    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    // The corners' base barycentrics, as grid_point computes them (count times 1/N).
+    const double invN = 1.0 / N;
+    double bb = 0, bc = 0;
+    for (int q = 0; q < 3; ++q) {
+        bb += w[q] * (cc.g[q][1] * invN);
+        bc += w[q] * (cc.g[q][2] * invN);
+    }
+    out.face = int32_t(f);
+    out.b = bb / s;
+    out.c = bc / s;
+    out.normal = normalize(cross(S[1] - S[0], S[2] - S[0]));
+    return true;
 }
 
 }  // namespace dispbench
