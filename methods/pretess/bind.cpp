@@ -2,6 +2,7 @@
 // frame and Embree rays, of the decode of Embree hits to base-triangle terms and of the
 // optional double refinement (the algorithms are in tessellate.hpp). Embree itself is driven
 // from Python (embreex, which releases the GIL).
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -82,6 +83,7 @@ public:
         for (int32_t n : levels_)
             if (n != uniform_N_) uniform_N_ = 0;
         if (!keep_points) layout_ = detail::Layout{};
+        index_ = MicroIndex(face_offset_.data(), mesh_.num_faces, levels_.data(), uniform_N_);
     }
 
     // The float32 image (frame coordinates) and the indices, handed over once for Embree's
@@ -100,7 +102,8 @@ public:
     // [t_start, t_max]; writes o32 (n, 3), d32 (n, 3), tfar (n,) and start (n,).
     void rays(const In<double>& origins, const In<double>& dirs, const In<double>& t_start,
               const In<double>& t_max, double margin, bool back_off, int threads,
-              Out<float> o32, Out<float> d32, Out<float> tfar, Out<double> start) const {
+              Out<float> o32, Out<float> d32, Out<float> tfar, Out<double> start,
+              Out<double> t_scale) const {
         const size_t n = t_start.size();
         need("origins", origins.size(), 3 * n);
         need("directions", dirs.size(), 3 * n);
@@ -109,26 +112,41 @@ public:
         need("d32", d32.size(), 3 * n);
         need("tfar", tfar.size(), n);
         need("start", start.size(), n);
+        need("t_scale", t_scale.size(), n);
         const double *o = origins.data(), *d = dirs.data(), *ts = t_start.data(),
                      *tm = t_max.data();
         float *po = o32.data(), *pd = d32.data(), *pt = tfar.data();
-        double* ps = start.data();
-        nb::gil_scoped_release release;
-        parallel_for(int64_t(n), threads, [&](int64_t b, int64_t e, int) {
-            for (int64_t i = b; i < e; ++i)
-                embree_ray(frame_, load3(o + 3 * i), load3(d + 3 * i), ts[i], tm[i], margin,
-                           back_off, po + 3 * i, pd + 3 * i, pt[i], ps[i]);
-        }, 8192);
+        double *ps = start.data(), *pk = t_scale.data();
+        std::atomic<int64_t> bad{-1};
+        {
+            nb::gil_scoped_release release;
+            parallel_for(int64_t(n), threads, [&](int64_t b, int64_t e, int) {
+                for (int64_t i = b; i < e; ++i)
+                    if (!embree_ray(frame_, load3(o + 3 * i), load3(d + 3 * i), ts[i], tm[i],
+                                    margin, back_off, po + 3 * i, pd + 3 * i, pt[i], ps[i],
+                                    pk[i]))
+                        bad.store(i);
+            }, 8192);
+        }
+        if (bad.load() >= 0) {
+            const int64_t i = bad.load();
+            throw std::invalid_argument(
+                "directions: pretess needs |d|_inf in double's normal range (2^-1021 .. "
+                "2^1023), ray " + std::to_string(i) + " has " +
+                std::to_string(std::max({std::fabs(d[3 * i]), std::fabs(d[3 * i + 1]),
+                                         std::fabs(d[3 * i + 2])})));
+        }
     }
 
-    // Embree's hits of rays begin .. begin + m (one embreex call: primID, u, v, Ng, tfar) in
-    // base terms (decode_hit), kept only inside the closed [tmin, tmax]; a hit before tmin is
-    // flagged in `below` for the caller to retrace. Writes rows begin .. begin + m of t, prim,
-    // bary, normal, micro (Embree's primID, -1 for none) and below. One thread (the caller's
-    // Python thread), the GIL released, nothing allocated.
+    // Embree's hits of rays begin .. begin + m (one embreex call: primID, u, v, Ng, tfar, and
+    // the chunk's start and t_scale from `rays`, all m long) in base terms (decode_hit), kept
+    // only inside the closed [tmin, tmax]; a hit before tmin is flagged in `below` for the
+    // caller to retrace. Writes rows begin .. begin + m of t, prim, bary, normal, micro
+    // (Embree's primID, -1 for none) and below. One thread (the caller's Python thread), the
+    // GIL released, nothing allocated.
     void decode(int64_t begin, const In<int32_t>& prim_id, const In<float>& u,
                 const In<float>& v, const In<float>& ng, const In<float>& tfar,
-                const In<double>& start, const In<double>& dirs, const In<double>& tmin,
+                const In<double>& start, const In<double>& t_scale, const In<double>& tmin,
                 const In<double>& tmax, Out<double> t, Out<int32_t> prim, Out<double> bary,
                 Out<double> normal, Out<int32_t> micro, Out<uint8_t> below) const {
         const size_t m = prim_id.size(), n = t.size();
@@ -138,8 +156,8 @@ public:
         need("tfar", tfar.size(), m);
         if (begin < 0 || size_t(begin) + m > n)
             throw std::invalid_argument("pretess.decode: rows out of range");
-        need("start", start.size(), n);
-        need("directions", dirs.size(), 3 * n);
+        need("start", start.size(), m);
+        need("t_scale", t_scale.size(), m);
         need("tmin", tmin.size(), n);
         need("tmax", tmax.size(), n);
         need("prim", prim.size(), n);
@@ -149,7 +167,8 @@ public:
         need("below", below.size(), n);
         const int32_t* id = prim_id.data();
         const float *pu = u.data(), *pv = v.data(), *pn = ng.data(), *pt = tfar.data();
-        const double *ps = start.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
+        const double *ps = start.data(), *pk = t_scale.data(), *t0 = tmin.data(),
+                     *t1 = tmax.data();
         double *ot = t.data(), *ob = bary.data(), *on = normal.data();
         int32_t *op = prim.data(), *om = micro.data();
         uint8_t* obl = below.data();
@@ -161,11 +180,7 @@ public:
             bool keep = id[k] >= 0 && id[k] < total;
             obl[i] = 0;
             if (keep) {
-                const double* di = d + 3 * i;
-                const double t_scale =
-                    frame_.scale / std::sqrt(di[0] * di[0] + di[1] * di[1] + di[2] * di[2]);
-                decode_hit(face_offset_.data(), mesh_.num_faces, levels_.data(), uniform_N_,
-                           id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[i], t_scale, h);
+                decode_hit(index_, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
                 if (h.t < t0[i]) obl[i] = 1;
                 keep = h.t >= t0[i] && h.t <= t1[i];
             }
@@ -274,6 +289,7 @@ private:
     std::vector<double> points_;
     std::vector<int32_t> levels_;
     int uniform_N_ = 0;
+    MicroIndex index_;
     int64_t num_vertices_ = 0, num_triangles_ = 0;
     bool taken_ = false;
 };
@@ -297,11 +313,12 @@ NB_MODULE(_pretess, m) {
              nb::arg("t_start"), nb::arg("t_max"), nb::arg("margin"), nb::arg("back_off"),
              nb::arg("threads"), nb::arg("o32").noconvert(), nb::arg("d32").noconvert(),
              nb::arg("tfar").noconvert(), nb::arg("start").noconvert(),
-             "Fills float32 Embree rays in the frame over [t_start, t_max] and each ray's "
-             "start s.")
+             nb::arg("t_scale").noconvert(),
+             "Fills float32 Embree rays in the frame over [t_start, t_max], each ray's start s "
+             "and t_scale (t = s + t_scale t_embree, a power of two).")
         .def("decode", &Core::decode, nb::arg("begin"), nb::arg("prim_id"), nb::arg("u"),
              nb::arg("v"), nb::arg("ng"), nb::arg("tfar"), nb::arg("start"),
-             nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("t").noconvert(),
+             nb::arg("t_scale"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("t").noconvert(),
              nb::arg("prim").noconvert(), nb::arg("bary").noconvert(),
              nb::arg("normal").noconvert(), nb::arg("micro").noconvert(),
              nb::arg("below").noconvert(),

@@ -93,9 +93,11 @@ PEAK_BYTES_PER_TRI = 140
 PEAK_BYTES_PER_VERTEX = 24 + 12 + EMBREE_VERTEX_BYTES
 # Bytes per welded vertex that refine_t keeps (the double points).
 REFINE_BYTES_PER_VERTEX = 24
-# Rays per embreex call at most: large enough to amortise the call, small enough to balance
-# threads; a smaller ray set is split evenly so that every thread gets work.
-CHUNK_RAYS = 16384
+# Rays per chunk (C++ conversion, embreex call, C++ decode) at most: large enough to amortise
+# the calls (about 20 us each chunk), small enough that a chunk's float32 rays and Embree's
+# output (about 90 B per ray) stay in the L2 cache and that threads balance; a smaller ray set
+# is split evenly so that every thread gets work.
+CHUNK_RAYS = 8192
 # Embree's tfar reaches this many frame units (the scene's half-extent is 0.5 to 1) past
 # t_max, scaled by the origin's size in the frame: 2^7 float32 ulps, far above the rounding of
 # Embree's float32 t; the back-off before t_min is the same.
@@ -303,45 +305,52 @@ class Pretess(LevelMethod):
 
     def _pass(self, o: np.ndarray, d: np.ndarray, start: np.ndarray, t_min: np.ndarray,
               t_max: np.ndarray, back_off: bool = False) -> _Out:
-        """One Embree pass: float32 rays in the frame from o + start d (from a little before
-        it with ``back_off``), embreex over ``threads`` Python threads, each chunk decoded in
-        C++ into base terms as soon as Embree returns it."""
+        """One Embree pass: chunk by chunk (so that the float32 rays and Embree's output stay
+        in cache), float32 rays in the frame from o + start d (from a little before it with
+        ``back_off``, C++), embreex's run, and the C++ decode into base terms; chunks are
+        shared out to ``threads`` Python threads (embreex and both C++ steps release the
+        GIL)."""
         n = len(start)
-        o32, d32 = np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)
-        tfar, s = np.empty(n, np.float32), np.empty(n)
-        core = self._core
-        core.rays(o, d, np.ascontiguousarray(start, np.float64), t_max, TFAR_MARGIN, back_off,
-                  self.threads, o32, d32, tfar, s)
+        start = np.ascontiguousarray(start, np.float64)
         out = _Out(n)
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
         starts = list(range(0, n, chunk))
-        run = self._embree.run
+        core, run, margin = self._core, self._embree.run, TFAR_MARGIN
 
-        def one(b: int) -> None:
-            e = min(n, b + chunk)
-            # embreex writes the hit distances into the dists array it is given (tfar[b:e]).
-            h = run(o32[b:e], d32[b:e], dists=tfar[b:e], output=1)
-            core.decode(b, h["primID"], h["u"], h["v"], h["Ng"], tfar[b:e], s, d, t_min,
-                        t_max, out.t, out.prim, out.bary, out.normal, out.micro, out.below)
+        def chunks(next_start: Any) -> None:
+            o32, d32 = np.empty((chunk, 3), np.float32), np.empty((chunk, 3), np.float32)
+            tfar, s, scale = np.empty(chunk, np.float32), np.empty(chunk), np.empty(chunk)
+            while (b := next_start()) is not None:
+                e = min(n, b + chunk)
+                m = e - b
+                if m < chunk:
+                    o32, d32, tfar, s, scale = o32[:m], d32[:m], tfar[:m], s[:m], scale[:m]
+                core.rays(o[b:e], d[b:e], start[b:e], t_max[b:e], margin, back_off, 1, o32,
+                          d32, tfar, s, scale)
+                # embreex writes the hit distances into the dists array it is given (tfar).
+                h = run(o32, d32, dists=tfar, output=1)
+                core.decode(b, h["primID"], h["u"], h["v"], h["Ng"], tfar, s, scale, t_min,
+                            t_max, out.t, out.prim, out.bary, out.normal, out.micro, out.below)
 
         nt = max(1, min(self.threads, len(starts)))
         if nt == 1:
-            for b in starts:
-                one(b)
+            it = iter(starts)
+            chunks(lambda: next(it, None))
             return out
         lock = threading.Lock()
         cursor = [0]
         errors: list[BaseException] = []
 
+        def take() -> int | None:
+            with lock:
+                if cursor[0] >= len(starts):
+                    return None
+                cursor[0] += 1
+                return starts[cursor[0] - 1]
+
         def worker() -> None:
             try:
-                while True:
-                    with lock:
-                        if cursor[0] >= len(starts):
-                            return
-                        b = starts[cursor[0]]
-                        cursor[0] += 1
-                    one(b)
+                chunks(take)
             except BaseException as exc:  # re-raised on the calling thread below
                 errors.append(exc)
 

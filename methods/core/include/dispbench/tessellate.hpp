@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <vector>
@@ -52,10 +53,12 @@ inline int64_t row_start(int N, int i) { return int64_t(i) * (2 * int64_t(N) - i
 // The cell holding local micro-triangle L (0 <= L < N^2) of a level-N face.
 inline CellCorners cell_of_local(int N, int64_t L) {
     // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
+    // The double sqrt is within one row of the truth: one branch-free step each way (a
+    // mispredicted loop branch per hit cost more than the rest of the decode).
     int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
     i = std::max(0, std::min(N - 1, i));
-    while (i > 0 && row_start(N, i) > L) --i;
-    while (i + 1 < N && row_start(N, i + 1) <= L) ++i;
+    i -= int(i > 0 && row_start(N, i) > L);
+    i += int(i + 1 < N && row_start(N, i + 1) <= L);
     const int q = int(L - row_start(N, i));
     const int j = q / 2;
     CellCorners c;
@@ -263,6 +266,11 @@ struct Frame {
     double centre[3] = {0, 0, 0};
     double scale = 1, inv_scale = 1;  // world = centre + scale * frame
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // the padded box (world coordinates)
+    double radius = 0;  // the padded box's half-diagonal (world units)
+    double near = 0;    // origins with a larger |o|_inf are moved with fma (embree_ray)
+    // Rays from within this many frame units of the centre (and starting there) keep their
+    // start: their float32 origin is rounded to 2^-24 of at most this (embree_ray).
+    double close = 4;
 };
 
 // Box padding in frame units (the half-extent is 0.5 to 1): far above the float32 rounding of
@@ -298,10 +306,18 @@ inline Frame frame_of(const Tessellation& T) {
     F.scale = std::ldexp(1.0, e);
     F.inv_scale = std::ldexp(1.0, -e);
     const double pad = kFramePad * F.scale;
+    double r2 = 0, c_inf = 0;
     for (int k = 0; k < 3; ++k) {
         F.lo[k] = lo[k] - pad;
         F.hi[k] = hi[k] + pad;
+        r2 += (0.5 * F.hi[k] - 0.5 * F.lo[k]) * (0.5 * F.hi[k] - 0.5 * F.lo[k]);
+        c_inf = std::max(c_inf, std::fabs(F.centre[k]));
     }
+    // Rounded up by a relative 2^-40: the sphere holds the box whatever the rounding.
+    F.radius = std::sqrt(r2) * (1 + 0x1p-40);
+    // Within 8 (|centre| + scale), o + RN(s d) errs by a few 2^-53 of the scene's coordinates
+// (t is s + t_scale t_embree, exact in s: only Embree's float32 start moves by that).
+    F.near = 8 * (c_inf + F.scale);
     return F;
 }
 
@@ -346,63 +362,120 @@ inline int64_t merged_triangles(const Tessellation& T, const std::vector<float>&
     return count;
 }
 
-// Embree's float32 ray in frame F for one double ray traced over [t_start, t_max]. The start
-// s is the later of t_start and the ray's entry into the padded box (less a slack above the
-// slab test's rounding); with back_off and s = t_start, s moves `margin` frame units (scaled by
-// the origin's size in the frame) before t_start, so that a hit at exactly t_start is not lost
-// to float32 rounding. tfar reaches the box's exit or t_max, whichever is first, plus `margin`
-// of (span + origin) and the double rounding of the span, rounded up (a hit at exactly t_max
-// is kept; the double check drops what lies beyond). A ray that cannot meet the box within
-// [t_start, t_max] gets tfar = -1: Embree reports no hit without traversing.
-inline void embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
-                       bool back_off, float o32[3], float d32[3], float& tfar, double& start) {
-    const double len = std::sqrt(dot(d, d));
-    const double inv_len = 1.0 / len;
-    double t_in = -std::numeric_limits<double>::infinity();
-    double t_out = std::numeric_limits<double>::infinity();
-    bool miss = false;
-    for (int k = 0; k < 3; ++k) {
-        if (d[k] == 0) {
-            miss |= o[k] < F.lo[k] || o[k] > F.hi[k];
-            continue;
+// The float32 next above float(x) for x >= 0 (FLT_MAX for x beyond it): nextafter's result,
+// by the bit pattern (libm's call costs more than the rest of a ray's conversion).
+inline float float_above(double x) {
+    const double fmax = double(std::numeric_limits<float>::max());
+    if (!(x < fmax)) return std::numeric_limits<float>::max();
+    float f = float(x);
+    uint32_t bits;
+    std::memcpy(&bits, &f, 4);
+    ++bits;  // x >= 0 finite: the next float up (0 -> the least subnormal)
+    std::memcpy(&f, &bits, 4);
+    return std::min(f, std::numeric_limits<float>::max());
+}
+
+// 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, from its
+// exponent bits (0 when x is subnormal or 2^-e would not be a normal double).
+inline double inv_pow2_below(double x) {
+    uint64_t bits;
+    std::memcpy(&bits, &x, 8);
+    const int64_t E = int64_t((bits >> 52) & 0x7ff);  // biased exponent of x
+    const int64_t R = 2046 - E;                        // biased exponent of 2^-e
+    if (E == 0 || R <= 0 || R >= 2047) return 0.0;
+    const uint64_t r = uint64_t(R) << 52;
+    double out;
+    std::memcpy(&out, &r, 8);
+    return out;
+}
+
+// Embree's float32 ray in frame F for one double ray traced over [t_start, t_max]. Its
+// direction is d scaled by a power of two kappa to |d|_inf in [1, 2) (exact: no division, no
+// sqrt, and t = s + t_scale t_embree with t_scale = scale kappa a power of two, exact too).
+// The start s is the later of t_start and the ray's entry into a sphere around the frame's
+// box (centre, radius the padded half-diagonal over |d|_inf, which is at least the entry of the
+// sphere of that radius), less a slack above the rounding of that entry; with back_off and
+// s = t_start, s moves `margin` frame units (scaled by the origin's size in the frame) before
+// t_start, so that a hit at exactly t_start is not lost to float32 rounding. tfar reaches the
+// sphere's exit or t_max, whichever is first, plus `margin` of (span + origin) and the double
+// rounding of the span, rounded up (a hit at exactly t_max is kept; the double check drops what
+// lies beyond). A ray whose interval ends before the sphere or before t_start gets tfar = -1:
+// Embree reports no hit without traversing. The moved origin o + s d is rounded once (fma) when
+// o is far from the scene (where o + RN(s d) would lose the scene); near it, the plain
+// expression is as precise as the scene's own coordinates. False for a direction whose scale
+// is out of double's normal range (the caller refuses the ray).
+inline bool embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+                       bool back_off, float o32[3], float d32[3], float& tfar, double& start,
+                       double& t_scale) {
+    const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
+    const double kappa = inv_pow2_below(dmax);
+    if (!(kappa > 0)) return false;
+    const double inv_kappa = 1.0 / kappa;  // exact: powers of two
+    t_scale = F.scale * kappa;
+    const V3 dk = kappa * d;  // exact
+    d32[0] = float(dk.x), d32[1] = float(dk.y), d32[2] = float(dk.z);
+    const double oc0 = F.centre[0] - o.x, oc1 = F.centre[1] - o.y, oc2 = F.centre[2] - o.z;
+    const double oc_inf = std::max(std::fabs(oc0), std::max(std::fabs(oc1), std::fabs(oc2)));
+    const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
+    double p[3];
+    if (oc_inf <= F.close * F.scale && std::fabs(t_start) * dmax <= F.close * F.scale) {
+        // Close to the scene (the common case: cameras, secondary rays): the start stays at
+        // t_start (the float32 origin in the frame is within F.close frame units, rounded to
+        // 2^-24 of that), tfar reaches t_max.
+        double s = t_start;
+        if (back_off) {
+            const double reach = std::max(1.0, (oc_inf + std::fabs(t_start) * dmax) *
+                                                   F.inv_scale);
+            s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
         }
-        double ta = (F.lo[k] - o[k]) / d[k], tb = (F.hi[k] - o[k]) / d[k];
-        if (ta > tb) std::swap(ta, tb);
-        t_in = std::max(t_in, ta);
-        t_out = std::min(t_out, tb);
+        start = s;
+        for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
+        o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
+        const double reach = std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
+                                      std::max(std::fabs(p[2]), 1.0));
+        const double inv_t_scale = F.inv_scale * inv_kappa;
+        const double span = (t_max - s) * inv_t_scale;
+        tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
+        return true;
     }
-    const double o_inf = std::max({std::fabs(o.x), std::fabs(o.y), std::fabs(o.z)});
-    const double box_t = 0.5 * kFramePad * F.scale * inv_len;  // half the pad, in t
-    auto slack = [&](double t) { return box_t + 0x1p-48 * (std::fabs(t) + o_inf * inv_len); };
-    t_in -= slack(t_in);
-    t_out += slack(t_out);
-    auto frame_point = [&](double s, double p[3]) {
-        for (int k = 0; k < 3; ++k) p[k] = (std::fma(s, d[k], o[k]) - F.centre[k]) * F.inv_scale;
-        return std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2]), 1.0});
+    const double len2 = dk.x * dk.x + dk.y * dk.y + dk.z * dk.z;  // in [1, 12)
+    const double dkmax = dmax * kappa;                          // in [1, 2)
+    const double inv = 1.0 / (len2 * dkmax);
+    // In units of tau = t / kappa (the parameter along dk).
+    const double tc = (oc0 * dk.x + oc1 * dk.y + oc2 * dk.z) * (inv * dkmax);
+    const double rt = F.radius * (inv * len2) + 0x1p-48 * (std::fabs(tc) + o_inf);
+    const double t_in = (tc - rt) * kappa, t_out = (tc + rt) * kappa;
+    const bool far = o_inf > F.near;
+    auto frame_point = [&](double s) {
+        if (far)
+            for (int k = 0; k < 3; ++k)
+                p[k] = (std::fma(s, d[k], o[k]) - F.centre[k]) * F.inv_scale;
+        else
+            for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
+        return std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
+                        std::max(std::fabs(p[2]), 1.0));
     };
-    for (int k = 0; k < 3; ++k) d32[k] = float(d[k] * inv_len);
-    double s = t_start, p[3];
+    double s = t_start;
     if (t_in > t_start) {
         s = t_in;
     } else if (back_off) {
-        const double reach = frame_point(t_start, p);
-        s = t_start - (margin * reach * F.scale * inv_len + 0x1p-50 * std::fabs(t_start));
+        const double reach = frame_point(t_start);
+        s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
     }
     const double t_end = std::min(t_max, t_out);
     start = s;
-    if (miss || !(t_end >= t_start) || !(t_out >= t_in)) {
+    if (!(t_end >= t_start)) {
         o32[0] = o32[1] = o32[2] = 0.0f;
         tfar = -1.0f;
-        return;
+        return true;
     }
-    const double reach = frame_point(s, p);
-    for (int k = 0; k < 3; ++k) o32[k] = float(p[k]);
-    const double span = (t_end - s) * len * F.inv_scale;
-    const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * len * F.inv_scale;
-    const double far = span + margin * (std::fabs(span) + reach) + round;
-    const double fmax = double(std::numeric_limits<float>::max());
-    tfar = far < fmax ? std::nextafter(float(far), std::numeric_limits<float>::infinity())
-                      : std::numeric_limits<float>::max();
+    const double reach = frame_point(s);
+    o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
+    const double inv_t_scale = F.inv_scale * inv_kappa;
+    const double span = (t_end - s) * inv_t_scale;
+    const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * inv_t_scale;
+    tfar = float_above(span + margin * (std::fabs(span) + reach) + round);
+    return true;
 }
 
 // A hit in base-triangle terms.
@@ -417,28 +490,68 @@ struct MicroHit {
 // one level N for all faces (uniform_N > 0) a division, else a binary search.
 inline int64_t face_of_micro(const int64_t* face_offset, int64_t num_faces, int uniform_N,
                              int64_t id) {
-    if (uniform_N > 0) return id / (int64_t(uniform_N) * uniform_N);
+    // ids are below 2^31 (tessellate refuses more): a 32-bit division.
+    if (uniform_N > 0)
+        return int64_t(uint32_t(id) / (uint32_t(uniform_N) * uint32_t(uniform_N)));
     return int64_t(std::upper_bound(face_offset, face_offset + num_faces + 1, id) -
                    face_offset) - 1;
 }
 
-// Embree's hit (micro-triangle id, its u, v, Ng and t_embree, a length in the frame) in base
-// terms, by arithmetic on the grid index alone: the cell's corners' grid counts weighted by
-// (1 - u - v, u, v) give the base barycentrics; the unit normal is Ng's direction (as embreex
-// returns it, along the winding's (v1 - v0) x (v2 - v0)); t = start +
-// t_scale * t_embree with t_scale = scale / |d|.
-inline void decode_hit(const int64_t* face_offset, int64_t num_faces, const int32_t* levels,
-                       int uniform_N, int64_t id, float u, float v, const float ng[3],
+// The micro-triangle numbering of a mesh, for the decode: face_offset, the per-face levels and,
+// with one level for all faces, N^2 (a 32-bit division per hit instead of a search).
+struct MicroIndex {
+    const int64_t* face_offset = nullptr;
+    int64_t num_faces = 0;
+    const int32_t* levels = nullptr;
+    int uniform_N = 0;
+    int64_t n2 = 0;
+
+    MicroIndex() = default;
+    MicroIndex(const int64_t* fo, int64_t F, const int32_t* lv, int uN)
+        : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN) {}
+
+    int64_t face(int64_t id) const {
+        // ids are below 2^31 (tessellate refuses more): a 32-bit division.
+        if (uniform_N > 0) return int64_t(uint32_t(id) / uint32_t(n2));
+        return face_of_micro(face_offset, num_faces, 0, id);
+    }
+};
+
+// Embree's hit (micro-triangle id, its u, v, Ng and t_embree, along the frame ray) in base
+// terms, by arithmetic on the grid index alone (no displacement evaluation, nothing read but
+// the numbering): the local index gives the cell's row i (an inverted row start, as in
+// cell_of_local) and its place q in the row; the cell's corners' grid counts weighted by
+// (1 - u - v, u, v) give the base barycentrics, in closed form: a lower cell (i, j, k) has
+// corners (i+1, j, k), (i, j+1, k), (i, j, k+1), so b = (j + u) / N and c = (k + v) / N; an
+// upper cell (i, j, k) has (i, j+1, k+1), (i+1, j, k+1), (i+1, j+1, k), so b = (j + 1 - u) / N
+// and c = (k + 1 - v) / N. The unit normal is Ng's direction (as embreex returns it, along
+// the winding's (v1 - v0) x (v2 - v0)); t = start + t_scale t_embree (t_scale from
+// embree_ray, a power of two).
+inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
                        float t_embree, double start, double t_scale, MicroHit& h) {
-    const int64_t f = face_of_micro(face_offset, num_faces, uniform_N, id);
-    const int N = levels[f];
-    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
-    const double w[3] = {1.0 - double(u) - double(v), double(u), double(v)};
-    const double s1 = w[0] * cc.g[0][1] + w[1] * cc.g[1][1] + w[2] * cc.g[2][1];
-    const double s2 = w[0] * cc.g[0][2] + w[1] * cc.g[1][2] + w[2] * cc.g[2][2];
+    const int64_t f = mi.face(id);
+    const int N = mi.levels[f];
+    const int64_t L = id - mi.face_offset[f];
+    // Row i: L in [i (2N - i), (i + 1) (2N - i - 1)); i = N - sqrt(N^2 - L), fixed by a step.
+    // The double sqrt is within one row of the truth: one branch-free step each way (a
+    // mispredicted loop branch per hit cost more than the rest of the decode).
+    int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
+    i = std::max(0, std::min(N - 1, i));
+    i -= int(i > 0 && row_start(N, i) > L);
+    i += int(i + 1 < N && row_start(N, i + 1) <= L);
+    const int q = int(L - row_start(N, i));
+    const int j = q >> 1;
+    const double invN = 1.0 / N;
+    if ((q & 1) == 0) {
+        const int k = N - 1 - i - j;
+        h.b = (j + double(u)) * invN;
+        h.c = (k + double(v)) * invN;
+    } else {
+        const int k = N - 2 - i - j;
+        h.b = (j + 1 - double(u)) * invN;
+        h.c = (k + 1 - double(v)) * invN;
+    }
     h.face = int32_t(f);
-    h.b = s1 / N;
-    h.c = s2 / N;
     const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
     const double l2 = dot(g, g);
     h.normal = l2 > 0 ? (1.0 / std::sqrt(l2)) * g : V3(0, 0, 0);
