@@ -415,3 +415,131 @@ def test_centre_rays_through_the_welded_grid_points():
         assert m.trace(np.zeros_like(targets), targets).hit.all()
     misses = int((~m.trace(np.zeros((len(V), 3)), V.astype(np.float64)).hit).sum())
     assert misses <= 0.01 * len(V), misses  # measured: 24 of 5,292 (Embree; see above)
+
+
+# --- The float32 frame (issue 21): scale, position and far origins ---------------------------
+
+def _sphere_scene(scale: float, offset: float = 0.0) -> db.Scene:
+    """The icosphere displaced onto the sphere of radius ``scale`` about ``offset`` (x)."""
+    ico = db.scene("icosphere")
+    shift = np.array([offset, 0.0, 0.0])
+    return db.Scene(ico.vertices * scale + shift, ico.faces, ico.normals,
+                    displacement={"type": "sphere", "radius": scale,
+                                  "center": list(shift)} if offset else
+                    {"type": "sphere", "radius": scale})
+
+
+def _frame_rays(scene_scale: float, offset: float, n: int = 400, seed: int = 11) -> db.Rays:
+    """Seeded rays from 3 scene radii away towards points near the sphere (many hit)."""
+    rng = np.random.default_rng(seed)
+    o = rng.normal(size=(n, 3))
+    o *= 3.0 / np.linalg.norm(o, axis=1, keepdims=True)
+    target = 0.8 * rng.normal(size=(n, 3))
+    o = o * scene_scale + [offset, 0, 0]
+    d = (target * scene_scale + [offset, 0, 0]) - o
+    return db.Rays.make(o, d)
+
+
+@pytest.mark.parametrize("scale", [1e-19, 1e-6, 1.0, 1e6, 1e15])
+def test_frame_scene_scales(scale):
+    """From 1e-19 to 1e15 the float32 image is the same (a power-of-two frame): hits agree
+    with direct's, refined t and normal bitwise, Embree's own t to float32."""
+    scene = _sphere_scene(scale)
+    rays = _frame_rays(scale, 0.0)
+    d = db.method("direct", N=8, threads=2)
+    d.prepare(scene)
+    ref = d.trace(rays)
+    for refine in (True, False):
+        p = db.method("pretess", N=8, threads=2, refine_t=refine)
+        p.prepare(scene)
+        h = p.trace(rays)
+        assert ref.hit.mean() > 0.3
+        assert (h.hit == ref.hit).mean() >= AGREE and (h.prim == ref.prim).mean() >= AGREE
+        both = h.hit & ref.hit & (h.prim == ref.prim)
+        if refine:
+            np.testing.assert_array_equal(h.t[both], ref.t[both])
+            np.testing.assert_array_equal(h.normal[both], ref.normal[both])
+        else:
+            assert np.max(np.abs(h.t[both] - ref.t[both]) / ref.t[both]) <= T_REL_TOL
+    # The issue's reproducer: the near side of the sphere from [3s, .01s, 0] along -x.
+    h = p.trace(np.array([[3 * scale, 0.01 * scale, 0.0]]), np.array([[-1.0, 0.0, 0.0]]))
+    assert h.hit[0] and abs(h.t[0] / scale - 2.0009017) < 1e-5
+
+
+def test_frame_scene_far_from_the_world_origin():
+    """A unit sphere centred at x = 1e6: the frame is centred on it, so Embree's image keeps
+    2^-24 of the scene's size (world float32 coordinates would be 1/16 apart there)."""
+    scene = _sphere_scene(1.0, offset=1e6)
+    rays = _frame_rays(1.0, 1e6)
+    p = db.method("pretess", N=8, threads=2)
+    p.prepare(scene)
+    d = db.method("direct", N=8, threads=2)
+    d.prepare(scene)
+    a, b = p.trace(rays), d.trace(rays)
+    assert b.hit.mean() > 0.3
+    assert (a.hit == b.hit).mean() >= AGREE and (a.prim == b.prim).mean() >= AGREE
+    both = a.hit & b.hit & (a.prim == b.prim)
+    np.testing.assert_array_equal(a.t[both], b.t[both])
+
+
+@pytest.mark.parametrize("distance", [1e3, 1e8, 1e10])
+def test_frame_far_origins_hit_the_near_side(distance):
+    """Origins far along +x (the issue: at 1e10 pretess returned the far side): the origin is
+    moved along the ray to the scene in double (fma), so the near side is hit: t - X is the
+    near side's -0.9991 to the resolution of a double t there (ulp(1e10) = 1.9e-6)."""
+    scene = _sphere_scene(1.0)
+    o, d = np.array([[distance, 0.01, 0.0]]), np.array([[-1.0, 0.0, 0.0]])
+    near = -(1.0 - 0.5 * 0.01 ** 2)  # x of the sphere at y = 0.01 (a level-8 chord: < 1e-3)
+    for refine in (True, False):
+        p = db.method("pretess", N=8, threads=1, refine_t=refine)
+        p.prepare(scene)
+        h = p.trace(o, d)
+        assert h.hit[0]
+        assert abs((h.t[0] - distance) - near) < 2e-3
+        assert h.normal[0, 0] > 0.99  # the outward normal of the near side
+    # Random far rays against an oracle: direct traced from each ray's point at s = X - 3,
+    # computed exactly (fractions) and rounded once, so near the scene. (direct from the far
+    # origin itself names another base triangle for 6 % of these rays at 1e10: its double
+    # S - o loses 2e-6 there.)
+    from fractions import Fraction
+
+    rng = np.random.default_rng(5)
+    dirs = rng.normal(size=(200, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    origins = -distance * dirs + 0.5 * rng.normal(size=(200, 3))
+    s = distance - 3.0
+    near_o = np.array([[float(Fraction(a) + Fraction(s) * Fraction(b))
+                        for a, b in zip(o3, d3, strict=True)]
+                       for o3, d3 in zip(origins, dirs, strict=True)])
+    ref = db.method("direct", N=8, threads=2)
+    ref.prepare(scene)
+    h, oracle = p.trace(origins, dirs), ref.trace(near_o, dirs)
+    assert oracle.hit.mean() > 0.3 and (h.prim == oracle.prim).mean() >= AGREE
+    both = h.hit & oracle.hit
+    assert np.max(np.abs(h.t[both] - (s + oracle.t[both]))) <= 8 * np.spacing(distance) + 1e-6
+
+
+def test_frame_refuses_what_double_t_cannot_resolve():
+    """At 1e15 from a unit sphere a double t resolves 0.125 (an eighth of the scene): refused
+    with a ValueError naming the ray, not a far-side or shifted hit."""
+    scene = _sphere_scene(1.0)
+    p = db.method("pretess", N=8, threads=1)
+    p.prepare(scene)
+    o = np.array([[3.0, 0.01, 0.0], [1e15, 0.01, 0.0]])
+    d = np.array([[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"origins: ray 1 .*2\^-18"):
+        p.trace(o, d)
+    assert p.trace(o[:1], d[:1]).hit[0]
+
+
+def test_frame_refuses_a_scene_its_float32_image_cannot_hold():
+    """A unit sphere and a triangle 1e6 away: one frame spans 1e6, whose float32 ulp (0.03) merges
+    the level-64 sphere's micro-triangles (0.016 apart); prepare refuses with a ValueError."""
+    ico = db.scene("icosphere")
+    nv = len(ico.vertices)
+    v = np.vstack([ico.vertices, [[1e6, 0, 0], [1e6 + 1, 0, 0], [1e6, 1, 0]]])
+    f = np.vstack([ico.faces, [[nv, nv + 1, nv + 2]]])
+    n = np.vstack([ico.normals, [[0, 0, 1]] * 3])
+    scene = db.Scene(v, f, n, displacement={"type": "constant", "value": 0.0})
+    with pytest.raises(ValueError, match="float32 image"):
+        db.method("pretess", N=64).prepare(scene)

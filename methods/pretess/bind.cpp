@@ -118,23 +118,36 @@ public:
         float *po = o32.data(), *pd = d32.data(), *pt = tfar.data();
         double *ps = start.data(), *pk = t_scale.data();
         std::atomic<int64_t> bad{-1};
+        std::atomic<int> why{0};
         {
             nb::gil_scoped_release release;
             parallel_for(int64_t(n), threads, [&](int64_t b, int64_t e, int) {
-                for (int64_t i = b; i < e; ++i)
-                    if (!embree_ray(frame_, load3(o + 3 * i), load3(d + 3 * i), ts[i], tm[i],
-                                    margin, back_off, po + 3 * i, pd + 3 * i, pt[i], ps[i],
-                                    pk[i]))
+                for (int64_t i = b; i < e; ++i) {
+                    const int st = embree_ray(frame_, load3(o + 3 * i), load3(d + 3 * i), ts[i],
+                                              tm[i], margin, back_off, po + 3 * i, pd + 3 * i,
+                                              pt[i], ps[i], pk[i]);
+                    if (st != kRayOk) {
+                        why.store(st);
                         bad.store(i);
+                    }
+                }
             }, 8192);
         }
         if (bad.load() >= 0) {
             const int64_t i = bad.load();
+            const double* di = d + 3 * i;
+            const double dmax = std::max({std::fabs(di[0]), std::fabs(di[1]), std::fabs(di[2])});
+            if (why.load() == kRayDirection)
+                throw std::invalid_argument(
+                    "directions: pretess needs |d|_inf in double's normal range (2^-1021 .. "
+                    "2^1023), ray " + std::to_string(i) + " has " + std::to_string(dmax));
             throw std::invalid_argument(
-                "directions: pretess needs |d|_inf in double's normal range (2^-1021 .. "
-                "2^1023), ray " + std::to_string(i) + " has " +
-                std::to_string(std::max({std::fabs(d[3 * i]), std::fabs(d[3 * i + 1]),
-                                         std::fabs(d[3 * i + 2])})));
+                "origins: ray " + std::to_string(i) + " meets the scene at t ~ " +
+                std::to_string(ps[i]) + " (|t| |d|_inf = " +
+                std::to_string(std::fabs(ps[i]) * dmax) + ", more than 2^34 times the scene's "
+                "frame scale " + std::to_string(frame_.scale) + "): a double t there resolves "
+                "less than 2^-18 of the scene's size, coarser than pretess reports; give the "
+                "ray an origin nearer the scene");
         }
     }
 

@@ -402,18 +402,27 @@ inline double inv_pow2_below(double x) {
 // lies beyond). A ray whose interval ends before the sphere or before t_start gets tfar = -1:
 // Embree reports no hit without traversing. The moved origin o + s d is rounded once (fma) when
 // o is far from the scene (where o + RN(s d) would lose the scene); near it, the plain
-// expression is as precise as the scene's own coordinates. False for a direction whose scale
-// is out of double's normal range (the caller refuses the ray).
-inline bool embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+// expression is as precise as the scene's own coordinates. Returns kRayOk, or why the ray is
+// refused: kRayDirection for a direction whose scale is out of double's normal range,
+// kRayTooFar for a start so far along the ray (|s| |d|_inf > kMaxReach scale) that a double t
+// there resolves less than 2^-18 of the scene's size, coarser than what pretess reports.
+enum RayStatus { kRayOk = 0, kRayDirection = 1, kRayTooFar = 2 };
+constexpr double kMaxReach = 0x1p34;
+
+inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
                        bool back_off, float o32[3], float d32[3], float& tfar, double& start,
                        double& t_scale) {
     const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
     const double kappa = inv_pow2_below(dmax);
-    if (!(kappa > 0)) return false;
+    if (!(kappa > 0)) return kRayDirection;
     const double inv_kappa = 1.0 / kappa;  // exact: powers of two
     t_scale = F.scale * kappa;
     const V3 dk = kappa * d;  // exact
     d32[0] = float(dk.x), d32[1] = float(dk.y), d32[2] = float(dk.z);
+    // Where a double t resolves less than 2^-18 of the scene's size (ulp(s) |d|).
+    auto status = [&](double s) {
+        return std::fabs(s) * dmax > kMaxReach * F.scale ? kRayTooFar : kRayOk;
+    };
     const double oc0 = F.centre[0] - o.x, oc1 = F.centre[1] - o.y, oc2 = F.centre[2] - o.z;
     const double oc_inf = std::max(std::fabs(oc0), std::max(std::fabs(oc1), std::fabs(oc2)));
     const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
@@ -436,7 +445,7 @@ inline bool embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max,
         const double inv_t_scale = F.inv_scale * inv_kappa;
         const double span = (t_max - s) * inv_t_scale;
         tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
-        return true;
+        return status(s);
     }
     const double len2 = dk.x * dk.x + dk.y * dk.y + dk.z * dk.z;  // in [1, 12)
     const double dkmax = dmax * kappa;                          // in [1, 2)
@@ -467,7 +476,7 @@ inline bool embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max,
     if (!(t_end >= t_start)) {
         o32[0] = o32[1] = o32[2] = 0.0f;
         tfar = -1.0f;
-        return true;
+        return status(s);
     }
     const double reach = frame_point(s);
     o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
@@ -475,7 +484,7 @@ inline bool embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max,
     const double span = (t_end - s) * inv_t_scale;
     const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * inv_t_scale;
     tfar = float_above(span + margin * (std::fabs(span) + reach) + round);
-    return true;
+    return status(s);
 }
 
 // A hit in base-triangle terms.
