@@ -63,6 +63,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         print("\ndispbench: interrupted; finished rows are in "
               f"{opts.results_dir / 'runs.csv'} and a rerun resumes", file=sys.stderr)
         return 130
+    if suite.tools and len(selected) == len(suite.jobs):
+        _run_tools(suite.tools, opts.results_dir)
     keys = {j.run_key for j in selected}
     rows: list[dict[str, Any]] = [r for r in results.read_rows(opts.results_dir / "runs.csv")
                                   if r["run_key"] in keys]
@@ -72,6 +74,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"\n{len(written)} run(s) in {time.perf_counter() - t0:.1f} s, {skipped} finished "
           f"before (skipped; --force reruns), {len(bad)} not ok; results in {opts.results_dir}")
     return 0
+
+
+def _run_tools(tools: list[str], results_dir: Path) -> None:
+    """Run a suite's benchmark tools, each in its own process (like a run), each writing
+    ``<results>/<tool>.md``; a failing tool is reported, not fatal."""
+    import subprocess
+
+    for name in tools:
+        out = results_dir / f"{name}.md"
+        r = subprocess.run([sys.executable, "-m", f"dispbench.harness.tools.{name}", "--out",
+                            str(out)], stdout=subprocess.DEVNULL, check=False)
+        print(f"tool {name}: " + (f"wrote {out}" if r.returncode == 0 else
+                                  f"failed (exit {r.returncode})"), file=sys.stderr)
 
 
 # Selection filters (repeatable) and on/off switches of ``dispbench bench``.

@@ -23,8 +23,10 @@ ENVIRONMENT = ("git_sha", "git_dirty", "cpu", "cores", "host", "date", "python",
                "environment")
 # trace_s_min and trace_s_max: the fastest and slowest of the timed repeats (the spread a
 # speed claim must exceed, harness/tables.py ``speed_verdict``).
+# refine_s: the median seconds of an optional precision step a method times apart from its
+# trace (pretess's double refinement; 0 for the others), excluded from trace_s_* (docs/timing.md).
 TIMING = ("build_s", "trace_s_median", "trace_s_min", "trace_s_max", "repeats", "warmup",
-          "mrays_per_s")
+          "mrays_per_s", "refine_s")
 SIZE = ("memory_bytes", "peak_rss_bytes", "rss_before_prepare_bytes", "micro_triangles")
 ACCURACY = ("reference", "hit_agreement", "false_hits", "false_misses", "n_common_hits",
             "t_err_p50", "t_err_p99", "t_err_max", "normal_err_p50_deg", "normal_err_p99_deg")

@@ -118,6 +118,9 @@ class Suite:
     description: str
     jobs: list[Job]
     path: str
+    # Benchmark tools (modules of harness/tools with a main(argv) taking --out) run after the
+    # suite's jobs, each writing <results>/<tool>.md (top-level ``tools = [...]``).
+    tools: list[str] = field(default_factory=list)
 
 
 def canonical(obj: Any) -> str:
@@ -241,7 +244,7 @@ def load_suite(name_or_path: str) -> Suite:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"suite {path}: {e}") from None
-    unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
+    unknown = set(data) - {"description", "defaults", "sweep", "scene_reference", "tools"}
     if unknown:
         raise ValueError(f"suite {path}: unknown top-level key(s) {sorted(unknown)}")
     if not isinstance(data.get("description", ""), str):
@@ -309,7 +312,19 @@ def load_suite(name_or_path: str) -> Suite:
         j.reference = reference_config(jobs, j.scene, defaults, per_scene_ref)
     seen: set[str] = set()
     unique = [j for j in jobs if not (j.run_key in seen or seen.add(j.run_key))]
-    return Suite(path.stem, str(data.get("description", "")), unique, str(path))
+    return Suite(path.stem, str(data.get("description", "")), unique, str(path),
+                 _tools(data.get("tools", [])))
+
+
+def _tools(tools: Any) -> list[str]:
+    """The suite's ``tools``: names of modules in harness/tools that exist."""
+    if not isinstance(tools, list) or not all(isinstance(t, str) for t in tools):
+        raise ValueError(f"tools: must be a list of tool names, got {tools!r}")
+    here = resources.files(__package__) / "tools"
+    for t in tools:
+        if not t.isidentifier() or not (here / f"{t}.py").is_file():
+            raise ValueError(f"tools: no tool {t!r} in harness/tools")
+    return list(tools)
 
 
 def reference_config(jobs: list[Job], scene: Named, defaults: dict[str, Any],

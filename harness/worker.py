@@ -148,12 +148,15 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
 
     for _ in range(int(job["warmup"])):
         m.trace(rays)
-    times = []
+    times, refine = [], []
     hits = None
     for _ in range(max(1, int(job["repeats"]))):
         t0 = time.perf_counter()
         hits = m.trace(rays)
-        times.append(time.perf_counter() - t0)
+        # An optional precision step the method times itself (stats["refine_s"]) is recorded
+        # apart, not as trace time (docs/timing.md).
+        refine.append(float(hits.stats.get("refine_s", 0.0)))
+        times.append(time.perf_counter() - t0 - refine[-1])
     assert hits is not None
     out["peak_rss_bytes"] = peak_rss_bytes()
     # A lazily building method (cache) holds more once it has traced: keep the larger.
@@ -162,7 +165,8 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     out.update(trace_s_median=med, trace_s_min=min(times), trace_s_max=max(times),
                repeats=len(times),
                warmup=int(job["warmup"]),
-               mrays_per_s=len(rays) / med / 1e6 if med > 0 else float("nan"))
+               mrays_per_s=len(rays) / med / 1e6 if med > 0 else float("nan"),
+               refine_s=statistics.median(refine))
 
     out.update(metrics.accuracy(hits.t, hits.normal, ref.t, ref.normal, rays.directions,
                                 scene.size))

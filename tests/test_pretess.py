@@ -543,3 +543,17 @@ def test_frame_refuses_a_scene_its_float32_image_cannot_hold():
     scene = db.Scene(v, f, n, displacement={"type": "constant", "value": 0.0})
     with pytest.raises(ValueError, match="float32 image"):
         db.method("pretess", N=64).prepare(scene)
+
+
+def test_goals_suite_runs_the_overhead_tool():
+    """The goals suite names the pretess-overhead benchmark (run by `dispbench bench`); an
+    unknown tool is refused when the suite is read."""
+    from dispbench.harness.suite import load_suite
+
+    assert load_suite("goals").tools == ["pretess_overhead"]
+    from dispbench.harness.suite import _tools
+
+    with pytest.raises(ValueError, match="no tool 'nope'"):
+        _tools(["nope"])
+    with pytest.raises(ValueError, match="list of tool names"):
+        _tools("pretess_overhead")
