@@ -370,6 +370,9 @@ def test_refine_t_false_keeps_embree_t_and_the_interval():
     assert c["hit"] >= AGREE and c["prim"] >= AGREE, c
     check_close(c)
     assert (a.t[a.hit & b.hit] != b.t[a.hit & b.hit]).any()  # float32 t really is kept
+    # Embree's Ng, normalised in the decode (a float estimate and a Newton step in double).
+    assert np.allclose(np.linalg.norm(b.normal[b.hit], axis=1), 1.0, rtol=0, atol=1e-13)
+    assert np.all(b.normal[~b.hit] == 0)
     # The closed interval holds bitwise on Embree's t too: t_max = t* keeps the hit, t_max
     # just below drops it.
     hit = b.hit

@@ -11,7 +11,8 @@ terms. This tool measures, in one process, on the same rays and the same float32
 - pretess: ``db.method("pretess", N=N, threads=T)`` (the default, ``refine_t=True``), its trace
   time as the harness records it, the wall time of ``trace`` less its ``stats["refine_s"]``
   (docs/timing.md), and the refinement's time apart;
-- pretess with ``refine_t=False`` (no refinement, no double points stored).
+- pretess with ``refine_t=False`` (no refinement, no double points stored): the same trace
+  code, whose CPU time is the default's trace CPU time (the CPU ratio is read on it).
 
 Each is the best of ``--repeats`` calls, interleaved (bare, pretess, pretess without
 refinement, repeated) so that a load spike on the machine hits all three alike. A breakdown of
@@ -89,14 +90,15 @@ def bare_run(es: Any, o32: np.ndarray, d32: np.ndarray, threads: int) -> np.ndar
 
 
 def pretess_run(m: Any, rays: Any) -> tuple[np.ndarray, float]:
-    """((wall, CPU) seconds of the trace as the harness records it, refine wall seconds) of
-    one trace call; the refinement's CPU time is taken as its wall time times the threads it
-    ran on (it is one parallel C++ loop)."""
+    """((wall, CPU) seconds of one trace call less its ``stats["refine_s"]`` (the trace time
+    the harness records), refine wall seconds). The CPU figure is exact only without
+    refinement (refine_t=False: the same trace code with no refine step); with it, the
+    refinement's wall time is subtracted from both clocks."""
     t0 = _clocks()
     h = m.trace(rays)
     spent = _clocks() - t0
     refine = float(h.stats.get("refine_s", 0.0))
-    return spent - np.array([refine, refine * m.threads]), refine
+    return spent - refine, refine
 
 
 def breakdown(m: Any, rays: Any, repeats: int) -> dict[str, float]:
@@ -213,22 +215,24 @@ def report(rows: list[dict[str, Any]], parts: list[dict[str, Any]], repeats: int
         "",
         "Two clocks: wall (what the harness records) and the process's CPU time (all "
         "threads; robust to other jobs on a shared machine, where wall times of a few ms "
-        "swing by 2x). The goal is judged on CPU time when the machine is shared.",
+        "swing by 2x). The CPU ratio is read on `refine_t=False` (the same trace code as the "
+        "default without the refine step, so its CPU time is the default's trace CPU time); "
+        "the goal is judged on it when the machine is shared.",
         "",
-        "| scene | N | rays | threads | bare Mrays/s (wall) | pretess Mrays/s (wall) | "
-        "ratio wall | bare CPU ms | pretess CPU ms | ratio CPU | goal met (CPU) | "
-        "refine ns/ray | pretess refine_t=False Mrays/s (wall) | ratio CPU refine_t=False |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|",
+        "| scene | N | rays | threads | bare Mrays/s (wall) | pretess Mrays/s (wall, trace "
+        "less refine_s) | ratio wall | pretess refine_t=False Mrays/s (wall) | bare CPU ms | "
+        "pretess trace CPU ms | ratio CPU | goal met (CPU) | refine wall ns/ray |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|",
     ]
     for r in rows:
         bw, bc = r["bare"]
-        pw, pc = r["pretess"]
+        pw = r["pretess"][0]
         fw, fc = r["fast"]
         lines.append(
             f"| {r['scene']} | {r['N']} | {r['rays']} | {r['threads']} | "
-            f"{mr(r['n'], bw)} | {mr(r['n'], pw)} | {pw / bw:.3f} | {1e3 * bc:.2f} | "
-            f"{1e3 * pc:.2f} | {pc / bc:.3f} | {'yes' if pc / bc <= GOAL else 'no'} | "
-            f"{1e9 * r['refine'] / r['n']:.0f} | {mr(r['n'], fw)} | {fc / bc:.3f} |")
+            f"{mr(r['n'], bw)} | {mr(r['n'], pw)} | {pw / bw:.3f} | {mr(r['n'], fw)} | "
+            f"{1e3 * bc:.2f} | {1e3 * fc:.2f} | {fc / bc:.3f} | "
+            f"{'yes' if fc / bc <= GOAL else 'no'} | {1e9 * r['refine'] / r['n']:.0f} |")
     lines += [
         "",
         "## Where one pretess pass spends its time (1 thread, CPU ns per ray, best of "

@@ -55,7 +55,7 @@ inline CellCorners cell_of_local(int N, int64_t L) {
     // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
     // The double sqrt is within one row of the truth: one branch-free step each way (a
     // mispredicted loop branch per hit cost more than the rest of the decode).
-    int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
+    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
     i = std::max(0, std::min(N - 1, i));
     i -= int(i > 0 && row_start(N, i) > L);
     i += int(i + 1 < N && row_start(N, i + 1) <= L);
@@ -375,17 +375,19 @@ inline float float_above(double x) {
     return std::min(f, std::numeric_limits<float>::max());
 }
 
-// 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, from its
-// exponent bits (0 when x is subnormal or 2^-e would not be a normal double).
-inline double inv_pow2_below(double x) {
+// 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, and 2^e in
+// `pow2`, from its exponent bits (no division; 0 when x is subnormal or 2^-e would not be a
+// normal double).
+inline double inv_pow2_below(double x, double& pow2) {
     uint64_t bits;
     std::memcpy(&bits, &x, 8);
     const int64_t E = int64_t((bits >> 52) & 0x7ff);  // biased exponent of x
     const int64_t R = 2046 - E;                        // biased exponent of 2^-e
     if (E == 0 || R <= 0 || R >= 2047) return 0.0;
-    const uint64_t r = uint64_t(R) << 52;
+    const uint64_t r = uint64_t(R) << 52, p = uint64_t(E) << 52;
     double out;
     std::memcpy(&out, &r, 8);
+    std::memcpy(&pow2, &p, 8);
     return out;
 }
 
@@ -413,9 +415,9 @@ inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, 
                        bool back_off, float o32[3], float d32[3], float& tfar, double& start,
                        double& t_scale) {
     const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
-    const double kappa = inv_pow2_below(dmax);
+    double inv_kappa;
+    const double kappa = inv_pow2_below(dmax, inv_kappa);
     if (!(kappa > 0)) return kRayDirection;
-    const double inv_kappa = 1.0 / kappa;  // exact: powers of two
     t_scale = F.scale * kappa;
     const V3 dk = kappa * d;  // exact
     d32[0] = float(dk.x), d32[1] = float(dk.y), d32[2] = float(dk.z);
@@ -425,7 +427,6 @@ inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, 
     };
     const double oc0 = F.centre[0] - o.x, oc1 = F.centre[1] - o.y, oc2 = F.centre[2] - o.z;
     const double oc_inf = std::max(std::fabs(oc0), std::max(std::fabs(oc1), std::fabs(oc2)));
-    const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
     double p[3];
     if (oc_inf <= F.close * F.scale && std::fabs(t_start) * dmax <= F.close * F.scale) {
         // Close to the scene (the common case: cameras, secondary rays): the start stays at
@@ -447,6 +448,7 @@ inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, 
         tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
         return status(s);
     }
+    const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
     const double len2 = dk.x * dk.x + dk.y * dk.y + dk.z * dk.z;  // in [1, 12)
     const double dkmax = dmax * kappa;                          // in [1, 2)
     const double inv = 1.0 / (len2 * dkmax);
@@ -514,10 +516,12 @@ struct MicroIndex {
     const int32_t* levels = nullptr;
     int uniform_N = 0;
     int64_t n2 = 0;
+    double inv_N = 0;
 
     MicroIndex() = default;
     MicroIndex(const int64_t* fo, int64_t F, const int32_t* lv, int uN)
-        : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN) {}
+        : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN),
+          inv_N(uN > 0 ? 1.0 / uN : 0.0) {}
 
     int64_t face(int64_t id) const {
         // ids are below 2^31 (tessellate refuses more): a 32-bit division.
@@ -544,13 +548,13 @@ inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const
     // Row i: L in [i (2N - i), (i + 1) (2N - i - 1)); i = N - sqrt(N^2 - L), fixed by a step.
     // The double sqrt is within one row of the truth: one branch-free step each way (a
     // mispredicted loop branch per hit cost more than the rest of the decode).
-    int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
+    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
     i = std::max(0, std::min(N - 1, i));
     i -= int(i > 0 && row_start(N, i) > L);
     i += int(i + 1 < N && row_start(N, i + 1) <= L);
     const int q = int(L - row_start(N, i));
     const int j = q >> 1;
-    const double invN = 1.0 / N;
+    const double invN = mi.uniform_N > 0 ? mi.inv_N : 1.0 / N;
     if ((q & 1) == 0) {
         const int k = N - 1 - i - j;
         h.b = (j + double(u)) * invN;
@@ -563,7 +567,11 @@ inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const
     h.face = int32_t(f);
     const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
     const double l2 = dot(g, g);
-    h.normal = l2 > 0 ? (1.0 / std::sqrt(l2)) * g : V3(0, 0, 0);
+    // 1 / |Ng|: a float estimate and one Newton step in double (relative error about 1e-15,
+    // without the double sqrt and division). Ng is float32, so |Ng|^2 is in float's range.
+    const float r0 = 1.0f / std::sqrt(float(l2));
+    const double r = double(r0) * (1.5 - 0.5 * l2 * double(r0) * double(r0));
+    h.normal = l2 > 0 && std::isfinite(r) ? r * g : V3(0, 0, 0);
     h.t = start + double(t_embree) * t_scale;
 }
 
