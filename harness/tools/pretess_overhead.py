@@ -132,7 +132,7 @@ def breakdown(m: Any, rays: Any, repeats: int) -> dict[str, float]:
             h = run(o32, d32, dists=tfar, output=1)
             y = clock()
             core.decode(b, h["primID"], h["u"], h["v"], h["Ng"], tfar, s, ks, t0, t1,
-                        out.t, out.prim, out.bary, out.normal, out.micro, out.below)
+                        out.t, out.prim, out.bary, out.normal, out.micro, out.below, False)
             z = clock()
             parts["convert"] += x - w
             parts["embree"] += y - x

@@ -155,13 +155,15 @@ public:
     // the chunk's start and t_scale from `rays`, all m long) in base terms (decode_hit), kept
     // only inside the closed [tmin, tmax]; a hit before tmin is flagged in `below` for the
     // caller to retrace. Writes rows begin .. begin + m of t, prim, bary, normal, micro
-    // (Embree's primID, -1 for none) and below. One thread (the caller's Python thread), the
-    // GIL released, nothing allocated.
+    // (Embree's primID, -1 for none) and below. Without `check` every hit Embree returned is
+    // kept for the refinement, which checks the interval on its double t (Embree's float t may
+    // lie a rounding past a t_max that the double t meets exactly). One thread (the caller's
+    // Python thread), the GIL released, nothing allocated.
     void decode(int64_t begin, const In<int32_t>& prim_id, const In<float>& u,
                 const In<float>& v, const In<float>& ng, const In<float>& tfar,
                 const In<double>& start, const In<double>& t_scale, const In<double>& tmin,
                 const In<double>& tmax, Out<double> t, Out<int32_t> prim, Out<double> bary,
-                Out<double> normal, Out<int32_t> micro, Out<uint8_t> below) const {
+                Out<double> normal, Out<int32_t> micro, Out<uint8_t> below, bool check) const {
         const size_t m = prim_id.size(), n = t.size();
         need("u", u.size(), m);
         need("v", v.size(), m);
@@ -194,8 +196,10 @@ public:
             obl[i] = 0;
             if (keep) {
                 decode_hit(index_, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
-                if (h.t < t0[i]) obl[i] = 1;
-                keep = h.t >= t0[i] && h.t <= t1[i];
+                if (check) {
+                    if (h.t < t0[i]) obl[i] = 1;
+                    keep = h.t >= t0[i] && h.t <= t1[i];
+                }
             }
             om[i] = keep ? id[k] : -1;
             if (!keep) {
@@ -334,8 +338,9 @@ NB_MODULE(_pretess, m) {
              nb::arg("t_scale"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("t").noconvert(),
              nb::arg("prim").noconvert(), nb::arg("bary").noconvert(),
              nb::arg("normal").noconvert(), nb::arg("micro").noconvert(),
-             nb::arg("below").noconvert(),
-             "Embree's hits of rows begin.. in base terms, in place.")
+             nb::arg("below").noconvert(), nb::arg("check"),
+             "Embree's hits of rows begin.. in base terms, in place (with check, only inside "
+             "[tmin, tmax]).")
         .def("refine", &Core::refine, nb::arg("micro"), nb::arg("origins"),
              nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"), nb::arg("threads"),
              nb::arg("t").noconvert(), nb::arg("prim").noconvert(), nb::arg("bary").noconvert(),

@@ -316,6 +316,8 @@ class Pretess(LevelMethod):
         chunk = max(1, min(CHUNK_RAYS, -(-n // self.threads)))
         starts = list(range(0, n, chunk))
         core, run, margin = self._core, self._embree.run, TFAR_MARGIN
+        # With refinement the interval is checked on the refined (double) t instead.
+        check = not self.refine_t
 
         def chunks(next_start: Any) -> None:
             o32, d32 = np.empty((chunk, 3), np.float32), np.empty((chunk, 3), np.float32)
@@ -330,7 +332,8 @@ class Pretess(LevelMethod):
                 # embreex writes the hit distances into the dists array it is given (tfar).
                 h = run(o32, d32, dists=tfar, output=1)
                 core.decode(b, h["primID"], h["u"], h["v"], h["Ng"], tfar, s, scale, t_min,
-                            t_max, out.t, out.prim, out.bary, out.normal, out.micro, out.below)
+                            t_max, out.t, out.prim, out.bary, out.normal, out.micro, out.below,
+                            check)
 
         nt = max(1, min(self.threads, len(starts)))
         if nt == 1:
