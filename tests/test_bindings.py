@@ -64,8 +64,8 @@ def test_every_method_extension_accepts_the_data_floors_scene_type(name):
 def test_pretess_functions_accept_the_scene_type():
     tess = _pretess.tessellate(ICO.core, N=_levels(2), threads=1)
     assert len(tess["indices"]) == 4 * F
-    mapper = _pretess.HitMapper(ICO.core, N=_levels(2), face_offset=tess["face_offset"])
-    assert mapper.scene is ICO.core
+    core = _pretess.Core(ICO.core, N=_levels(2), keep_points=True, threads=1)
+    assert core.scene is ICO.core
 
 
 def test_core_tracer_args_pass_the_shared_scene():

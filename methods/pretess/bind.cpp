@@ -288,6 +288,7 @@ public:
         return r;
     }
     bool refines() const { return !points_.empty(); }
+    const SceneData& scene() const { return at_.scene(); }
 
 private:
     size_t refine_layout_bytes() const {
@@ -352,5 +353,6 @@ NB_MODULE(_pretess, m) {
         .def_prop_ro("num_vertices", &Core::num_vertices)
         .def_prop_ro("num_triangles", &Core::num_triangles)
         .def_prop_ro("refines", &Core::refines)
-        .def("frame", &Core::frame);
+        .def("frame", &Core::frame)
+        .def_prop_ro("scene", &Core::scene, nb::rv_policy::reference);
 }
