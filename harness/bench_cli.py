@@ -95,6 +95,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 130
     from .runner import current_set
 
+    if suite.tools and len(selected) == len(suite.jobs):
+        _run_tools(suite.tools, opts.results_dir)
     keys = {j.run_key for j in selected}
     _, here = current_set()
     # The selected runs as this machine and commit measured them (with Dask: the hosts that
@@ -109,6 +111,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     print(f"\n{len(written)} run(s) in {time.perf_counter() - t0:.1f} s, {skipped} finished "
           f"before (skipped; --force reruns), {len(bad)} not ok; results in {opts.results_dir}")
     return 0
+
+
+def _run_tools(tools: list[str], results_dir: Path) -> None:
+    """Run a suite's benchmark tools, each in its own process (like a run), each writing
+    ``<results>/<tool>.md``; a failing tool is reported, not fatal."""
+    import subprocess
+
+    for name in tools:
+        out = results_dir / f"{name}.md"
+        r = subprocess.run([sys.executable, "-m", f"dispbench.harness.tools.{name}", "--out",
+                            str(out)], stdout=subprocess.DEVNULL, check=False)
+        print(f"tool {name}: " + (f"wrote {out}" if r.returncode == 0 else
+                                  f"failed (exit {r.returncode})"), file=sys.stderr)
 
 
 # Selection filters (repeatable) and on/off switches of ``dispbench bench``.

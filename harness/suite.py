@@ -123,6 +123,9 @@ class Suite:
     jobs: list[Job]
     path: str
     builtin: bool = False
+    # Benchmark tools (modules of harness/tools with a main(argv) taking --out) run after the
+    # suite's jobs, each writing <results>/<tool>.md (top-level ``tools = [...]``).
+    tools: list[str] = field(default_factory=list)
 
 
 def canonical(obj: Any) -> str:
@@ -277,7 +280,7 @@ def load_suite(name_or_path: str | dict[str, Any], name: str | None = None) -> S
 
 
 def _expand(data: dict[str, Any], path: Path, builtin: bool) -> Suite:
-    unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
+    unknown = set(data) - {"description", "defaults", "sweep", "scene_reference", "tools"}
     if unknown:
         raise ValueError(f"suite {path}: unknown top-level key(s) {sorted(unknown)}")
     if not isinstance(data.get("description", ""), str):
@@ -345,7 +348,19 @@ def _expand(data: dict[str, Any], path: Path, builtin: bool) -> Suite:
         j.reference = reference_config(jobs, j.scene, defaults, per_scene_ref)
     seen: set[str] = set()
     unique = [j for j in jobs if not (j.run_key in seen or seen.add(j.run_key))]
-    return Suite(path.stem, str(data.get("description", "")), unique, str(path), builtin)
+    return Suite(path.stem, str(data.get("description", "")), unique, str(path), builtin,
+                 _tools(data.get("tools", [])))
+
+
+def _tools(tools: Any) -> list[str]:
+    """The suite's ``tools``: names of modules in harness/tools that exist."""
+    if not isinstance(tools, list) or not all(isinstance(t, str) for t in tools):
+        raise ValueError(f"tools: must be a list of tool names, got {tools!r}")
+    here = resources.files(__package__) / "tools"
+    for t in tools:
+        if not t.isidentifier() or not (here / f"{t}.py").is_file():
+            raise ValueError(f"tools: no tool {t!r} in harness/tools")
+    return list(tools)
 
 
 def reference_config(jobs: list[Job], scene: Named, defaults: dict[str, Any],

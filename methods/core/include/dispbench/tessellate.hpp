@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <stdexcept>
 #include <vector>
@@ -29,11 +30,15 @@
 
 namespace dispbench {
 
+// The welded micro-surface in double (every point is grid_point's S, bitwise), so that the
+// float32 image Embree takes can be made in any frame (world_f32, Frame) and a hit can be
+// recomputed in double on the stored points without evaluating the displacement again.
 struct Tessellation {
-    std::vector<float> vertices;       // (num_vertices, 3)
+    std::vector<double> points;        // (num_vertices, 3), world coordinates, double
+    std::vector<uint8_t> used;         // (num_vertices,) 0 for an unreferenced base vertex
     std::vector<int32_t> indices;      // (num_triangles, 3), wound like the base face
     std::vector<int64_t> face_offset;  // (F + 1,) first micro-triangle of each face
-    int64_t num_vertices() const { return int64_t(vertices.size() / 3); }
+    int64_t num_vertices() const { return int64_t(points.size() / 3); }
     int64_t num_triangles() const { return int64_t(indices.size() / 3); }
 };
 
@@ -48,10 +53,12 @@ inline int64_t row_start(int N, int i) { return int64_t(i) * (2 * int64_t(N) - i
 // The cell holding local micro-triangle L (0 <= L < N^2) of a level-N face.
 inline CellCorners cell_of_local(int N, int64_t L) {
     // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
-    int i = int(double(N) - std::sqrt(double(N) * N - double(L)));
+    // The double sqrt is within one row of the truth: one branch-free step each way (a
+    // mispredicted loop branch per hit cost more than the rest of the decode).
+    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
     i = std::max(0, std::min(N - 1, i));
-    while (i > 0 && row_start(N, i) > L) --i;
-    while (i + 1 < N && row_start(N, i + 1) <= L) ++i;
+    i -= int(i > 0 && row_start(N, i) > L);
+    i += int(i + 1 < N && row_start(N, i + 1) <= L);
     const int q = int(L - row_start(N, i));
     const int j = q / 2;
     CellCorners c;
@@ -85,86 +92,6 @@ inline void micro_to_base(const int64_t* face_offset, int64_t num_faces, const i
     face = int32_t(f);
     b = s1 / N;
     c = s2 / N;
-}
-
-// The double-precision hit of a ray on the micro-triangle that Embree named (id): the cell's
-// three corners are rebuilt with grid_point (so this is the very triangle `direct` tests, not
-// its float32 rounding) and intersected with the shear transform of the watertight test. Embree
-// decides hit or miss on the float32 surface; this gives t, barycentrics and normal to double
-// precision. A ray that passed inside the float32 triangle but, by its rounding, just outside
-// the double one gets the double plane's t and its weights clamped into the triangle.
-// False only for a triangle that is degenerate as seen along the ray (det == 0).
-struct MicroHit {
-    double t;
-    int32_t face;
-    double b, c;
-    V3 normal;
-};
-
-inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t* face_offset,
-                      const Ray& r, int64_t id, MicroHit& out) {
-    const int64_t F = m.num_faces;
-    const int64_t f =
-        int64_t(std::upper_bound(face_offset, face_offset + F + 1, id) - face_offset) - 1;
-    const int N = m.N[f];
-    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
-    const FaceGrid fg(m, prog, f, N);  // the face's constants once for its three corners
-    GridPoint g[3];
-    for (int q = 0; q < 3; ++q) g[q] = fg.point(cc.g[q][0], cc.g[q][1], cc.g[q][2]);
-    // The watertight test's sheared edge functions, without its inside check.
-    const V3 a = g[0].S - r.o, b = g[1].S - r.o, c = g[2].S - r.o;
-    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
-    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
-    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
-    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
-    const double det = w[0] + w[1] + w[2];
-    if (det == 0) return false;
-    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
-    out.t = T / det;
-    // Weights of the corners; outside by rounding: clamp and renormalise.
-    double s = 0;
-    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
-    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
-    double bb = 0, bc = 0;
-    for (int q = 0; q < 3; ++q) {
-        bb += w[q] * g[q].bary[1];
-        bc += w[q] * g[q].bary[2];
-    }
-    out.face = int32_t(f);
-    out.b = bb / s;
-    out.c = bc / s;
-    out.normal = normalize(cross(g[1].S - g[0].S, g[2].S - g[0].S));
-    return true;
-}
-
-// Embree's float32 ray for one double ray traced over [t_start, t_max]: the origin moved to
-// o + s d, the direction, and tfar = t_max - s reaching past t_max by `margin` of
-// (|t span| + |o + s d|_inf / |d|), then rounded up, so that a hit at exactly t_max is not lost
-// to float32 rounding (the double check drops what lies beyond). With back_off, s also starts
-// that margin before t_start (a hit at exactly t_start is kept likewise).
-inline void embree_ray(V3 o, V3 d, double t_start, double t_max, double margin, bool back_off,
-                       float o32[3], float d32[3], float& tfar, double& start) {
-    const double inv_len = 1.0 / std::max(std::sqrt(dot(d, d)), 1e-300);
-    auto reach = [&](double t) {
-        const V3 p = o + t * d;
-        return std::max({std::fabs(p.x), std::fabs(p.y), std::fabs(p.z)}) * inv_len;
-    };
-    double s = t_start;
-    if (back_off) s -= margin * (std::fabs(t_start) + reach(t_start));
-    start = s;
-    const V3 p = o + s * d;
-    o32[0] = float(p.x), o32[1] = float(p.y), o32[2] = float(p.z);
-    // A unit direction: a float32 |d| of 1e-18 or 1e39 would under- or overflow; Embree's t
-    // (and tfar) are then lengths, t = start + tfar_embree / |d|.
-    d32[0] = float(d.x * inv_len), d32[1] = float(d.y * inv_len), d32[2] = float(d.z * inv_len);
-    const double span = t_max - s;
-    const double far = (span + margin * (std::fabs(span) + reach(s))) / inv_len;
-    const double fmax = double(std::numeric_limits<float>::max());
-    if (!(far < fmax)) {
-        tfar = std::numeric_limits<float>::max();
-        return;
-    }
-    tfar = std::nextafter(float(far), std::numeric_limits<float>::infinity());
 }
 
 // Micro-triangles and welded vertices of a mesh at the levels in m.N (sizes before allocation).
@@ -267,8 +194,10 @@ inline bool writes_point(const MeshView& m, const Layout& L, int64_t f, int i, i
 
 }  // namespace detail
 
-// Builds the welded level-N micro-surface (levels per face in m.N) over `threads` threads.
-inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads) {
+// Builds the welded level-N micro-surface with the vertex layout already computed (a refiner
+// keeps it to find the vertices of a micro-triangle from its id).
+inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads,
+                               const detail::Layout& L) {
     const int64_t F = m.num_faces;
     Tessellation T;
     T.face_offset.resize(size_t(F + 1));
@@ -276,12 +205,14 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
     for (int64_t f = 0; f < F; ++f) T.face_offset[size_t(f + 1)] =
         T.face_offset[size_t(f)] + int64_t(m.N[f]) * m.N[f];
     const int64_t nt = T.face_offset[size_t(F)];
-    const detail::Layout L = detail::layout(m);
     if (L.num_vertices > std::numeric_limits<int32_t>::max() ||
         nt > std::numeric_limits<int32_t>::max())
         throw std::length_error("tessellate: more than 2^31 - 1 vertices or micro-triangles");
-    // Unreferenced base vertices stay at the origin; Embree never reads them.
-    T.vertices.assign(size_t(3 * L.num_vertices), 0.0f);
+    // Unreferenced base vertices stay at the origin (used = 0); Embree never reads them.
+    T.points.assign(size_t(3 * L.num_vertices), 0.0);
+    T.used.assign(size_t(L.num_vertices), 1);
+    for (int64_t v = 0; v < m.num_vertices; ++v)
+        if (L.vert_owner[size_t(v)] < 0) T.used[size_t(v)] = 0;
     T.indices.resize(size_t(3 * nt));
 
     // Faces are the work items; a chunk holds about 4096 micro-triangles.
@@ -297,10 +228,10 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
                     const int k = N - i - j;
                     if (!detail::writes_point(m, L, f, i, j, k)) continue;
                     const GridPoint g = fg.point(i, j, k);
-                    float* out = &T.vertices[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
-                    out[0] = float(g.S.x);
-                    out[1] = float(g.S.y);
-                    out[2] = float(g.S.z);
+                    double* out = &T.points[size_t(3 * detail::vertex_id(m, L, f, N, i, j, k))];
+                    out[0] = g.S.x;
+                    out[1] = g.S.y;
+                    out[2] = g.S.z;
                 }
             // Cells in the local order that cell_of_local decodes.
             int32_t* tri = &T.indices[size_t(3 * T.face_offset[size_t(f)])];
@@ -314,6 +245,379 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
         }
     }, chunk);
     return T;
+}
+
+// Builds the welded level-N micro-surface (levels per face in m.N) over `threads` threads.
+inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int threads) {
+    return tessellate(m, prog, threads, detail::layout(m));
+}
+
+
+// ---- pretess's float32 frame, Embree rays, the hit decode and the refinement ----
+//
+// Embree is float32. Its image of the micro-surface is taken in a frame centred on the
+// micro-surface's bounding box and scaled by a power of two (exact) to a half-extent in
+// [0.5, 1): the image's rounding is then 2^-24 of the scene's size at any scale (1e-19 or 1e15)
+// and any position. Each ray's origin is moved along the ray to just before the box (fma: one
+// rounding of the exact o + s d), so that the float32 origin is near the scene too, however far
+// the double origin is; Embree's t (a length in the frame) is mapped back to the ray's t in
+// double, t = s + scale * t_embree / |d|.
+struct Frame {
+    double centre[3] = {0, 0, 0};
+    double scale = 1, inv_scale = 1;  // world = centre + scale * frame
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // the padded box (world coordinates)
+    double radius = 0;  // the padded box's half-diagonal (world units)
+    double near = 0;    // origins with a larger |o|_inf are moved with fma (embree_ray)
+    // Rays from within this many frame units of the centre (and starting there) keep their
+    // start: their float32 origin is rounded to 2^-24 of at most this (embree_ray).
+    double close = 4;
+};
+
+// Box padding in frame units (the half-extent is 0.5 to 1): far above the float32 rounding of
+// the image (2^-24) and the double rounding of a slab test.
+constexpr double kFramePad = 1.0 / 1024;
+
+// The frame of a tessellation's used points; invalid_argument for a non-finite or a
+// single-point micro-surface.
+inline Frame frame_of(const Tessellation& T) {
+    const double inf = std::numeric_limits<double>::infinity();
+    double lo[3] = {inf, inf, inf}, hi[3] = {-inf, -inf, -inf};
+    const int64_t nv = T.num_vertices();
+    for (int64_t v = 0; v < nv; ++v) {
+        if (!T.used[size_t(v)]) continue;
+        for (int k = 0; k < 3; ++k) {
+            const double x = T.points[size_t(3 * v + k)];
+            lo[k] = std::min(lo[k], x);
+            hi[k] = std::max(hi[k], x);
+        }
+    }
+    double ext = 0;
+    Frame F;
+    for (int k = 0; k < 3; ++k) {
+        if (!(std::isfinite(lo[k]) && std::isfinite(hi[k])))
+            throw std::invalid_argument("pretess: the micro-surface has non-finite points");
+        F.centre[k] = 0.5 * lo[k] + 0.5 * hi[k];
+        ext = std::max(ext, 0.5 * hi[k] - 0.5 * lo[k]);
+    }
+    if (!(ext > 0))
+        throw std::invalid_argument("pretess: the micro-surface is a single point");
+    int e = 0;
+    std::frexp(ext, &e);  // ext in [2^(e-1), 2^e)
+    F.scale = std::ldexp(1.0, e);
+    F.inv_scale = std::ldexp(1.0, -e);
+    const double pad = kFramePad * F.scale;
+    double r2 = 0, c_inf = 0;
+    for (int k = 0; k < 3; ++k) {
+        F.lo[k] = lo[k] - pad;
+        F.hi[k] = hi[k] + pad;
+        r2 += (0.5 * F.hi[k] - 0.5 * F.lo[k]) * (0.5 * F.hi[k] - 0.5 * F.lo[k]);
+        c_inf = std::max(c_inf, std::fabs(F.centre[k]));
+    }
+    // Rounded up by a relative 2^-40: the sphere holds the box whatever the rounding.
+    F.radius = std::sqrt(r2) * (1 + 0x1p-40);
+    // Within 8 (|centre| + scale), o + RN(s d) errs by a few 2^-53 of the scene's coordinates
+// (t is s + t_scale t_embree, exact in s: only Embree's float32 start moves by that).
+    F.near = 8 * (c_inf + F.scale);
+    return F;
+}
+
+// float32 image of the points in frame F (unused points at the frame's origin).
+inline std::vector<float> frame_image(const Tessellation& T, const Frame& F) {
+    const int64_t nv = T.num_vertices();
+    std::vector<float> out(size_t(3 * nv), 0.0f);
+    for (int64_t v = 0; v < nv; ++v) {
+        if (!T.used[size_t(v)]) continue;
+        for (int k = 0; k < 3; ++k)
+            out[size_t(3 * v + k)] =
+                float((T.points[size_t(3 * v + k)] - F.centre[k]) * F.inv_scale);
+    }
+    return out;
+}
+
+// Micro-triangles whose float32 image merges two corners that are distinct in double (the
+// image cannot hold the triangle: the scene spans too many float32 ulps of its own size), and
+// the first of them (-1 if none).
+inline int64_t merged_triangles(const Tessellation& T, const std::vector<float>& image,
+                                int64_t& first) {
+    int64_t count = 0;
+    first = -1;
+    const int64_t nt = T.num_triangles();
+    for (int64_t t = 0; t < nt; ++t) {
+        const int32_t* tri = &T.indices[size_t(3 * t)];
+        for (int e = 0; e < 3; ++e) {
+            const size_t a = size_t(tri[e]), b = size_t(tri[(e + 1) % 3]);
+            const bool same32 = image[3 * a] == image[3 * b] &&
+                                image[3 * a + 1] == image[3 * b + 1] &&
+                                image[3 * a + 2] == image[3 * b + 2];
+            const bool same64 = T.points[3 * a] == T.points[3 * b] &&
+                                T.points[3 * a + 1] == T.points[3 * b + 1] &&
+                                T.points[3 * a + 2] == T.points[3 * b + 2];
+            if (same32 && !same64) {
+                if (first < 0) first = t;
+                ++count;
+                break;
+            }
+        }
+    }
+    return count;
+}
+
+// The float32 next above float(x) for x >= 0 (FLT_MAX for x beyond it): nextafter's result,
+// by the bit pattern (libm's call costs more than the rest of a ray's conversion).
+inline float float_above(double x) {
+    const double fmax = double(std::numeric_limits<float>::max());
+    if (!(x < fmax)) return std::numeric_limits<float>::max();
+    float f = float(x);
+    uint32_t bits;
+    std::memcpy(&bits, &f, 4);
+    ++bits;  // x >= 0 finite: the next float up (0 -> the least subnormal)
+    std::memcpy(&f, &bits, 4);
+    return std::min(f, std::numeric_limits<float>::max());
+}
+
+// 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, and 2^e in
+// `pow2`, from its exponent bits (no division; 0 when x is subnormal or 2^-e would not be a
+// normal double).
+inline double inv_pow2_below(double x, double& pow2) {
+    uint64_t bits;
+    std::memcpy(&bits, &x, 8);
+    const int64_t E = int64_t((bits >> 52) & 0x7ff);  // biased exponent of x
+    const int64_t R = 2046 - E;                        // biased exponent of 2^-e
+    if (E == 0 || R <= 0 || R >= 2047) return 0.0;
+    const uint64_t r = uint64_t(R) << 52, p = uint64_t(E) << 52;
+    double out;
+    std::memcpy(&out, &r, 8);
+    std::memcpy(&pow2, &p, 8);
+    return out;
+}
+
+// Embree's float32 ray in frame F for one double ray traced over [t_start, t_max]. Its
+// direction is d scaled by a power of two kappa to |d|_inf in [1, 2) (exact: no division, no
+// sqrt, and t = s + t_scale t_embree with t_scale = scale kappa a power of two, exact too).
+// The start s is the later of t_start and the ray's entry into a sphere around the frame's
+// box (centre, radius the padded half-diagonal over |d|_inf, which is at least the entry of the
+// sphere of that radius), less a slack above the rounding of that entry; with back_off and
+// s = t_start, s moves `margin` frame units (scaled by the origin's size in the frame) before
+// t_start, so that a hit at exactly t_start is not lost to float32 rounding. tfar reaches the
+// sphere's exit or t_max, whichever is first, plus `margin` of (span + origin) and the double
+// rounding of the span, rounded up (a hit at exactly t_max is kept; the double check drops what
+// lies beyond). A ray whose interval ends before the sphere or before t_start gets tfar = -1:
+// Embree reports no hit without traversing. The moved origin o + s d is rounded once (fma) when
+// o is far from the scene (where o + RN(s d) would lose the scene); near it, the plain
+// expression is as precise as the scene's own coordinates. Returns kRayOk, or why the ray is
+// refused: kRayDirection for a direction whose scale is out of double's normal range,
+// kRayTooFar for a start so far along the ray (|s| |d|_inf > kMaxReach scale) that a double t
+// there resolves less than 2^-18 of the scene's size, coarser than what pretess reports.
+enum RayStatus { kRayOk = 0, kRayDirection = 1, kRayTooFar = 2 };
+constexpr double kMaxReach = 0x1p34;
+
+inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+                       bool back_off, float o32[3], float d32[3], float& tfar, double& start,
+                       double& t_scale) {
+    const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
+    double inv_kappa;
+    const double kappa = inv_pow2_below(dmax, inv_kappa);
+    if (!(kappa > 0)) return kRayDirection;
+    t_scale = F.scale * kappa;
+    const V3 dk = kappa * d;  // exact
+    d32[0] = float(dk.x), d32[1] = float(dk.y), d32[2] = float(dk.z);
+    // Where a double t resolves less than 2^-18 of the scene's size (ulp(s) |d|).
+    auto status = [&](double s) {
+        return std::fabs(s) * dmax > kMaxReach * F.scale ? kRayTooFar : kRayOk;
+    };
+    const double oc0 = F.centre[0] - o.x, oc1 = F.centre[1] - o.y, oc2 = F.centre[2] - o.z;
+    const double oc_inf = std::max(std::fabs(oc0), std::max(std::fabs(oc1), std::fabs(oc2)));
+    double p[3];
+    if (oc_inf <= F.close * F.scale && std::fabs(t_start) * dmax <= F.close * F.scale) {
+        // Close to the scene (the common case: cameras, secondary rays): the start stays at
+        // t_start (the float32 origin in the frame is within F.close frame units, rounded to
+        // 2^-24 of that), tfar reaches t_max.
+        double s = t_start;
+        if (back_off) {
+            const double reach = std::max(1.0, (oc_inf + std::fabs(t_start) * dmax) *
+                                                   F.inv_scale);
+            s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
+        }
+        start = s;
+        for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
+        o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
+        const double reach = std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
+                                      std::max(std::fabs(p[2]), 1.0));
+        const double inv_t_scale = F.inv_scale * inv_kappa;
+        const double span = (t_max - s) * inv_t_scale;
+        tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
+        return status(s);
+    }
+    const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
+    const double len2 = dk.x * dk.x + dk.y * dk.y + dk.z * dk.z;  // in [1, 12)
+    const double dkmax = dmax * kappa;                          // in [1, 2)
+    const double inv = 1.0 / (len2 * dkmax);
+    // In units of tau = t / kappa (the parameter along dk).
+    const double tc = (oc0 * dk.x + oc1 * dk.y + oc2 * dk.z) * (inv * dkmax);
+    const double rt = F.radius * (inv * len2) + 0x1p-48 * (std::fabs(tc) + o_inf);
+    const double t_in = (tc - rt) * kappa, t_out = (tc + rt) * kappa;
+    const bool far = o_inf > F.near;
+    auto frame_point = [&](double s) {
+        if (far)
+            for (int k = 0; k < 3; ++k)
+                p[k] = (std::fma(s, d[k], o[k]) - F.centre[k]) * F.inv_scale;
+        else
+            for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
+        return std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
+                        std::max(std::fabs(p[2]), 1.0));
+    };
+    double s = t_start;
+    if (t_in > t_start) {
+        s = t_in;
+    } else if (back_off) {
+        const double reach = frame_point(t_start);
+        s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
+    }
+    const double t_end = std::min(t_max, t_out);
+    start = s;
+    if (!(t_end >= t_start)) {
+        o32[0] = o32[1] = o32[2] = 0.0f;
+        tfar = -1.0f;
+        return status(s);
+    }
+    const double reach = frame_point(s);
+    o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
+    const double inv_t_scale = F.inv_scale * inv_kappa;
+    const double span = (t_end - s) * inv_t_scale;
+    const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * inv_t_scale;
+    tfar = float_above(span + margin * (std::fabs(span) + reach) + round);
+    return status(s);
+}
+
+// A hit in base-triangle terms.
+struct MicroHit {
+    double t;
+    int32_t face;
+    double b, c;
+    V3 normal;
+};
+
+// The face and local index of micro-triangle id (face f owns face_offset[f] .. [f + 1]); with
+// one level N for all faces (uniform_N > 0) a division, else a binary search.
+inline int64_t face_of_micro(const int64_t* face_offset, int64_t num_faces, int uniform_N,
+                             int64_t id) {
+    // ids are below 2^31 (tessellate refuses more): a 32-bit division.
+    if (uniform_N > 0)
+        return int64_t(uint32_t(id) / (uint32_t(uniform_N) * uint32_t(uniform_N)));
+    return int64_t(std::upper_bound(face_offset, face_offset + num_faces + 1, id) -
+                   face_offset) - 1;
+}
+
+// The micro-triangle numbering of a mesh, for the decode: face_offset, the per-face levels and,
+// with one level for all faces, N^2 (a 32-bit division per hit instead of a search).
+struct MicroIndex {
+    const int64_t* face_offset = nullptr;
+    int64_t num_faces = 0;
+    const int32_t* levels = nullptr;
+    int uniform_N = 0;
+    int64_t n2 = 0;
+    double inv_N = 0;
+
+    MicroIndex() = default;
+    MicroIndex(const int64_t* fo, int64_t F, const int32_t* lv, int uN)
+        : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN),
+          inv_N(uN > 0 ? 1.0 / uN : 0.0) {}
+
+    int64_t face(int64_t id) const {
+        // ids are below 2^31 (tessellate refuses more): a 32-bit division.
+        if (uniform_N > 0) return int64_t(uint32_t(id) / uint32_t(n2));
+        return face_of_micro(face_offset, num_faces, 0, id);
+    }
+};
+
+// Embree's hit (micro-triangle id, its u, v, Ng and t_embree, along the frame ray) in base
+// terms, by arithmetic on the grid index alone (no displacement evaluation, nothing read but
+// the numbering): the local index gives the cell's row i (an inverted row start, as in
+// cell_of_local) and its place q in the row; the cell's corners' grid counts weighted by
+// (1 - u - v, u, v) give the base barycentrics, in closed form: a lower cell (i, j, k) has
+// corners (i+1, j, k), (i, j+1, k), (i, j, k+1), so b = (j + u) / N and c = (k + v) / N; an
+// upper cell (i, j, k) has (i, j+1, k+1), (i+1, j, k+1), (i+1, j+1, k), so b = (j + 1 - u) / N
+// and c = (k + 1 - v) / N. The unit normal is Ng's direction (as embreex returns it, along
+// the winding's (v1 - v0) x (v2 - v0)); t = start + t_scale t_embree (t_scale from
+// embree_ray, a power of two).
+inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
+                       float t_embree, double start, double t_scale, MicroHit& h) {
+    const int64_t f = mi.face(id);
+    const int N = mi.levels[f];
+    const int64_t L = id - mi.face_offset[f];
+    // Row i: L in [i (2N - i), (i + 1) (2N - i - 1)); i = N - sqrt(N^2 - L), fixed by a step.
+    // The double sqrt is within one row of the truth: one branch-free step each way (a
+    // mispredicted loop branch per hit cost more than the rest of the decode).
+    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
+    i = std::max(0, std::min(N - 1, i));
+    i -= int(i > 0 && row_start(N, i) > L);
+    i += int(i + 1 < N && row_start(N, i + 1) <= L);
+    const int q = int(L - row_start(N, i));
+    const int j = q >> 1;
+    const double invN = mi.uniform_N > 0 ? mi.inv_N : 1.0 / N;
+    if ((q & 1) == 0) {
+        const int k = N - 1 - i - j;
+        h.b = (j + double(u)) * invN;
+        h.c = (k + double(v)) * invN;
+    } else {
+        const int k = N - 2 - i - j;
+        h.b = (j + 1 - double(u)) * invN;
+        h.c = (k + 1 - double(v)) * invN;
+    }
+    h.face = int32_t(f);
+    const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
+    const double l2 = dot(g, g);
+    // 1 / |Ng|: a float estimate and one Newton step in double (relative error about 1e-15,
+    // without the double sqrt and division). Ng is float32, so |Ng|^2 is in float's range.
+    const float r0 = 1.0f / std::sqrt(float(l2));
+    const double r = double(r0) * (1.5 - 0.5 * l2 * double(r0) * double(r0));
+    h.normal = l2 > 0 && std::isfinite(r) ? r * g : V3(0, 0, 0);
+    h.t = start + double(t_embree) * t_scale;
+}
+
+// The double-precision hit of a ray on the micro-triangle Embree named (id), from the stored
+// double points (grid_point's S, so this is the very triangle `direct` tests, not its float32
+// rounding; no displacement is evaluated), with the shear transform of the watertight test.
+// Embree decides hit or miss on the float32 image; this gives t, barycentrics and normal to
+// double precision. A ray that passed inside the float32 triangle but, by its rounding, just
+// outside the double one gets the double plane's t and its weights clamped into the triangle.
+// False only for a triangle that is degenerate as seen along the ray (det == 0).
+inline bool refine_hit(const MeshView& m, const detail::Layout& L, const int64_t* face_offset,
+                       int uniform_N, const double* points, const Ray& r, int64_t id,
+                       MicroHit& out) {
+    const int64_t f = face_of_micro(face_offset, m.num_faces, uniform_N, id);
+    const int N = m.N[f];
+    const CellCorners cc = cell_of_local(N, id - face_offset[f]);
+    V3 S[3];
+    for (int q = 0; q < 3; ++q)
+        S[q] = load3(points + 3 * detail::vertex_id(m, L, f, N, cc.g[q][0], cc.g[q][1],
+                                                    cc.g[q][2]));
+    // The watertight test's sheared edge functions, without its inside check.
+    const V3 a = S[0] - r.o, b = S[1] - r.o, c = S[2] - r.o;
+    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
+    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
+    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
+    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
+    const double det = w[0] + w[1] + w[2];
+    if (det == 0) return false;
+    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
+    out.t = T / det;
+    // Weights of the corners; outside by rounding: clamp and renormalise.
+    double s = 0;
+    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
+    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    // The corners' base barycentrics, as grid_point computes them (count times 1/N).
+    const double invN = 1.0 / N;
+    double bb = 0, bc = 0;
+    for (int q = 0; q < 3; ++q) {
+        bb += w[q] * (cc.g[q][1] * invN);
+        bc += w[q] * (cc.g[q][2] * invN);
+    }
+    out.face = int32_t(f);
+    out.b = bb / s;
+    out.c = bc / s;
+    out.normal = normalize(cross(S[1] - S[0], S[2] - S[0]));
+    return true;
 }
 
 }  // namespace dispbench
