@@ -176,6 +176,9 @@ class Pretess(LevelMethod):
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
+    # A trace keeps only per-call state (its chunks, rays and outputs), and embreex's run
+    # releases the GIL and may be called from several threads: traces need not take turns.
+    concurrent_trace: ClassVar[bool] = True
     # Embree is float32 (measured on the kit's rays: hit/miss 1.0, t p99 2.3e-7).
     direct_agreement: ClassVar[dict[str, Any]] = {
         "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 2e-6}
