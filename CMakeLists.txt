@@ -74,3 +74,24 @@ dispbench_module(_march dispbench/methods/march METHODS methods/march/bind.cpp)
 dispbench_module(_hier dispbench/methods/hier METHODS methods/hier/bind.cpp)
 dispbench_module(_hierstore dispbench/methods/hierstore METHODS methods/hierstore/bind.cpp)
 dispbench_module(_cache dispbench/methods/cache METHODS methods/cache/bind.cpp)
+
+# The native Embree 3 baselines (embree, embreegrid, embreesubdiv), built only where Embree 3
+# with its headers is installed (Debian/Ubuntu: apt-get install libembree-dev). Without it the
+# three methods are registered as unavailable and say how to install it; everything else
+# builds and runs. Their kernels include Embree's headers and call the library: the sanitizer
+# build of the C++ unit tests (DISPBENCH_PYTHON=OFF) does not build them.
+find_package(embree 3 QUIET)
+if(embree_FOUND)
+  message(STATUS "dispbench: Embree ${embree_VERSION} found: building embree, embreegrid, embreesubdiv")
+  set(DISPBENCH_EMBREE_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/methods/embree)
+  foreach(_m embree embreegrid embreesubdiv)
+    dispbench_module(_${_m} dispbench/methods/${_m} METHODS methods/${_m}/bind.cpp)
+    target_include_directories(_${_m} PRIVATE ${DISPBENCH_EMBREE_INCLUDE}
+                               ${CMAKE_CURRENT_SOURCE_DIR}/methods/${_m})
+    target_link_libraries(_${_m} PRIVATE embree)
+    target_compile_definitions(_${_m} PRIVATE "DISPBENCH_EMBREE_VERSION=\"${embree_VERSION}\"")
+  endforeach()
+else()
+  message(STATUS "dispbench: Embree 3 not found: the methods embree, embreegrid and "
+                 "embreesubdiv are not built (install: apt-get install libembree-dev)")
+endif()

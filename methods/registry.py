@@ -20,6 +20,9 @@ BUILTIN: dict[str, str] = {
     "hier": ".hier:Hier",
     "hierstore": ".hierstore:HierStore",
     "cache": ".cache:Cache",
+    "embree": ".embree:Embree",
+    "embreegrid": ".embreegrid:EmbreeGrid",
+    "embreesubdiv": ".embreesubdiv:EmbreeSubdiv",
 }
 
 ENTRY_POINT_GROUP = "dispbench.methods"

@@ -1,0 +1,66 @@
+"""``embreesubdiv``: Embree's own displacement path, natively (Embree 3): the base mesh as a
+subdivision geometry with ``RTC_SUBDIVISION_MODE_PIN_ALL`` (flat patches), each edge's
+tessellation level the level-N edge's, and a displacement callback that evaluates the
+project's displacement spec through the data floor's C++ evaluators inside
+``rtcCommitScene`` (methods/embreesubdiv/embree_subdiv.hpp).
+
+Its micro-surface is Embree's tessellation of the displaced surface, not our level-N grid:
+each triangle is split into three quads tessellated at half the edge level, about 1.5 N^2
+micro-triangles a face at other points (docs/embree.md). So it is scored like ``march``,
+against the dense or analytic reference, and its agreement with ``direct`` is stated against a
+fine level. t and the normal are Embree's float32 ones; the hit's base barycentrics are the
+projection of the hit's base point (``rtcInterpolate`` of the flat patch) on the base triangle.
+
+Memory (``memory_bytes``): Embree's measured allocations (the base mesh buffers, its
+tessellated and displaced grids and their BVH) plus the shared scene. ``N`` is at most 4,096,
+Embree's largest edge level.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..embree.native import MAX_EDGE_LEVEL, NativeEmbreeMethod, describe, load_extension
+
+_EXT, _REASON = load_extension(__package__, "_embreesubdiv")
+
+
+class EmbreeSubdiv(NativeEmbreeMethod):
+    """The base mesh as an Embree 3 subdivision geometry displaced at commit."""
+
+    name: ClassVar[str] = "embreesubdiv"
+    description: ClassVar[str] = describe(
+        "Embree's own displacement: flat (PIN_ALL) subdivision patches tessellated at the "
+        "level-N edge rate and displaced by the spec in Embree's callback", _EXT, _REASON)
+    _ext: ClassVar[Any] = _EXT
+    available: ClassVar[bool] = _EXT is not None
+    unavailable_reason: ClassVar[str] = _REASON
+    _tracer_class: ClassVar[str] = "EmbreeSubdivTracer"
+    _refines: ClassVar[bool] = False
+    params: ClassVar[dict[str, str]] = {
+        **NativeEmbreeMethod.common_params,
+        "N": "detail level: N segments along each base edge (Embree's edge tessellation "
+             "rate; int up to 4096, or one per face)",
+    }
+    bad_params: ClassVar[tuple[dict[str, Any], ...]] = (
+        *NativeEmbreeMethod.bad_params, {"N": MAX_EDGE_LEVEL + 1}, {"refine_t": True})
+    # Embree's own micro-surface, not the level-N one: compared with direct at a fine level,
+    # as march is (measured on the kit's rays: see tests/test_embree_native.py and
+    # docs/embree.md).
+    direct_agreement: ClassVar[dict[str, Any]] = {
+        "direct_params": {"N": 256}, "hit_agreement": 0.99, "t_rel_p99": 2e-2}
+
+    def __init__(self, N: Any = 16, threads: int = 0, **params: Any) -> None:
+        super().__init__(N=N, threads=threads, **params)
+        top = int(np.max(self.N))
+        if top > MAX_EDGE_LEVEL:
+            raise ValueError(f"N: embreesubdiv takes levels up to {MAX_EDGE_LEVEL} (Embree's "
+                             f"largest edge tessellation level), got {top}")
+
+    def _kernel_args(self, levels: np.ndarray) -> dict[str, Any]:
+        return {}
+
+    def _build_extra(self) -> dict[str, Any]:
+        return {"displaced_points": int(self._tracer.displaced_points())}
