@@ -62,6 +62,11 @@ class _Context:
     """One method under test: its class, its parameters, the kit's scene and rays."""
 
     def __init__(self, cls: type[Method], params: dict[str, Any]) -> None:
+        if not getattr(cls, "available", True):
+            # Not a failure of the method: its optional library is missing here.
+            raise registry.MethodUnavailableError(
+                f"{getattr(cls, 'name', cls.__name__)}: unavailable: "
+                f"{getattr(cls, 'unavailable_reason', '')}")
         self.cls = cls
         self.params = {**dict(getattr(cls, "smoke_params", {})), **params}
         self.params.pop("threads", None)  # each check sets its own thread count

@@ -4,7 +4,8 @@ JOB is a JSON file written by the runner; OUT receives one JSON object (the row'
 fields), written atomically. Kinds: ``reference`` (generate and cache a ray set and its
 reference answer) and ``run`` (prepare, warm up, time repeats, store the raw per-ray outputs,
 score them). A Python error becomes a row with status ``error`` (``out of memory`` for a
-MemoryError) and the reason; a crash or a kill leaves no OUT and the runner writes the row.
+MemoryError, ``unavailable`` for a method whose optional library is missing) and the reason;
+a crash or a kill leaves no OUT and the runner writes the row.
 """
 
 from __future__ import annotations
@@ -193,10 +194,15 @@ def main(argv: list[str] | None = None) -> int:
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     t_start = time.perf_counter()
     result: dict[str, Any] = machine()
+    from ..methods.registry import MethodUnavailableError
+
     try:
         import_plugins(job.get("plugins", []))
         fn = run_reference if job["kind"] == "reference" else run_config
         result.update(fn(job))
+    except MethodUnavailableError as e:
+        # An optional library missing on this machine (the reason says how to install it).
+        result.update(status="unavailable", reason=_one_line(e))
     except MemoryError as e:
         result.update(status="out of memory", reason=_one_line(e) or "MemoryError",
                       peak_rss_bytes=peak_rss_bytes())

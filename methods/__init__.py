@@ -3,8 +3,8 @@
 Imports ``dispbench.datasets`` for the Scene and Rays types only.
 """
 
-from .base import BuildStats, Hits, Method, MethodUnavailableError
-from .registry import create, get, names, register, unregister
+from .base import BuildStats, Hits, Method
+from .registry import MethodUnavailableError, create, get, names, register, unregister
 
 __all__ = ["BuildStats", "Hits", "Method", "MethodUnavailableError", "create", "get", "names",
            "register", "unregister"]

@@ -63,12 +63,6 @@ class Hits:
         return pd.DataFrame(cols)
 
 
-class MethodUnavailableError(RuntimeError):
-    """A registered method that cannot run on this machine (an optional native library is
-    missing); the message names what to install. The harness records such a run with status
-    ``unavailable``."""
-
-
 @dataclass
 class BuildStats:
     """What ``prepare`` reports: seconds spent and what was built."""
@@ -102,11 +96,6 @@ class Method(abc.ABC):
       ``t_rel_p99`` (the largest p99 of |dt| |d| / scene size on rays both hit). A method
       that intersects the level-N micro-surface states tight values; one that approximates
       another surface names the ``direct`` level it is closest to and a looser bound.
-
-    A method that needs an optional library sets ``available = False`` and
-    ``unavailable_reason`` (what is missing and the one command that installs it) when the
-    library is absent; its constructor then raises ``MethodUnavailableError``, the runner
-    records an ``unavailable`` row and the tests skip it.
     """
 
     name: ClassVar[str]
@@ -117,8 +106,6 @@ class Method(abc.ABC):
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = ()
     direct_agreement: ClassVar[dict[str, Any]] = {
         "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 1e-5}
-    available: ClassVar[bool] = True
-    unavailable_reason: ClassVar[str] = ""
 
     def __init__(self, threads: int = 0, **unknown: Any) -> None:
         if unknown:

@@ -27,6 +27,20 @@ BUILTIN: dict[str, str] = {
 
 ENTRY_POINT_GROUP = "dispbench.methods"
 
+
+class MethodUnavailableError(RuntimeError):
+    """A registered method that cannot run on this machine (an optional native library is
+    missing); the message names what to install. A method class that may be unavailable sets
+    the class attributes ``available = False`` and ``unavailable_reason``, and its constructor
+    raises this error; the runner then records the run with status ``unavailable`` and the
+    tests skip it."""
+
+
+def unavailable_reason(name: str) -> str:
+    """Why the method ``name`` cannot run here ("" if it can)."""
+    cls = get(name)
+    return "" if getattr(cls, "available", True) else str(getattr(cls, "unavailable_reason", ""))
+
 _registered: dict[str, type[Method]] = {}
 _plugins: set[str] = set()  # plugin modules imported by this process (load_plugins)
 

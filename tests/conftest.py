@@ -75,3 +75,21 @@ def inside_rays(n: int, seed: int, half_width: float = 0.45):
 def assert_clean_walk(hits) -> None:
     """Every direct trace must report zero walk overruns (a cut walk is a bug, never a miss)."""
     assert hits.stats.get("overruns", 0) == 0, hits.stats
+
+
+@pytest.hookimpl(wrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    """A test that meets a method unavailable on this machine (its optional native library,
+    e.g. the system Embree 3, is not installed: ``MethodUnavailableError``) is reported as
+    skipped with the reason, not failed: every test that runs over the registry then passes
+    without the optional libraries."""
+    from dispbench.methods.registry import MethodUnavailableError
+
+    rep = yield
+    if call.excinfo is not None and call.excinfo.errisinstance(MethodUnavailableError):
+        rep.outcome = "skipped"
+        rep.longrepr = (str(item.path), item.location[1] or 0,
+                        f"Skipped: {call.excinfo.value}")
+        if hasattr(rep, "wasxfail"):
+            del rep.wasxfail
+    return rep

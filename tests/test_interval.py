@@ -78,6 +78,9 @@ def test_t_max_at_the_hit_returns_it(traced, rays):
 T_MIN_KNOWN = {
     "march": "march re-samples from t_min (its first sample sits on the root, whose sign is "
              "then a coin toss): t_min = t* returns the hit for about half of the rays",
+    "embreesubdiv": "Embree's float32 t on its own tessellation (no double triangle to refine "
+                    "it on): traced again from t_min = t*, the float32 ray starts elsewhere and "
+                    "the same hit comes back a few ulps before t_min (then retraced past it)",
 }
 
 
@@ -117,6 +120,8 @@ def _rehits(m, sc: db.Scene, first: db.Hits, rays: db.Rays, per_point: int, seed
 def test_secondary_rays_never_rehit_their_start(scene_name, rays):
     sc = db.scene("icosphere") if scene_name == "icosphere" else wavy_sheet()
     for name in METHODS:
+        if registry.unavailable_reason(name):
+            continue  # an optional library missing here (its own tests report the skip)
         for N in ([1, 8] if name != "vertexflat" else [1]):
             m = _make(name, N)
             m.prepare(sc)

@@ -50,8 +50,11 @@ EXAMPLES_SEED = 20001
 # |cos|, extent the scene's largest coordinate. direct is double; pretess recomputes t in
 # double on the micro-triangle Embree names, but Embree picks that triangle on the float32
 # surface, so near a crease it may name a neighbour (float32: 2^-24 relative, with margin).
-T_TOL = {"direct": 1e-9, "pretess": 1e-5, "vertexflat": 1e-5}
-SKIP = {"march": "approximates the limit surface, not the level-N micro-surface"}
+T_TOL = {"direct": 1e-9, "pretess": 1e-5, "vertexflat": 1e-5, "embree": 1e-5,
+         "embreegrid": 1e-5}
+SKIP = {"march": "approximates the limit surface, not the level-N micro-surface",
+        "embreesubdiv": "Embree's own tessellation of the displaced surface, not the level-N "
+                        "micro-surface"}
 METHODS = registry.names()
 # Rays within this |cos| of tangent may go either way in any exact arithmetic; they are not
 # scored (nor rays that only touch a silhouette vertex or edge: see _ambiguous).
@@ -85,6 +88,10 @@ KNOWN: dict[str, str] = {
     "pretess": "Embree (robust flag on) is not watertight at edges and vertices "
                "(harness/tools/embree_leak_repro.py): a property of the baseline (see above)",
     "vertexflat": "Embree through trimesh: not watertight at edges and vertices, as pretess",
+    "embree": "native Embree 3 (robust flag on): not watertight at edges and vertices, as "
+              "pretess (RenderKit/embree issues #174, #181, #381)",
+    "embreegrid": "native Embree 3 grids (robust flag on): not watertight at edges and "
+                  "vertices, as pretess",
 }
 
 

@@ -28,7 +28,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod, MethodUnavailableError, core_tracer_args
+from ..base import BuildStats, Hits, LevelMethod, core_tracer_args
+from ..registry import MethodUnavailableError
 
 INSTALL_COMMAND = "apt-get install libembree-dev"
 DISABLE_ENV = "DISPBENCH_DISABLE_EMBREE"
@@ -75,6 +76,9 @@ class NativeEmbreeMethod(LevelMethod):
     _ext: ClassVar[ModuleType | None] = None
     _tracer_class: ClassVar[str] = ""
     _refines: ClassVar[bool] = True
+    # Set by each subclass from its extension (registry.unavailable_reason reads them).
+    available: ClassVar[bool] = False
+    unavailable_reason: ClassVar[str] = ""
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = (
         *LevelMethod.bad_params, {"packet": 2}, {"packet": "16"}, {"quality": "best"},

@@ -43,8 +43,11 @@ public:
         RTCGeometry g = rtcNewGeometry(dev_.get(), RTC_GEOMETRY_TYPE_SUBDIVISION);
         dev_.check("rtcNewGeometry");
         rtcSetGeometryBuildQuality(g, build_quality(quality));
+        // 16-byte vertices with a zero fourth float: Embree's subdivision code loads vertices
+        // as 4 floats and (in Debian's build, with assertions on) checks all four are finite,
+        // so a 12-byte layout would read the next vertex, or unset padding after the last.
         auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-            g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), size_t(V)));
+            g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 4 * sizeof(float), size_t(V)));
         auto* fb = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
             g, RTC_BUFFER_TYPE_FACE, 0, RTC_FORMAT_UINT, sizeof(unsigned), size_t(F)));
         auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
@@ -58,7 +61,8 @@ public:
         }
         for (int64_t v = 0; v < V; ++v) {
             const V3 p = m.p(int32_t(v));
-            vb[3 * v] = float(p.x), vb[3 * v + 1] = float(p.y), vb[3 * v + 2] = float(p.z);
+            vb[4 * v] = float(p.x), vb[4 * v + 1] = float(p.y), vb[4 * v + 2] = float(p.z);
+            vb[4 * v + 3] = 0.0f;
         }
         for (int64_t f = 0; f < F; ++f) {
             fb[f] = 3;

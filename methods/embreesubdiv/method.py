@@ -47,10 +47,11 @@ class EmbreeSubdiv(NativeEmbreeMethod):
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = (
         *NativeEmbreeMethod.bad_params, {"N": MAX_EDGE_LEVEL + 1}, {"refine_t": True})
     # Embree's own micro-surface, not the level-N one: compared with direct at a fine level,
-    # as march is (measured on the kit's rays: see tests/test_embree_native.py and
-    # docs/embree.md).
+    # as march is. Measured on the kit's rays at N = 4 against direct at N = 256: hit/miss
+    # 0.995, t p99 1.6e-2 of the scene size (direct at N = 4 itself: 0.995 and 2.5e-2; the
+    # chord error of a level-4 sphere); at N = 16: 1.0 and 1.1e-3.
     direct_agreement: ClassVar[dict[str, Any]] = {
-        "direct_params": {"N": 256}, "hit_agreement": 0.99, "t_rel_p99": 2e-2}
+        "direct_params": {"N": 256}, "hit_agreement": 0.99, "t_rel_p99": 2.5e-2}
 
     def __init__(self, N: Any = 16, threads: int = 0, **params: Any) -> None:
         super().__init__(N=N, threads=threads, **params)
