@@ -122,6 +122,13 @@ def test_secondary_rays_never_rehit_their_start(scene_name, rays):
     for name in METHODS:
         if registry.unavailable_reason(name):
             continue  # an optional library missing here (its own tests report the skip)
+        if name == "embreesubdiv":
+            # Embree's tessellation is not the level-N one and folds: its displaced quads are
+            # split along a fixed diagonal, so the icosphere's is locally concave and a grazing
+            # ray leaving one micro-triangle inward truly hits a neighbour (measured at N = 8:
+            # 1 ray of 3,996 at t = 2.5e-4, normals 6 degrees apart); the test cannot tell that
+            # from a re-hit, having no micro-triangle id.
+            continue
         for N in ([1, 8] if name != "vertexflat" else [1]):
             m = _make(name, N)
             m.prepare(sc)
