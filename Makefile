@@ -19,7 +19,25 @@ $(VENV)/.created: pyproject.toml
 	$(BIN)/python -m pip install -q "scikit-build-core>=0.10" "nanobind>=2.4" cmake ninja
 	touch $@
 
-$(VENV)/.installed: $(VENV)/.created $(SOURCES) Makefile
+# The native Embree methods (embree, embreegrid, embreesubdiv) need the system Embree 3 with
+# its headers (Debian/Ubuntu: libembree-dev). Installed here, quietly, when we are root with
+# apt-get; otherwise the one command is printed and the build skips those three methods (they
+# are then listed as unavailable). Installing it later rebuilds (its include folder is new).
+EMBREE_HEADER  := /usr/include/embree3/rtcore.h
+EMBREE_INSTALL := apt-get install -y libembree-dev
+EMBREE_DIR     := $(wildcard /usr/include/embree3)
+
+$(VENV)/.installed: $(VENV)/.created $(SOURCES) Makefile $(EMBREE_DIR)
+	@if [ ! -f $(EMBREE_HEADER) ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get > /dev/null; then \
+	    echo "installing the system Embree 3 ($(EMBREE_INSTALL))"; \
+	    { apt-get install -y -qq libembree-dev || { apt-get update -qq && \
+	      apt-get install -y -qq libembree-dev; }; } > /dev/null 2>&1 || \
+	      echo "note: could not install libembree-dev: embree, embreegrid and embreesubdiv will be unavailable"; \
+	  else \
+	    echo "note: embree, embreegrid and embreesubdiv need the system Embree 3: run 'sudo $(EMBREE_INSTALL)', then 'make setup'"; \
+	  fi; \
+	fi
 	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test,dask]"
 	touch $@
 

@@ -1,5 +1,6 @@
 """The environment of a results row, computed in one place: library versions (numpy, trimesh,
-embreex and the Embree it bundles), how the C++ core was compiled, the OS, RAM and CPU.
+embreex and the Embree 4 it bundles for ``pretess``, the system Embree 3 of the native Embree
+methods), how the C++ core was compiled, the OS, RAM and CPU.
 
 ``environment()`` is what the benchmark worker records in every row (column ``environment``,
 JSON); ``machine()`` the short identity columns (host, cpu, cores, python).
@@ -69,6 +70,28 @@ def embree_version() -> str:
         return ""
 
 
+@functools.cache
+def native_embree_version() -> str:
+    """The version of the system Embree 3 that the native methods (``embree``,
+    ``embreegrid``, ``embreesubdiv``) link against, asked through its C API ("" if it is not
+    installed)."""
+    try:
+        lib = ctypes.CDLL("libembree3.so.3")
+        lib.rtcNewDevice.restype = ctypes.c_void_p
+        lib.rtcNewDevice.argtypes = [ctypes.c_char_p]
+        lib.rtcGetDeviceProperty.restype = ctypes.c_ssize_t
+        lib.rtcGetDeviceProperty.argtypes = [ctypes.c_void_p, ctypes.c_int]
+        lib.rtcReleaseDevice.argtypes = [ctypes.c_void_p]
+        dev = lib.rtcNewDevice(b"threads=1,verbose=0")
+        if not dev:
+            return ""
+        v = int(lib.rtcGetDeviceProperty(dev, 0))  # RTC_DEVICE_PROPERTY_VERSION
+        lib.rtcReleaseDevice(dev)
+        return f"{v // 10000}.{v // 100 % 100}.{v % 100}"
+    except (OSError, AttributeError):
+        return ""
+
+
 def machine() -> dict[str, Any]:
     """The short identity columns of a row: host, CPU model, cores, Python version."""
     return {"host": socket.gethostname(), "cpu": cpu_model(), "cores": os.cpu_count() or 1,
@@ -88,6 +111,7 @@ def environment() -> dict[str, Any]:
     return {
         "numpy": numpy.__version__, "trimesh": _version("trimesh"),
         "embreex": _version("embreex"), "embree": embree_version(),
+        "embree_native": native_embree_version(),
         "dispbench": _version("dispbench"),
         "cxx_compiler": build.get("compiler", ""), "cxx_flags": build.get("flags", ""),
         "os": platform.platform(), "ram_bytes": int(psutil.virtual_memory().total),

@@ -33,7 +33,7 @@ from ..datasets.atomic import write_text_atomic
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
-METHODS = ("direct", "hier", "hierstore", "pretess", "march")
+METHODS = ("direct", "hier", "hierstore", "pretess", "march", "embree", "embreegrid")
 CHUNK = 100_000
 # Random per-face levels: uniform in [1, RANDOM_N_MAX], seeded by the scene name.
 RANDOM_N_MAX = 64
@@ -248,8 +248,13 @@ def _cmd(args: argparse.Namespace) -> int:
     results = Path(args.results)
     out = results / "leaks"
     out.mkdir(parents=True, exist_ok=True)
+    from ..methods.registry import unavailable_reason
+
+    for m in args.method:
+        if unavailable_reason(m):
+            print(f"leaks: skipping {m}: {unavailable_reason(m)}")
     combos = [(s, lv, m, f) for f in args.family for s in args.scene for lv in args.N
-              for m in args.method]
+              for m in args.method if not unavailable_reason(m)]
     with tqdm(total=len(combos) * args.rays, unit="ray", unit_scale=True,
               disable=args.quiet) as bar:
         for s, lv, m, f in combos:

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import pytest
 
+from dispbench.methods import registry
+
 # Shared set-up of every case: the icosphere's arrays, scene/rays/method helpers.
 PRELUDE = r'''
 import json, os, tempfile
@@ -283,7 +285,11 @@ LEVELS = [("0", r"N: must be an integer in \[1, 32767\], got 0"), ("-3", r"N: mu
           ("2**31", r"N: must be an integer in \[1, 32767\], got 2147483648"),
           ("32768", r"N: must be an integer in \[1, 32767\]"),
           ("np.int64(2**40)", r"N: must be an integer in \[1, 32767\]")]
-for meth in ("direct", "march", "pretess"):
+# The native Embree methods where the system Embree 3 is installed (tests/test_embree_native.py
+# reports them skipped elsewhere).
+NATIVE_EMBREE = tuple(m for m in ("embree", "embreegrid", "embreesubdiv")
+                      if not registry.unavailable_reason(m))
+for meth in ("direct", "march", "pretess", *NATIVE_EMBREE):
     for val, msg in LEVELS:
         add(C(f"{meth}-N={val}", f"db.method('{meth}', N={val})", msg))
     add(C(f"{meth}-prepare-None", f"db.method('{meth}', N=2).prepare(None)",
@@ -389,7 +395,7 @@ add(C("Rays-direct-nan-directions", "o, d = centre_rays(3); d[1, 2] = np.nan; Ra
 add(C("Rays-subset-valid", "o, d = centre_rays(8); r = Rays.make(o, d).subset(np.arange(3)); "
       "assert len(r) == 3 and prepared().trace(r).hit.all()", OK))
 # tiny, huge and extreme-but-finite rays: correct answers
-for meth in ("direct", "march", "pretess"):
+for meth in ("direct", "march", "pretess", *NATIVE_EMBREE):
     for scale in ("1e-18", "1e-90", "1e39", "1e90"):
         add(C(f"{meth}-direction-x{scale}", f"""
             o, d = centre_rays(1000, scale={scale})
