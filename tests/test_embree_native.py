@@ -118,9 +118,15 @@ def test_rays_from_inside_the_icosphere_all_hit(scene, name):
     m.prepare(scene)
     h = m.trace(np.repeat(c[None], len(d), 0), d)
     if name == "embreesubdiv":
-        # Measured: 2 of 20,000 miss at N = 23 (Embree's displaced tessellation has cracks:
-        # docs/embree.md); at N = 16 none on these rays.
-        assert (~h.hit).sum() <= 2
+        # Embree's displaced tessellation has cracks along the base edges (docs/embree.md:
+        # 1-2 of 20,000 such rays miss at N = 4, 16, 23, 64): few, and only there.
+        miss = ~h.hit
+        assert miss.sum() <= 5
+        ref = db.method("direct", N=16, threads=2)
+        ref.prepare(scene)
+        b = ref.trace(np.repeat(c[None], len(d), 0), d).bary[miss]
+        w = np.column_stack([1 - b.sum(axis=1), b])
+        assert np.all(w.min(axis=1) < 1e-4), w
     else:
         assert h.hit.all()
 
