@@ -89,7 +89,6 @@ if(embree_FOUND)
     target_include_directories(_${_m} PRIVATE ${DISPBENCH_EMBREE_INCLUDE}
                                ${CMAKE_CURRENT_SOURCE_DIR}/methods/${_m})
     target_link_libraries(_${_m} PRIVATE embree)
-    target_compile_definitions(_${_m} PRIVATE "DISPBENCH_EMBREE_VERSION=\"${embree_VERSION}\"")
   endforeach()
 else()
   message(STATUS "dispbench: Embree 3 not found: the methods embree, embreegrid and "
