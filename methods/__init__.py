@@ -4,6 +4,7 @@ Imports ``dispbench.datasets`` for the Scene and Rays types only.
 """
 
 from .base import BuildStats, Hits, Method
-from .registry import create, get, names, register, unregister
+from .registry import MethodUnavailableError, create, get, names, register, unregister
 
-__all__ = ["BuildStats", "Hits", "Method", "create", "get", "names", "register", "unregister"]
+__all__ = ["BuildStats", "Hits", "Method", "MethodUnavailableError", "create", "get", "names",
+           "register", "unregister"]
