@@ -40,6 +40,9 @@ BRUTE_FULL_LEVEL = 64
 BRUTE_STRIDE = 4
 # A per-ray difference above GROSS times a p99 bound fails on its own.
 GROSS = 100.0
+# The t_range check's step past a first hit, as a fraction of the scene's size (the kit's
+# icosphere is about 2 across, so this stays well inside it).
+PAST_MAX = 0.1
 # The concurrency check's long calls (of 3 CONCURRENT_RAYS rays) and their rays per third.
 CONCURRENT_ROUNDS = 3
 CONCURRENT_RAYS = 2000
@@ -345,8 +348,10 @@ def check_t_range(c: _Context) -> None:
                      f"its hit's t = {full.t[i]!r} (closed interval) the hit became "
                      f"{at_min.t[i]!r}")
     # Past the first hit (inside the closed surface) the ray leaves by the far side. The step
-    # past it is well beyond the t bound, so that the reference's first hit is behind too.
-    past = GROSS * float(_spec(c)["t_rel_p99"]) * c.scene.size / np.linalg.norm(
+    # past it is well beyond the t bound, so that the reference's first hit is behind too, but
+    # at most PAST_MAX of the scene's size: a loose bound (a method tracing another
+    # tessellation) would otherwise step past the far side as well.
+    past = min(GROSS * float(_spec(c)["t_rel_p99"]), PAST_MAX) * c.scene.size / np.linalg.norm(
         r.directions, axis=1)
     later = Rays.make(r.origins, r.directions,
                       np.where(hit, full.t * (1 + 1e-6) + past, 0.0),

@@ -12,7 +12,7 @@
 //
 // Rays. Each double ray o + t d over [t_min, t_max] becomes Embree's float32 ray from
 // o + s d, s a little before t_min, with a unit direction and tfar a little past t_max
-// (embree_ray in tessellate.hpp, the same as pretess). The mapper turns Embree's hit into a
+// (embree_world_ray in embree_refine.hpp, pretess's scheme before its scene-centred frame). The mapper turns Embree's hit into a
 // double t (refined on the named micro-triangle, or Embree's own float32 t); a hit whose t
 // lies before t_min in double is retraced from t_min, then from a little further on, at most
 // kRetraceRounds times (then dropped and counted), exactly as pretess does.
@@ -32,6 +32,7 @@
 #include "dispbench/parallel.hpp"
 #include "dispbench/ray.hpp"
 #include "dispbench/tessellate.hpp"
+#include "embree_refine.hpp"
 #include "dispbench/vec.hpp"
 
 namespace dispbench::embree {
@@ -239,7 +240,7 @@ namespace detail {
 // (a coordinate beyond float's range: no hit, as for pretess, without asking Embree).
 inline bool make_embree_ray(const Ray& r, double t_start, bool back_off, float o[3], float d[3],
                             float& tfar, double& start) {
-    embree_ray(r.o, r.d, t_start, r.tmax, kTfarMargin, back_off, o, d, tfar, start);
+    embree_world_ray(r.o, r.d, t_start, r.tmax, kTfarMargin, back_off, o, d, tfar, start);
     for (int q = 0; q < 3; ++q)
         if (!std::isfinite(o[q]) || !std::isfinite(d[q])) return false;
     return tfar >= 0.0f;

@@ -33,7 +33,10 @@ public:
             dev_.check("rtcSetNewGeometryBuffer");
             throw std::bad_alloc();
         }
-        std::memcpy(vb, T.vertices.data(), T.vertices.size() * sizeof(float));
+        // float32 world coordinates: the same rounding of grid_point's S as pretess's before its
+        // scene-centred frame (unreferenced base vertices stay at the origin).
+        float* vf = static_cast<float*>(vb);
+        for (size_t q = 0; q < T.points.size(); ++q) vf[q] = float(T.points[q]);
         std::memcpy(ib, T.indices.data(), T.indices.size() * sizeof(int32_t));
         T = Tessellation();
         scene_.attach(g);

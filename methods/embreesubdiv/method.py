@@ -50,8 +50,15 @@ class EmbreeSubdiv(NativeEmbreeMethod):
     # as march is. Measured on the kit's rays at N = 4 against direct at N = 256: hit/miss
     # 0.995, t p99 1.6e-2 of the scene size (direct at N = 4 itself: 0.995 and 2.5e-2; the
     # chord error of a level-4 sphere); at N = 16: 1.0 and 1.1e-3.
+    # Its t is Embree's float32 t (no double refinement on a surface of our own), so a ray
+    # restarted at exactly its own hit's t may fall on either side (closed_interval False, as
+    # march; tests/test_interval.py keeps that as a strict xfail). The barycentric and normal
+    # bounds are those of a different tessellation of the same displaced surface: measured on
+    # the kit's rays at N = 4 against direct at N = 256, barycentric p99 0.043 and normal p99
+    # 8.9 degrees (facets of a level-4 surface against a nearly smooth one).
     direct_agreement: ClassVar[dict[str, Any]] = {
-        "direct_params": {"N": 256}, "hit_agreement": 0.99, "t_rel_p99": 2.5e-2}
+        "direct_params": {"N": 256}, "hit_agreement": 0.99, "t_rel_p99": 2.5e-2,
+        "bary_p99": 5e-2, "normal_deg_p99": 12.0, "closed_interval": False}
 
     def __init__(self, N: Any = 16, threads: int = 0, **params: Any) -> None:
         super().__init__(N=N, threads=threads, **params)
