@@ -19,9 +19,21 @@ def human_bytes(x: Any) -> str:
     v = float(x)
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if abs(v) < 1024 or unit == "PiB":
-            return f"{v:.0f} B" if unit == "B" else f"{v:.3g} {unit}"
+            if unit == "B":
+                return f"{v:.0f} B"
+            text = f"{v:.3g}"
+            # 1000 to 1023 of a unit: '1000 KiB', never '1e+03 KiB'.
+            return f"{v:.0f} {unit}" if "e" in text else f"{text} {unit}"
         v /= 1024
     return ""
+
+
+def bytes_tick_formatter() -> Any:
+    """A matplotlib tick formatter writing bytes as ``human_bytes`` does ('32 KiB', '1 GiB'):
+    plain numbers with their IEC unit on every tick, never '1e+06'."""
+    from matplotlib.ticker import FuncFormatter
+
+    return FuncFormatter(lambda v, _pos: human_bytes(v) if v > 0 else "0 B")
 
 
 def model_bytes_per_micro_triangle() -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -30,6 +31,7 @@ from dispbench.harness.figures.common import (
 from dispbench.harness.figures.fig06_cell_indexing import cell_corners
 from dispbench.harness.figures.fig07_exit_test import exit_edge
 from dispbench.harness.figures.plots import PLOTS, machine_ram_bytes, pareto_front
+from dispbench.harness.figures.style import plt
 from dispbench.harness.render import render, render_with_info
 from dispbench.harness.units import human_bytes, model_bytes_per_micro_triangle
 
@@ -75,7 +77,9 @@ def _write_runs(tmp_path: Path, minimal: bool = False) -> Path:
                             "run_key": f"{method}-{scene}-{rayset}-{N}-{threads}",
                             "method": method, "knob": knob, "knob_value": kv,
                             "params": json.dumps({knob: kv, "N": N} if knob != "N" else {"N": N}),
-                            "scene": scene, "scene_key": "0123abcd", "rayset": rayset,
+                            "scene": scene, "scene_params": "{}", "scene_key": "0123abcd",
+                            "rayset": rayset, "rayset_params": "{}",
+                            "date": "2026-01-01T00:00:00",
                             "n_rays": 4096, "threads": threads, "build_s": 1e-4 * N * N,
                             "trace_s_median": 0.01, "mrays_per_s": speed * threads,
                             "memory_bytes": mem, "peak_rss_bytes": mem + 5e7,
@@ -393,32 +397,20 @@ def test_scene_figures_run_on_a_stand_in_scene(tmp_path: Path, monkeypatch: pyte
 
 
 # -- plots never leave rows out silently ----------------------------------------------------
-def _capture(monkeypatch: pytest.MonkeyPatch) -> list:
-    from dispbench.harness.figures import plots
-
-    figs: list = []
-
-    def keep(fig, name, ctx):
-        figs.append(fig)
-        return [Path(ctx.out_dir) / f"{name}.png"]
-
-    monkeypatch.setattr(plots, "save_figure", keep)
-    return figs
-
-
-def test_plots_say_how_many_rows_they_draw(tmp_path: Path,
-                                           monkeypatch: pytest.MonkeyPatch) -> None:
+def test_plots_say_how_many_rows_they_draw(tmp_path: Path) -> None:
     _write_runs(tmp_path)
-    figs = _capture(monkeypatch)
-    ctx = _ctx(tmp_path)
+    ctx = _ctx(tmp_path, kept_figures=[])
     make_figure("plot_speed_vs_n", ctx)
     n = len(pd.read_csv(ctx.runs_csv))
     note = next(x for x in ctx.notes if x.startswith("plot_speed_vs_n"))
     assert f"Drawn: {n - 1} of {n} rows of runs.csv; not drawn: 1 oom." in note
-    legend = figs[0].legends[0]
+    legend = ctx.kept_figures[0].legends[0]
     labels = {t.get_text() for t in legend.get_texts()}
-    # Both thread counts are drawn, none dropped in favour of the largest.
-    assert {"direct, 1 thread", "direct, 2 threads"} <= labels
+    # One entry per method and one per thread count (line style), both counts drawn.
+    assert {"direct", "pretess", "march", "1 thread", "2 threads"} <= labels
+    lines = {ln.get_linestyle() for ax in ctx.kept_figures[0].axes for ln in ax.get_lines()
+             if ln.get_label().startswith("direct")}
+    assert lines == {"-", "--"}
     assert legend.get_title().get_text().startswith("Drawn:")  # on the figure, not a log
 
 
@@ -430,13 +422,13 @@ def test_cells_nodes_plot_counts_what_it_leaves_out(tmp_path: Path,
 
     from dispbench.harness.figures import plot_cells_nodes
 
-    monkeypatch.setattr(plot_cells_nodes, "save_figure",
-                        lambda fig, name, ctx: [Path(ctx.out_dir) / f"{name}.png"])
     rows = []
     for N in (16, 64, 256):
         for th in (1, 2):
             common = {"knob": "N", "knob_value": N, "params": json.dumps({"N": N}),
-                      "scene": "icosphere", "rayset": "primary", "status": "ok", "threads": th}
+                      "scene": "icosphere", "scene_params": "{}", "rayset": "primary",
+                      "rayset_params": "{}", "date": "2026-01-01", "status": "ok",
+                      "threads": th}
             rows += [{**common, "method": "direct", "mean_cells": 0.3 * N},
                      {**common, "method": "hier", "mean_cells": 6.0, "mean_nodes": 20.0,
                       "mean_subs": 40.0},
@@ -483,3 +475,305 @@ def test_swept_level_ticks_are_thinned_so_labels_never_touch() -> None:
     finish_axes(ax, "t", "N", "y", x_values=levels)
     assert list(ax.get_xticks()) == [1, 4, 16, 64, 256]  # 100 sits too close to 64
     plt.close(fig)
+
+
+# -- readable at 100 %: every plot, from a suite of four experiments ---------------------------
+# Two own meshes (their scene parameters are long JSON) and two icosphere subdivisions: four
+# scenes that share a registry name in pairs and must never share a panel.
+MESH_A = {"displacement": {"amplitude": 0.02, "type": "noise"},
+          "path": "/home/someone/projects/displaced-meshes/models/torus_highres.obj"}
+MESH_B = {**MESH_A, "path": "/home/someone/projects/displaced-meshes/models/noisy_ball.obj"}
+FOUR_SCENES = [("icosphere", "{}"), ("icosphere", '{"subdivisions":2}'),
+               ("mesh", json.dumps(MESH_A, sort_keys=True, separators=(",", ":"))),
+               ("mesh", json.dumps(MESH_B, sort_keys=True, separators=(",", ":")))]
+RAYSETS = [("primary", '{"height":96,"width":96}'), ("random", '{"count":4096,"seed":1}')]
+# The panels drawn: every scene with primary rays, the first also with random rays (five
+# panels, one page: a second page is tested on its own, so the fixture stays fast).
+EXPERIMENTS = [(sc, RAYSETS[0]) for sc in FOUR_SCENES] + [(FOUR_SCENES[0], RAYSETS[1])]
+LEVELS = (1, 4, 16, 64, 100, 256, 1024, 4096)
+ALL_PLOTS = sorted(PLOTS) + ["plot_cache", "plot_cells_nodes_vs_n"]
+
+
+def _write_experiments(tmp_path: Path, experiments: list | None = None) -> Path:
+    """A synthetic runs.csv (written by the harness's own writer, so with every contract
+    column) of ``experiments`` (scene, ray set) pairs: the built-in methods, a plug-in with
+    a long name, cache budgets, two thread counts and N up to 4096 (whose default tick
+    labels were '1.02e+03 4.1e+03'). Numbers are shapes, not measurements."""
+    from dispbench.harness.results import write_rows
+
+    rows = []
+    n_rays = 9216
+
+    def add(method: str, scene: tuple[str, str], rays: tuple[str, str], N: int, th: int,
+            mem: float, speed: float, **extra: object) -> None:
+        t_med = n_rays / (speed * th * 1e6)
+        params = extra.pop("params", {"N": N})
+        knob = extra.pop("knob", "N")
+        rows.append({
+            "run_key": f"k{len(rows)}", "method": method, "knob": knob,
+            "knob_value": params.get(knob, N), "params": params, "scene": scene[0],
+            "scene_params": scene[1], "scene_key": f"s{FOUR_SCENES.index(scene)}",
+            "rayset": rays[0], "rayset_params": rays[1], "n_rays": n_rays, "threads": th,
+            "git_sha": "abc123", "git_dirty": "false", "cpu": "test cpu", "host": "test",
+            "date": "2026-01-01T00:00:00", "build_s": 1e-5 * N * N + 1e-3,
+            "trace_s_median": t_med, "trace_s_min": 0.9 * t_med, "trace_s_max": 1.25 * t_med,
+            "repeats": 3, "mrays_per_s": n_rays / t_med / 1e6, "memory_bytes": mem,
+            "peak_rss_bytes": mem + 6e7, "rss_before_prepare_bytes": 6e7,
+            "micro_triangles": 80 * N * N, "reference": "analytic sphere r=1"
+            if scene[0] == "icosphere" else "direct N=1024",
+            "t_err_p50": 0.01 / N ** 2, "t_err_p99": 0.1 / N ** 2, "t_err_max": 0.3 / N ** 2,
+            "status": "ok", **extra})
+
+    for scene, rays in experiments or EXPERIMENTS:
+        for th in (1, 2):
+            for N in LEVELS:
+                add("direct", scene, rays, N, th, 6700, 5.0 / (1 + 0.02 * N),
+                    mean_cells=2.0 + 0.3 * N)
+                add("hier", scene, rays, N, th, 5000 + 40 * N * N, 3.0 / (1 + 0.001 * N),
+                    mean_cells=6.0, mean_nodes=20.0 + N ** 0.5, mean_subs=40.0)
+                add("march", scene, rays, N, th, 6800, 1.0 / (1 + 0.05 * N),
+                    knob="step", params={"step": 0.5 / N, "N": N}, mean_steps=2.0 + 0.2 * N)
+                add("fancy_plugin_method_with_a_long_name", scene, rays, N, th,
+                    9000 + 10 * N * N, 2.0 / (1 + 0.01 * N))
+                if N <= 256:
+                    add("pretess", scene, rays, N, th, 93.0 * 80 * N * N,
+                        40.0 / (1 + 0.002 * N))
+        # The cache on the same rays (their order unset: "given"), direct and pretess at
+        # N = 16 and one thread its references.
+        for frac in (0.05, 0.25, 1.0):
+            for keep in (False, True):
+                add("cache", scene, rays, 16, 1, frac * 93.0 * 80 * 256,
+                    1.5 * frac ** 0.3 * (1.3 if keep else 1.0),
+                    params={"N": 16, "budget_fraction": frac, "keep": keep})
+    out = tmp_path / "results" / "runs.csv"
+    write_rows(out, rows)
+    return out
+
+
+def _texts(fig) -> list:
+    """Every visible, non-empty text of a figure that a reader sees: the figure's title and
+    notes, legend entries and titles, and per panel its title, axis labels, tick labels (the
+    ones in view) and point labels."""
+    out = list(fig.texts)   # the figure's title (suptitle) is among them
+    for leg in fig.legends:
+        out += [leg.get_title(), *leg.get_texts()]
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        out += [ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts]
+        for axis in (ax.xaxis, ax.yaxis):
+            out += list(axis.get_majorticklabels()) + list(axis.get_minorticklabels())
+    return [t for t in out if t.get_visible() and t.get_text().strip()]
+
+
+def _overlaps(fig) -> list[tuple[str, str]]:
+    fig.draw_without_rendering()
+    r = fig.canvas.get_renderer()
+    texts = _texts(fig)
+    boxes = np.array([t.get_window_extent(r).extents for t in texts])   # x0 y0 x1 y1
+    x0, y0, x1, y1 = (boxes[:, i][:, None] for i in range(4))
+    # Touching edges are allowed (half a pixel): only boxes that share area overlap.
+    hit = ((x0 < x1.T - 0.5) & (x0.T < x1 - 0.5) & (y0 < y1.T - 0.5) & (y0.T < y1 - 0.5))
+    i, j = np.nonzero(np.triu(hit, 1))
+    return [(texts[a].get_text(), texts[b].get_text()) for a, b in zip(i, j, strict=True)]
+
+
+@pytest.fixture(scope="module")
+def four_scene_figures(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Every comparison plot drawn once from the four-experiment runs.csv, figures kept."""
+    from dispbench.harness.tables import load_frame
+
+    tmp = tmp_path_factory.mktemp("four")
+    _write_experiments(tmp)
+    out = {}
+    for name in ALL_PLOTS:
+        ctx = _ctx(tmp, kept_figures=[], dpi=30)
+        paths = make_figure(name, ctx)
+        out[name] = (ctx, paths)
+    labels = sorted(set(load_frame(tmp / "results")["scene_label"]))
+    yield {"figs": out, "scene_labels": labels}
+    for ctx, _ in out.values():
+        for f in ctx.kept_figures:
+            plt.close(f)
+
+
+@pytest.mark.parametrize("name", ALL_PLOTS)
+def test_plot_is_readable_at_100_percent(four_scene_figures: dict, name: str) -> None:
+    """No two texts of a figure overlap, the figure (legend and notes included) stays under
+    the width bound, no page holds more than MAX_PANELS panels, and titles are short."""
+    from dispbench.harness.figures.layout import MAX_PANELS, MAX_WIDTH_IN, TITLE_CHARS
+
+    ctx, paths = four_scene_figures["figs"][name]
+    assert len(ctx.kept_figures) == len(paths) >= 1
+    for fig, png in zip(ctx.kept_figures, paths, strict=True):
+        assert _overlaps(fig) == [], f"{png.name}: overlapping texts"
+        r = fig.canvas.get_renderer()
+        width_in = fig.get_tightbbox(r).width
+        assert width_in <= MAX_WIDTH_IN, f"{png.name} is {width_in:.1f} in wide"
+        img = mpimg.imread(png)
+        assert img.shape[1] <= (MAX_WIDTH_IN + 0.2) * ctx.dpi
+        panels = [ax for ax in fig.axes if ax.get_visible()]
+        assert 1 <= len(panels) <= MAX_PANELS
+        for ax in panels:
+            lines = ax.get_title().split("\n")
+            assert len(lines) <= 5 and max(map(len, lines)) <= TITLE_CHARS, lines
+
+
+def _tick_texts(ax, axis: str) -> list[str]:
+    a = ax.xaxis if axis == "x" else ax.yaxis
+    return [t.get_text() for t in a.get_majorticklabels() + a.get_minorticklabels()
+            if t.get_visible() and t.get_text().strip()]
+
+
+@pytest.mark.parametrize("name", ALL_PLOTS)
+def test_ticks_are_plain_numbers_and_iec_bytes(four_scene_figures: dict, name: str) -> None:
+    """N ticks are integers, memory ticks plain numbers with an IEC unit, and no tick is
+    written as 1e+06 or 1.02e+03."""
+    ctx, _ = four_scene_figures["figs"][name]
+    iec = re.compile(r"^\d+(\.\d+)? (B|KiB|MiB|GiB|TiB)$")
+    for fig in ctx.kept_figures:
+        for ax in (a for a in fig.axes if a.get_visible()):
+            for axis, label in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
+                ticks = _tick_texts(ax, axis)
+                assert ticks, f"{name}: no tick labels on {label!r}"
+                assert not [t for t in ticks if re.search(r"\de[+-]", t)], ticks
+                if label == "N":
+                    assert all(t.isdigit() for t in ticks), ticks
+                    assert len(ticks) >= 2 or len(set(ax.get_lines()[0].get_xdata())) == 1
+                if "memory" in label:
+                    assert "IEC" in label
+                    assert all(iec.match(t) for t in ticks), ticks
+
+
+def test_every_plot_keeps_the_four_experiments_apart(four_scene_figures: dict) -> None:
+    """Two meshes and two icosphere subdivisions: in every plot that draws a scene, each
+    of the four has panels of its own, titled so that a reader tells them apart."""
+    from dispbench.harness.figures.layout import short
+
+    labels = four_scene_figures["scene_labels"]
+    assert len(labels) == 4
+    shorts = {lab: short(lab) for lab in labels}
+    assert len(set(shorts.values())) == 4, shorts
+    sphere_only = {"plot_error_vs_n"}
+    for name, (ctx, _) in four_scene_figures["figs"].items():
+        titles = [ax.get_title() for f in ctx.kept_figures for ax in f.axes
+                  if ax.get_visible()]
+        want = [lab for lab in labels if name not in sphere_only or "icosphere" in lab]
+        for lab in want:
+            mine = [t for t in titles if t.startswith(shorts[lab] + "\n") or t == shorts[lab]]
+            assert mine, f"{name}: no panel titled {shorts[lab]!r}; titles: {titles}"
+        # And no panel's title names two of them.
+        for t in titles:
+            assert sum(t == s or t.startswith(s + "\n") for s in shorts.values()) == 1, t
+
+
+def test_speed_error_bars_span_the_repeats(four_scene_figures: dict) -> None:
+    """The bar of each speed point runs from n_rays / trace_s_max to n_rays / trace_s_min
+    (Mrays/s), checked on one panel against the fixture's own formula."""
+    ctx, _ = four_scene_figures["figs"]["plot_speed_vs_n"]
+    fig = ctx.kept_figures[0]
+    ax = next(a for a in fig.axes if a.get_visible())
+    from matplotlib.collections import LineCollection
+
+    segs = [s for c in ax.collections if isinstance(c, LineCollection)
+            for s in c.get_segments()]
+    assert segs, "no error bars"
+    n_rays = 9216
+    # direct at one thread, N = 1 (the first panel's fixture numbers):
+    t_med = n_rays / (5.0 / 1.02 * 1e6)
+    lo, hi = n_rays / (1.25 * t_med) / 1e6, n_rays / (0.9 * t_med) / 1e6
+    assert any(np.isclose(s[0][0], 1.0) and np.allclose(sorted([s[0][1], s[1][1]]), [lo, hi],
+                                                        rtol=1e-3) for s in segs)
+    # Every bar brackets its line's point.
+    for ln in ax.get_lines():
+        for x, y in zip(ln.get_xdata(), ln.get_ydata(), strict=True):
+            near = [s for s in segs if np.isclose(s[0][0], x)
+                    and min(s[0][1], s[1][1]) <= y * (1 + 1e-6)
+                    and max(s[0][1], s[1][1]) >= y * (1 - 1e-6)]
+            assert near, (ln.get_label(), x, y)
+
+
+def test_speed_vs_memory_points_carry_their_n(four_scene_figures: dict) -> None:
+    ctx, _ = four_scene_figures["figs"]["plot_speed_vs_memory"]
+    shown = [t.get_text() for f in ctx.kept_figures for ax in f.axes for t in ax.texts
+             if t.get_visible()]
+    assert shown and set(shown) <= {str(n) for n in LEVELS}
+    assert {"1", "4096"} <= set(shown)
+
+
+def test_plot_pages_are_named_and_stale_pages_removed(tmp_path: Path) -> None:
+    """Seven scenes make two pages (no figure holds more than six panels); a page an
+    earlier run left beyond this run's count is deleted."""
+    from dispbench.harness.results import write_rows
+
+    rows = [{"run_key": f"k{i}-{N}", "method": "direct", "knob": "N", "knob_value": N,
+             "params": {"N": N}, "scene": "icosphere", "scene_params": {"subdivisions": i},
+             "rayset": "primary", "rayset_params": "{}", "threads": 1, "date": "2026-01-01",
+             "build_s": 0.01 * N, "status": "ok"} for i in range(7) for N in (1, 4)]
+    write_rows(tmp_path / "results" / "runs.csv", rows)
+    ctx = _ctx(tmp_path, dpi=20, kept_figures=[])
+    stale = ctx.out_dir / "plot_build_vs_n_p7.png"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"old")
+    paths = make_figure("plot_build_vs_n", ctx)
+    assert [p.name for p in paths] == ["plot_build_vs_n.png", "plot_build_vs_n_p2.png"]
+    assert not stale.exists()
+    panels = [[ax.get_title() for ax in f.axes if ax.get_visible()] for f in ctx.kept_figures]
+    assert [len(p) for p in panels] == [4, 3]   # as even as can be
+    assert len({t for p in panels for t in p}) == 7
+    assert all("(1 of 2)" in f.texts[0].get_text() or "(2 of 2)" in f.texts[0].get_text()
+               for f in ctx.kept_figures)
+    for f in ctx.kept_figures:
+        plt.close(f)
+
+
+def test_paginate_keeps_a_scene_together() -> None:
+    from dispbench.harness.figures.layout import paginate
+
+    groups = [((s, r), None) for s, n in (("a", 2), ("b", 3), ("c", 2), ("d", 9))
+              for r in range(n)]
+    pages = paginate(groups, max_panels=6)
+    assert [[k for k, _ in p] for p in pages][0] == [("a", 0), ("a", 1), ("b", 0), ("b", 1),
+                                                     ("b", 2)]
+    assert [len(p) for p in pages] == [5, 2, 5, 4]
+    assert sum(len(p) for p in pages) == len(groups)
+
+
+def test_short_titles_keep_head_and_tail() -> None:
+    from dispbench.harness.figures.layout import short
+
+    a = short('mesh {"displacement":{"amplitude":0.02},"path":"/a/b/c/d/e/torus_highres.obj"}')
+    b = short('mesh {"displacement":{"amplitude":0.02},"path":"/a/b/c/d/e/noisy_ball.obj"}')
+    assert a != b and a.startswith("mesh") and a.endswith('torus_highres.obj"}')
+    assert all(len(x) <= 30 for x in a.split("\n") + b.split("\n"))
+    assert short("icosphere") == "icosphere"
+
+
+def test_every_method_gets_a_fixed_style() -> None:
+    from dispbench.harness.figures.style import METHOD_COLORS, method_style
+
+    assert method_style("cache")["color"] == METHOD_COLORS["cache"]
+    a, b = method_style("my_plugin"), method_style("my_plugin")
+    assert a == b and a["color"] not in METHOD_COLORS.values()
+    styles = {(method_style(f"plugin{i}")["color"], method_style(f"plugin{i}")["marker"])
+              for i in range(20)}
+    assert len(styles) >= 12   # 64 colour x marker pairs: few collisions among 20 names
+    # Fixed across processes: not Python's salted str hash.
+    import subprocess
+    import sys
+
+    code = ("from dispbench.harness.figures.style import method_style as m; "
+            "print(m('my_plugin')['color'], m('my_plugin')['marker'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**__import__("os").environ, "PYTHONHASHSEED": "7"})
+    assert out.stdout.split() == [a["color"], a["marker"]]
+
+
+def test_bytes_ticks_are_iec() -> None:
+    from dispbench.harness.units import bytes_tick_formatter
+
+    f = bytes_tick_formatter()
+    assert [f(v, 0) for v in (512, 1024, 32 * 1024, 2**20, 1.5 * 2**30)] == [
+        "512 B", "1 KiB", "32 KiB", "1 MiB", "1.5 GiB"]
+    assert human_bytes(1000 * 1024) == "1000 KiB"   # not '1e+03 KiB'
+    assert human_bytes(1536) == "1.5 KiB"

@@ -53,6 +53,8 @@ class FigureContext:
     not_drawn: dict[str, Counter[str]] = field(default_factory=dict)
     merged: dict[str, int] = field(default_factory=dict)
     renders: list[RenderInfo] = field(default_factory=list)   # every render made, in order
+    # A list: every saved figure is kept open in it (for tests to measure); None: closed.
+    kept_figures: list[Any] | None = None
 
     @property
     def runs_csv(self) -> Path:
@@ -89,25 +91,57 @@ def render_scene(ctx: FigureContext, scene: Scene, method: str, N: Any,
     return img, info
 
 
-def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFrame:
-    """The ``ok`` rows of runs.csv holding the columns ``need`` (else ``ResultsMissing``).
+# The columns ``tables.load_frame`` needs to label a row's experiment (every runs.csv the
+# harness writes has them).
+FRAME_COLUMNS = ("method", "knob", "knob_value", "params", "scene", "scene_params", "rayset",
+                 "rayset_params", "status", "date")
+OTHER_SET = "of other machines, commits or trees (reported apart)"
 
-    Optional columns may be absent; ``status`` (when present) filters to ``ok`` rows.
+
+def experiment_frame(results_dir: Path, what: str = "figures") -> tuple[pd.DataFrame, int]:
+    """The rows every figure draws from, and how many rows runs.csv holds in all.
+
+    The rows come from ``tables.load_frame``, so that figures and tables agree on which rows
+    form one experiment and on its labels (``scene_label``, ``rayset_label``: the scene and
+    the ray set with their parameters); where ``load_frame`` keeps only one consistent set
+    (one machine and commit), the rows it leaves out are the difference of the two counts.
     """
-    path = ctx.runs_csv
+    from ..results import read_rows
+    from ..tables import load_frame
+
+    path = Path(results_dir) / "runs.csv"
     if not path.exists():
         raise ResultsMissing(f"{what}: {path} not found; {SUITE_HINT}")
-    df = pd.read_csv(path)
+    rows = read_rows(path)
+    have = set(rows[0]) if rows else set()
+    missing = [c for c in FRAME_COLUMNS if c not in have]
+    if rows and missing:
+        raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing)}, which "
+                             f"label a row's experiment; {SUITE_HINT}")
+    df = load_frame(Path(results_dir))
+    return df, len(rows)
+
+
+def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFrame:
+    """The ``ok`` rows of runs.csv holding the columns ``need`` (else ``ResultsMissing``),
+    as ``experiment_frame`` gives them (with ``scene_label`` and ``rayset_label``).
+
+    Optional columns may be absent; every row not returned is counted in ``ctx.not_drawn``
+    by reason.
+    """
+    path = ctx.runs_csv
+    df, total = experiment_frame(ctx.results_dir, what)
     missing = [c for c in need if c not in df.columns]
-    if missing:
-        raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing)}; "
+    if df.empty or missing:
+        raise ResultsMissing(f"{what}: {path} has no column(s) {', '.join(missing or need)}; "
                              f"{SUITE_HINT}")
-    ctx.rows_read[what] = len(df)
+    ctx.rows_read[what] = total
     dropped = ctx.not_drawn.setdefault(what, Counter())
-    if "status" in df.columns:
-        bad = df["status"].astype(str) != "ok"
-        dropped.update(df.loc[bad, "status"].astype(str))
-        df = df[~bad]
+    if total > len(df):
+        dropped[OTHER_SET] += total - len(df)
+    bad = df["status"].astype(str) != "ok"
+    dropped.update(df.loc[bad, "status"].astype(str))
+    df = df[~bad]
     for c in need:
         if c not in ("method", "knob", "scene", "rayset", "params", "status", "reason"):
             has = pd.to_numeric(df[c], errors="coerce").notna()
@@ -141,7 +175,7 @@ def level_column(df: pd.DataFrame) -> pd.Series:
 def bytes_per_micro_triangle(ctx: FigureContext) -> tuple[float, str]:
     """Stored bytes per micro-triangle and its source (harness/units.py), from the results."""
     path = ctx.runs_csv
-    df = pd.read_csv(path, dtype=str) if path.exists() else None
+    df = experiment_frame(ctx.results_dir)[0] if path.exists() else None
     return _bytes_per_tri(df, str(path))
 
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..tables import load_frame
 from ..tables_cache import cache_frame
-from .common import FigureContext, ResultsMissing
-from .plots import footnote, panel_grid
-from .style import method_color, save_figure
+from .common import OTHER_SET, FigureContext, ResultsMissing, experiment_frame
+from .layout import finish_axes, title_of
+from .plots import ERROR_BAR_NOTE, error_bars, paged_plot, speed_range
+from .style import method_color, plt
 
 NAME = "plot_cache"
 _ORDER_STYLE = {"tiles": "-", "given": "-.", "shuffled": "--"}
@@ -34,15 +34,17 @@ def make(ctx: FigureContext) -> list[Path]:
     if not ctx.runs_csv.exists():
         raise ResultsMissing(f"{NAME}: {ctx.runs_csv} not found; run `dispbench bench "
                              "--suite cache` (or `make bench`) first")
-    frame = load_frame(ctx.results_dir)
+    frame, total = experiment_frame(ctx.results_dir, NAME)
     ok = cache_frame(frame)
     if not ok.empty:
         ok = ok[(ok["method"] != "cache") | (ok["budget_key"] <= 1.0)]
     if ok.empty or not (ok["method"] == "cache").any():
         raise ResultsMissing(f"{NAME}: no ok `cache` rows with budget_fraction in "
                              f"{ctx.runs_csv}; run `dispbench bench --suite cache` first")
-    ctx.rows_read[NAME] = len(frame)
+    ctx.rows_read[NAME] = total
     tally = ctx.not_drawn.setdefault(NAME, Counter())
+    if total > len(frame):
+        tally[OTHER_SET] += total - len(frame)
     bad = frame["status"].astype(str) != "ok"
     tally.update(frame.loc[bad, "status"].astype(str))
     other = int((~bad).sum()) - len(cache_frame(frame))
@@ -60,8 +62,9 @@ def make(ctx: FigureContext) -> list[Path]:
                          index=ok.index, dtype=bool)
     ok = _drop(ok, ~in_panel, "references with no cache run on the same scene, N, rays and "
                "threads", tally)
-    fig, axes = panel_grid(keys, h=3.1)
-    for ax, key in zip(axes, keys, strict=True):
+    ok = speed_range(ok)
+
+    def draw(ax: plt.Axes, key: tuple[object, ...], _: object) -> None:
         g = ok[(ok["scene_label"] == key[0]) & (ok["N"] == key[1]) & (ok["rays"] == key[2])
                & (ok["threads"] == key[3])]
         c = g[g["method"] == "cache"]
@@ -71,6 +74,9 @@ def make(ctx: FigureContext) -> list[Path]:
             ax.plot(100 * s.index, s.values, ls=_ORDER_STYLE.get(order, ":"),
                     marker="o" if start == "cold" else "s", mfc="none" if start == "kept" else None,
                     color=method_color("cache"), label=f"cache {start}, {order}")
+            error_bars(ax, 100 * s.index, go.groupby("budget_key")["mrays_lo"].min()
+                       .reindex(s.index), go.groupby("budget_key")["mrays_hi"].max()
+                       .reindex(s.index), method_color("cache"))
         orders = set(c["order"])
         refs = g[g["method"] != "cache"]
         off = ~refs["order"].isin(orders)
@@ -80,11 +86,11 @@ def make(ctx: FigureContext) -> list[Path]:
             ctx.merged[NAME] = ctx.merged.get(NAME, 0) + len(gr) - 1
             ax.axhline(gr["mrays"].median(), color=method_color(str(m)), lw=1,
                        ls=_ORDER_STYLE.get(order, ":"), label=f"{m}, {order}")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(f"{key[0]} / N = {key[1]:g} / {key[2]} / {key[3]:g} thread(s)", fontsize=9)
-        ax.set_xlabel("budget (% of the whole tessellation)")
-        ax.set_ylabel("Mrays/s")
-    fig.suptitle("Geometry cache: speed against budget")
-    footnote(fig, axes, ctx, NAME, "Horizontal lines: the reference methods on the same rays.")
-    return save_figure(fig, NAME, ctx)
+        th = f"{key[3]:g} thread{'s' if key[3] != 1 else ''}"
+        finish_axes(ax, title_of((key[0], f"N = {key[1]:g}, {key[2]}, {th}")),
+                    "budget (% of the whole tessellation)", "Mrays/s")
+
+    return paged_plot(ctx, NAME, [(k, None) for k in keys], draw,
+                      "Geometry cache: speed against budget",
+                      ["Horizontal lines: the reference methods on the same rays. "
+                       + ERROR_BAR_NOTE], h=3.1)

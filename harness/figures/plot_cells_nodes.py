@@ -16,18 +16,9 @@ from pathlib import Path
 import pandas as pd
 
 from .common import FigureContext, ResultsMissing, load_runs
-from .plots import (
-    Quiet,
-    finish_axes,
-    footnote,
-    panel_grid,
-    panel_groups,
-    series,
-    swept_levels,
-    title_of,
-    with_level,
-)
-from .style import save_figure
+from .layout import finish_axes, title_of
+from .plots import Quiet, paged_plot, panel_groups, series, swept_levels, with_level
+from .style import plt
 
 NAME = "plot_cells_nodes_vs_n"
 # The per-ray work of each method: the runs.csv counter columns summed.
@@ -71,15 +62,16 @@ def make(ctx: FigureContext) -> list[Path]:
         raise ResultsMissing(f"{NAME}: no ok rows of {', '.join(WORK)} with their counters "
                              f"in {ctx.runs_csv}; {HINT}")
     groups = panel_groups(with_level(df, ctx, NAME), ("scene_label", "rayset_label"))
-    fig, axes = panel_grid([k for k, _ in groups], h=3.1)
-    for ax, (key, g) in zip(axes, groups, strict=True):
+
+    def draw(ax: plt.Axes, key: tuple[str, ...], g: pd.DataFrame) -> None:
         for m in WORK:
             gm = g[g["method"].astype(str) == m]
             series(ax, gm, "N", "work", ctx, NAME, LABEL.get(m, ""))
             if m == "hier":
                 series(ax, gm, "N", "cells", Quiet(ctx), NAME, " (cells)", ls="--", marker=".")
         finish_axes(ax, title_of(key), "N", "tests per ray (mean)", x_values=swept_levels(g))
-    fig.suptitle("Work per ray against N: cells (direct), steps (march), tests (hier)")
-    footnote(fig, axes, ctx, NAME, "Counters do not depend on the thread count; rows at "
-             "several thread counts share a point.")
-    return save_figure(fig, NAME, ctx)
+
+    return paged_plot(ctx, NAME, groups, draw,
+                      "Work per ray against N: cells (direct), steps (march), tests (hier)",
+                      ["Counters do not depend on the thread count; rows at several thread "
+                       "counts share a point."], h=3.1)

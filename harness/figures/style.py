@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import matplotlib
 
@@ -40,8 +41,12 @@ RC: dict[str, object] = {
 
 # Fixed colours for the project's methods, so a method looks the same in every plot.
 METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c",
-                                  "hier": "#ff7f0e", "hierstore": "#9467bd"}
-_EXTRA = ["#8c564b", "#17becf", "#e377c2", "#7f7f7f", "#bcbd22"]
+                                  "hier": "#ff7f0e", "hierstore": "#9467bd",
+                                  "cache": "#8c564b"}
+# Colours and marks for any other method (a plug-in), none of them a built-in's colour.
+_EXTRA = ["#17becf", "#e377c2", "#7f7f7f", "#bcbd22", "#393b79", "#637939", "#843c39",
+          "#7b4173"]
+_EXTRA_MARKERS = ["D", "X", "*", "h", "p", "<", ">", "d"]
 
 
 # Marks per method. direct is drawn wide and translucent beneath the others, so that where
@@ -52,13 +57,25 @@ METHOD_MARKS: dict[str, dict[str, object]] = {
     "march": {"marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
     "hier": {"marker": "v", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
     "hierstore": {"marker": "P", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
+    "cache": {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
 }
-_EXTRA_MARK = {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+
+
+def _name_hash(name: str) -> int:
+    # crc32, not hash(): Python salts str hashes per process, and a plug-in must look the
+    # same in every run and every figure.
+    return zlib.crc32(name.encode("utf-8"))
 
 
 def method_style(name: str) -> dict[str, object]:
-    """Colour and marks of a method's lines (matplotlib keyword arguments)."""
-    return {"color": method_color(name), **METHOD_MARKS.get(name, _EXTRA_MARK)}
+    """Colour and marks of a method's lines (matplotlib keyword arguments): fixed for the
+    built-in methods; for any other name (a plug-in) derived from the name alone, so that it
+    is the same in every figure and every run (8 colours x 8 markers)."""
+    if name in METHOD_MARKS:
+        return {"color": method_color(name), **METHOD_MARKS[name]}
+    marker = _EXTRA_MARKERS[(_name_hash(name) // len(_EXTRA)) % len(_EXTRA_MARKERS)]
+    return {"color": method_color(name), "marker": marker, "ms": 4.5, "lw": 1.4,
+            "alpha": 1.0, "zorder": 3}
 
 
 def apply_style() -> None:
@@ -71,18 +88,21 @@ def method_color(name: str) -> str:
     """The colour of a method: fixed for the built-in ones, stable by name for others."""
     if name in METHOD_COLORS:
         return METHOD_COLORS[name]
-    return _EXTRA[sum(map(ord, name)) % len(_EXTRA)]
+    return _EXTRA[_name_hash(name) % len(_EXTRA)]
 
 
 class _Target(Protocol):
     out_dir: Path
     formats: tuple[str, ...]
     dpi: int | None
+    kept_figures: list[Any] | None
 
 
-def save_figure(fig: plt.Figure, name: str, ctx: _Target) -> list[Path]:
+def save_figure(fig: plt.Figure, name: str, ctx: _Target, tight: bool = True) -> list[Path]:
     """Write ``fig`` as ``<ctx.out_dir>/<name>.<fmt>`` for each of ``ctx.formats`` (PNG and
-    PDF by default), close it, return the paths."""
+    PDF by default), close it (or, where ``ctx.kept_figures`` is a list, keep it open there,
+    for a test to measure), return the paths. ``tight`` crops the page to what is drawn
+    (the pinned style's default); without it, the page is the figure's size."""
     out = Path(ctx.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -90,7 +110,12 @@ def save_figure(fig: plt.Figure, name: str, ctx: _Target) -> list[Path]:
         p = out / f"{name}.{fmt}"
         # No creation date or producer, so that an unchanged figure regenerates identically.
         meta = {"Software": None} if fmt == "png" else {"CreationDate": None, "Producer": None}
-        fig.savefig(p, metadata=meta, dpi=ctx.dpi if fmt == "png" else None)
+        with matplotlib.rc_context({} if tight else {"savefig.bbox": "standard"}):
+            fig.savefig(p, metadata=meta, dpi=ctx.dpi if fmt == "png" else None)
         paths.append(p)
-    plt.close(fig)
+    kept = getattr(ctx, "kept_figures", None)
+    if kept is not None:
+        kept.append(fig)
+    else:
+        plt.close(fig)
     return paths
