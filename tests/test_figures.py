@@ -562,8 +562,15 @@ def _texts(fig) -> list:
             continue
         out += [ax.title, ax.xaxis.label, ax.yaxis.label, *ax.texts]
         for axis in (ax.xaxis, ax.yaxis):
-            out += list(axis.get_majorticklabels()) + list(axis.get_minorticklabels())
+            out += _drawn_tick_labels(axis)
     return [t for t in out if t.get_visible() and t.get_text().strip()]
+
+
+def _drawn_tick_labels(axis) -> list:
+    # Exactly the ticks matplotlib draws (major and minor, inside the view): its own
+    # selection, not the code under test's.
+    return [lab for tick in axis._update_ticks() for lab in (tick.label1, tick.label2)
+            if lab.get_visible() and lab.get_text().strip()]
 
 
 def _overlaps(fig) -> list[tuple[str, str]]:
@@ -620,9 +627,7 @@ def test_plot_is_readable_at_100_percent(four_scene_figures: dict, name: str) ->
 
 
 def _tick_texts(ax, axis: str) -> list[str]:
-    a = ax.xaxis if axis == "x" else ax.yaxis
-    return [t.get_text() for t in a.get_majorticklabels() + a.get_minorticklabels()
-            if t.get_visible() and t.get_text().strip()]
+    return [t.get_text() for t in _drawn_tick_labels(ax.xaxis if axis == "x" else ax.yaxis)]
 
 
 @pytest.mark.parametrize("name", ALL_PLOTS)
@@ -777,3 +782,10 @@ def test_bytes_ticks_are_iec() -> None:
         "512 B", "1 KiB", "32 KiB", "1 MiB", "1.5 GiB"]
     assert human_bytes(1000 * 1024) == "1000 KiB"   # not '1e+03 KiB'
     assert human_bytes(1536) == "1.5 KiB"
+
+
+def test_tick_numbers_are_plain() -> None:
+    from dispbench.harness.figures.layout import plain_number
+
+    assert [plain_number(x) for x in (1000, 4096, 0.05, 2.5, 5e-6, 1e-7, 2.5e-4)] == [
+        "1000", "4096", "0.05", "2.5", "5×10⁻⁶", "10⁻⁷", "2.5×10⁻⁴"]

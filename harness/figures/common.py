@@ -154,6 +154,20 @@ def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFr
     return df.copy()
 
 
+def method_variant(method: str, knob: str, params: Any) -> str:
+    """The method with the parameters that make it another configuration, not another
+    point of its sweep: ``cache budget_fraction=0.05 keep=True``; plain ``direct`` when it
+    has none (the knob, the thread count and N are the sweep's axes, not the variant's)."""
+    try:
+        p = json.loads(params) if isinstance(params, str) and params else {}
+    except json.JSONDecodeError:
+        p = {}
+    if not isinstance(p, dict):
+        p = {}
+    extra = {k: v for k, v in p.items() if k not in (knob, "threads", "N")}
+    return " ".join([str(method), *(f"{k}={v}" for k, v in sorted(extra.items()))])
+
+
 def level_column(df: pd.DataFrame) -> pd.Series:
     """The detail level N of each row: knob_value where knob is N, else params' "N"."""
     N = pd.Series(np.nan, index=df.index, dtype=float)

@@ -135,15 +135,24 @@ def save_pages(figs: Sequence[plt.Figure], name: str, ctx: Any) -> list[Path]:
 
 
 # -- ticks -------------------------------------------------------------------------------------
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075"
+                             "\u2076\u2077\u2078\u2079")
+
+
 def plain_number(t: float) -> str:
-    """A tick value as people write it: 1000 (not 1e+03), 0.05, 2.5."""
+    """A tick value as people write it: 1000 (not 1e+03), 0.05, 2.5; below 0.001 as a power
+    of ten in plain text, 5×10⁻⁶ (never 5.0e-06)."""
     if t == 0:
         return "0"
     a = abs(t)
     if a >= 1:
         return f"{t:.0f}" if a >= 100 or float(t).is_integer() else f"{t:.3g}"
-    text = f"{t:.3g}"
-    return text if "e" not in text else f"{t:.1e}"
+    if a >= 1e-3:
+        return f"{t:.3g}"
+    exp = math.floor(math.log10(a) + 1e-9)
+    mant = f"{t / 10.0 ** exp:.2g}"
+    power = f"10{str(exp).translate(_SUPERSCRIPT)}"
+    return power if mant == "1" else (f"-{power}" if mant == "-1" else f"{mant}\u00d7{power}")
 
 
 def _axis(ax: plt.Axes, axis: str) -> Any:
@@ -199,10 +208,11 @@ def value_ticks(ax: plt.Axes, axis: str) -> None:
 
 
 def bytes_ticks(ax: plt.Axes, axis: str, max_ticks: int = 6) -> None:
-    """A log axis of bytes with ticks at powers of two a whole number of bits apart (1, 2, 5,
-    10, 20 bits: 1 KiB, 32 KiB, 1 MiB, ...), written in IEC units on every tick; a range
-    under two octaves is widened to the powers of two around it (and halves added), so that
-    every panel has at least two labelled ticks."""
+    """A log axis of bytes with ticks at powers of two a whole number of bits apart (1, 2, 4,
+    5, 10, 20 bits: 1 KiB, 32 KiB, 1 MiB, ...; the fewest bits that give at most six),
+    written in IEC units on every tick; a range under two octaves is widened to the powers
+    of two around it (and halves added), so that every panel has at least two labelled
+    ticks."""
     a = _axis(ax, axis)
     lo, hi = _lim(ax, axis)
     if not (lo > 0 and hi > lo):
@@ -213,7 +223,7 @@ def bytes_ticks(ax: plt.Axes, axis: str, max_ticks: int = 6) -> None:
                                                math.floor(math.log2(lo)) + 1)
         lo, hi = 2.0 ** k0, 2.0 ** k1
         (ax.set_xlim if axis == "x" else ax.set_ylim)(lo, hi)
-    for step in (1, 2, 5, 10, 20, 30):
+    for step in (1, 2, 4, 5, 10, 20, 30):
         ks = [k for k in range(k0, k1 + 1) if k % step == 0]
         if len(ks) <= max_ticks:
             break
@@ -346,6 +356,16 @@ def _touch(a: Bbox, b: Bbox, pad: float = PAD_PX) -> bool:
             and b.y0 < a.y1 + pad)
 
 
+def shown_tick_labels(axis: Any, i: int) -> list[Text]:
+    """The major tick labels of ``axis`` (0: x, 1: y) that are drawn, by value: non-empty and
+    inside the view (matplotlib keeps labels of ticks beyond the limits, undrawn)."""
+    lo, hi = sorted(axis.get_view_interval())
+    tol = 1e-9 * max(abs(lo), abs(hi), 1e-300)
+    out = [lab for lab in axis.get_majorticklabels()
+           if lab.get_text().strip() and lo - tol <= lab.get_position()[i] <= hi + tol]
+    return sorted(out, key=lambda lab: lab.get_position()[i])
+
+
 def fixed_texts(fig: plt.Figure) -> list[Text]:
     """The texts that are never left out: titles, axis labels, legend entries and notes."""
     out: list[Text] = list(fig.texts)   # the figure's title is one of them
@@ -377,8 +397,7 @@ def declutter(fig: plt.Figure, rounds: int = 3) -> int:
         axes = [ax for ax in fig.axes if ax.get_visible()]
         for ax in axes:
             for axis, i in ((ax.xaxis, 0), (ax.yaxis, 1)):
-                labels = [lab for lab in axis.get_majorticklabels() if lab.get_text().strip()]
-                labels.sort(key=lambda lab, i=i: lab.get_position()[i])
+                labels = shown_tick_labels(axis, i)
                 keep_locs, lost = [], False
                 for lab in labels:
                     b = _box(lab, r)

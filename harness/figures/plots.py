@@ -31,6 +31,7 @@ from .common import (
     bytes_per_micro_triangle,
     level_column,
     load_runs,
+    method_variant,
 )
 from .layout import (
     finish_axes,
@@ -69,7 +70,20 @@ def labelled(df: pd.DataFrame) -> pd.DataFrame:
         raise ValueError(f"rows have no {', '.join(missing)}: load them with "
                          "figures.common.load_runs (tables.load_frame)")
     th = pd.to_numeric(df["threads"], errors="coerce") if "threads" in df.columns else 1
-    return df.assign(threads=th)
+    col = {c: (df[c] if c in df.columns else pd.Series("", index=df.index))
+           for c in ("knob", "params")}
+    variant = [method_variant(m, k, p) for m, k, p in
+               zip(df["method"], col["knob"], col["params"], strict=True)]
+    return df.assign(threads=th, variant=variant)
+
+
+def variant_style(variant: str, method: str) -> dict[str, Any]:
+    """A line's style: its method's; a variant of it (other parameters) keeps the method's
+    colour and takes a marker of its own, derived from its name."""
+    st = method_style(method)
+    if variant == method:
+        return st
+    return {**st, "marker": method_style(variant)["marker"]}
 
 
 def with_level(df: pd.DataFrame, ctx: FigureContext, what: str) -> pd.DataFrame:
@@ -130,15 +144,17 @@ def series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, ctx: FigureContext, wh
            label: str = "", by_threads: bool = False, ls: str | None = None,
            marker: str | None = None, styles: dict[float, str] | None = None,
            err: tuple[str, str] | None = None) -> None:
-    """One line per method (and per thread count if ``by_threads``); rows sharing an x are
+    """One line per method variant (and per thread count if ``by_threads``); rows sharing an x are
     merged as their median (counted); non-positive values cannot sit on a log axis (counted).
     ``err`` names the columns of each row's low and high value (the repeats' range): bars
     from the lowest to the highest of the rows merged at an x."""
-    keys = ["method", "threads"] if by_threads and "threads" in g.columns else ["method"]
+    line = "variant" if "variant" in g.columns else "method"
+    keys = [line, "threads"] if by_threads and "threads" in g.columns else [line]
     styles = (styles or thread_styles(g)) if by_threads else {}
     tally = ctx.not_drawn.setdefault(what, Counter())
     for k, gm in g.groupby(keys, sort=True):
         m, th = (k[0], k[1]) if len(keys) == 2 else ((k[0] if isinstance(k, tuple) else k), None)
+        method = str(gm["method"].iloc[0])
         cols = [x, y, *(err or ())]
         s = gm[cols].apply(pd.to_numeric, errors="coerce")
         bad = ~((s[x] > 0) & (s[y] > 0))
@@ -151,7 +167,7 @@ def series(ax: plt.Axes, g: pd.DataFrame, x: str, y: str, ctx: FigureContext, wh
         if dup:
             ctx.merged[what] = ctx.merged.get(what, 0) + dup
         med = s.groupby(x)[y].median().sort_index()
-        st = method_style(str(m))
+        st = variant_style(str(m), method)
         if marker is not None:
             st = {**st, "marker": marker, "ms": 3.0 if marker == "." else st["ms"]}
         line_ls = ls or (styles.get(th, "-") if th is not None else "-")
@@ -179,8 +195,6 @@ def footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: st
     dropped = ctx.not_drawn.get(what, Counter())
     n_out = sum(dropped.values())
     text = f"Drawn: {read - n_out} of {read} rows of {ctx.runs_csv.name}"
-    if page:
-        text += f" (all pages; this is {page})"
     if n_out:
         text += "; not drawn: " + ", ".join(f"{k} {why}" for why, k in sorted(dropped.items()))
     text += "."
@@ -188,11 +202,13 @@ def footnote(fig: plt.Figure, axes: list[plt.Axes], ctx: FigureContext, what: st
         text += (f" {ctx.merged[what]} rows share a point with another row (same N, other "
                  "ray sets or thread counts) and are drawn as the median.")
     lines = [text, *extra]
+    if record:
+        ctx.notes.append(f"{what}: {' '.join(lines)}")
+    if page:
+        lines[0] = f"{page[0].upper()}{page[1:]}. All pages: {lines[0]}"
     width = note_width(fig)
     handles, labels = legend_entries(axes, thread_keys)
     fit_legend(fig, handles, labels, "\n".join(textwrap.fill(t, width) for t in lines))
-    if record:
-        ctx.notes.append(f"{what}: {' '.join(lines)}")
 
 
 PanelFn = Callable[[plt.Axes, tuple[str, ...], pd.DataFrame], None]
@@ -366,7 +382,7 @@ def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
     def draw(ax: plt.Axes, key: tuple[str, ...], g: pd.DataFrame) -> None:
         # One point per (method, N): direct's memory does not change with N, so points are
         # joined in the order of N, not of memory.
-        for m, gm in g.groupby("method", sort=True):
+        for m, gm in g.groupby("variant", sort=True):
             s = gm.assign(**{c: pd.to_numeric(gm[c], errors="coerce")
                              for c in ("memory_bytes", "t_err_p99")})
             ok = (s["memory_bytes"] > 0) & (s["t_err_p99"] > 0)
@@ -379,7 +395,7 @@ def plot_error_vs_memory(ctx: FigureContext) -> list[Path]:
             s = s.groupby("N")[["memory_bytes", "t_err_p99"]].median().sort_index()
             if len(s):
                 ax.plot(s["memory_bytes"], s["t_err_p99"], label=str(m),
-                        **method_style(str(m)))
+                        **variant_style(str(m), str(gm["method"].iloc[0])))
         refs = sorted({r for r in g["reference"].dropna().astype(str) if r}
                       ) if "reference" in g else []
         ref = ", ".join(refs) or "the scene's reference"
@@ -433,11 +449,11 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
         if (~ok).any():
             tally["with non-positive memory or speed (log axes)"] += int((~ok).sum())
         s = s[ok]
-        for (m, th), gm in s.groupby(["method", "threads"], sort=True):
-            st = method_style(str(m))
+        for (m, th), gm in s.groupby(["variant", "threads"], sort=True):
+            st = variant_style(str(m), str(gm["method"].iloc[0]))
             filled = styles.get(th) == "-"
             ax.scatter(gm["memory_bytes"], gm["mrays_per_s"], color=st["color"],
-                       marker=st["marker"], s=24 if m != "direct" else 48,
+                       marker=st["marker"], s=48 if m == "direct" else 24,
                        facecolors=st["color"] if filled else "none",
                        label=f"{m}, {th:g} thread{'s' if th != 1 else ''}", zorder=3)
             error_bars(ax, gm["memory_bytes"], gm["mrays_lo"], gm["mrays_hi"], st["color"])
