@@ -767,8 +767,12 @@ def test_every_method_gets_a_fixed_style() -> None:
     import subprocess
     import sys
 
-    code = ("from dispbench.harness.figures.style import method_style as m; "
-            "print(m('my_plugin')['color'], m('my_plugin')['marker'])")
+    import dispbench.harness.figures.style as style_module
+
+    # The style module alone (it imports only matplotlib), so the child starts quickly.
+    code = ("import importlib.util as u; s = u.spec_from_file_location('style', "
+            f"{style_module.__file__!r}); m = u.module_from_spec(s); s.loader.exec_module(m); "
+            "print(m.method_style('my_plugin')['color'], m.method_style('my_plugin')['marker'])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, env={**__import__("os").environ, "PYTHONHASHSEED": "7"})
     assert out.stdout.split() == [a["color"], a["marker"]]
@@ -789,3 +793,16 @@ def test_tick_numbers_are_plain() -> None:
 
     assert [plain_number(x) for x in (1000, 4096, 0.05, 2.5, 5e-6, 1e-7, 2.5e-4)] == [
         "1000", "4096", "0.05", "2.5", "5×10⁻⁶", "10⁻⁷", "2.5×10⁻⁴"]
+
+
+def test_gallery_lists_every_page(tmp_path: Path) -> None:
+    from dispbench.harness.figures import write_gallery
+
+    out = tmp_path / "figs"
+    out.mkdir()
+    for stem in ("plot_speed_vs_n", "plot_speed_vs_n_p2", "plot_speed_vs_n_p10"):
+        (out / f"{stem}.png").write_bytes(b"png")
+    text = write_gallery(out).read_text()
+    a, b, c = (text.index(f"({s}.png)") for s in
+               ("plot_speed_vs_n", "plot_speed_vs_n_p2", "plot_speed_vs_n_p10"))
+    assert a < b < c

@@ -8,6 +8,7 @@ render images (cached, ``harness/render.py``); they never run a benchmark sweep.
 from __future__ import annotations
 
 import csv
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -138,6 +139,11 @@ def write_gallery(out_dir: Path) -> Path:
         if png.exists():
             secs = f" ({t['seconds']} s)" if t.get("status") == "ok" else ""
             lines += [f"## {name}{secs}", "", doc, "", f"![{name}]({name}.png)", ""]
+            # Further pages of a plot with more panels than fit one figure.
+            pages = {int(m.group(1)): q for q in out_dir.glob(f"{name}_p*.png")
+                     if (m := re.fullmatch(rf"{re.escape(name)}_p(\d+)", q.stem))}
+            for k in sorted(pages):
+                lines += [f"![{pages[k].stem}]({pages[k].name})", ""]
         else:
             why = t.get("message") or "not generated yet"
             lines += [f"## {name}", "", doc, "", f"Not generated here: {why}", ""]
