@@ -1,24 +1,49 @@
 """The one atomic file writer every floor uses (scene cache, references, raw outputs,
-runs.csv, tables, worker results): write to a temporary file in the target's folder, flush
-it to disk, then ``os.replace`` it into place, so that a reader never sees half a file and an
-interrupted writer leaves the old file (or none)."""
+runs.csv, tables, worker results, the CLI's outputs): write to a temporary file in the
+target's folder, flush it to disk, then ``os.replace`` it into place, so that a reader never
+sees half a file and a failed or interrupted writer (a full disk, Ctrl-C) leaves the old file,
+or none.
+
+The file gets the mode an ordinary ``open(path, "w")`` would give it (0666 less the process's
+umask): the temporary file is created with ``os.open(..., 0o666)``, so the kernel applies the
+umask, where ``tempfile.mkstemp`` would give 0600 whatever the umask.
+"""
 
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
+# Mode asked for when the temporary file is created; the umask is taken off by the kernel.
+FILE_MODE = 0o666
+
+
+def _create_temp(folder: Path, name: str) -> tuple[int, Path]:
+    """A new file beside the target, opened for writing, with a name no other writer holds."""
+    for _ in range(100):
+        tmp = folder / f".{name}.{secrets.token_hex(6)}.tmp"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
+                         FILE_MODE)
+        except FileExistsError:
+            continue
+        return fd, tmp
+    raise FileExistsError(f"{folder}: no free temporary file name for {name!r}")
+
 
 def write_atomic(path: Path | str, write: Callable[[IO[bytes]], Any]) -> None:
-    """Call ``write(f)`` on a binary temporary file beside ``path``, then rename it there."""
+    """Call ``write(f)`` on a binary temporary file beside ``path``, then rename it there.
+
+    Any failure (``OSError`` such as ENOSPC or EACCES, an exception of ``write``, Ctrl-C)
+    removes the temporary file and propagates; ``path`` is then as it was before the call."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = _create_temp(path.parent, path.name)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -26,7 +51,7 @@ def write_atomic(path: Path | str, write: Callable[[IO[bytes]], Any]) -> None:
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
 
 
@@ -36,7 +61,17 @@ def write_text_atomic(path: Path | str, text: str) -> None:
     write_atomic(path, lambda f: f.write(data))
 
 
+def write_bytes_atomic(path: Path | str, data: bytes) -> None:
+    """Write bytes atomically."""
+    write_atomic(path, lambda f: f.write(data))
+
+
 def write_npz_atomic(path: Path | str, compressed: bool = True, **arrays: Any) -> None:
     """Write an npz atomically (compressed unless told otherwise)."""
     save = np.savez_compressed if compressed else np.savez
     write_atomic(path, lambda f: save(f, **arrays))
+
+
+def write_npy_atomic(path: Path | str, array: Any) -> None:
+    """Write one array as ``.npy`` atomically."""
+    write_atomic(path, lambda f: np.save(f, np.asarray(array), allow_pickle=False))

@@ -2,21 +2,60 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from .rays import Rays
+from .validation import check_number, check_points
+
+# Up direction of a Camera that is given none: +z, as the built-in scenes' cameras have it
+# (icosphere, icosphere-smooth, bumpy, pottery, terrain, texture-plane). Mesh files (the
+# ``mesh`` scene, the bunny) are modelled y up and framed with up = +y.
+DEFAULT_UP = (0.0, 0.0, 1.0)
+DEFAULT_FOV_DEG = 40.0
 
 
 @dataclass(frozen=True)
 class Camera:
-    """Eye, look-at point, up vector and vertical field of view in degrees."""
+    """A pinhole camera: ``db.Camera(eye, target, up=(0, 0, 1), fov_deg=40)``.
+
+    ``eye`` is the camera's position and ``target`` the point at the centre of the image, in
+    scene units; ``up`` is the direction that appears upwards in the image (any length, not
+    parallel to ``target - eye``; default +z, as the built-in scenes' cameras, whose ``up``
+    is +z except for mesh files and the bunny, framed +y up); ``fov_deg`` is the *vertical*
+    field of view in degrees, in (0, 180); the horizontal one follows from the image's
+    aspect ratio. A scene's camera is ``scene.meta["camera"]``, a dict of these four fields
+    (``Camera(**scene.meta["camera"])``); ``dispbench render --eye --target --up --fov``
+    replaces its fields. Invalid fields are refused with a ValueError naming the field.
+    """
 
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    fov_deg: float = 40.0
+    up: tuple[float, float, float] = DEFAULT_UP
+    fov_deg: float = DEFAULT_FOV_DEG
+
+    def __post_init__(self) -> None:
+        # Checked, not converted: a scene's meta holds the fields as given, and its key
+        # (hence its cached references) hashes them.
+        eye = check_points("camera.eye", np.reshape(_vec("camera.eye", self.eye), (1, 3)))[0]
+        tgt = check_points("camera.target",
+                           np.reshape(_vec("camera.target", self.target), (1, 3)))[0]
+        up = check_points("camera.up", np.reshape(_vec("camera.up", self.up), (1, 3)))[0]
+        fov = check_number("camera.fov_deg", self.fov_deg)
+        if not 0 < fov < 180:
+            raise ValueError(f"camera.fov_deg: must be in (0, 180) degrees, got {fov:g}")
+        fwd = tgt - eye
+        if not np.any(fwd):
+            raise ValueError(f"camera: eye and target are the same point {eye.tolist()}")
+        if not np.any(up):
+            raise ValueError("camera.up: has zero length")
+        c = np.cross(fwd / np.abs(fwd).max(), up / np.abs(up).max())
+        if np.linalg.norm(c) <= 1e-12:
+            raise ValueError(f"camera.up: {up.tolist()} is parallel to the view direction "
+                             f"(target - eye = {fwd.tolist()})")
 
     def rays(self, width: int, height: int, name: str = "primary",
              jitter: np.ndarray | None = None) -> Rays:
@@ -54,3 +93,28 @@ class Camera:
         """Plain-data form, for scene metadata."""
         return {"eye": list(self.eye), "target": list(self.target), "up": list(self.up),
                 "fov_deg": self.fov_deg}
+
+    @classmethod
+    def fit_sphere(cls, centre: Any, radius: float, view_dir: Any, up: Any = DEFAULT_UP,
+                   fov_deg: float = DEFAULT_FOV_DEG, aspect: float = 1.0) -> Camera:
+        """A camera looking along ``view_dir`` at ``centre``, just far enough back that the
+        sphere (``centre``, ``radius``) fits the view: inside the vertical field of view
+        and, for an image ``aspect`` = width / height below 1, the horizontal one."""
+        c = np.asarray(centre, np.float64)
+        r = check_number("radius", radius, positive=True)
+        d = np.asarray(view_dir, np.float64)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or not np.any(d):
+            raise ValueError(f"view_dir: expected a non-zero finite 3-vector, got {view_dir!r}")
+        d = d / np.linalg.norm(d)
+        half = math.radians(check_number("fov_deg", fov_deg, positive=True)) / 2
+        # The narrower half-angle of the view (horizontal when the image is portrait).
+        half = min(half, math.atan(math.tan(half) * min(1.0, float(aspect))))
+        eye = c - (r / math.sin(half)) * d
+        return cls(tuple(float(x) for x in eye), tuple(float(x) for x in c),
+                   tuple(float(x) for x in up), float(fov_deg))
+
+
+def _vec(name: str, v: Any) -> np.ndarray:
+    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 3:
+        raise ValueError(f"{name}: expected three coordinates (x, y, z), got {v!r}")
+    return np.asarray(v)

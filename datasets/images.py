@@ -1,5 +1,5 @@
-"""Height maps from image files: PNG (8 or 16 bit, normalised to [0, 1]), TIFF and EXR (float,
-as stored).
+"""Height maps from image files: PNG (1, 8 or 16 bit, normalised to [0, 1]), TIFF and EXR
+(float, as stored).
 
 Readers: Pillow for PNG (and other 8/16-bit formats Pillow opens), tifffile for TIFF, OpenEXR
 for EXR. A file's rows are flipped so that the array's row 0 is the image's bottom row: the
@@ -38,8 +38,9 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 def load_height_image(path: str | os.PathLike[str], field: str = "image") -> np.ndarray:
     """The height map in ``path`` as a C-contiguous float64 (H, W) array, row 0 at the bottom.
 
-    8-bit images are divided by 255 and 16-bit ones by 65535; float TIFF and EXR are returned
-    as stored. Errors are ValueErrors naming ``field`` and the file.
+    1-bit images are 0 and 1, 8-bit ones are divided by 255 and 16-bit ones by 65535
+    (float TIFF and EXR are returned
+    as stored). Errors are ValueErrors naming ``field`` and the file.
     """
     p = Path(path)
     if not p.is_file():
@@ -69,7 +70,9 @@ def _read_pillow(p: Path) -> np.ndarray:
     with Image.open(p) as im:
         mode = im.mode
         a = np.asarray(im)
-    if a.dtype == np.uint8 or mode in ("L", "LA", "P", "RGB", "RGBA", "1"):
+    if mode == "1" or a.dtype == np.bool_:  # 1-bit: black 0, white 1 (not 1/255)
+        return a.astype(np.float64)
+    if a.dtype == np.uint8 or mode in ("L", "LA", "P", "RGB", "RGBA"):
         if mode == "P":
             raise ValueError("is a palette image; save the height map as greyscale")
         return a.astype(np.float64) / 255.0

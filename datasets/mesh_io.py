@@ -8,6 +8,9 @@ positions are shared (``Scene``'s uv seam rule keeps the micro-surface closed). 
 are the file's when trimesh loaded them (averaged over the copies of a welded vertex), else
 area-weighted (the sum of the adjacent faces' cross products, as for the built-in scenes). A
 closed mesh wound inwards is turned outwards.
+
+``Scene.from_trimesh`` builds the scene from ``trimesh_arrays``; this module imports neither
+``scene.py`` nor the ``scenes`` package, so that there is no import loop between them.
 """
 
 from __future__ import annotations
@@ -20,9 +23,14 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from .camera import Camera
+from .framing import light_above, numeric_reference, vertex_normals
 from .images import file_sha256, is_image_path
-from .scene import Scene
-from .scenes.common import frame_camera, light_above, numeric_reference, vertex_normals
+from .validation import check_int_array, check_points
+
+# A user mesh is seen from this direction, y up, as most mesh files are modelled.
+MESH_VIEW_DIR = (0.35, -0.45, -1.0)
+MESH_UP = (0.0, 1.0, 0.0)
 
 # Positions closer than this fraction of the bounding-box diagonal are welded into one vertex.
 WELD_REL = 1e-9
@@ -97,14 +105,23 @@ def weld(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     return vw, fw, np.ascontiguousarray(nrm), uv
 
 
-def scene_from_trimesh(mesh: trimesh.Trimesh, displacement: Mapping[str, Any] | None = None,
-                       uv: Any = None, name: str | None = None,
-                       meta: Mapping[str, Any] | None = None) -> Scene:
-    """A Scene from a ``trimesh.Trimesh``: welded by position, normals from the mesh or
-    area-weighted, uv (per vertex of ``mesh``, or per face corner) from ``uv`` or the mesh's
-    texture coordinates; with a camera, a light and, for a closed mesh, an inside point."""
+def trimesh_arrays(mesh: trimesh.Trimesh, uv: Any = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                              trimesh.Trimesh]:
+    """The arrays of a ``Scene`` made from ``mesh``: vertices and faces welded by position
+    (a closed mesh wound inwards turned outwards), per-vertex normals from the mesh or
+    area-weighted, the uv per face corner (from ``uv``, per vertex of ``mesh`` or per corner,
+    or the mesh's own) or None, and the welded mesh as a Trimesh (for ``default_meta``).
+    Refuses, naming the field, a mesh without faces and non-finite or oversized vertices."""
     if not isinstance(mesh, trimesh.Trimesh):
         raise ValueError(f"mesh: expected a trimesh.Trimesh, got {type(mesh).__name__}")
+    if len(mesh.faces) == 0:
+        raise ValueError("mesh: has no faces (an empty Trimesh)")
+    # Before welding, which rounds positions to a grid: NaN or 1e200 would make its keys
+    # garbage and every face degenerate ("no faces"), hiding the real cause.
+    check_points("mesh.vertices", np.asarray(mesh.vertices))
+    check_int_array("mesh.faces", np.asarray(mesh.faces), 0, len(mesh.vertices) - 1,
+                    "vertex index", (None, 3))
     if uv is not None:
         u = np.asarray(uv, np.float64)
         if u.ndim == 2 and u.shape == (len(mesh.vertices), 2):
@@ -115,6 +132,9 @@ def scene_from_trimesh(mesh: trimesh.Trimesh, displacement: Mapping[str, Any] | 
         mesh = mesh.copy()
         mesh.visual = trimesh.visual.TextureVisuals(uv=np.zeros((len(mesh.vertices), 2)))
     v, f, n, corner_uv = weld(mesh)
+    if len(f) == 0:
+        raise ValueError("mesh: every face is degenerate (zero length edges after welding "
+                         f"positions closer than {WELD_REL:g} of the mesh's size)")
     if uv is not None:
         corner_uv = u if len(f) == len(mesh.faces) else None
         if corner_uv is None:
@@ -130,22 +150,22 @@ def scene_from_trimesh(mesh: trimesh.Trimesh, displacement: Mapping[str, Any] | 
         closed_mesh = trimesh.Trimesh(v, f, process=False)
         if corner_uv is not None:
             corner_uv = np.ascontiguousarray(corner_uv[:, ::-1])
-    sc = Scene(v, f, n, displacement=displacement, uv=corner_uv, name=name or "mesh",
-               meta=meta)
-    if not meta:
-        sc.meta.update(default_meta(sc, closed_mesh))
-    return sc
+    return v, f, n, corner_uv, closed_mesh
 
 
-def default_meta(sc: Scene, mesh: trimesh.Trimesh) -> dict[str, Any]:
-    """Camera (looking along -z, y up, as most mesh files are modelled), light, reference and,
-    for a closed mesh, ``closed`` and an ``inside_point``."""
+def default_meta(sc: Any, mesh: trimesh.Trimesh) -> dict[str, Any]:
+    """Camera, light, reference and, for a closed mesh, ``closed`` and an ``inside_point``
+    of the Scene ``sc`` made from ``mesh``. The camera looks along ``MESH_VIEW_DIR`` (mostly
+    -z), y up, as most mesh files are modelled, and is framed so that a bounding sphere of
+    the displaced shell (centred on the bounding box) fits a square image's view."""
     reach = float(max(np.abs(sc.h_lo).max(), np.abs(sc.h_hi).max())
                   * np.linalg.norm(sc.normals, axis=1).max())
+    v = sc.vertices
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    radius = float(np.linalg.norm(v - centre, axis=1).max()) + reach
     meta: dict[str, Any] = {
         "closed": bool(mesh.is_watertight),
-        "camera": frame_camera(sc.vertices, (0.35, -0.45, -1.0), margin=0.85,
-                               extra_radius=reach, up=(0.0, 1.0, 0.0)),
+        "camera": Camera.fit_sphere(centre, radius or 1.0, MESH_VIEW_DIR, up=MESH_UP).as_dict(),
         "light": light_above(sc.vertices, (1.5, 3.0, 2.0)),
         "reference": numeric_reference("a user mesh has no closed form"),
     }

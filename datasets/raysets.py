@@ -23,10 +23,30 @@ from .camera import Camera
 from .rays import Rays
 from .scene import Scene
 from .secondary import offset_extent, spawn
-from .validation import check_finite, check_shape
+from .validation import (
+    MAX_COORD,
+    SEED,
+    Choice,
+    Int,
+    OrNone,
+    Point,
+    Real,
+    check_finite,
+    check_params,
+    check_shape,
+    checked_params,
+)
 
 ORDERS = ("given", "tiles", "shuffled")
 TILE = 8  # pixels on a side of a tile of the "tiles" order
+# Most rays one set may hold: 64 bytes of arrays per ray, so 3.2 GB here (a typo such as
+# count=1e10 is refused instead of exhausting memory).
+MAX_RAYS = 50_000_000
+MAX_IMAGE_SIDE = 16384  # primary rays: largest width or height
+MAX_PER_POINT = 1024    # ao: most rays per hit point
+_ORDER = {"order": Choice(ORDERS), "order_seed": SEED}
+_OFFSET = OrNone(Real(0.0, 1.0, hi_open=True, why="a fraction of the scene size"))
+_COUNT = Int(1, MAX_RAYS)
 
 
 def tile_order(width: int, height: int, tile: int = TILE) -> np.ndarray:
@@ -57,12 +77,17 @@ def reorder(rays: Rays, order: str = "given", order_seed: int = 0,
     raise ValueError(f"order: unknown {order!r}; known: {', '.join(ORDERS)}")
 
 
+@checked_params("ray set 'primary'", width=Int(1, MAX_IMAGE_SIDE),
+                height=Int(1, MAX_IMAGE_SIDE), **_ORDER)
 def primary(scene: Scene, width: int = 640, height: int = 480, order: str = "given",
             order_seed: int = 0) -> Rays:
     """One ray per pixel centre from the scene's camera (``meta["camera"]``), row-major
     unless ``order`` says otherwise."""
     if "camera" not in scene.meta:
         raise ValueError(f"scene {scene.name!r}: meta has no 'camera' for primary rays")
+    if width * height > MAX_RAYS:
+        raise ValueError(f"ray set 'primary': width x height = {width}x{height} is more "
+                         f"than {MAX_RAYS:,} rays")
     rays = Camera(**scene.meta["camera"]).rays(int(width), int(height), name="primary")
     return reorder(rays, order, order_seed, (int(width), int(height)))
 
@@ -94,15 +119,19 @@ def _points(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray]:
     return p, n / ln[:, None]
 
 
+@checked_params("ray set 'shadow'", light=OrNone(Point()), offset=_OFFSET, **_ORDER)
 def shadow(scene: Scene, points: Any, normals: Any, light: Any = None,
            offset: float | None = DEFAULT_OFFSET, order: str = "given",
            order_seed: int = 0) -> Rays:
     """From each hit point (offset by the secondary-ray rule, ``secondary.py``) toward the
     light (``meta["light"]`` unless given), unit directions, t_max just short of the light."""
     p, n = _points(points, normals)
-    L = np.asarray(light if light is not None else scene.meta["light"], np.float64)
-    if L.shape != (3,):
-        raise ValueError(f"light: expected 3 coordinates, got shape {L.shape}")
+    if light is None:
+        if "light" not in scene.meta:
+            raise ValueError(f"ray set 'shadow': scene {scene.name!r} has no meta['light'] "
+                             "(pass light=[x, y, z])")
+        light = Point()("light", scene.meta["light"])
+    L = np.asarray(light, np.float64)
     o, t0 = spawn(p, n, L - p, offset_extent(scene), _offset(scene, offset))
     d = L - o
     dist = np.linalg.norm(d, axis=1)
@@ -128,6 +157,8 @@ def _cosine_dirs(rng: np.random.Generator, n: np.ndarray) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+@checked_params("ray set 'ao'", per_point=Int(1, MAX_PER_POINT),
+                max_distance=Real(0.0, MAX_COORD), seed=SEED, offset=_OFFSET, **_ORDER)
 def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance: float = 0.0,
        seed: int = 0, offset: float | None = DEFAULT_OFFSET, order: str = "given",
        order_seed: int = 0) -> Rays:
@@ -142,6 +173,7 @@ def ao(scene: Scene, points: Any, normals: Any, per_point: int = 1, max_distance
     return reorder(Rays.make(o, d, t0, far, name="ao"), order, order_seed)
 
 
+@checked_params("ray set 'bounce'", seed=SEED, offset=_OFFSET, **_ORDER)
 def bounce(scene: Scene, points: Any, normals: Any, seed: int = 0,
            offset: float | None = DEFAULT_OFFSET, order: str = "given",
            order_seed: int = 0) -> Rays:
@@ -168,6 +200,7 @@ def _sphere_dirs(rng: np.random.Generator, n: int) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
+@checked_params("ray set 'random'", count=_COUNT, seed=SEED, **_ORDER)
 def random(scene: Scene, count: int = 100_000, seed: int = 0, order: str = "given",
            order_seed: int = 0) -> Rays:
     """Incoherent rays: chords between two uniform points of the bounding sphere (1.01 x)."""
@@ -182,6 +215,9 @@ def random(scene: Scene, count: int = 100_000, seed: int = 0, order: str = "give
     return reorder(Rays.make(a, d, name="random"), order, order_seed)
 
 
+@checked_params("ray set 'grazing'", count=_COUNT,
+                max_angle_deg=Real(0.0, 90.0, why="degrees below the tangent plane"), seed=SEED,
+                **_ORDER)
 def grazing(scene: Scene, count: int = 100_000, max_angle_deg: float = 5.0,
             seed: int = 0, order: str = "given", order_seed: int = 0) -> Rays:
     """Rays nearly tangent to the displaced surface: each aims at a random point of the limit
@@ -205,6 +241,7 @@ def grazing(scene: Scene, count: int = 100_000, max_angle_deg: float = 5.0,
     return reorder(Rays.make(S - back * d, d, name="grazing"), order, order_seed)
 
 
+@checked_params("ray set 'inside'", count=_COUNT, seed=SEED, **_ORDER)
 def inside(scene: Scene, count: int = 100_000, seed: int = 0, order: str = "given",
            order_seed: int = 0) -> Rays:
     """Uniform directions from the scene's ``meta["inside_point"]`` (closed scenes only)."""
@@ -244,3 +281,18 @@ def make_rays(name: str, scene: Scene, **params: Any) -> Rays:
     if name not in RAYSETS:
         raise ValueError(f"unknown ray set {name!r}; known: {', '.join(RAYSETS)}")
     return RAYSETS[name].make(scene, **params)
+
+
+def check_rayset_params(name: str, params: Any, where: str | None = None) -> dict[str, Any]:
+    """Check a ray set's parameters without a scene (a suite's ``rays`` tables, when the
+    suite is read): unknown names list the known ones, bad values name the parameter. A
+    hit-based set's ``primary`` table is checked as the primary set's parameters."""
+    if name not in RAYSETS:
+        raise ValueError(f"unknown ray set {name!r}; known: {', '.join(RAYSETS)}")
+    rs = RAYSETS[name]
+    w = where or f"ray set {name!r}"
+    skip = ("primary",) if rs.needs_hits else ()
+    out = check_params(w, rs.make, params, skip=skip)
+    if "primary" in out:
+        out["primary"] = check_rayset_params("primary", out["primary"], f"{w}: primary")
+    return out

@@ -75,6 +75,8 @@ class Scene:
         uv_arr = None
         if uv is not None:
             uv_arr = _check_uv(uv, len(v), len(f))
+        if not isinstance(name, str):
+            raise ValueError(f"name: must be a string, got {name!r}")
         if meta is not None and not isinstance(meta, Mapping):
             raise ValueError(f"meta: must be a dict, got {type(meta).__name__}")
         _check_orientation(v, f, n)
@@ -113,13 +115,22 @@ class Scene:
 
     @classmethod
     def from_trimesh(cls, mesh: Any, displacement: Mapping[str, Any] | None = None,
-                     uv: Any = None, name: str | None = None) -> Scene:
+                     uv: Any = None, name: str | None = None,
+                     meta: Mapping[str, Any] | None = None) -> Scene:
         """A scene from a ``trimesh.Trimesh``: welded by position, normals from the mesh or
         area-weighted, uv (per vertex or (F,3,2) per corner) from ``uv`` or the mesh's own
-        (``dispbench.datasets.mesh_io``)."""
-        from .mesh_io import scene_from_trimesh
+        (``dispbench.datasets.mesh_io``); without ``meta``, a camera framing the mesh, a light
+        and, for a closed mesh, an inside point."""
+        from .mesh_io import default_meta, trimesh_arrays
 
-        return scene_from_trimesh(mesh, displacement=displacement, uv=uv, name=name)
+        if name is not None and not isinstance(name, str):
+            raise ValueError(f"name: must be a string, got {name!r}")
+        v, f, n, corner_uv, welded = trimesh_arrays(mesh, uv)
+        sc = cls(v, f, n, displacement=displacement, uv=corner_uv, name=name or "mesh",
+                 meta=meta)
+        if not meta:
+            sc.meta.update(default_meta(sc, welded))
+        return sc
 
     # -- sizes ---------------------------------------------------------------------------
     @property

@@ -19,6 +19,7 @@ Limits, and why they exist:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -197,3 +198,198 @@ def check_int_array(name: str, a: Any, lo: int, hi: int, what: str = "value",
 def _index(arr: np.ndarray, flat_index: int) -> str:
     idx = np.unravel_index(flat_index, arr.shape) if arr.ndim else ()
     return "".join(f"[{int(i)}]" for i in idx)
+
+
+# -- named parameters (scenes, ray sets, CLI options, suite fields) ---------------------------
+# Each generator declares how its keyword parameters are checked (``checked_params``); the
+# same declaration checks them when a suite is read (``check_params``), before anything runs.
+
+@dataclass(frozen=True)
+class Int:
+    """An integer parameter in [lo, hi] (not a bool, a float or a string)."""
+
+    lo: int
+    hi: int
+
+    def __call__(self, name: str, v: Any) -> int:
+        return check_int(name, v, self.lo, self.hi)
+
+    def describe(self) -> str:
+        return f"integer in [{self.lo}, {self.hi}]"
+
+
+@dataclass(frozen=True)
+class Real:
+    """A finite real parameter in the interval (lo, hi), each end open or closed (None: no
+    bound)."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    why: str = ""
+
+    def __call__(self, name: str, v: Any) -> float:
+        x = check_number(name, v)
+        below = self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo)
+        above = self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi)
+        if below or above:
+            why = f" ({self.why})" if self.why else ""
+            raise ValueError(f"{name}: must be a number in {self.describe_range()}{why}, "
+                             f"got {x:g}")
+        return x
+
+    def describe_range(self) -> str:
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}" \
+               f"{')' if self.hi_open or self.hi is None else ']'}"
+
+    def describe(self) -> str:
+        return f"number in {self.describe_range()}"
+
+
+POSITIVE = Real(0.0, MAX_COORD, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Bool:
+    """A true/false parameter (only bools: 1, "yes" and "true" are refused)."""
+
+    def __call__(self, name: str, v: Any) -> bool:
+        if not isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"{name}: must be true or false, got {v!r}")
+        return bool(v)
+
+    def describe(self) -> str:
+        return "true or false"
+
+
+@dataclass(frozen=True)
+class Choice:
+    """One of a few strings."""
+
+    options: tuple[str, ...]
+
+    def __call__(self, name: str, v: Any) -> str:
+        if not isinstance(v, str) or v not in self.options:
+            raise ValueError(f"{name}: must be one of {', '.join(self.options)}, got {v!r}")
+        return v
+
+    def describe(self) -> str:
+        return "one of " + ", ".join(self.options)
+
+
+@dataclass(frozen=True)
+class FilePath:
+    """A non-empty file path (a str or path-like); whether it exists is the reader's check."""
+
+    def __call__(self, name: str, v: Any) -> str:
+        import os
+
+        if not isinstance(v, (str, os.PathLike)) or not str(v).strip():
+            raise ValueError(f"{name}: must be a non-empty file path, got {v!r}")
+        return str(v)
+
+    def describe(self) -> str:
+        return "file path"
+
+
+@dataclass(frozen=True)
+class Point:
+    """A finite (x, y, z) point, each coordinate at most MAX_COORD in magnitude."""
+
+    def __call__(self, name: str, v: Any) -> list[float]:
+        if isinstance(v, (str, bytes)):
+            raise ValueError(f"{name}: expected three coordinates (x, y, z), got {v!r}")
+        a = as_real_array(name, v)
+        if a.shape != (3,):
+            raise ValueError(f"{name}: expected three coordinates (x, y, z), got {v!r}")
+        return check_points(name, a.reshape(1, 3))[0].tolist()
+
+    def describe(self) -> str:
+        return "point [x, y, z]"
+
+
+@dataclass(frozen=True)
+class Table:
+    """A dict (checked further by whoever reads it, e.g. a displacement spec)."""
+
+    def __call__(self, name: str, v: Any) -> Any:
+        from collections.abc import Mapping
+
+        if not isinstance(v, Mapping):
+            raise ValueError(f"{name}: must be a table (dict), got {v!r}")
+        return v
+
+    def describe(self) -> str:
+        return "table"
+
+
+@dataclass(frozen=True)
+class OrNone:
+    """``inner``, or None (the parameter's default behaviour)."""
+
+    inner: Any
+
+    def __call__(self, name: str, v: Any) -> Any:
+        return None if v is None else self.inner(name, v)
+
+    def describe(self) -> str:
+        return f"{self.inner.describe()} or none"
+
+
+# A seed of numpy's generators and of the noise lattice (non-negative, 63 bits).
+SEED = Int(0, 2**63 - 1)
+
+
+def check_params(where: str, fn: Any, params: Any, skip: tuple[str, ...] = ()) -> dict[str, Any]:
+    """``params`` (keyword parameters of ``fn``) checked against ``fn.param_spec`` (set by
+    ``checked_params``): an unknown name lists the known ones, a bad value names the
+    parameter and the value (``scene 'icosphere': radius: must be a number, got '2'``).
+    Returns the checked values; names in ``skip`` are passed through unchecked."""
+    from collections.abc import Mapping
+
+    if not isinstance(params, Mapping):
+        raise ValueError(f"{where}: parameters must be a table (dict), got {params!r}")
+    spec = getattr(fn, "param_spec", {})
+    bad = sorted(str(k) for k in params if k not in spec and k not in skip)
+    if bad:
+        known = ", ".join(spec) or "none"
+        raise ValueError(f"{where}: unknown parameter(s) {bad}; known: {known}")
+    return {k: v if k in skip else spec[k](f"{where}: {k}", v) for k, v in params.items()}
+
+
+def checked_params(where: str, **spec: Any) -> Any:
+    """Decorator: check a generator's keyword parameters with ``spec`` (name -> checker,
+    e.g. ``radius=POSITIVE``) on every call; an unknown keyword lists the known ones.
+    Positional parameters not in ``spec`` (a scene, points, normals) pass through. The
+    checkers stay on the function as ``param_spec`` for ``check_params``."""
+    import functools
+    import inspect
+
+    def wrap(fn: Any) -> Any:
+        sig = inspect.signature(fn)
+        missing = set(spec) - set(sig.parameters)
+        if missing:
+            raise TypeError(f"{fn.__name__}: spec names no parameter {sorted(missing)}")
+
+        @functools.wraps(fn)
+        def call(*args: Any, **kwargs: Any) -> Any:
+            try:
+                bound = sig.bind(*args, **kwargs)
+            except TypeError as e:
+                unknown = sorted(set(kwargs) - set(sig.parameters))
+                if unknown:
+                    raise ValueError(f"{where}: unknown parameter(s) {unknown}; known: "
+                                     f"{', '.join(spec)}") from None
+                raise ValueError(f"{where}: {e}") from None
+            for k in list(bound.arguments):
+                if k in spec:
+                    bound.arguments[k] = spec[k](f"{where}: {k}", bound.arguments[k])
+            return fn(*bound.args, **bound.kwargs)
+
+        call.param_spec = dict(spec)  # type: ignore[attr-defined]
+        return call
+
+    return wrap

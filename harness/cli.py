@@ -12,13 +12,19 @@ import importlib
 import inspect
 import json
 import sys
+import time
+import traceback
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
-# --amplitude's default, relative to the mesh's bounding-box diagonal.
-DEFAULT_AMPLITUDE_REL = 0.02
+from .cli_common import (
+    add_plugin_option,
+    add_scene_options,
+    image_size,
+    load_plugins,
+    scene_from_args,
+)
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -46,92 +52,36 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_params(items: Sequence[str]) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for it in items:
-        key, sep, val = it.partition("=")
-        if not sep:
-            raise ValueError(f"--param {it!r}: expected KEY=VALUE")
-        try:
-            out[key] = json.loads(val)
-        except json.JSONDecodeError:
-            out[key] = val
-    return out
-
-
-def scene_from_args(args: argparse.Namespace) -> Any:
-    """The scene a ``trace`` or ``render`` command line names: ``--mesh FILE`` (with an
-    optional ``--height`` image) or ``--scene NAME`` with ``--scene-param`` overrides."""
-    from .api import scene
-
-    params = _parse_params(args.scene_param)
-    if args.mesh is None:
-        if args.height is not None:
-            raise ValueError("--height: needs --mesh FILE (a height map displaces a mesh file)")
-        return scene(args.scene, **params)
-    if args.height is not None:
-        amp = args.amplitude
-        if amp is None:  # a fraction of the mesh's size, so any unit works out of the box
-            from ..datasets.mesh_io import read_trimesh
-
-            amp = DEFAULT_AMPLITUDE_REL * float(np.linalg.norm(np.ptp(
-                read_trimesh(args.mesh).vertices, axis=0)))
-        params["displacement"] = {"type": "texture", "image": args.height,
-                                  "amplitude": float(amp), "wrap": args.wrap}
-    elif args.amplitude is not None:
-        raise ValueError("--amplitude: needs --height IMAGE")
-    return scene("mesh", path=args.mesh, **params)
-
-
-def image_size(v: str) -> tuple[int, int]:
-    """``WxH`` (e.g. ``320x240``) as (width, height), for ``--size``."""
-    w, sep, h = v.lower().partition("x")
-    try:
-        size = (int(w), int(h)) if sep else (int(w), int(w))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--size: expected WxH such as 320x240, got {v!r}") \
-            from None
-    if min(size) < 1:
-        raise argparse.ArgumentTypeError(f"--size: both sides must be >= 1, got {v!r}")
-    return size
-
-
-def add_scene_options(s: argparse.ArgumentParser) -> None:
-    """The scene options shared by ``trace`` and ``render``."""
-    s.add_argument("--scene", default="icosphere",
-                   help="built-in scene name (see dispbench list); ignored with --mesh")
-    s.add_argument("--scene-param", action="append", default=[], metavar="KEY=VALUE",
-                   help="scene parameter (repeatable; VALUE is JSON or a string)")
-    s.add_argument("--mesh", metavar="FILE",
-                   help="your own mesh file (OBJ, PLY, STL, glTF, ... anything trimesh reads)")
-    s.add_argument("--height", metavar="IMAGE",
-                   help="height map (PNG 8/16-bit as [0, 1], float TIFF/EXR as stored) over "
-                        "the mesh's uv; needs --mesh")
-    s.add_argument("--amplitude", type=float,
-                   help=f"height of a height-map value of 1, in mesh units (default: "
-                        f"{DEFAULT_AMPLITUDE_REL:g} x the mesh's bounding-box diagonal)")
-    s.add_argument("--wrap", choices=("repeat", "clamp"), default="repeat",
-                   help="height-map addressing outside [0, 1] uv")
-
-
 def _cmd_trace(args: argparse.Namespace) -> int:
     from ..datasets import Camera
+    from ..datasets.atomic import write_npz_atomic
     from .api import method
 
     sc = scene_from_args(args)
+    if "camera" not in sc.meta:
+        raise ValueError(f"trace: scene {sc.name!r} has no meta['camera'] for primary rays")
     m = method(args.method, N=args.N, threads=args.threads)
-    m.prepare(sc)
+    t0 = time.perf_counter()
+    stats = m.prepare(sc)
+    build_s = time.perf_counter() - t0
     rays = Camera(**sc.meta["camera"]).rays(*args.size)
+    t0 = time.perf_counter()
     hits = m.trace(rays)
+    trace_s = time.perf_counter() - t0
     summary = {
-        "scene": sc.name, "method": args.method, "N": args.N, "rays": len(rays),
+        "scene": sc.name, "method": args.method, "N": args.N, "threads": args.threads,
+        "rays": len(rays), "build_s": round(build_s, 6), "trace_s": round(trace_s, 6),
+        "mrays_per_s": round(len(rays) / trace_s / 1e6, 3) if trace_s > 0 else None,
         "hit_fraction": float(hits.hit.mean()), "memory_bytes": m.memory_bytes(),
-        **{f"mean_{k}": float(v.mean()) for k, v in hits.counters.items()}, **hits.stats,
+        "micro_triangles": int(getattr(stats, "micro_triangles", 0) or 0),
+        **{f"mean_{k}": float(np.mean(v)) for k, v in hits.counters.items()}, **hits.stats,
     }
-    print(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2, default=str))
     if args.out:
-        np.savez_compressed(args.out, t=hits.t, prim=hits.prim, bary=hits.bary,
-                            normal=hits.normal)
+        # Atomic: a full disk or a killed run leaves no (empty or half) archive behind.
+        write_npz_atomic(args.out, t=hits.t, prim=hits.prim, bary=hits.bary,
+                         normal=hits.normal,
+                         **{f"counter_{k}": np.asarray(v) for k, v in hits.counters.items()})
     return 0
 
 
@@ -160,19 +110,25 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``dispbench`` command."""
     p = argparse.ArgumentParser(prog="dispbench", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true",
+                   help="on an error, show the Python traceback instead of one line")
     sub = p.add_subparsers(dest="cmd", required=True)
 
     s = sub.add_parser("list", help="list methods, scenes (with parameters) and ray sets")
+    add_plugin_option(s)
     s.set_defaults(fn=_cmd_list)
 
     s = sub.add_parser("trace", help="trace a scene's primary rays with one method")
     add_scene_options(s)
     s.add_argument("--method", default="direct", help="method name (see dispbench list)")
+    add_plugin_option(s)
     s.add_argument("--N", type=int, default=16, help="detail level")
     s.add_argument("--threads", type=int, default=0, help="threads (0: all cores)")
     s.add_argument("--size", type=image_size, default="256x256", metavar="WxH",
                    help="primary rays: one per pixel of a W x H image from the scene camera")
-    s.add_argument("--out", help="write the hits (t, prim, bary, normal) to this .npz")
+    s.add_argument("--out", metavar="FILE.npz",
+                   help="write the hits (t, prim, bary, normal) and the counters "
+                        "(counter_NAME) to this .npz")
     s.set_defaults(fn=_cmd_trace)
 
     for mod in SUBCOMMAND_MODULES:
@@ -182,14 +138,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _os_error(e: OSError) -> str:
+    """One line naming the path and the cause: ``cannot write 'x/runs.csv': No space left
+    on device``."""
+    cause = e.strerror or str(e)
+    paths = [p for p in (e.filename, e.filename2) if p is not None]
+    where = " -> ".join(repr(str(p)) for p in paths)
+    return f"{where}: {cause}" if where else cause
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; bad input exits with status 2 and a one-line reason."""
+    """Entry point. Bad input exits with status 2 and a one-line reason naming the field; a
+    file-system error (a read-only or full results folder, a missing file) with status 1
+    and one line naming the path and the cause. ``--debug`` shows the traceback instead."""
     args = build_parser().parse_args(argv)
     try:
+        load_plugins(getattr(args, "plugin", None))
         return int(args.fn(args))
     except (ValueError, RuntimeError, MemoryError) as e:
+        if args.debug:
+            traceback.print_exc()
         print(f"dispbench: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:
+        if args.debug:
+            traceback.print_exc()
+        print(f"dispbench: error: {_os_error(e)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .cli_common import add_plugin_option
+
 
 def _cmd_figures(args: argparse.Namespace) -> int:
     from .figures import FIGURES, FigureContext, run_figures
@@ -45,4 +47,5 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--threads", type=int, default=0, help="threads (0: all cores)")
     s.add_argument("--quiet", action="store_true", help="no progress bars")
     s.add_argument("--no-cache", action="store_true", help="re-render even if cached")
+    add_plugin_option(s)
     s.set_defaults(fn=_cmd_figures)

@@ -30,6 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..datasets.atomic import write_text_atomic
+from .cli_common import add_plugin_option, positive_int
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
@@ -168,6 +169,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
         return row
     requested = rays
     sc = scene(scene_name)
+    check_closed(sc, scene_name)
     levels = _levels(level, sc.num_faces, scene_name)
     targets = None
     if family == "vertices":
@@ -241,10 +243,36 @@ def write_table(out: Path, md: Path) -> None:
                      f"{r['method']} | {r['rays']:,} | "
                      f"{r['misses']:,} | {status} | {r['build_s']:.1f} | {r['trace_s']:.1f} | "
                      f"{r['threads']} | {r.get('code', 'unknown')} |")
-    md.write_text("\n".join(lines) + "\n")
+    write_text_atomic(md, "\n".join(lines) + "\n")
+
+
+def check_closed(sc: Any, name: str) -> None:
+    """Leak rays start inside the scene: refuse an open one (or one without an inside
+    point) with the reason, before anything is traced."""
+    if not sc.meta.get("closed") or "inside_point" not in sc.meta:
+        raise ValueError(f"--scene {name!r}: the leak benchmark needs a closed scene with "
+                         f"meta['inside_point'], and {name!r} is "
+                         f"{'closed but has no inside point' if sc.meta.get('closed') else 'open'}"
+                         f" (closed scenes: {', '.join(SCENES)})")
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """Every scene, level and method of the command line, before any row runs."""
+    from ..datasets.validation import MAX_LEVEL, check_int
+    from ..methods import registry
+    from .api import scene
+
+    for m in args.method:
+        registry.get(m)  # ValueError listing the known methods
+    for lv in args.N:
+        if lv != "random":
+            check_int("--N", lv, 1, MAX_LEVEL)
+    for s in args.scene:
+        check_closed(scene(s), s)
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    _check_args(args)
     results = Path(args.results)
     out = results / "leaks"
     out.mkdir(parents=True, exist_ok=True)
@@ -260,14 +288,21 @@ def _cmd(args: argparse.Namespace) -> int:
 
 
 def _level(x: str) -> int | str:
-    return x if x == "random" else int(x)
+    if x == "random":
+        return x
+    try:
+        return int(x)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--N: an integer level or 'random', got {x!r}") \
+            from None
 
 
 def add_parser(sub: Any) -> None:
     """Register ``dispbench leaks``."""
     s = sub.add_parser("leaks", help="count rays from inside closed scenes that miss "
                                      "(resumable; writes results/leaks.md)")
-    s.add_argument("--rays", type=int, default=10_000_000, help="rays per row (10^7)")
+    s.add_argument("--rays", type=positive_int("--rays"), default=10_000_000,
+                   help="rays per row (10^7)")
     s.add_argument("--scene", nargs="+", default=list(SCENES),
                    help=f"closed scenes (default: {' '.join(SCENES)})")
     s.add_argument("--N", nargs="+", type=_level, default=list(LEVELS),
@@ -276,7 +311,9 @@ def add_parser(sub: Any) -> None:
                    help=f"methods (default: {' '.join(METHODS)})")
     s.add_argument("--family", nargs="+", default=list(FAMILIES), choices=FAMILIES,
                    help="uniform directions, and/or rays through the grid vertices")
-    s.add_argument("--threads", type=int, default=2, help="threads per method (default: 2)")
+    s.add_argument("--threads", type=positive_int("--threads", lo=0), default=2,
+                   help="threads per method (default: 2; 0: all cores)")
     s.add_argument("--results", default="results", help="results folder (default: results)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_plugin_option(s)
     s.set_defaults(fn=_cmd)

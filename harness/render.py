@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from ..datasets import Camera, Scene, make_scene, raysets
+from ..datasets.atomic import write_bytes_atomic, write_npy_atomic, write_text_atomic
 from ..methods import registry
 
 # Bump when the shading changes, so that stale cached images are not reused.
@@ -126,25 +127,29 @@ def render_with_info(
         info = RenderInfo(key, int(method.memory_bytes()), int(stats.micro_triangles),
                           float(stats.build_s), trace_s, n_rays, time.perf_counter() - t0,
                           False, params)
-        if cache:
-            cdir.mkdir(parents=True, exist_ok=True)
-            np.save(img_path, img)
-            info_path.write_text(json.dumps({**info.__dict__, "cached": False}, default=str))
+        if cache:  # atomic: a full disk leaves no half image for the next run to load
+            write_npy_atomic(img_path, img)
+            write_text_atomic(info_path, json.dumps({**info.__dict__, "cached": False},
+                                                    default=str))
     if out is not None:
         save_png(img, out)
     return img, info
 
 
 def save_png(img: np.ndarray, path: str | Path) -> Path:
-    """Write an (H, W, 3) float image in [0, 1] as a PNG (matplotlib ``imsave``)."""
+    """Write an (H, W, 3) float image in [0, 1] as a PNG (matplotlib ``imsave``), atomically:
+    a failed write leaves no file (or the old one)."""
+    import io
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    plt.imsave(p, np.clip(img, 0.0, 1.0))
+    buf = io.BytesIO()
+    plt.imsave(buf, np.clip(img, 0.0, 1.0), format=p.suffix.lstrip(".").lower() or "png")
+    write_bytes_atomic(p, buf.getvalue())
     return p
 
 

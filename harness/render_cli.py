@@ -5,6 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 
+from .cli_common import (
+    add_camera_options,
+    add_plugin_option,
+    add_scene_options,
+    camera_from_args,
+    image_size,
+    parse_params,
+    scene_from_args,
+)
 from .render import MODES
 
 
@@ -19,31 +28,32 @@ def _level(v: str) -> int | str:
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from .api import render
-    from .cli import _parse_params, scene_from_args
 
     sc = scene_from_args(args)
+    cam = camera_from_args(args, sc)
     width, height = args.size
-    _, info = render(sc, args.method, width, height, spp=args.spp, seed=args.seed,
+    _, info = render(sc, args.method, width, height, camera=cam, spp=args.spp, seed=args.seed,
                      mode=args.mode, ao_rays=args.ao_rays, threads=args.threads,
                      out=args.out, cache=not args.no_cache, return_info=True, N=args.N,
-                     **_parse_params(args.param))
+                     **parse_params(args.param))
     print(json.dumps({
         "out": args.out, "scene": sc.name, "method": args.method, "N": info.params.get("N"),
         "size": f"{width}x{height}", "spp": args.spp, "seed": args.seed,
         "cached": info.cached, "seconds": round(info.seconds, 3),
         "trace_s": round(info.trace_s, 3), "rays_traced": info.rays_traced,
         "memory_bytes": info.memory_bytes, "micro_triangles": info.micro_triangles,
+        "camera": info.params.get("camera"),
     }, indent=2))
     return 0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``dispbench render``."""
-    from .cli import add_scene_options, image_size
-
     s = sub.add_parser("render", help="render a scene through one method (seeded, cached)")
     add_scene_options(s)
+    add_camera_options(s)
     s.add_argument("--method", default="direct", help="method name (see dispbench list)")
+    add_plugin_option(s)
     s.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="extra method parameter (e.g. step=0.01 for a method without N)")
     s.add_argument("--N", type=_level, default=16,

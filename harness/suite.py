@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..datasets.validation import MAX_LEVEL
+from .suite_checks import check_sweep, read_suite_text
 
 # Ray sets generated from the reference primary hits: they carry the primary set's parameters.
 DERIVED = ("shadow", "ao", "bounce")
@@ -238,7 +239,7 @@ def load_suite(name_or_path: str) -> Suite:
     """Parse a suite file and expand it into jobs (duplicates removed, order kept)."""
     path = suite_path(name_or_path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(read_suite_text(path))
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"suite {path}: {e}") from None
     unknown = set(data) - {"description", "defaults", "sweep", "scene_reference"}
@@ -278,6 +279,7 @@ def load_suite(name_or_path: str) -> Suite:
         raysets = [_named("rayset", r) for r in _list(sw, "raysets", i)]
         methods, scenes, raysets = _sweep_params(sw.get("params", {}), i, methods, scenes,
                                                  raysets)
+        check_sweep(i, methods, scenes, raysets, cfg["rays"])
         threads = _list(sw, "threads", i)
         for th in threads:
             if isinstance(th, bool) or not isinstance(th, int) or th < 1:

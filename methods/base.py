@@ -57,6 +57,9 @@ class Hits:
                                 "nx": self.normal[:, 0], "ny": self.normal[:, 1],
                                 "nz": self.normal[:, 2]}
         if rays is not None:
+            if len(rays) != len(self):
+                raise ValueError(f"rays: {len(rays)} rays for {len(self)} hits (pass the rays "
+                                 "that were traced)")
             p = self.points(rays)
             cols.update(x=p[:, 0], y=p[:, 1], z=p[:, 2])
         cols.update({k: np.asarray(v) for k, v in self.counters.items()})
@@ -143,6 +146,12 @@ class Method(abc.ABC):
         if self.scene is None:
             raise RuntimeError(f"{self.name}: call prepare(scene) before trace()")
         if isinstance(origins, Rays):
+            given = [k for k, v in (("directions", directions), ("t_min", t_min),
+                                    ("t_max", t_max)) if v is not None]
+            if given:  # a Rays carries its own t range: a second one would be ignored
+                raise ValueError(f"{', '.join(given)}: a Rays carries its own directions and "
+                                 "t range; pass Rays.make(origins, directions, t_min, t_max) "
+                                 "or plain arrays, not both")
             rays = origins
         else:
             if directions is None:

@@ -182,7 +182,8 @@ def test_unreadable_mesh_file(tmp_path: Path) -> None:
 def test_bad_scene_parameters() -> None:
     with pytest.raises(ValueError, match=r"scene 'pottery': .*'colour'"):
         make_scene("pottery", colour=1)
-    with pytest.raises(ValueError, match=r"pottery: relief must be in"):
+    with pytest.raises(ValueError, match=r"scene 'pottery': relief: must be a number in "
+                                         r"\[0, 0.025\) \(below half the wall\), got 0.5"):
         make_scene("pottery", use_cache=False, relief=0.5)
     with pytest.raises(ValueError, match=r"unknown scene 'teapot'"):
         make_scene("teapot")

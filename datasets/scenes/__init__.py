@@ -9,7 +9,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from ..mesh_io import file_fingerprints
 from ..scene import Scene
+from ..validation import check_params
 from . import cache
 from .bunny import bunny
 from .icosphere import icosphere
@@ -37,12 +39,10 @@ def make_scene(name: str, use_cache: bool = True, **params: Any) -> Scene:
     if name not in SCENES:
         raise ValueError(f"unknown scene {name!r}; known: {', '.join(sorted(SCENES))}")
     fn = SCENES[name]
-    try:
-        full = cache.full_params(fn, params)
-    except TypeError as e:
-        raise ValueError(f"scene {name!r}: {e}") from None
-    from ..mesh_io import file_fingerprints
-
+    # Checked here, before the cache is looked at: an unknown name lists the known ones, a
+    # bad value names the parameter (``scene 'icosphere': radius: must be a number``).
+    params = check_params(f"scene {name!r}", fn, params)
+    full = cache.full_params(fn, params)
     # Files (a mesh, a height map) enter the key by content, so editing one misses the cache.
     path = cache.cache_path(name, file_fingerprints(full), fn) if use_cache else None
     if path is not None:

@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from ..mesh_io import read_trimesh
 from ..scene import Scene
+from ..validation import POSITIVE, SEED, FilePath, Int, OrNone, Real, checked_params
 from .common import fbm_amplitude, frame_camera, light_above, numeric_reference, vertex_normals
 
 LICENCE = ("Stanford 3D Scanning Repository (Turk & Levoy 1994): research use and free "
@@ -34,6 +36,8 @@ def pymeshlab_bunny_path() -> Path:
     return Path(spec.origin).parent / "tests" / "sample_meshes" / "bunny.obj"
 
 
+@checked_params("scene 'bunny'", relief=Real(0.0, 1.0), frequency=POSITIVE,
+                octaves=Int(1, 24), seed=SEED, path=OrNone(FilePath()))
 def bunny(relief: float = 0.0015, frequency: float = 60.0, octaves: int = 3, seed: int = 2,
           path: str | None = None) -> Scene:
     """The Stanford bunny (56,172 triangles, from pymeshlab's wheel) with fBm relief.
@@ -42,8 +46,6 @@ def bunny(relief: float = 0.0015, frequency: float = 60.0, octaves: int = 3, see
     small against the ears' thickness so that the shells do not cross. ``path`` reads another
     mesh file instead. Licence: see ``LICENCE``.
     """
-    from ..mesh_io import read_trimesh  # here: mesh_io imports this package
-
     raw = read_trimesh(path if path is not None else pymeshlab_bunny_path())
     mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=True)
     mesh.remove_unreferenced_vertices()

@@ -43,10 +43,11 @@ def full_params(fn: Callable[..., Scene], params: dict[str, Any]) -> dict[str, A
 
 def source_hash(fn: Callable[..., Scene]) -> str:
     """Hash of the generator's module and the shared helpers: editing a generator misses."""
+    from .. import framing
     from . import common
 
     h = hashlib.sha256()
-    for mod in (inspect.getmodule(fn), common):
+    for mod in (inspect.getmodule(fn), common, framing):
         try:
             h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
         except (OSError, TypeError):  # no source (frozen install): the version alone

@@ -7,18 +7,20 @@ import trimesh
 
 from ..camera import Camera
 from ..scene import Scene
+from ..validation import POSITIVE, Int, checked_params
+
+# 20 x 4^8 = 1,310,720 faces: the largest subdivision accepted (each level quadruples the
+# faces; 9 and up take minutes and gigabytes before any method runs).
+MAX_SUBDIVISIONS = 8
 
 
+@checked_params("scene 'icosphere'", subdivisions=Int(0, MAX_SUBDIVISIONS), radius=POSITIVE)
 def icosphere(subdivisions: int = 0, radius: float = 1.0) -> Scene:
     """The icosahedron pushed onto its sphere (analytic reference).
 
-    20 faces at ``subdivisions=0`` (x4 per level), vertices at ``radius``, unit radial
+    20 faces at ``subdivisions=0`` (x4 per level, at most 8), vertices at ``radius``, unit radial
     normals, displaced onto the sphere of the same radius.
     """
-    if isinstance(subdivisions, bool) or int(subdivisions) != subdivisions or subdivisions < 0:
-        raise ValueError(f"icosphere: subdivisions must be an integer >= 0, got {subdivisions!r}")
-    if not radius > 0:
-        raise ValueError(f"icosphere: radius must be > 0, got {radius!r}")
     mesh = trimesh.creation.icosphere(subdivisions=int(subdivisions), radius=1.0)
     v = np.asarray(mesh.vertices, np.float64)
     v /= np.linalg.norm(v, axis=1, keepdims=True)  # exactly unit before scaling

@@ -6,10 +6,12 @@ from pathlib import Path
 from typing import Any
 
 from ..scene import Scene
+from ..validation import FilePath, OrNone, Table, checked_params
 
 DEMO = Path(__file__).parent / "data" / "torus.obj"
 
 
+@checked_params("scene 'mesh'", path=OrNone(FilePath()), displacement=OrNone(Table()))
 def mesh(path: str | None = None, displacement: dict[str, Any] | None = None) -> Scene:
     """Your mesh file (OBJ, PLY, STL, glTF, ... as trimesh reads it), optionally displaced.
 
@@ -19,10 +21,10 @@ def mesh(path: str | None = None, displacement: dict[str, Any] | None = None) ->
 
     Named after the file. Cached by the file's content (and the image's), not its path.
     """
-    from ..mesh_io import read_trimesh, scene_from_trimesh
+    from ..mesh_io import read_trimesh
 
-    path = path or str(DEMO)
-    sc = scene_from_trimesh(read_trimesh(path), displacement=displacement,
+    path = str(DEMO) if path is None else path
+    sc = Scene.from_trimesh(read_trimesh(path), displacement=displacement,
                             name=Path(path).stem)
     sc.meta["source"] = str(path)
     return sc

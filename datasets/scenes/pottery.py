@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..scene import Scene
+from ..validation import POSITIVE, SEED, Bool, Int, Real, checked_params
 from .common import fbm_amplitude, frame_camera, light_above, numeric_reference, vertex_normals
 
 # 60 profile samples off the axis x 39 around: 59 quad bands (2 x 39 each) + 2 pole fans
@@ -72,6 +73,9 @@ def lathe(profile: np.ndarray, around: int, bottom_z: float, top_z: float):
     return v, np.concatenate(faces).astype(np.int32)
 
 
+@checked_params("scene 'pottery'",
+                relief=Real(0.0, WALL / 2, hi_open=True, why="below half the wall"),
+                frequency=POSITIVE, octaves=Int(1, 24), seed=SEED, smooth=Bool())
 def pottery(relief: float = 0.012, frequency: float = 14.0, octaves: int = 4, seed: int = 3,
             smooth: bool = True) -> Scene:
     """A lathe-made pot of 4,680 base triangles with fBm relief (meta N = 80, the paper's).
@@ -80,9 +84,6 @@ def pottery(relief: float = 0.012, frequency: float = 14.0, octaves: int = 4, se
     the proven bound of the noise, below half the wall so that the shells of the outer and inner
     walls cannot meet; ``frequency`` in cycles per unit height.
     """
-    if not 0 <= relief < WALL / 2:
-        raise ValueError(f"pottery: relief must be in [0, {WALL / 2}) (half the wall), "
-                         f"got {relief!r}")
     prof = _resample(_profile_curve(), PROFILE_SAMPLES)
     v, f = lathe(prof, AROUND, 0.0, BOTTOM)
     # Outward winding: the enclosed volume is positive.

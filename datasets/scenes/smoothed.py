@@ -7,14 +7,11 @@ import numpy as np
 import trimesh
 
 from ..scene import Scene
+from ..validation import POSITIVE, SEED, Int, Real, checked_params
 from .common import fbm_amplitude, frame_camera, light_above, numeric_reference
+from .icosphere import MAX_SUBDIVISIONS
 
-
-def _check(name: str, subdivisions: int, radius: float) -> None:
-    if isinstance(subdivisions, bool) or int(subdivisions) != subdivisions or subdivisions < 0:
-        raise ValueError(f"{name}: subdivisions must be an integer >= 0, got {subdivisions!r}")
-    if not radius > 0:
-        raise ValueError(f"{name}: radius must be > 0, got {radius!r}")
+_SUBDIVISIONS = Int(0, MAX_SUBDIVISIONS)
 
 
 def _icosahedron(subdivisions: int, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -34,9 +31,9 @@ def _meta(v: np.ndarray, radius: float, bound: float, note: str) -> dict:
     }
 
 
+@checked_params("scene 'icosphere-smooth'", subdivisions=_SUBDIVISIONS, radius=POSITIVE)
 def icosphere_smooth(subdivisions: int = 0, radius: float = 1.0) -> Scene:
     """The icosahedron with the paper's smoothing displacement only (no analytic surface)."""
-    _check("icosphere-smooth", subdivisions, radius)
     v, f, n = _icosahedron(subdivisions, radius)
     return Scene(
         v, f, n, displacement={"type": "smooth"},
@@ -45,6 +42,9 @@ def icosphere_smooth(subdivisions: int = 0, radius: float = 1.0) -> Scene:
     )
 
 
+@checked_params("scene 'bumpy'", subdivisions=_SUBDIVISIONS, radius=POSITIVE,
+                relief=Real(0.0, 0.9, lo_open=True, hi_open=True, why="so that h > -radius"),
+                frequency=POSITIVE, octaves=Int(1, 24), seed=SEED)
 def bumpy(
     subdivisions: int = 0, radius: float = 1.0, relief: float = 0.5, frequency: float = 6.0,
     octaves: int = 3, seed: int = 1,
@@ -55,9 +55,6 @@ def bumpy(
     is a ray from the centre and the shell condition (docs/algorithm.md, section 1) is
     h > -radius: relief 0.5 keeps it at subdivision 0. ``frequency`` is in cycles per radius.
     """
-    _check("bumpy", subdivisions, radius)
-    if not 0 < relief < 0.9:
-        raise ValueError(f"bumpy: relief must be in (0, 0.9) so that h > -radius, got {relief!r}")
     v, f, n = _icosahedron(subdivisions, radius)
     gain = 0.5
     noise = {"type": "noise", "amplitude": fbm_amplitude(relief * radius, octaves, gain),

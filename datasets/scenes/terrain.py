@@ -9,8 +9,13 @@ import numpy as np
 
 from ..camera import Camera
 from ..scene import Scene
+from ..validation import MAX_COORD, POSITIVE, SEED, Int, Real, checked_params
 from .common import numeric_reference
 
+# 2 x 1024^2 = 2,097,152 triangles: the largest grid accepted.
+MAX_CELLS = 1024
+# Largest rendered side of the image the per-face levels are chosen for.
+MAX_IMAGE_SIDE = 16384
 N_CAP = 3162  # the paper's cap on the per-triangle N
 
 
@@ -56,6 +61,11 @@ def detail_levels(scene: Scene, eye: np.ndarray, width: int, height: int, fov_de
     return np.clip(np.rint(k / d), 1, cap).astype(np.int32)
 
 
+@checked_params("scene 'terrain'", cells=Int(2, MAX_CELLS), cell_size=POSITIVE,
+                amplitude=Real(-MAX_COORD, MAX_COORD), frequency=POSITIVE,
+                octaves=Int(1, 24), seed=SEED, eye_height=POSITIVE,
+                width=Int(1, MAX_IMAGE_SIDE), height=Int(1, MAX_IMAGE_SIDE),
+                fov_deg=Real(0.0, 180.0, lo_open=True, hi_open=True))
 def terrain(
     cells: int = 235, cell_size: float = 30.0, amplitude: float = 220.0,
     frequency: float = 1 / 2400, octaves: int = 10, seed: int = 5, eye_height: float = 1.7,
@@ -67,10 +77,6 @@ def terrain(
     from one corner and looks across the terrain; ``meta["N_per_face"]`` holds N per triangle
     from its distance (``detail_levels``), capped at 3,162 as in the paper.
     """
-    if isinstance(cells, bool) or int(cells) != cells or cells < 2:
-        raise ValueError(f"terrain: cells must be an integer >= 2, got {cells!r}")
-    if not cell_size > 0:
-        raise ValueError(f"terrain: cell_size must be > 0, got {cell_size!r}")
     cells = int(cells)
     v, f = grid_mesh(cells, cell_size)
     n = np.tile([0.0, 0.0, 1.0], (len(v), 1))

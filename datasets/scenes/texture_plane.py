@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..scene import Scene
+from ..validation import MAX_COORD, POSITIVE, SEED, Int, Real, checked_params
 from .common import frame_camera, numeric_reference
 from .terrain import grid_mesh
 
@@ -26,6 +27,8 @@ def ridge_step_image(texels: int, seed: int) -> np.ndarray:
     return img
 
 
+@checked_params("scene 'texture-plane'", cells=Int(1, 1024), tiles=POSITIVE,
+                texels=Int(4, 4096), amplitude=Real(-MAX_COORD, MAX_COORD), seed=SEED)
 def texture_plane(cells: int = 16, tiles: int = 4, texels: int = 64, amplitude: float = 0.06,
                   seed: int = 0) -> Scene:
     """A unit square of 2 x cells^2 triangles with a ridge-and-step height map tiled tiles^2.
@@ -33,12 +36,6 @@ def texture_plane(cells: int = 16, tiles: int = 4, texels: int = 64, amplitude: 
     Heights are ``amplitude`` x image (image in [0, 1]); ridges are one texel wide, i.e.
     1 / (tiles x texels) of the side.
     """
-    if isinstance(cells, bool) or int(cells) != cells or cells < 1:
-        raise ValueError(f"texture-plane: cells must be an integer >= 1, got {cells!r}")
-    if not tiles > 0:
-        raise ValueError(f"texture-plane: tiles must be > 0, got {tiles!r}")
-    if isinstance(texels, bool) or int(texels) != texels or texels < 4:
-        raise ValueError(f"texture-plane: texels must be an integer >= 4, got {texels!r}")
     v, f = grid_mesh(int(cells), 1.0 / int(cells))
     n = np.tile([0.0, 0.0, 1.0], (len(v), 1))
     img = ridge_step_image(int(texels), int(seed))
