@@ -11,6 +11,7 @@ umask, where ``tempfile.mkstemp`` would give 0600 whatever the umask.
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
 from collections.abc import Callable
@@ -42,7 +43,11 @@ def write_atomic(path: Path | str, write: Callable[[IO[bytes]], Any]) -> None:
     Any failure (``OSError`` such as ENOSPC or EACCES, an exception of ``write``, Ctrl-C)
     removes the temporary file and propagates; ``path`` is then as it was before the call."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # a file where the folder should be
+        raise NotADirectoryError(errno.ENOTDIR, "a file is in the way of the folder",
+                                 str(_file_in_the_way(path.parent))) from None
     fd, tmp = _create_temp(path.parent, path.name)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -50,9 +55,20 @@ def write_atomic(path: Path | str, write: Callable[[IO[bytes]], Any]) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.filename is None and e.errno is not None:
+            # ENOSPC from write or fsync names no file: name the one being written.
+            raise type(e)(e.errno, e.strerror or os.strerror(e.errno), str(path)) from e
         raise
+
+
+def _file_in_the_way(folder: Path) -> Path:
+    """The nearest ancestor of ``folder`` that exists and is not a folder."""
+    for p in [folder, *folder.parents]:
+        if p.exists():
+            return p
+    return folder
 
 
 def write_text_atomic(path: Path | str, text: str) -> None:
