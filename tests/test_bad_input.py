@@ -262,6 +262,8 @@ SPECS = [
     ("texture-image-nan", {"type": "texture", "image": [[0.0, float("nan")]]},
      r"displacement.image: texel \[0, 1\]"),
     ("texture-image-empty", {"type": "texture", "image": [[]]}, r"displacement.image: expected a 2-D"),
+    ("texture-image-bool", {"type": "texture", "image": [[True, False], [False, True]]},
+     r"displacement.image: must be a real numeric image, got booleans"),
     ("texture-image-strings", {"type": "texture", "image": [["a", "b"]]},
      r"displacement.image: not a numeric"),
     ("texture-wrap-bogus", {"type": "texture", "image": [[0.0]], "wrap": "mirror"},
@@ -521,6 +523,126 @@ for name, text, msg in SUITES:
     add(C(f"suite-{name}", code, msg))
 add(C("suite-good-loads", "s = suite('[[sweep]]\\n' + GOOD_SWEEP); assert len(s.jobs) == 1", OK))
 
+# -- issue 21: silently accepted nonsense, errors that did not name the field -------------------
+add(C("trace-Rays-with-t-bounds", "o, d = centre_rays(4); prepared().trace(Rays.make(o, d), t_min=5, t_max=6)",
+      r"t_min, t_max: a Rays carries its own directions and t range"))
+add(C("trace-Rays-with-directions", "o, d = centre_rays(4); prepared().trace(Rays.make(o, d), d)",
+      r"directions: a Rays carries its own"))
+add(C("png-1bit-as-0-and-1", """
+    from PIL import Image
+    from dispbench.datasets.images import load_height_image
+    p = write("", ".png")
+    Image.fromarray(np.array([[True, False, True], [False, False, True]])).convert("1").save(p)
+    img = load_height_image(p)
+    assert sorted(np.unique(img).tolist()) == [0.0, 1.0], np.unique(img)
+    assert img.tolist() == [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]  # row 0 at the bottom""", OK))
+add(C("scene-mesh-path-empty", "db.scene('mesh', path='')", r"scene 'mesh': path: must be a non-empty file path, got ''"))
+add(C("scene-mesh-path-number", "db.scene('mesh', path=3)", r"scene 'mesh': path: must be a non-empty file path, got 3"))
+add(C("scene-mesh-displacement-string", "db.scene('mesh', displacement='sphere')", r"scene 'mesh': displacement: must be a table"))
+add(C("scene-icosphere-radius-string", "db.scene('icosphere', radius='2')", r"scene 'icosphere': radius: must be a number, got '2'"))
+add(C("scene-icosphere-radius-nan", "db.scene('icosphere', radius=nan)", r"scene 'icosphere': radius: must be finite"))
+add(C("scene-icosphere-radius-negative", "db.scene('icosphere', radius=-1)", r"scene 'icosphere': radius: must be a number in \(0, 1e\+100\], got -1"))
+add(C("scene-icosphere-subdivisions-1e9", "db.scene('icosphere', subdivisions=1e9)",
+      r"scene 'icosphere': subdivisions: must be an integer in \[0, 8\], got the float 1000000000.0"))
+add(C("scene-icosphere-subdivisions-10**9", "db.scene('icosphere', subdivisions=10**9)",
+      r"scene 'icosphere': subdivisions: must be an integer in \[0, 8\], got 1000000000"))
+add(C("scene-icosphere-subdivisions-bool", "db.scene('icosphere', subdivisions=True)", r"scene 'icosphere': subdivisions: must be an integer"))
+add(C("scene-icosphere-unknown-lists-known", "db.scene('icosphere', wobble=3)",
+      r"scene 'icosphere': unknown parameter\(s\) \['wobble'\]; known: subdivisions, radius"))
+add(C("scene-bumpy-octaves-0", "db.scene('bumpy', octaves=0)", r"scene 'bumpy': octaves: must be an integer in \[1, 24\]"))
+add(C("scene-bumpy-seed-negative", "db.scene('bumpy', seed=-1)", r"scene 'bumpy': seed: must be an integer in \[0, "))
+add(C("scene-pottery-smooth-string", "db.scene('pottery', smooth='yes')", r"scene 'pottery': smooth: must be true or false, got 'yes'"))
+add(C("scene-terrain-cells-1e6", "db.scene('terrain', cells=10**6)", r"scene 'terrain': cells: must be an integer in \[2, 1024\]"))
+add(C("scene-terrain-fov-180", "db.scene('terrain', cells=4, fov_deg=180)", r"scene 'terrain': fov_deg: must be a number in \(0, 180\)"))
+add(C("scene-texture-plane-texels-huge", "db.scene('texture-plane', texels=10**6)", r"scene 'texture-plane': texels: must be an integer in \[4, 4096\]"))
+add(C("scene-bunny-path-empty", "db.scene('bunny', path='')", r"scene 'bunny': path: must be a non-empty file path"))
+add(C("scene-name-not-string", "scene(name=123)", r"name: must be a string, got 123"))
+add(C("rays-primary-width-2.5", "db.rays('primary', ICO, width=2.5, height=2)", r"ray set 'primary': width: must be an integer in \[1, 16384\], got 2.5"))
+add(C("rays-primary-width-string", "db.rays('primary', ICO, width='64')", r"ray set 'primary': width: must be an integer in \[1, 16384\], got '64'"))
+add(C("rays-primary-height-0", "db.rays('primary', ICO, height=0)", r"ray set 'primary': height: must be an integer in \[1, "))
+add(C("rays-primary-too-many", "db.rays('primary', ICO, width=16384, height=16384)", r"ray set 'primary': width x height = 16384x16384 is more than"))
+add(C("rays-primary-order-bogus", "db.rays('primary', ICO, order='spiral')", r"ray set 'primary': order: must be one of given, tiles, shuffled"))
+add(C("rays-grazing-angle-1000", "db.rays('grazing', ICO, count=10, max_angle_deg=1000)",
+      r"ray set 'grazing': max_angle_deg: must be a number in \[0, 90\]"))
+add(C("rays-ao-per-point-0", "h = prepared().trace(*centre_rays(8)); db.rays('ao', ICO, points=h.points(Rays.make(*centre_rays(8))), normals=h.normal, per_point=0)",
+      r"ray set 'ao': per_point: must be an integer in \[1, 1024\], got 0"))
+add(C("rays-ao-max-distance-negative", "h = prepared().trace(*centre_rays(8)); db.rays('ao', ICO, points=h.points(Rays.make(*centre_rays(8))), normals=h.normal, max_distance=-1)",
+      r"ray set 'ao': max_distance: must be a number in \[0, "))
+add(C("rays-shadow-offset-2", "h = prepared().trace(*centre_rays(8)); db.rays('shadow', ICO, points=h.points(Rays.make(*centre_rays(8))), normals=h.normal, offset=2)",
+      r"ray set 'shadow': offset: must be a number in \[0, 1\) \(a fraction of the scene size\), got 2"))
+add(C("rays-shadow-light-short", "h = prepared().trace(*centre_rays(8)); db.rays('shadow', ICO, points=h.points(Rays.make(*centre_rays(8))), normals=h.normal, light=[1, 2])",
+      r"ray set 'shadow': light: expected three coordinates"))
+add(C("rays-shadow-no-light", "s = scene(); db.rays('shadow', s, points=np.ones((2, 3)), normals=np.ones((2, 3)))",
+      r"ray set 'shadow': scene 'custom' has no meta\['light'\]"))
+add(C("rays-random-count-2.5", "db.rays('random', ICO, count=2.5)", r"ray set 'random': count: must be an integer in \[1, 50000000\], got 2.5"))
+add(C("rays-random-count-negative", "db.rays('random', ICO, count=-5)", r"ray set 'random': count: must be an integer in \[1, "))
+add(C("rays-random-count-1e12", "db.rays('random', ICO, count=10**12)", r"ray set 'random': count: must be an integer in \[1, 50000000\]"))
+add(C("rays-random-seed-negative", "db.rays('random', ICO, count=4, seed=-1)", r"ray set 'random': seed: must be an integer in \[0, "))
+add(C("rays-random-seed-string", "db.rays('random', ICO, count=4, seed='1')", r"ray set 'random': seed: must be an integer"))
+add(C("rays-random-unknown-keyword", "db.rays('random', ICO, cuont=4)",
+      r"ray set 'random': unknown parameter\(s\) \['cuont'\]; known: count, seed, order, order_seed"))
+add(C("rays-inside-count-0", "db.rays('inside', ICO, count=0)", r"ray set 'inside': count: must be an integer in \[1, "))
+add(C("rays-unknown-set", "db.rays('sideways', ICO)", r"unknown ray set 'sideways'"))
+add(C("from-trimesh-name-123", "import trimesh; Scene.from_trimesh(trimesh.creation.box(), name=123)", r"name: must be a string, got 123"))
+add(C("from-trimesh-nan-vertex", "import trimesh; m = trimesh.Trimesh(mod(V, (5, 1), nan), F, process=False); Scene.from_trimesh(m)",
+      r"mesh.vertices\[5\] is not finite"))
+add(C("from-trimesh-1e200", "import trimesh; Scene.from_trimesh(trimesh.Trimesh(V * 1e200, F, process=False))",
+      r"mesh.vertices\[0\] = .* exceeds 1e\+100"))
+add(C("from-trimesh-empty", "import trimesh; Scene.from_trimesh(trimesh.Trimesh())", r"mesh: has no faces"))
+add(C("from-trimesh-not-a-mesh", "Scene.from_trimesh(V)", r"mesh: expected a trimesh.Trimesh, got ndarray"))
+add(C("from-trimesh-ok", "import trimesh; s = Scene.from_trimesh(trimesh.creation.icosphere(1), name='ball'); "
+      "assert s.name == 'ball' and s.meta['closed'] and 'inside_point' in s.meta", OK))
+add(C("to-pandas-other-length", "h = prepared().trace(*centre_rays(64)); h.to_pandas(Rays.make(*centre_rays(3)))",
+      r"rays: 3 rays for 64 hits"))
+add(C("camera-fov-0", "db.Camera((0, -3, 0), (0, 0, 0), fov_deg=0)", r"camera.fov_deg: must be in \(0, 180\)"))
+add(C("camera-eye-strings", "db.Camera(('0', '1', '2'), (0, 0, 0))", r"camera.eye: .*strings"))
+add(C("camera-target-nan", "db.Camera((0, -3, 0), (0, nan, 0))", r"camera.target\[0\] is not finite"))
+add(C("camera-eye-two", "db.Camera((0, -3), (0, 0, 0))", r"camera.eye: expected three coordinates"))
+add(C("camera-up-zero", "db.Camera((0, -3, 0), (0, 0, 0), up=(0, 0, 0))", r"camera.up: has zero length"))
+add(C("camera-fit-sphere", """
+    c = db.Camera.fit_sphere([1, 2, 3], 2.0, [0, 1, 0], fov_deg=60, aspect=0.5)
+    d = np.linalg.norm(np.subtract(c.eye, [1, 2, 3]))
+    half_h = np.arctan(np.tan(np.radians(30)) * 0.5)  # the narrower (horizontal) half-angle
+    assert abs(d - 2.0 / np.sin(half_h)) < 1e-9 * d""", OK))
+add(C("atomic-write-mode-umask", """
+    from dispbench.datasets.atomic import write_text_atomic
+    d = tempfile.mkdtemp(); old = os.umask(0o027)
+    try:
+        write_text_atomic(os.path.join(d, "runs.csv"), "x")
+    finally:
+        os.umask(old)
+    assert os.stat(os.path.join(d, "runs.csv")).st_mode & 0o777 == 0o640""", OK))
+for name, text, msg in (
+    ("rays-count-negative", "[defaults.rays.random]\ncount = -1\n[[sweep]]\nmethods = ['direct']\nscenes = ['icosphere']\nraysets = ['random']\nthreads = [1]\nN = [2]",
+     r"sweep 0: rays.random: count: must be an integer in \[1, 50000000\], got -1"),
+    ("rays-count-float", "[[sweep]]\nrays = {{random = {{count = 2.5}}}}\nmethods = ['direct']\nscenes = ['icosphere']\nraysets = ['random']\nthreads = [1]\nN = [2]",
+     r"sweep 0: rays.random: count: must be an integer"),
+    ("rays-seed-string", "[defaults.rays.inside]\nseed = 'x'\n[[sweep]]\n{GOOD}", r"sweep 0: rays.inside: seed: must be an integer"),
+    ("rays-unknown-keyword", "[defaults.rays.primary]\nwidht = 8\n[[sweep]]\n{GOOD}",
+     r"sweep 0: rays.primary: unknown parameter\(s\) \['widht'\]; known: width, height, order, order_seed"),
+    ("rayset-inline-param", "[[sweep]]\nmethods = ['direct']\nscenes = ['icosphere']\nraysets = [{{name = 'grazing', params = {{max_angle_deg = 1000}}}}]\nthreads = [1]\nN = [2]",
+     r"sweep 0: ray set 'grazing': max_angle_deg: must be a number in \[0, 90\]"),
+    ("rayset-derived-primary", "[[sweep]]\nmethods = ['direct']\nscenes = ['icosphere']\nraysets = [{{name = 'ao', params = {{primary = {{width = 0}}}}}}]\nthreads = [1]\nN = [2]",
+     r"sweep 0: ray set 'ao': primary: width: must be an integer in \[1, "),
+    ("rayset-unknown", "[[sweep]]\nmethods = ['direct']\nscenes = ['icosphere']\nraysets = ['sideways']\nthreads = [1]\nN = [2]",
+     r"sweep 0: unknown ray set 'sideways'"),
+    ("scene-unknown", "[[sweep]]\nmethods = ['direct']\nscenes = ['teapot']\nraysets = ['primary']\nthreads = [1]\nN = [2]",
+     r"sweep 0: unknown scene 'teapot'"),
+    ("scene-param-type", "[[sweep]]\nmethods = ['direct']\nscenes = [{{name = 'icosphere', params = {{radius = '2'}}}}]\nraysets = ['primary']\nthreads = [1]\nN = [2]",
+     r"sweep 0: scene 'icosphere': radius: must be a number, got '2'"),
+    ("scene-param-unknown", "[[sweep]]\nmethods = ['direct']\nscenes = [{{name = 'icosphere', params = {{colour = 1}}}}]\nraysets = ['primary']\nthreads = [1]\nN = [2]",
+     r"sweep 0: scene 'icosphere': unknown parameter\(s\) \['colour'\]; known: subdivisions, radius"),
+    ("method-param-unknown", "[[sweep]]\nmethods = [{{name = 'direct', params = {{colour = 1}}}}]\nscenes = ['icosphere']\nraysets = ['primary']\nthreads = [1]\nN = [2]",
+     r"sweep 0: method 'direct': direct: unknown parameter\(s\) \['colour'\]"),
+    ("method-param-bad-value", "[[sweep]]\nmethods = [{{name = 'march', params = {{step = -1.0}}}}]\nscenes = ['icosphere']\nraysets = ['primary']\nthreads = [1]\nN = [2]",
+     r"sweep 0: method 'march': .*step: must be a finite"),
+):
+    add(C(f"suite-{name}", f"suite({text!r}.replace('{{GOOD}}', GOOD_SWEEP).replace('{{{{', '{{').replace('}}}}', '}}'))", msg))
+add(C("suite-binary-file", "from dispbench.harness.suite import load_suite; p = write('', '.toml'); open(p, 'wb').write(b'\\x89PNG\\r\\n\\x1a\\n\\x00\\xff'); load_suite(p)",
+      r"suite /.*\.toml: not a UTF-8 text file \(byte 0x89 at offset 0\)"))
+add(C("cli-trace-out-in-the-way", "p = write('x', '.txt'); cli('trace', '--N', '2', '--size', '4x4', '--out', p + '/sub/h.npz')",
+      r"exit 1: dispbench: error: '/.*\.txt/sub': Not a directory"))
+
 # -- CLI arguments ------------------------------------------------------------------------------
 CLIS = [
     ("trace-N-0", ("trace", "--N", "0", "--size", "4x4"), r"exit 2: .*N: must be an integer in \[1, "),
@@ -532,7 +654,31 @@ CLIS = [
      r"exit 2: .*threads: must be an integer"),
     ("trace-unknown-method", ("trace", "--method", "nonesuch"), r"exit 2: .*unknown method 'nonesuch'"),
     ("trace-unknown-scene", ("trace", "--scene", "nonesuch"), r"exit 2: .*unknown scene 'nonesuch'"),
-    ("trace-scene-param-bad", ("trace", "--scene-param", "novalue"), r"exit 2: .*--param 'novalue': expected KEY=VALUE"),
+    ("trace-scene-param-bad", ("trace", "--scene-param", "novalue"), r"exit 2: .*--scene-param 'novalue': expected KEY=VALUE"),
+    ("trace-scene-param-unknown", ("trace", "--scene-param", "wobble=1"),
+     r"exit 2: .*scene 'icosphere': unknown parameter\(s\) \['wobble'\]; known: subdivisions, radius"),
+    ("trace-scene-param-nan", ("trace", "--scene-param", "radius=nan"), r"exit 2: .*scene 'icosphere': radius: must be a number, got 'nan'"),
+    ("trace-scene-param-NaN", ("trace", "--scene-param", "radius=NaN"), r"exit 2: .*scene 'icosphere': radius: must be finite"),
+    ("trace-scene-param-brace", ("trace", "--scene-param", "radius={bad"), r"exit 2: .*scene 'icosphere': radius: must be a number, got '\{bad'"),
+    ("trace-scene-param-string", ("trace", "--scene-param", "subdivisions=\"2\""), r"exit 2: .*scene 'icosphere': subdivisions: must be an integer in \[0, 8\], got '2'"),
+    ("trace-plugin-missing", ("trace", "--plugin", "/nonexistent/plugin.py"), r"exit 2: .*--plugin '/nonexistent/plugin.py': no such file"),
+    ("list-plugin-missing-module", ("list", "--plugin", "no_such_module_xyz"), r"exit 2: .*--plugin 'no_such_module_xyz': no module named"),
+    ("render-eye-short", ("render", "--eye", "1,2"), r"exit 2: .*--eye: expected X,Y,Z"),
+    ("render-eye-nan", ("render", "--eye", "nan,0,1"), r"exit 2: .*--eye: expected X,Y,Z \(three finite"),
+    ("render-fov-200", ("render", "--fov", "200", "--size", "4x4"), r"exit 2: .*camera.fov_deg: must be in \(0, 180\)"),
+    ("render-up-parallel", ("render", "--eye", "0,0,3", "--target", "0,0,0", "--size", "4x4"),
+     r"exit 2: .*camera.up: .* is parallel to the view direction"),
+    ("render-eye-is-target", ("render", "--eye", "0,0,0", "--target", "0,0,0", "--size", "4x4"),
+     r"exit 2: .*camera: eye and target are the same point"),
+    ("leaks-rays-0", ("leaks", "--rays", "0"), r"exit 2: .*--rays: expected an integer >= 1, got 0"),
+    ("leaks-rays-negative", ("leaks", "--rays", "-1"), r"exit 2: .*--rays: expected an integer >= 1, got -1"),
+    ("leaks-rays-text", ("leaks", "--rays", "many"), r"exit 2: .*--rays: expected an integer"),
+    ("leaks-threads-negative", ("leaks", "--threads", "-2"), r"exit 2: .*--threads: expected an integer >= 0"),
+    ("leaks-N-0", ("leaks", "--N", "0", "--rays", "10"), r"exit 2: .*--N: must be an integer in \[1, 32767\], got 0"),
+    ("leaks-N-text", ("leaks", "--N", "lots"), r"exit 2: .*--N: an integer level or 'random'"),
+    ("leaks-unknown-method", ("leaks", "--method", "nonesuch", "--rays", "10"), r"exit 2: .*unknown method 'nonesuch'"),
+    ("leaks-open-scene", ("leaks", "--scene", "texture-plane", "--N", "1", "--method", "direct", "--rays", "10", "--results", "/nonexistent/never-written"),
+     r"exit 2: .*--scene 'texture-plane': the leak benchmark needs a closed scene .* is open"),
     ("render-mode-bogus", ("render", "--mode", "bogus"), r"exit 2: .*--mode"),
     ("render-N-text", ("render", "--N", "lots"), r"exit 2: .*--N: an integer or 'adaptive'"),
     ("bench-unknown-suite", ("bench", "--suite", "nonesuch", "--dry-run"), r"exit 2: .*unknown suite 'nonesuch'"),
