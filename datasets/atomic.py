@@ -4,6 +4,9 @@ target's folder, flush it to disk, then ``os.replace`` it into place, so that a 
 sees half a file and a failed or interrupted writer (a full disk, Ctrl-C) leaves the old file,
 or none.
 
+A target that exists and is not a regular file (a device such as ``/dev/null``, a pipe) is
+written in place instead: replacing it would remove the device.
+
 The file gets the mode an ordinary ``open(path, "w")`` would give it (0666 less the process's
 umask): the temporary file is created with ``os.open(..., 0o666)``, so the kernel applies the
 umask, where ``tempfile.mkstemp`` would give 0600 whatever the umask.
@@ -43,6 +46,19 @@ def write_atomic(path: Path | str, write: Callable[[IO[bytes]], Any]) -> None:
     Any failure (``OSError`` such as ENOSPC or EACCES, an exception of ``write``, Ctrl-C)
     removes the temporary file and propagates; ``path`` is then as it was before the call."""
     path = Path(path)
+    if path.exists() and not path.is_file():
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        # A device or a pipe (/dev/null, /dev/stdout): written in place, never replaced by a
+        # regular file (renaming onto /dev/null as root would remove the device).
+        try:
+            with open(path, "wb") as f:
+                write(f)
+        except OSError as e:
+            if e.filename is None and e.errno is not None:
+                raise type(e)(e.errno, e.strerror or os.strerror(e.errno), str(path)) from e
+            raise
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:  # a file where the folder should be

@@ -215,7 +215,8 @@ class Int:
         return check_int(name, v, self.lo, self.hi)
 
     def describe(self) -> str:
-        return f"integer in [{self.lo}, {self.hi}]"
+        hi = "2^63 - 1" if self.hi == 2**63 - 1 else str(self.hi)
+        return f"integer in [{self.lo}, {hi}]"
 
 
 @dataclass(frozen=True)

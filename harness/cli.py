@@ -41,15 +41,27 @@ def _cmd_list(args: argparse.Namespace) -> int:
     for name, fn in sorted(SCENES.items()):
         doc = (fn.__doc__ or "").strip().splitlines()[0] if fn.__doc__ else ""
         print(f"  {name:<16} {doc.replace('``', '')}")
-        params = inspect.signature(fn).parameters.values()
-        if params:
-            print("      " + ", ".join(f"{p.name}={p.default!r}" for p in params))
+        _print_params(fn)
     from ..datasets.raysets import RAYSETS
 
-    print("ray sets:")
+    print("ray sets (parameters with their defaults and ranges):")
     for name, rs in RAYSETS.items():
         print(f"  {name:<16} {rs.description}")
+        _print_params(rs.make)
     return 0
+
+
+def _print_params(fn: object) -> None:
+    """The keyword parameters of a scene or ray-set generator with their defaults, then what
+    each accepts (``checked_params``)."""
+    spec = getattr(fn, "param_spec", {})
+    params = [p for p in inspect.signature(fn).parameters.values()  # type: ignore[arg-type]
+              if p.default is not inspect.Parameter.empty]  # not the scene, points, normals
+    if params:
+        print("      " + ", ".join(f"{p.name}={p.default!r}" for p in params))
+        ranges = [f"{p.name}: {spec[p.name].describe()}" for p in params if p.name in spec]
+        if ranges:
+            print("        accepts " + "; ".join(ranges))
 
 
 def _cmd_trace(args: argparse.Namespace) -> int:
@@ -135,6 +147,10 @@ def build_parser() -> argparse.ArgumentParser:
         importlib.import_module(mod, __package__).add_parser(sub)
     for sp in sub.choices.values():
         sp.formatter_class = HelpFormatter
+        # Also after the subcommand (dispbench trace ... --debug); SUPPRESS keeps the
+        # top-level value when it is not given here.
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="on an error, show the Python traceback instead of one line")
     return p
 
 

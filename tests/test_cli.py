@@ -98,6 +98,16 @@ def test_trace_out_on_a_full_disk_leaves_no_archive(tmp_path, monkeypatch, capsy
     assert not out.exists() and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux's /dev/full")
+def test_a_real_full_device_is_one_line_and_stays_a_device(capsys):
+    # /dev/full fails every write with ENOSPC: a real full disk, without root tricks. The
+    # writer writes devices in place (it must never rename a file over one).
+    rc, _, err = run(capsys, "trace", "--N", "2", "--size", "64x64", "--out", "/dev/full")
+    assert rc == 1
+    assert err.strip().splitlines() == ["dispbench: error: '/dev/full': No space left on device"]
+    assert Path("/dev/full").is_char_device()
+
+
 def test_unwritable_folder_is_one_line_and_debug_shows_the_traceback(tmp_path, monkeypatch,
                                                                      capsys):
     blocker = tmp_path / "results"
