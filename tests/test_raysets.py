@@ -135,3 +135,23 @@ def test_bad_inputs(scene) -> None:
         make_rays("laser", scene)
     with pytest.raises(ValueError, match=r"normals: row 1 is zero"):
         make_rays("shadow", scene, points=np.ones((2, 3)), normals=[[0, 0, 1], [0, 0, 0]])
+
+
+def test_every_rayset_parameter_is_checked() -> None:
+    """Each keyword parameter of each ray set has a checker, its default passes it, and a
+    wrong type is refused naming the set and the parameter, also without a scene (as a
+    suite is checked when it is read)."""
+    import inspect
+
+    from dispbench.datasets.raysets import RAYSETS, check_rayset_params
+
+    for name, rs in RAYSETS.items():
+        spec = rs.make.param_spec
+        for p in inspect.signature(rs.make).parameters.values():
+            if p.default is inspect.Parameter.empty:
+                continue  # scene, points, normals
+            assert p.name in spec, f"{name}: {p.name} is not checked"
+            if p.default is not None:
+                spec[p.name](p.name, p.default)
+            with pytest.raises(ValueError, match=rf"ray set '{name}': {p.name}: "):
+                check_rayset_params(name, {p.name: object()})

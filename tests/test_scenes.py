@@ -187,3 +187,21 @@ def test_bad_scene_parameters() -> None:
         make_scene("pottery", use_cache=False, relief=0.5)
     with pytest.raises(ValueError, match=r"unknown scene 'teapot'"):
         make_scene("teapot")
+
+
+def test_every_scene_parameter_is_checked() -> None:
+    """Each keyword parameter of each built-in scene has a checker (``checked_params``), its
+    default passes it, and a value of the wrong type is refused naming the scene and the
+    parameter, before anything is built."""
+    import inspect
+
+    from dispbench.datasets.scenes import SCENES
+
+    for name, fn in SCENES.items():
+        spec = fn.param_spec
+        for p in inspect.signature(fn).parameters.values():
+            assert p.name in spec, f"{name}: {p.name} is not checked"
+            if p.default is not None:
+                spec[p.name](p.name, p.default)
+            with pytest.raises(ValueError, match=rf"scene '{name}': {p.name}: "):
+                make_scene(name, use_cache=False, **{p.name: object()})
