@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from .rays import Rays
-from .validation import check_number, check_points
+from .validation import Point, check_number
 
 # Up direction of a Camera that is given none: +z, as the built-in scenes' cameras have it
 # (icosphere, icosphere-smooth, bumpy, pottery, terrain, texture-plane). Mesh files (the
@@ -40,10 +40,8 @@ class Camera:
     def __post_init__(self) -> None:
         # Checked, not converted: a scene's meta holds the fields as given, and its key
         # (hence its cached references) hashes them.
-        eye = check_points("camera.eye", np.reshape(_vec("camera.eye", self.eye), (1, 3)))[0]
-        tgt = check_points("camera.target",
-                           np.reshape(_vec("camera.target", self.target), (1, 3)))[0]
-        up = check_points("camera.up", np.reshape(_vec("camera.up", self.up), (1, 3)))[0]
+        eye, tgt, up = (np.asarray(Point()(f"camera.{k}", getattr(self, k)))
+                        for k in ("eye", "target", "up"))
         fov = check_number("camera.fov_deg", self.fov_deg)
         if not 0 < fov < 180:
             raise ValueError(f"camera.fov_deg: must be in (0, 180) degrees, got {fov:g}")
@@ -113,8 +111,3 @@ class Camera:
         return cls(tuple(float(x) for x in eye), tuple(float(x) for x in c),
                    tuple(float(x) for x in up), float(fov_deg))
 
-
-def _vec(name: str, v: Any) -> np.ndarray:
-    if isinstance(v, (str, bytes)) or not hasattr(v, "__len__") or len(v) != 3:
-        raise ValueError(f"{name}: expected three coordinates (x, y, z), got {v!r}")
-    return np.asarray(v)

@@ -135,12 +135,14 @@ _TEXTURE_DEFAULTS: dict[str, Any] = {
 def texture_image(path: str, v: Any) -> np.ndarray:
     """A texture's height image as a C-contiguous float64 (H, W) array, or a ValueError."""
     try:
-        if np.asarray(v).dtype.kind == "b":  # True/False would silently become 1.0/0.0
-            raise ValueError(f"{path}: must be a real numeric image, got booleans")
+        kind = np.asarray(v).dtype.kind
+    except (TypeError, ValueError):  # ragged: reported below
+        kind = None
+    if kind == "b":  # True/False would silently become 1.0/0.0
+        raise ValueError(f"{path}: must be a real numeric image, got booleans")
+    try:
         img = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        if "booleans" in str(e):
-            raise
         raise ValueError(f"{path}: not a numeric (H, W) image ({e})") from None
     if img.ndim != 2 or img.shape[0] < 1 or img.shape[1] < 1:
         raise ValueError(f"{path}: expected a 2-D (H, W) height image, got shape {img.shape}")

@@ -306,7 +306,12 @@ class Point:
         a = as_real_array(name, v)
         if a.shape != (3,):
             raise ValueError(f"{name}: expected three coordinates (x, y, z), got {v!r}")
-        return check_points(name, a.reshape(1, 3))[0].tolist()
+        a = a.astype(np.float64)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: {a.tolist()} is not finite")
+        if np.abs(a).max() > MAX_COORD:
+            raise ValueError(f"{name}: {a.tolist()} exceeds {MAX_COORD:g} in magnitude")
+        return a.tolist()
 
     def describe(self) -> str:
         return "point [x, y, z]"

@@ -596,7 +596,7 @@ add(C("to-pandas-other-length", "h = prepared().trace(*centre_rays(64)); h.to_pa
       r"rays: 3 rays for 64 hits"))
 add(C("camera-fov-0", "db.Camera((0, -3, 0), (0, 0, 0), fov_deg=0)", r"camera.fov_deg: must be in \(0, 180\)"))
 add(C("camera-eye-strings", "db.Camera(('0', '1', '2'), (0, 0, 0))", r"camera.eye: .*strings"))
-add(C("camera-target-nan", "db.Camera((0, -3, 0), (0, nan, 0))", r"camera.target\[0\] is not finite"))
+add(C("camera-target-nan", "db.Camera((0, -3, 0), (0, nan, 0))", r"camera.target: \[0.0, nan, 0.0\] is not finite"))
 add(C("camera-eye-two", "db.Camera((0, -3), (0, 0, 0))", r"camera.eye: expected three coordinates"))
 add(C("camera-up-zero", "db.Camera((0, -3, 0), (0, 0, 0), up=(0, 0, 0))", r"camera.up: has zero length"))
 add(C("camera-fit-sphere", """
