@@ -146,17 +146,32 @@ def load_plugins(items: Sequence[str] | None) -> None:
 
 def add_camera_options(s: argparse.ArgumentParser) -> None:
     """``--eye``, ``--target``, ``--up``, ``--fov``: each replaces that field of the scene's
-    camera (``db.Camera``); ``--eye`` alone looks at the scene's bounding-sphere centre."""
+    camera (``db.Camera``); ``--eye`` without ``--target`` frames the scene's bounding
+    sphere (looks at its centre; without ``--fov``, with the field of view that just fits)."""
     s.add_argument("--eye", type=point3("--eye"), metavar="X,Y,Z",
                    help="camera position (default: the scene's camera)")
     s.add_argument("--target", type=point3("--target"), metavar="X,Y,Z",
-                   help="point looked at (default: the scene's target; with --eye alone, the "
+                   help="point looked at (default: the scene's target; with --eye, the "
                         "centre of the scene's bounding sphere)")
     s.add_argument("--up", type=point3("--up"), metavar="X,Y,Z",
                    help="up direction (default: the scene camera's up)")
     s.add_argument("--fov", type=float, metavar="DEG",
                    help="vertical field of view in degrees, in (0, 180) (default: the "
-                        "scene camera's)")
+                        "scene camera's; with --eye and no --target, the one that just fits "
+                        "the scene's bounding sphere)")
+
+
+def _fitting_fov(eye: np.ndarray, centre: np.ndarray, radius: float,
+                 size: tuple[int, int]) -> float | None:
+    """The vertical field of view (degrees) in which the sphere seen from ``eye`` just fits a
+    ``size`` = (width, height) image in both directions; None when the eye is inside it."""
+    dist = float(np.linalg.norm(eye - centre))
+    if dist <= radius:
+        return None
+    half = math.asin(radius / dist)  # the sphere's angular radius
+    aspect = min(1.0, size[0] / size[1])  # a portrait image: the horizontal view is narrower
+    fov = 2 * math.degrees(math.atan(math.tan(half) / aspect))
+    return fov if fov < 179.0 else None
 
 
 def camera_from_args(args: argparse.Namespace, sc: Any) -> Any:
@@ -173,8 +188,13 @@ def camera_from_args(args: argparse.Namespace, sc: Any) -> Any:
     fields = dict(base)
     if args.eye is not None:
         fields["eye"] = args.eye
-        if args.target is None:
-            fields["target"] = tuple(float(x) for x in bounding_sphere(sc)[0])
+        if args.target is None:  # auto-framing: the whole bounding sphere in view
+            centre, radius = bounding_sphere(sc)
+            fields["target"] = tuple(float(x) for x in centre)
+            fov = _fitting_fov(np.asarray(args.eye, np.float64), centre, radius,
+                               getattr(args, "size", (1, 1)))
+            if args.fov is None and fov is not None:
+                fields["fov_deg"] = fov
     if args.target is not None:
         fields["target"] = args.target
     if args.up is not None:

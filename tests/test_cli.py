@@ -237,14 +237,28 @@ def test_render_camera_options(tmp_path, capsys, monkeypatch):
     assert cam == {"eye": [0.0, -4.0, 0.0], "target": [0.0, 0.0, 0.5], "up": [0.0, 0.0, 2.0],
                    "fov_deg": 30.0}
     assert png.stat().st_size > 0
-    # --eye alone: looks at the bounding-sphere centre with the scene camera's up and fov.
-    rc, out, err = run(capsys, "render", "--N", "2", "--size", "8x8", "--spp", "1",
-                       "--mode", "normals", "--out", str(png), "--eye", "3,1,2")
-    assert rc == 0, err
-    cam = json.loads(out)["camera"]
+    # --eye alone: auto-framing. It looks at the bounding-sphere centre with the scene
+    # camera's up, and the field of view just fits the sphere (the narrower, horizontal
+    # side of a portrait image).
+    from dispbench.datasets.raysets import bounding_sphere
+
+    centre, r = bounding_sphere(db.scene("icosphere"))
     own = db.scene("icosphere").meta["camera"]
-    assert cam["eye"] == [3.0, 1.0, 2.0] and np.allclose(cam["target"], 0, atol=1e-12)
-    assert cam["up"] == list(own["up"]) and cam["fov_deg"] == own["fov_deg"]
+    for size, aspect in (("8x8", 1.0), ("6x12", 0.5), ("12x6", 1.0)):
+        rc, out, err = run(capsys, "render", "--N", "2", "--size", size, "--spp", "1",
+                           "--mode", "normals", "--out", str(png), "--eye", "3,1,2")
+        assert rc == 0, err
+        cam = json.loads(out)["camera"]
+        assert cam["eye"] == [3.0, 1.0, 2.0] and np.allclose(cam["target"], centre, atol=1e-12)
+        assert cam["up"] == list(own["up"])
+        half_v = np.radians(cam["fov_deg"]) / 2
+        half_narrow = np.arctan(np.tan(half_v) * aspect)
+        assert np.sin(half_narrow) * np.linalg.norm(np.subtract([3, 1, 2], centre)) == \
+            pytest.approx(r, rel=1e-9), size
+    # ... and a given --fov is kept.
+    rc, out, err = run(capsys, "render", "--N", "2", "--size", "8x8", "--spp", "1",
+                       "--mode", "normals", "--out", str(png), "--eye", "3,1,2", "--fov", "25")
+    assert rc == 0 and json.loads(out)["camera"]["fov_deg"] == 25.0, err
     for argv, msg in ((("--eye", "1,2"), "--eye: expected X,Y,Z"),
                       (("--fov", "200"), "camera.fov_deg: must be in (0, 180)"),
                       (("--eye", "0,0,3", "--target", "0,0,0"), "camera.up: [0.0, 0.0, 1.0] is "
