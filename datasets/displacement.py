@@ -135,6 +135,12 @@ _TEXTURE_DEFAULTS: dict[str, Any] = {
 def texture_image(path: str, v: Any) -> np.ndarray:
     """A texture's height image as a C-contiguous float64 (H, W) array, or a ValueError."""
     try:
+        kind = np.asarray(v).dtype.kind
+    except (TypeError, ValueError):  # ragged: reported below
+        kind = None
+    if kind == "b":  # True/False would silently become 1.0/0.0
+        raise ValueError(f"{path}: must be a real numeric image, got booleans")
+    try:
         img = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError) as e:
         raise ValueError(f"{path}: not a numeric (H, W) image ({e})") from None
