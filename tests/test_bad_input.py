@@ -467,14 +467,14 @@ add(C("bind-tracer-self-child", """
 add(C("bind-tracer-noise-params-short", """
     raw_tracer(kind=np.array([4], np.int32), param_off=np.zeros(1, np.int32), params=np.ones(10))""",
       r"program: node 0 \(noise\) reads past the end of params", sub=True))
-add(C("bind-hit-mapper-offsets", """
-    from dispbench.methods.base import core_tracer_args
+add(C("bind-pretess-decode-rows", """
     from dispbench.methods.pretess import _pretess
-    args = core_tracer_args(ICO, np.full(ICO.num_faces, 2, np.int32))
-    off = np.arange(ICO.num_faces + 1, dtype=np.int64) * 4
-    off[1] = 5
-    _pretess.HitMapper(**args, face_offset=off)""",
-      r"face_offset\[1\] is not face_offset\[0\] \+ levels\[0\]\^2", sub=True))
+    core = _pretess.Core(scene=ICO.core, N=np.full(ICO.num_faces, 2, np.int32), keep_points=False)
+    f1, f3, d1, n = np.zeros(4, np.float32), np.zeros(12, np.float32), np.zeros(4), 8
+    core.decode(6, np.zeros(4, np.int32), f1, f1, f3, f1, d1, d1, np.zeros(n), np.zeros(n),
+                np.zeros(n), np.zeros(n, np.int32), np.zeros(2 * n), np.zeros(3 * n),
+                np.zeros(n, np.int32), np.zeros(n, np.uint8), True)""",
+      r"pretess.decode: rows out of range", sub=True))
 # (The BVH's depth bound is tested in C++, tests/cpp/test_core.cpp: a mesh that drives the
 # SAH build deep fails Scene's degenerate-face check long before.)
 
