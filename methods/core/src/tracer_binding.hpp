@@ -23,6 +23,7 @@
 
 #include "bind_arrays.hpp"
 #include "dispbench/checks.hpp"
+#include "dispbench/frame.hpp"
 #include "dispbench/parallel.hpp"
 #include "dispbench/ray.hpp"
 #include "dispbench/scene_data.hpp"
@@ -58,34 +59,46 @@ struct HitArrays {
 };
 
 // Runs body(i, ray, thread) for every ray of a trace call, over `threads` threads, with the
-// GIL released.
+// GIL released; the rays are given to body in frame `fr` (frame.hpp: origins and t bounds
+// scaled), the identity unless a tracer asks for its scene's frame.
 template <class F>
 void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
-                  const In<double>& tmax, int threads, F&& body) {
+                  const In<double>& tmax, int threads, F&& body, const Frame& fr = Frame()) {
     check::rays(origins.data(), origins.size(), dirs.data(), dirs.size(), tmin.data(),
                 tmin.size(), tmax.data(), tmax.size());
     check::threads(threads);
+    check_frame_origins(fr, origins.data(), tmin.size());
     const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
     nb::gil_scoped_release release;
     parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {
-        for (int64_t i = b; i < e; ++i)
-            body(i, make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]), tid);
+        for (int64_t i = b; i < e; ++i) {
+            V3 oi = load3(o + 3 * i);
+            double lo = t0[i], hi = t1[i];
+            frame_ray(fr, oi, lo, hi);
+            body(i, make_ray(oi, load3(d + 3 * i), lo, hi), tid);
+        }
     });
 }
 
 // A scene at one tracer's levels: the shared SceneData by reference and the tracer's own N
-// and edge_N. The scene must carry bounds; N one level per face.
+// and edge_N. The scene must carry bounds; N one level per face. With `framed`, the kernels
+// see the scene in its internal frame (frame.hpp: a scene far from unit size scaled by a
+// power of two, its vertices and bounds copied); without, in the user's units.
 class LeveledScene {
 public:
-    LeveledScene(const SceneData& s, const In<int32_t>& N)
-        : scene_(with_bounds(s)), levels_(s, checked(s, N)) {}
+    LeveledScene(const SceneData& s, const In<int32_t>& N, bool framed = false)
+        : scene_(with_bounds(s)), levels_(s, checked(s, N)),
+          geometry_(s, framed ? Frame::for_reach(shell_reach(s)) : Frame()) {}
 
     const SceneData& scene() const { return scene_; }
     const Levels& levels() const { return levels_; }
-    MeshView mesh() const { return scene_.mesh(levels_); }
-    DispProgram program() const { return scene_.program(); }
+    const Frame& frame() const { return geometry_.frame(); }
+    MeshView mesh() const { return geometry_.apply(scene_.mesh(levels_)); }
+    DispProgram program() const { return geometry_.apply(scene_.program()); }
     // The shared scene is counted in every tracer's bytes: each needs all of it.
-    size_t memory_bytes() const { return scene_.memory_bytes() + levels_.memory_bytes(); }
+    size_t memory_bytes() const {
+        return scene_.memory_bytes() + levels_.memory_bytes() + geometry_.memory_bytes();
+    }
 
 private:
     static const SceneData& with_bounds(const SceneData& s) {
@@ -99,6 +112,7 @@ private:
 
     const SceneData& scene_;
     Levels levels_;
+    FramedGeometry geometry_;
 };
 
 // Default hooks of a kernel.
@@ -134,7 +148,8 @@ public:
     using Totals = std::vector<std::pair<const char*, int64_t Stats::*>>;
 
     template <class... P>
-    Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params) : at_(scene, N) {
+    Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params)
+        : at_(scene, N, true) {
         nb::gil_scoped_release release;
         kernel_.emplace(at_.mesh(), at_.program(), params...);
     }
@@ -151,12 +166,13 @@ public:
         std::vector<Stats> stats(size_t(std::max(nt, 1)));
         k.begin_trace();
         const auto start = std::chrono::steady_clock::now();
+        const double unscale = at_.frame().unscale;  // hit distances back to the user's units
         for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
             Hit h;
             k.trace(r, i, tid, h, stats[size_t(tid)]);
-            hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
+            hits.set(size_t(i), h.t * unscale, h.prim, h.b, h.c, h.normal);
             for (size_t c = 0; c < counters.size(); ++c) per_ray[c][size_t(i)] = h.*counters[c].second;
-        });
+        }, at_.frame());
         const double wall_ns = double(std::chrono::duration_cast<std::chrono::nanoseconds>(
                                           std::chrono::steady_clock::now() - start).count());
         nb::dict r;

@@ -82,7 +82,14 @@ inline disp::Iv box_node(const DispProgram& prog, int node, const TriCtx& tri,
     return disp::iv_entire();
 }
 
-inline double eval_height(const DispProgram& prog, const EvalPoint& e) { return eval_node(prog, 0, e); }
+// The height at e in the program's frame: the user's height, or with a tracer's internal frame
+// (DispProgram::frame_scale) the user's height at the user's point, scaled (exact: powers of 2).
+inline double eval_height(const DispProgram& prog, const EvalPoint& e) {
+    if (prog.frame_scale == 1.0) return eval_node(prog, 0, e);
+    EvalPoint u = e;
+    u.P = prog.frame_unscale * e.P;
+    return prog.frame_scale * eval_node(prog, 0, u);
+}
 
 // Rough cost of one enclosure of the node's subtree, in microseconds on one core (measured on
 // the project's VM): the D2 smooth formulas dominate.

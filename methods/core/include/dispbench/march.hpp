@@ -351,7 +351,8 @@ inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const R
         if (iv.count == 0) return;
         m.tri = tri_ctx(sc.mesh, f);
         m.map.init(rl, m.s);
-        const double step = mp.step > 0 ? mp.step : edge / sc.mesh.N[f];
+        // A user's step is a world length: into the tracer's frame (frame.hpp).
+        const double step = mp.step > 0 ? mp.step * sc.prog.frame_scale : edge / sc.mesh.N[f];
         m.dt = step * inv_len;
         if (!(m.dt > 0)) return;  // a face with no extent (zero edges) has nothing to hit
         m.map.widen(1e-9 * edge);

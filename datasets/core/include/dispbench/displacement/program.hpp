@@ -16,6 +16,11 @@ struct DispProgram {
     const int32_t* children = nullptr;
     const double* params = nullptr;
     int32_t num_nodes = 0;
+    // The tracer's internal frame (methods/core/src/tracer_binding.hpp): lengths there are
+    // `frame_scale` (a power of two) times the user's. eval_height maps the point back to the
+    // user's frame (exactly: a power of two) and its height into the internal one, so the
+    // displacement is the user's bit for bit; 1 everywhere outside the tracers.
+    double frame_scale = 1.0, frame_unscale = 1.0;
 
     const double* par(int node) const { return params + param_off[node]; }
 };
