@@ -30,6 +30,17 @@ _REL_PAD = 1e-7
 NORMAL_LENGTH_RANGE = (1e-6, 1e6)
 # Thickest shell accepted, relative to the mesh's size (see Scene._check_shell).
 MAX_REL_SHELL = 1e6
+# A face is degenerate when twice its area is at most this fraction of its longest edge
+# squared (a scale-free shape test: its smallest height under 1e-14 of its longest edge).
+DEGENERATE_REL_AREA = 1e-14
+# Smallest mesh extent (bounding-box diagonal) accepted: the bottom of the documented range
+# of coordinates (1e-100 to MAX_COORD), over which every tracer is tested
+# (tests/test_scale_range.py).
+MIN_SIZE = 1e-100
+# A user's h_range is checked against the heights at the vertices and the level-K grid points
+# of every face (K = 32, lowered on large meshes to about 10^6 heights in all).
+H_RANGE_SAMPLE_LEVEL = 32
+H_RANGE_MAX_SAMPLES = 1_000_000
 
 
 class Scene:
@@ -44,8 +55,13 @@ class Scene:
         A spec dict such as ``{"type": "sphere", "radius": 1.0}``
         (see ``dispbench.datasets.displacement.SPEC_TYPES``).
     h_range
-        ``(lo, hi)`` scalars or per-face arrays bounding the displacement. When omitted,
-        conservative per-face bounds are computed by the C++ evaluators.
+        ``(lo, hi)`` scalars or per-face arrays bounding the displacement. Conservative
+        per-face bounds are always computed by the C++ evaluators (an enclosure, usually a
+        little wider than the true range). A given range is refused only where it is shown
+        wrong (a height sampled at the vertices, the level-32 grid points or the centroid of
+        a face lies outside it); otherwise the scene is traced with the union of it and the
+        computed bounds, so the shells are never narrower than what is proven and a wider
+        range widens them.
     uv
         Optional texture coordinates: (V,2) per vertex, or (F,3,2) per face corner (face-varying,
         as OBJ and glTF carry them). Across a uv seam, grid points on an edge take the uv of the
@@ -197,9 +213,13 @@ class Scene:
 
     def _given_bounds(self, h_range: tuple[Any, Any], clo: np.ndarray, chi: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
-        """A user's (lo, hi), accepted only where it contains the evaluators' conservative
-        bound (clo, chi): a range checked only on sampled heights can be too small between the
-        samples (noise at frequency 40 passed a level-8 check 20 % too small)."""
+        """A user's (lo, hi), refused only where it is shown wrong: where a sampled height (at
+        the vertices, the level-``H_RANGE_SAMPLE_LEVEL`` grid points and the centroid of each
+        face, see ``_range_samples``) lies outside it. Accepted, it is traced as its union with the
+        evaluators' conservative bound (clo, chi), so the shell is never narrower than what
+        is proven: that bound is an enclosure, wider than the true range (for the sphere
+        displacement on the icosahedron [-0.000536, 0.259651] against the true [0, 0.25841]),
+        so a correct range need not contain it."""
         if not isinstance(h_range, (tuple, list)) or len(h_range) != 2:
             raise ValueError(f"h_range: must be a pair (lo, hi), got {h_range!r}")
         F = self.num_faces
@@ -214,16 +234,33 @@ class Scene:
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             raise ValueError(f"h_range: lo > hi at face {bad[0]} ({lo[bad[0]]} > {hi[bad[0]]})")
-        tol = 1e-12 * np.maximum(1.0, np.maximum(np.abs(clo), np.abs(chi)))
-        out = (clo < lo - tol) | (chi > hi + tol)
-        if out.any():
-            fi = int(np.flatnonzero(out)[0])
+        bary, h = self._range_samples()
+        # Heights are rounded as lengths of the scene: a vertex of a sphere's icosahedron
+        # has h = +-1e-16, not 0, and a correct range [0, ...] must not be refused for it.
+        tol = 1e-12 * (self.size + np.maximum(np.abs(lo), np.abs(hi)))
+        out = (h < (lo - tol)[:, None]) | (h > (hi + tol)[:, None])
+        fi = first_bad(out)
+        if fi is not None:
+            k = int(np.flatnonzero(out[fi])[0])
             raise ValueError(
                 f"h_range: at face {fi}, [{lo[fi]:.6g}, {hi[fi]:.6g}] does not contain the "
-                f"displacement's conservative bound [{clo[fi]:.6g}, {chi[fi]:.6g}]; widen it, "
-                "or omit h_range to use the computed bounds"
-            )
-        return lo, hi
+                f"displacement's height {h[fi, k]:.6g} at barycentrics "
+                f"{np.round(bary[k], 6).tolist()}; widen it, or omit h_range to use the "
+                "computed bounds")
+        return np.minimum(lo, clo), np.maximum(hi, chi)
+
+    def _range_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """The barycentrics (P, 3) of the level-K grid points of a face (the vertices among
+        them) and its centroid, and the heights (F, P) there, K = ``H_RANGE_SAMPLE_LEVEL`` or lower so that a
+        large mesh takes about ``H_RANGE_MAX_SAMPLES`` heights in all."""
+        F = self.num_faces
+        K = H_RANGE_SAMPLE_LEVEL
+        while K > 1 and F * (K + 1) * (K + 2) // 2 > H_RANGE_MAX_SAMPLES:
+            K -= 1
+        bary = np.vstack([grid_barycentrics(K), np.full((1, 3), 1 / 3)])  # and the centroid
+        P = len(bary)
+        h = self.heights(np.repeat(np.arange(F, dtype=np.int32), P), np.tile(bary, (F, 1)))
+        return bary, h.reshape(F, P)
 
     def _check_shell(self) -> None:
         """Every shell corner p + h n must be a representable coordinate."""
@@ -335,14 +372,36 @@ def _check_normal_lengths(n: np.ndarray) -> None:
         )
 
 
-def _check_orientation(v: np.ndarray, f: np.ndarray, n: np.ndarray) -> None:
+def _unit_edges(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each face's edge vectors p1 - p0 and p2 - p0, scaled per face by the power of two that
+    brings its largest edge component into [1, 2): exact, so the tests below decide on a
+    face's shape alone, the same at every scale (at 1e-90 the plain cross product's squared
+    norm underflowed to 0), and nothing overflows. A face with no extent gets zeros."""
     p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    fn = np.cross(p1 - p0, p2 - p0)
+    e1, e2, e3 = p1 - p0, p2 - p0, p2 - p1
+    big = np.maximum(np.abs(e1).max(axis=1), np.maximum(np.abs(e2).max(axis=1),
+                                                       np.abs(e3).max(axis=1)))
+    _, ex = np.frexp(np.where(big > 0, big, 1.0))
+    return np.ldexp(e1, 1 - ex[:, None]), np.ldexp(e2, 1 - ex[:, None])
+
+
+def _check_orientation(v: np.ndarray, f: np.ndarray, n: np.ndarray) -> None:
+    ext = v.max(axis=0) - v.min(axis=0)
+    top = float(ext.max())
+    size = top * float(np.linalg.norm(ext / top)) if top > 0 else 0.0  # no underflow
+    if size < MIN_SIZE:
+        raise ValueError(f"vertices: the mesh's extent (bounding-box diagonal) is {size:g}, "
+                         f"below the smallest supported {MIN_SIZE:g}; rescale the scene")
+    e1, e2 = _unit_edges(v, f)
+    fn = np.cross(e1, e2)
     area2 = np.linalg.norm(fn, axis=1)
-    scale = np.linalg.norm(v.max(axis=0) - v.min(axis=0)) or 1.0
-    bad = np.flatnonzero(area2 <= 1e-14 * scale * scale)
+    longest = np.maximum(np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e2, e2))
+    longest = np.maximum(longest, np.einsum("ij,ij->i", e2 - e1, e2 - e1))
+    # Twice the area against the longest edge squared: twice the sine of a sliver's angle.
+    bad = np.flatnonzero(area2 <= DEGENERATE_REL_AREA * longest)
     if bad.size:
-        raise ValueError(f"faces: face {bad[0]} is degenerate (zero area)")
+        raise ValueError(f"faces: face {bad[0]} is degenerate (zero area: twice its area is "
+                         f"at most {DEGENERATE_REL_AREA:g} of its longest edge squared)")
     for c in range(3):
         d = np.einsum("ij,ij->i", n[f[:, c]], fn)
         bad = np.flatnonzero(d <= 0)

@@ -150,7 +150,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
             out: Path, bar: tqdm, family: str = "uniform") -> dict[str, Any]:
     """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
     ``family``: uniform directions, or rays through the level-N grid vertices."""
-    from ..methods.hierstore.method import HierStoreMemoryError
+    from ..methods.memory import InsufficientMemoryError
     from ..methods.pretess import PretessMemoryError
     from .api import method, scene
 
@@ -183,7 +183,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     t0 = time.perf_counter()
     try:
         m.prepare(sc)
-    except (PretessMemoryError, HierStoreMemoryError) as e:
+    except (PretessMemoryError, InsufficientMemoryError) as e:
         row.update(status="refused", reason=f"memory guard: {e}")
         _write(path, row)
         bar.update(rays)

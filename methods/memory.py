@@ -16,6 +16,9 @@ monkeypatching ``dispbench.methods.memory.available_bytes``.
 from __future__ import annotations
 
 import os
+from typing import Any
+
+import numpy as np
 
 GIB = 2**30
 
@@ -48,14 +51,21 @@ class InsufficientMemoryError(MemoryError):
             f"{format_bytes(self.available)} is available; {hint}")
 
 
+def level_text(levels: Any) -> str:
+    """``N = 64``, or ``N up to 64 (per face)``: a guard message's name for the levels."""
+    n = np.asarray(levels)
+    top = int(n.max(initial=0))
+    return f"N = {top}" if n.size and int(n.min()) == top else f"N up to {top} (per face)"
+
+
 def guard(estimate_bytes: int, what: str, hint: str, available: int | None = None,
           error: type[InsufficientMemoryError] = InsufficientMemoryError) -> int:
     """Raise ``error`` (an ``InsufficientMemoryError``) if ``estimate_bytes`` exceeds
     ``available`` (default: ``available_bytes()`` now); returns the estimate.
 
-    ``what`` names the method and what it would allocate (``"hier: the quadtree at N =
-    4096"``), ``hint`` says what to change (``"lower N"``); both appear in the message with
-    the two byte counts."""
+    ``what`` names the method and what it would allocate (``"hier at N = 4096 (its quadtree
+    and the build's peak)"``: the subject of "needs an estimated ..."), ``hint`` says what to
+    change (``"lower N"``); both appear in the message with the two byte counts."""
     need = int(estimate_bytes)
     have = available_bytes() if available is None else int(available)
     if need > have:

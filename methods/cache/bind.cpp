@@ -21,15 +21,20 @@ struct Cache : bind::ShellKernel {
     std::vector<FaceSlabs> slabs;
     std::vector<FaceCache> caches;
 
-    Cache(const MeshView& m, const DispProgram& p, int threads_, int64_t slots_per_thread,
-          bool keep_)
+    Cache(const MeshView& m, const DispProgram& p, const bind::Cancel& cancel, int threads_,
+          int64_t slots_per_thread, bool keep_)
         : ShellKernel(m, p), threads(resolve_threads(threads_)), keep(keep_) {
         int max_level = 1;
         for (int64_t f = 0; f < m.num_faces; ++f) max_level = std::max(max_level, m.N[f]);
         slot_bytes = face_slot_bytes(max_level);
         slabs = all_face_slabs(m);
         caches.reserve(size_t(threads));
-        for (int t = 0; t < threads; ++t) caches.emplace_back(m.num_faces, max_level, slots_per_thread);
+        for (int t = 0; t < threads; ++t) {
+            // Each arena is zero-filled as it is allocated (seconds for gigabytes): Ctrl-C
+            // stops between them.
+            if (cancel) throw std::runtime_error("cache: build cancelled");
+            caches.emplace_back(m.num_faces, max_level, slots_per_thread);
+        }
     }
     int trace_threads(int t) const {
         if (resolve_threads(t) != threads)
@@ -71,6 +76,11 @@ struct Cache : bind::ShellKernel {
 NB_MODULE(_cache, m) {
     m.doc() = "Geometry caching: lazily tessellated faces in a bounded LRU cache.";
     m.def("face_slot_bytes", &face_slot_bytes, nb::arg("N"));
+    m.def("face_cache_bytes", &face_cache_bytes, nb::arg("num_faces"), nb::arg("N"),
+          nb::arg("slots"), "Bytes one thread's cache allocates (its arena and scratch).");
+    m.def("face_caches_peak_bytes", &face_caches_peak_bytes, nb::arg("num_faces"), nb::arg("N"),
+          nb::arg("slots"), nb::arg("threads"),
+          "Peak bytes of making `threads` caches (the memory guard's estimate).");
     bind::tracer<Cache, int, int64_t, bool>(
         m, "CacheTracer", "Lazily tessellated faces of a SceneData at levels N, LRU-cached.",
         {{"tessellated", &CacheHit::tessellated}, {"faces", &CacheHit::faces},

@@ -5,6 +5,11 @@ of a preallocated arena, with a small BVH over its micro-triangles; faces stay c
 the least recently used one is evicted to make room. The budget is given in MB
 (``budget_mb``, 1 MB = 10^6 bytes) or as a fraction of the bytes of the whole tessellation
 (``budget_fraction``, resolved at ``prepare`` from the per-face bytes).
+
+Memory guard: every thread's arena is allocated (and zero-filled) at ``prepare``, with an
+N^2 scratch per thread whatever the budget; before that, their bytes (``face_caches_peak_bytes``
+of the binding) are compared with the available memory and ``InsufficientMemoryError`` (a
+``MemoryError``, ``methods/memory.py``) is raised when they exceed it.
 """
 
 from __future__ import annotations
@@ -15,7 +20,8 @@ from typing import Any, ClassVar
 
 from ...datasets import Scene
 from ..base import BuildStats, CoreTracerMethod
-from ._cache import CacheTracer, face_slot_bytes
+from ..memory import guard, level_text
+from ._cache import CacheTracer, face_caches_peak_bytes, face_slot_bytes
 
 MB = 1_000_000
 
@@ -90,6 +96,11 @@ class Cache(CoreTracerMethod):
                 f"{which}: {budget} bytes holds {faces} face(s) of {slot} bytes, fewer than "
                 f"threads={self.threads} (each thread has its own cache of budget / threads)")
         per_thread = min(faces // self.threads, scene.num_faces)
+        guard(face_caches_peak_bytes(scene.num_faces, int(levels.max()), per_thread,
+                                     self.threads),
+              f"cache at {level_text(levels)} ({self.threads} thread(s) x {per_thread} face "
+              f"slot(s) of {slot:,} bytes, and an N^2 scratch per thread)",
+              f"lower {which} or N, or use fewer threads")
         self._build(scene, CacheTracer, threads=self.threads, slots_per_thread=per_thread,
                     keep=self.keep)
         self.budget_bytes = budget

@@ -7,13 +7,14 @@ using namespace dispbench;
 namespace {
 
 struct Hier : bind::HierKernel {
-    Hier(const MeshView& m, const DispProgram& p, int leaf, double max_bytes_per_tri, int threads)
-        : HierKernel(m, p, leaf, max_bytes_per_tri, threads, false) {}
+    Hier(const MeshView& m, const DispProgram& p, const bind::Cancel& cancel, int leaf,
+         double max_bytes_per_tri, int threads)
+        : HierKernel(m, p, cancel, leaf, max_bytes_per_tri, threads, false) {}
 };
 
 }  // namespace
 
 NB_MODULE(_hier, m) {
     m.doc() = "Hierarchical traversal of the level-N micro-surface: a quadtree over each face.";
-    bind::hier_tracer<Hier>(m, "HierTracer", "The quadtree traversal of a SceneData at levels N.");
+    bind::hier_tracer<Hier>(m, "HierTracer", "The quadtree traversal of a SceneData at levels N.", false);
 }

@@ -11,14 +11,15 @@ import numpy as np
 
 from ...datasets import Scene
 from ..base import BuildStats, CoreTracerMethod
+from ..memory import InsufficientMemoryError, guard, level_text
 from ..pretess.method import BVH_BYTES_PER_TRI, EMBREE_TRIANGLE_BYTES
-from ._hier import HierTracer
+from . import _hier
 
 # What pretess holds per micro-triangle at least (its triangle buffer and BVH, vertices left
 # out): the node budget is a fraction of this, so it is a fraction of pretess's memory.
 PRETESS_BYTES_PER_TRI = EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI
-# Widest leaf the kernel's fixed row buffers hold (kHierMaxLeaf in hier.hpp).
-MAX_LEAF = 64
+# Widest leaf the kernel's fixed row buffers hold (kHierMaxLeaf in hier.hpp, from the binding).
+MAX_LEAF: int = _hier.MAX_LEAF
 
 
 class Hier(CoreTracerMethod):
@@ -58,11 +59,42 @@ class Hier(CoreTracerMethod):
         self.budget = float(budget)
         self._tracer: HierTracer | None = None
 
-    # The C++ tracer class built by prepare (hierstore's keeps the grid heights).
-    tracer_class: ClassVar[Any] = HierTracer
+    # The C++ tracer class built by prepare (hierstore's keeps the grid heights), and its
+    # module's plan_bytes (the memory guard's estimate).
+    tracer_class: ClassVar[Any] = _hier.HierTracer
+    _plan_bytes: ClassVar[Any] = staticmethod(_hier.plan_bytes)
+
+    def estimate_bytes(self, levels: np.ndarray) -> dict[str, int]:
+        """What ``prepare`` at these (F,) levels would hold (``stored``: nodes, leaf ranges,
+        per-face records and BVH, and hierstore's grid) and add at the peak of its build
+        (``build``: the transient arrays of the ``threads`` largest faces), from the kernel's
+        own plan; O(F), nothing proportional to N^2 allocated. ``bad_face`` >= 0 names a face
+        whose leaves the budget would make wider than MAX_LEAF (prepare refuses it)."""
+        r = self._plan_bytes(np.ascontiguousarray(levels, np.int32), self.leaf,
+                             self.budget * PRETESS_BYTES_PER_TRI, self.threads)
+        return {k: int(v) for k, v in r.items()}
+
+    def check_memory(self, levels: np.ndarray, available: int | None = None) -> int:
+        """Refuse (``InsufficientMemoryError``, a ``MemoryError``) a build whose estimated peak
+        (``estimate_bytes``: stored + build) exceeds the available memory; returns it."""
+        est = self.estimate_bytes(levels)
+        if est["bad_face"] >= 0:
+            return 0  # the kernel's plan refuses it before allocating (a ValueError)
+        return guard(est["stored"] + est["build"],
+                     f"{self.name} at {level_text(levels)} (leaf={self.leaf}, "
+                     f"budget={self.budget:g}, threads={self.threads}: its quadtree"
+                     f"{self._stored_what} and the build's peak)",
+                     self._memory_hint, available, self._memory_error)
+
+    _stored_what: ClassVar[str] = ""
+    _memory_hint: ClassVar[str] = ("lower N, or lower budget (fewer quadtree levels), or use "
+                                   "fewer threads (each builds one face's tree at a time)")
+    _memory_error: ClassVar[type[InsufficientMemoryError]] = InsufficientMemoryError
 
     def prepare(self, scene: Scene) -> BuildStats:
         t0 = time.perf_counter()
+        levels = self.levels(scene)
+        estimate = self.check_memory(levels)
         self._build(scene, self.tracer_class, leaf=self.leaf,
                     max_bytes_per_tri=self.budget * PRETESS_BYTES_PER_TRI, threads=self.threads)
         layout = self._tracer.layout()
@@ -70,6 +102,7 @@ class Hier(CoreTracerMethod):
             "node_bytes": self.node_bytes(),
             "max_depth": int(layout["K"].max(initial=0)),
             "max_leaf": int(layout["L"].max(initial=0)),
+            "estimated_peak_bytes": estimate,
         })
 
     def node_bytes(self) -> int:

@@ -7,9 +7,9 @@ using namespace dispbench;
 namespace {
 
 struct HierStore : bind::HierKernel {
-    HierStore(const MeshView& m, const DispProgram& p, int leaf, double max_bytes_per_tri,
-              int threads)
-        : HierKernel(m, p, leaf, max_bytes_per_tri, threads, true) {}
+    HierStore(const MeshView& m, const DispProgram& p, const bind::Cancel& cancel, int leaf,
+              double max_bytes_per_tri, int threads)
+        : HierKernel(m, p, cancel, leaf, max_bytes_per_tri, threads, true) {}
 };
 
 }  // namespace
@@ -18,5 +18,6 @@ NB_MODULE(_hierstore, m) {
     m.doc() = "hier's quadtree traversal reading the level-N heights stored at build.";
     bind::hier_tracer<HierStore>(m, "HierStoreTracer",
                                  "The quadtree traversal of a SceneData at levels N, heights "
-                                 "stored.");
+                                 "stored.",
+                                 true);
 }

@@ -11,9 +11,11 @@ more (8 B per grid point), reported in ``memory_bytes`` and ``height_bytes``: a 
 speed-memory plot between ``hier`` (no stored micro-geometry) and ``pretess`` (about 85 B per
 micro-triangle), as displaced micro-meshes store one scalar per micro-vertex.
 
-Memory guard: before anything is allocated, the stored grid's bytes are computed from the
-(F,) levels alone and ``HierStoreMemoryError`` (a ``MemoryError``) is raised when they exceed
-the available memory (``MemAvailable``).
+Memory guard: before anything is allocated, the peak of the build (the quadtree, the stored
+grid and the build's transient arrays, ``Hier.estimate_bytes``) is computed from the (F,)
+levels alone and ``HierStoreMemoryError`` (an ``InsufficientMemoryError``, a
+``MemoryError``; ``methods/memory.py``) is raised when it exceeds the available memory
+(``MemAvailable``).
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ import numpy as np
 from ...datasets import Scene
 from ..base import BuildStats
 from ..hier.method import Hier
-from ..pretess.method import available_bytes
-from ._hierstore import HierStoreTracer
+from ..memory import InsufficientMemoryError, guard
+from . import _hierstore
 
 # Stored per face at level N: (N + 1)(N + 2) / 2 heights (double) and 3N boundary points
 # (3 doubles), plus two int64 offsets (hier.hpp, HierScene::height_bytes).
@@ -35,8 +37,8 @@ EDGE_POINT_BYTES = 24
 OFFSET_BYTES = 16
 
 
-class HierStoreMemoryError(MemoryError):
-    """A hierstore configuration's stored grid would not fit in the available memory."""
+class HierStoreMemoryError(InsufficientMemoryError):
+    """A hierstore configuration would not fit in the available memory."""
 
 
 def height_bytes(levels: np.ndarray) -> int:
@@ -47,15 +49,13 @@ def height_bytes(levels: np.ndarray) -> int:
 
 
 def check_memory(levels: np.ndarray, available: int | None = None) -> int:
-    """Raise ``HierStoreMemoryError`` if the stored grid exceeds ``available`` bytes."""
-    need = height_bytes(levels)
-    have = available_bytes() if available is None else int(available)
-    if need > have:
-        raise HierStoreMemoryError(
-            f"hierstore: the level-N grid heights need {need / 2**30:.2f} GiB ({need:,} bytes) "
-            f"but only {have / 2**30:.2f} GiB ({have:,} bytes) is available; lower N, or use "
-            "method 'hier', which stores no heights")
-    return need
+    """Raise ``HierStoreMemoryError`` if the stored grid alone exceeds ``available`` bytes
+    (``HierStore.prepare`` checks the whole build's peak, ``Hier.check_memory``)."""
+    return guard(height_bytes(levels), "hierstore's stored level-N grid", _HINT, available,
+                 HierStoreMemoryError)
+
+
+_HINT = "lower N, or use method 'hier', which stores no heights"
 
 
 class HierStore(Hier):
@@ -66,10 +66,13 @@ class HierStore(Hier):
         "hier's quadtree over each face's level-N grid, with the grid heights stored at build "
         "(8 B per grid point)"
     )
-    tracer_class: ClassVar[Any] = HierStoreTracer
+    tracer_class: ClassVar[Any] = _hierstore.HierStoreTracer
+    _plan_bytes: ClassVar[Any] = staticmethod(_hierstore.plan_bytes)
+    _stored_what: ClassVar[str] = ", its stored grid"
+    _memory_hint: ClassVar[str] = _HINT + "; or lower budget or threads"
+    _memory_error: ClassVar[type[InsufficientMemoryError]] = HierStoreMemoryError
 
     def prepare(self, scene: Scene) -> BuildStats:
-        check_memory(self.levels(scene))
         stats = super().prepare(scene)
         stats.extra["height_bytes"] = self.height_bytes()
         return stats

@@ -11,8 +11,8 @@ namespace dispbench::bind {
 
 struct HierKernel : Kernel {
     HierScene sc;
-    HierKernel(const MeshView& m, const DispProgram& p, int leaf, double max_bytes_per_tri,
-               int threads, bool store_heights) {
+    HierKernel(const MeshView& m, const DispProgram& p, const Cancel& cancel, int leaf,
+               double max_bytes_per_tri, int threads, bool store_heights) {
         sc.mesh = m;
         sc.prog = p;
         sc.store_heights = store_heights;
@@ -22,7 +22,7 @@ struct HierKernel : Kernel {
                 "budget: too small for face " + std::to_string(bad) + " at N = " +
                 std::to_string(m.N[bad]) + ": its leaves would exceed " +
                 std::to_string(kHierMaxLeaf) + " cells a side");
-        sc.build(resolve_threads(threads));
+        sc.build(resolve_threads(threads), &cancel);
     }
     void trace(const Ray& r, int64_t, int, HierHit& h, HierStats& s) const {
         trace_hier_ray(sc, r, h, s);
@@ -39,11 +39,36 @@ struct HierKernel : Kernel {
     }
 };
 
-// Binds a HierKernel subclass K (its constructor takes leaf, max_bytes_per_tri, threads) as
-// `name` in module m, with hier's counters, stats, node_bytes, height_bytes and layout.
+// Binds a HierKernel subclass K (its constructor takes cancel, leaf, max_bytes_per_tri,
+// threads) as `name` in module m, with hier's counters, stats, node_bytes, height_bytes and
+// layout; and the module's MAX_LEAF (kHierMaxLeaf) and plan_bytes(N, leaf,
+// max_bytes_per_tri, threads): hier_plan_bytes at levels N (store_heights: K's), for the
+// memory guard before a tracer is built.
 template <class K>
-void hier_tracer(nanobind::module_& m, const char* name, const char* doc) {
+void hier_tracer(nanobind::module_& m, const char* name, const char* doc, bool store_heights) {
     namespace nb = nanobind;
+    m.attr("MAX_LEAF") = kHierMaxLeaf;
+    m.def(
+        "plan_bytes",
+        [store_heights](const In<int32_t>& N, int leaf, double max_bytes_per_tri, int threads) {
+            check::threads(threads);
+            if (leaf < 1 || leaf > kHierMaxLeaf)
+                throw std::invalid_argument("leaf: must be in [1, " + std::to_string(kHierMaxLeaf) + "]");
+            const int64_t F = N.is_valid() ? int64_t(N.size()) : 0;
+            check::levels(N.data(), size_t(F), F);
+            MeshView mv;
+            mv.N = N.data();
+            mv.num_faces = F;
+            const HierPlanBytes b = hier_plan_bytes(mv, leaf, max_bytes_per_tri, store_heights, threads);
+            nb::dict r;
+            r["stored"] = b.stored;
+            r["build"] = b.build;
+            r["bad_face"] = b.bad_face;
+            return r;
+        },
+        nb::arg("N"), nb::arg("leaf"), nb::arg("max_bytes_per_tri"), nb::arg("threads"),
+        "Bytes a tracer at levels N would hold (stored) and add while building (build); "
+        "bad_face >= 0 where the plan fails (a leaf wider than MAX_LEAF).");
     tracer<K, int, double, int>(
         m, name, doc,
         {{"cells", &HierHit::cells}, {"nodes", &HierHit::nodes}, {"subs", &HierHit::subs},

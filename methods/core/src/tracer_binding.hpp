@@ -10,14 +10,23 @@
 //   void trace(const Ray& r, int64_t ray, int thread, Hit& h, Stats& s) [const]
 //   size_t memory_bytes() const                                          bytes beyond the scene
 // where Hit has t, prim, b, c, normal and int32 counters and Stats int64 totals, and may
-// replace the hooks of bind::Kernel. Its constructor runs with the GIL released.
+// replace the hooks of bind::Kernel. Its constructor runs with the GIL released, on a thread
+// of its own while the calling thread watches for Ctrl-C (build_interruptibly); a kernel
+// whose build is long takes a `const Cancel&` after prog, K(mesh, prog, cancel, params...),
+// and stops soon after it is set (by throwing any exception).
 #pragma once
 #include <nanobind/stl/string.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
+#include <exception>
+#include <mutex>
 #include <optional>
+#include <thread>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -115,6 +124,49 @@ private:
     FramedGeometry geometry_;
 };
 
+// A build's cancel flag: set by build_interruptibly when Ctrl-C arrives.
+using Cancel = std::atomic<bool>;
+
+// Runs work() on a thread of its own while the calling thread (holding the GIL) waits with
+// the GIL released and, every 50 ms, lets Python run its signal handlers
+// (PyErr_CheckSignals): on Ctrl-C it sets `cancel`, waits for work to stop and raises the
+// KeyboardInterrupt. The kernels stay free of Python: they only read the flag. Off the main
+// thread PyErr_CheckSignals does nothing, and the build simply runs to its end.
+template <class W>
+void build_interruptibly(Cancel& cancel, W&& work) {
+    std::mutex mu;
+    std::condition_variable cv;
+    bool done = false;
+    std::exception_ptr err;
+    std::thread th([&] {
+        try {
+            work();
+        } catch (...) {
+            err = std::current_exception();
+        }
+        std::lock_guard<std::mutex> lk(mu);
+        done = true;
+        cv.notify_all();
+    });
+    bool interrupted = false;
+    for (;;) {
+        bool finished;
+        {
+            nb::gil_scoped_release release;
+            std::unique_lock<std::mutex> lk(mu);
+            finished = cv.wait_for(lk, std::chrono::milliseconds(50), [&] { return done; });
+        }
+        if (finished) break;
+        if (!interrupted && PyErr_CheckSignals() != 0) {
+            interrupted = true;  // the handler's exception (KeyboardInterrupt) is now set
+            cancel.store(true);
+        }
+    }
+    th.join();
+    if (interrupted) throw nb::python_error();
+    if (err) std::rethrow_exception(err);
+}
+
 // Default hooks of a kernel.
 struct Kernel {
     // Threads of a trace call (0 = all cores).
@@ -150,8 +202,14 @@ public:
     template <class... P>
     Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params)
         : at_(scene, N, true) {
-        nb::gil_scoped_release release;
-        kernel_.emplace(at_.mesh(), at_.program(), params...);
+        Cancel cancel{false};
+        build_interruptibly(cancel, [&] {
+            if constexpr (std::is_constructible_v<K, const MeshView&, const DispProgram&,
+                                                  const Cancel&, const P&...>)
+                kernel_.emplace(at_.mesh(), at_.program(), cancel, params...);
+            else
+                kernel_.emplace(at_.mesh(), at_.program(), params...);
+        });
     }
 
     nb::dict trace(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,

@@ -225,6 +225,23 @@ private:
     }
 };
 
+// Bytes a FaceCache(num_faces, N, slots) allocates, before it is made: what its
+// allocated_bytes() reports once it is (the memory guard, methods/cache/method.py).
+inline int64_t face_cache_bytes(int64_t num_faces, int N, int64_t slots) {
+    const int64_t n2 = int64_t(N) * N;
+    return slots * (3 * face_points(N) * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
+                    face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 3 * int64_t(sizeof(int32_t))) +
+           num_faces * int64_t(sizeof(int32_t)) + n2 * int64_t(sizeof(FaceBuildItem)) +
+           n2 * int64_t(sizeof(uint32_t));
+}
+// The peak of making `threads` such caches one after the other: all of them, plus the
+// transient cells of param_order_cells while the last is made.
+inline int64_t face_caches_peak_bytes(int64_t num_faces, int N, int64_t slots, int threads) {
+    const int64_t n2 = int64_t(N) * N;
+    return int64_t(threads) * face_cache_bytes(num_faces, N, slots) +
+           n2 * int64_t(sizeof(detail::ParamCell) + sizeof(uint32_t));
+}
+
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
 // meets is intersected through its cached micro-triangle BVH.
 inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& slabs,

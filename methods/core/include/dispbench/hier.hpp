@@ -35,6 +35,7 @@
 // the best t: the first hit is exact, not a heuristic.
 #pragma once
 #include <algorithm>
+#include <atomic>
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
@@ -42,6 +43,7 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#include <stdexcept>
 #include <vector>
 
 #include "dispbench/adjacency.hpp"
@@ -445,6 +447,11 @@ inline bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
 
 }  // namespace detail
 
+// Thrown by HierScene::build when its cancel flag is set (the bindings' Ctrl-C).
+struct HierCancelled : std::runtime_error {
+    HierCancelled() : std::runtime_error("hier: build cancelled") {}
+};
+
 struct HierScene {
     MeshView mesh;
     DispProgram prog;
@@ -461,8 +468,29 @@ struct HierScene {
 
     // Depth per face: the smallest K with leaves of at most `leaf` cells a side, reduced while
     // the nodes would take more than max_bytes_per_tri per micro-triangle. False (and the face
-    // in bad_face) when a face would need leaves wider than kHierMaxLeaf.
+    // in bad_face) when a face would need leaves wider than kHierMaxLeaf. Allocates the node,
+    // range and (hierstore) height arrays: hier_plan_bytes gives their bytes beforehand.
     bool plan(int leaf, double max_bytes_per_tri, int64_t& bad_face) {
+        if (!layout(leaf, max_bytes_per_tri, bad_face)) return false;
+        quads.assign(size_t(node_total_ / 4), HierQuad{});
+        ranges.assign(size_t(range_total_), HierRange{});
+        if (store_heights) {
+            hoff.assign(size_t(mesh.num_faces) + 1, 0);
+            eoff.assign(size_t(mesh.num_faces) + 1, 0);
+            for (int64_t f = 0; f < mesh.num_faces; ++f) {
+                const int64_t N = mesh.N[f];
+                hoff[size_t(f) + 1] = hoff[size_t(f)] + (N + 1) * (N + 2) / 2;
+                eoff[size_t(f) + 1] = eoff[size_t(f)] + 3 * N;
+            }
+            heights.assign(size_t(hoff.back()), 0.0);
+            edge_points.assign(size_t(eoff.back()), V3(0, 0, 0));
+        }
+        return true;
+    }
+
+    // The per-face layout of plan (depth, leaf side, offsets) and the node and range totals,
+    // without allocating them.
+    bool layout(int leaf, double max_bytes_per_tri, int64_t& bad_face) {
         faces.assign(size_t(mesh.num_faces), HierFace{});
         int64_t off = 0, roff = 0;
         for (int64_t f = 0; f < mesh.num_faces; ++f) {
@@ -488,29 +516,37 @@ struct HierScene {
                 return false;
             }
         }
-        quads.assign(size_t(off / 4), HierQuad{});
-        ranges.assign(size_t(roff), HierRange{});
-        if (store_heights) {
-            hoff.assign(size_t(mesh.num_faces) + 1, 0);
-            eoff.assign(size_t(mesh.num_faces) + 1, 0);
-            for (int64_t f = 0; f < mesh.num_faces; ++f) {
-                const int64_t N = mesh.N[f];
-                hoff[size_t(f) + 1] = hoff[size_t(f)] + (N + 1) * (N + 2) / 2;
-                eoff[size_t(f) + 1] = eoff[size_t(f)] + 3 * N;
-            }
-            heights.assign(size_t(hoff.back()), 0.0);
-            edge_points.assign(size_t(eoff.back()), V3(0, 0, 0));
-        }
+        node_total_ = off;
+        range_total_ = roff;
         return true;
     }
 
+    // layout's totals: stored nodes and leaf ranges of all faces.
+    int64_t node_total() const { return node_total_; }
+    int64_t range_total() const { return range_total_; }
+
+    // Transient bytes of build_face for a tree of depth K: the leaves' height ranges, the
+    // boxes of every level, and the decoded boxes and flags of two levels (the codes pass).
+    static int64_t build_face_bytes(int K) {
+        const int64_t leaves = int64_t(1) << (2 * K), upper = K > 0 ? leaves / 4 : 0;
+        return leaves * 2 * int64_t(sizeof(double)) +
+               (4 * leaves - 1) / 3 * int64_t(sizeof(Box)) +
+               (leaves + upper) * int64_t(sizeof(detail::DBox) + 1);
+    }
+
     // Leaf boxes from the level-N grid (faces in parallel), parents as unions, then the BVH.
-    void build(int threads) {
+    // `cancel` (may be null), polled between leaves, stops the build: it then throws
+    // HierCancelled, leaving the scene unusable.
+    void build(int threads, const std::atomic<bool>* cancel = nullptr) {
+        cancel_ = cancel;
         std::vector<Box> roots(size_t(mesh.num_faces));
         fmax_.assign(size_t(mesh.num_faces), 0.0);
         parallel_for(mesh.num_faces, threads, [&](int64_t b, int64_t e, int) {
-            for (int64_t f = b; f < e; ++f) roots[size_t(f)] = build_face(f);
+            for (int64_t f = b; f < e && !cancelled(); ++f) roots[size_t(f)] = build_face(f);
         }, 1);
+        const bool stop = cancelled();
+        cancel_ = nullptr;
+        if (stop) throw HierCancelled();
         bvh.build(roots);
     }
 
@@ -884,6 +920,9 @@ private:
     // Largest |h| of the face's leaves (sizes the projection's rounding pad).
     double face_hmax(int64_t f) const { return fmax_[size_t(f)]; }
     std::vector<double> fmax_;
+    int64_t node_total_ = 0, range_total_ = 0;  // layout's totals: nodes and leaf ranges
+    const std::atomic<bool>* cancel_ = nullptr;  // set during build
+    bool cancelled() const { return cancel_ && cancel_->load(std::memory_order_relaxed); }
 
     template <class F>
     static void for_each_leaf(const detail::HierTri& t, int depth, int64_t q, F&& visit) {
@@ -904,6 +943,7 @@ private:
         V3* E = store_heights ? edge_points.data() + eoff[size_t(f)] : nullptr;
         auto leaf_box = [&](const detail::HierTri& t, int64_t q) {
             Box b;
+            if (cancelled()) return b;  // the build stops: skip the rest cheaply
             double lo = INFINITY, hi = -INFINITY;
             detail::hier_rows(t, M, [&](int, int, int x0, int x1, int x2) {
                 if (x0 < M - N) return;
@@ -926,6 +966,7 @@ private:
         for_each_leaf(root(f), hf.K, 0, [&](const detail::HierTri& t, int64_t q) {
             levels[size_t(hf.K)][size_t(q)] = leaf_box(t, q);
         });
+        if (cancelled()) return Box{};
         hf.hlo = *std::min_element(hlo.begin(), hlo.end());
         hf.hhi = *std::max_element(hhi.begin(), hhi.end());
         fmax_[size_t(f)] = std::max(std::fabs(hf.hlo), std::fabs(hf.hhi));
@@ -975,6 +1016,44 @@ private:
         return rootb;
     }
 };
+
+// The bytes a HierScene at mesh m's levels would hold once built (`stored`: nodes, ranges,
+// per-face records, the BVH and, with store_heights, the grid) and the most its build adds on
+// top (`build`: the roots and the transient arrays of the `threads` largest faces, built at
+// once), from plan's own layout, before anything proportional to N^2 is allocated: the
+// bindings' memory guard. bad_face >= 0: plan would fail there (a leaf wider than
+// kHierMaxLeaf).
+struct HierPlanBytes {
+    int64_t stored = 0, build = 0, bad_face = -1;
+};
+inline HierPlanBytes hier_plan_bytes(const MeshView& m, int leaf, double max_bytes_per_tri,
+                                     bool store_heights, int threads) {
+    HierScene sc;
+    sc.mesh = m;
+    HierPlanBytes r;
+    if (!sc.layout(leaf, max_bytes_per_tri, r.bad_face)) return r;
+    const int64_t F = m.num_faces;
+    r.stored = sc.node_total() / 4 * int64_t(sizeof(HierQuad)) +
+               sc.range_total() * int64_t(sizeof(HierRange)) +
+               F * int64_t(sizeof(HierFace) + sizeof(double)) +
+               (2 * F) * int64_t(sizeof(BvhNode)) + F * int64_t(sizeof(int32_t));
+    if (store_heights) {
+        for (int64_t f = 0; f < F; ++f) {
+            const int64_t N = m.N[f];
+            r.stored += (N + 1) * (N + 2) / 2 * int64_t(sizeof(double)) + 3 * N * int64_t(sizeof(V3));
+        }
+        r.stored += 2 * (F + 1) * int64_t(sizeof(int64_t));
+    }
+    std::vector<int64_t> per_face(static_cast<size_t>(F));
+    for (int64_t f = 0; f < F; ++f) per_face[size_t(f)] = HierScene::build_face_bytes(sc.faces[size_t(f)].K);
+    const int64_t at_once = std::min<int64_t>(std::max(resolve_threads(threads), 1), F);
+    std::partial_sort(per_face.begin(), per_face.begin() + at_once, per_face.end(),
+                      [](int64_t a, int64_t b) { return a > b; });
+    // The roots' boxes and the BVH builder's scratch (a few boxes and indices per face).
+    r.build = F * int64_t(2 * sizeof(Box) + 2 * sizeof(BvhNode));
+    for (int64_t i = 0; i < at_once; ++i) r.build += per_face[size_t(i)];
+    return r;
+}
 
 // First hit of one ray over all base triangles.
 inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, HierStats& st) {
