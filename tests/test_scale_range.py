@@ -129,7 +129,8 @@ def test_a_sliver_is_degenerate_at_every_scale(s):
     # Small against the mesh but well shaped: a face's size alone is not degeneracy (the
     # old test, area against the mesh's size squared, refused this one).
     v2 = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
-                   [2.0, 0.0, 0.0], [2.0 + 1e-9, 0.0, 0.0], [2.0, 1e-9, 0.0]]) * (0.4 * s if s > 1 else s)
+                   [2.0, 0.0, 0.0], [2.0 + 1e-9, 0.0, 0.0], [2.0, 1e-9, 0.0]])
+    v2 *= 0.4 * s if s > 1 else s
     db.Scene(v2, [[0, 1, 2], [3, 4, 5]], np.tile([0.0, 0.0, 1.0], (6, 1)))
 
 

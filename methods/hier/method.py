@@ -57,7 +57,7 @@ class Hier(CoreTracerMethod):
         if not (math.isfinite(float(budget)) and 0 < float(budget) <= 1):
             raise ValueError(f"budget: must be a float in (0, 1], got {budget!r}")
         self.budget = float(budget)
-        self._tracer: HierTracer | None = None
+        self._tracer: Any = None
 
     # The C++ tracer class built by prepare (hierstore's keeps the grid heights), and its
     # module's plan_bytes (the memory guard's estimate).

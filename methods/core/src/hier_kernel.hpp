@@ -17,7 +17,7 @@ struct HierKernel : Kernel {
         sc.prog = p;
         sc.store_heights = store_heights;
         int64_t bad = -1;
-        if (!sc.plan(leaf, max_bytes_per_tri, bad))
+        if (!sc.plan(leaf, max_bytes_per_tri, bad, &cancel))
             throw std::invalid_argument(
                 "budget: too small for face " + std::to_string(bad) + " at N = " +
                 std::to_string(m.N[bad]) + ": its leaves would exceed " +

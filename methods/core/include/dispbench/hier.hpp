@@ -469,11 +469,15 @@ struct HierScene {
     // Depth per face: the smallest K with leaves of at most `leaf` cells a side, reduced while
     // the nodes would take more than max_bytes_per_tri per micro-triangle. False (and the face
     // in bad_face) when a face would need leaves wider than kHierMaxLeaf. Allocates the node,
-    // range and (hierstore) height arrays: hier_plan_bytes gives their bytes beforehand.
-    bool plan(int leaf, double max_bytes_per_tri, int64_t& bad_face) {
+    // range and (hierstore) height arrays: hier_plan_bytes gives their bytes beforehand. They
+    // are filled in chunks between which `cancel` (may be null) is polled: zero-filling
+    // gigabytes takes seconds; on cancel it throws HierCancelled.
+    bool plan(int leaf, double max_bytes_per_tri, int64_t& bad_face,
+              const std::atomic<bool>* cancel = nullptr) {
         if (!layout(leaf, max_bytes_per_tri, bad_face)) return false;
-        quads.assign(size_t(node_total_ / 4), HierQuad{});
-        ranges.assign(size_t(range_total_), HierRange{});
+        cancel_ = cancel;
+        fill(quads, size_t(node_total_ / 4), HierQuad{});
+        fill(ranges, size_t(range_total_), HierRange{});
         if (store_heights) {
             hoff.assign(size_t(mesh.num_faces) + 1, 0);
             eoff.assign(size_t(mesh.num_faces) + 1, 0);
@@ -482,10 +486,24 @@ struct HierScene {
                 hoff[size_t(f) + 1] = hoff[size_t(f)] + (N + 1) * (N + 2) / 2;
                 eoff[size_t(f) + 1] = eoff[size_t(f)] + 3 * N;
             }
-            heights.assign(size_t(hoff.back()), 0.0);
-            edge_points.assign(size_t(eoff.back()), V3(0, 0, 0));
+            fill(heights, size_t(hoff.back()), 0.0);
+            fill(edge_points, size_t(eoff.back()), V3(0, 0, 0));
         }
+        cancel_ = nullptr;
         return true;
+    }
+
+    // v = n copies of x, written 8 MiB at a time with the cancel flag polled in between (the
+    // same vector as v.assign(n, x)).
+    template <class T>
+    void fill(std::vector<T>& v, size_t n, const T& x) {
+        v.clear();
+        v.reserve(n);
+        const size_t chunk = std::max<size_t>(1, (size_t(8) << 20) / sizeof(T));
+        while (v.size() < n) {
+            if (cancelled()) throw HierCancelled();
+            v.resize(std::min(n, v.size() + chunk), x);
+        }
     }
 
     // The per-face layout of plan (depth, leaf side, offsets) and the node and range totals,
@@ -1018,11 +1036,11 @@ private:
 };
 
 // The bytes a HierScene at mesh m's levels would hold once built (`stored`: nodes, ranges,
-// per-face records, the BVH and, with store_heights, the grid) and the most its build adds on
-// top (`build`: the roots and the transient arrays of the `threads` largest faces, built at
-// once), from plan's own layout, before anything proportional to N^2 is allocated: the
-// bindings' memory guard. bad_face >= 0: plan would fail there (a leaf wider than
-// kHierMaxLeaf).
+// per-face records, the BVH, the tracer's levels and, with store_heights, the grid) and the
+// most its build adds on top (`build`: the roots and the transient arrays of the `threads`
+// largest faces, built at once), from plan's own layout, before anything proportional to
+// N^2 is allocated: the bindings' memory guard. bad_face >= 0: plan would fail there (a leaf
+// wider than kHierMaxLeaf).
 struct HierPlanBytes {
     int64_t stored = 0, build = 0, bad_face = -1;
 };
@@ -1036,7 +1054,8 @@ inline HierPlanBytes hier_plan_bytes(const MeshView& m, int leaf, double max_byt
     r.stored = sc.node_total() / 4 * int64_t(sizeof(HierQuad)) +
                sc.range_total() * int64_t(sizeof(HierRange)) +
                F * int64_t(sizeof(HierFace) + sizeof(double)) +
-               (2 * F) * int64_t(sizeof(BvhNode)) + F * int64_t(sizeof(int32_t));
+               (2 * F) * int64_t(sizeof(BvhNode)) + F * int64_t(sizeof(int32_t)) +
+               F * 4 * int64_t(sizeof(int32_t));  // the tracer's levels N and edge_N
     if (store_heights) {
         for (int64_t f = 0; f < F; ++f) {
             const int64_t N = m.N[f];
