@@ -251,8 +251,8 @@ class Scene:
 
     def _range_samples(self) -> tuple[np.ndarray, np.ndarray]:
         """The barycentrics (P, 3) of the level-K grid points of a face (the vertices among
-        them) and its centroid, and the heights (F, P) there, K = ``H_RANGE_SAMPLE_LEVEL`` or lower so that a
-        large mesh takes about ``H_RANGE_MAX_SAMPLES`` heights in all."""
+        them) and its centroid, and the heights (F, P) there; K = ``H_RANGE_SAMPLE_LEVEL``,
+        or lower so that a large mesh takes about ``H_RANGE_MAX_SAMPLES`` heights in all."""
         F = self.num_faces
         K = H_RANGE_SAMPLE_LEVEL
         while K > 1 and F * (K + 1) * (K + 2) // 2 > H_RANGE_MAX_SAMPLES:
