@@ -17,7 +17,7 @@ from test_hier import (
 )
 
 import dispbench as db
-from dispbench.methods.hierstore import method as hs_method
+from dispbench.methods import memory
 from dispbench.methods.hierstore.method import HierStoreMemoryError, check_memory, height_bytes
 
 from conftest import inside_rays, sphere_rays
@@ -124,9 +124,9 @@ def test_memory_guard_refuses_before_building(monkeypatch):
     levels = np.full(20, 4096, np.int32)
     need = height_bytes(levels)
     assert check_memory(levels, available=need) == need
-    with pytest.raises(HierStoreMemoryError, match="hierstore: the level-N grid heights need"):
+    with pytest.raises(HierStoreMemoryError, match="hierstore's stored level-N grid needs"):
         check_memory(levels, available=need - 1)
-    monkeypatch.setattr(hs_method, "available_bytes", lambda: 1000)
+    monkeypatch.setattr(memory, "available_bytes", lambda: 1000)
     m = db.method("hierstore", N=64, threads=1)
     with pytest.raises(MemoryError, match="only 0.00 GiB"):
         m.prepare(db.scene("icosphere"))

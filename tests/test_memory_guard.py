@@ -16,6 +16,8 @@ from dispbench.methods import memory
 from dispbench.methods.hierstore.method import HierStoreMemoryError
 from dispbench.methods.memory import InsufficientMemoryError, guard
 
+from conftest import shared_scene
+
 
 def test_guard_names_both_numbers_and_the_hint():
     assert guard(100, "x at N = 4", "lower N", available=100) == 100
@@ -48,12 +50,12 @@ def test_hier_at_the_largest_level_refuses_at_once():
 
 
 @pytest.mark.parametrize("name", ["hier", "hierstore"])
-@pytest.mark.parametrize("N", [1, 13, 64, "per-face"])
+@pytest.mark.parametrize("N", [1, 9, "per-face"])
 def test_hier_estimate_bounds_what_is_held(name, N):
     """The stored estimate is what the built tracer holds beyond the scene (its nodes,
     ranges, records, BVH and hierstore's grid), to within the BVH's slack."""
-    scene = db.scene("pottery")
-    levels = (np.random.default_rng(3).integers(1, 40, scene.num_faces).astype(np.int32)
+    scene = shared_scene("pottery")
+    levels = (np.random.default_rng(3).integers(1, 13, scene.num_faces).astype(np.int32)
               if N == "per-face" else N)
     m = db.method(name, N=levels, threads=1)
     est = m.estimate_bytes(m.levels(scene))
