@@ -9,6 +9,12 @@ the least recently used one is evicted to make room. The budget is given in MB
 The caches are the state a trace writes: trace calls on one object from several Python
 threads run one after the other in C++ (a mutex taken with the GIL released), each with the
 whole budget, and give the hits they give one at a time.
+
+Memory guard: every thread's arena is allocated (and zero-filled) at ``prepare``, with an
+N^2 scratch per thread whatever the budget; before that, their bytes (``face_caches_peak_bytes``
+of the binding) are compared with the available memory and ``InsufficientMemoryError`` (a
+``MemoryError``, ``methods/memory.py``) is raised when they exceed it.
+>>>>>>> robust
 """
 
 from __future__ import annotations
@@ -19,7 +25,8 @@ from typing import Any, ClassVar
 
 from ...datasets import Scene
 from ..base import BuildStats, CoreTracerMethod
-from ._cache import CacheTracer, face_slot_bytes
+from ..memory import guard, level_text
+from ._cache import CacheTracer, face_caches_peak_bytes, face_slot_bytes
 
 MB = 1_000_000
 
@@ -95,6 +102,11 @@ class Cache(CoreTracerMethod):
                 f"{which}: {budget} bytes holds {faces} face(s) of {slot} bytes, fewer than "
                 f"threads={self.threads} (each thread has its own cache of budget / threads)")
         per_thread = min(faces // self.threads, scene.num_faces)
+        guard(face_caches_peak_bytes(scene.num_faces, int(levels.max()), per_thread,
+                                     self.threads),
+              f"cache at {level_text(levels)} ({self.threads} thread(s) x {per_thread} face "
+              f"slot(s) of {slot:,} bytes, and an N^2 scratch per thread)",
+              f"lower {which} or N, or use fewer threads")
         self._build(scene, CacheTracer, threads=self.threads, slots_per_thread=per_thread,
                     keep=self.keep)
         self.budget_bytes = budget

@@ -10,19 +10,29 @@
 //   void trace(const Ray& r, int64_t ray, int thread, Hit& h, Stats& s) [const]
 //   size_t memory_bytes() const                                          bytes beyond the scene
 // where Hit has t, prim, b, c, normal and int32 counters and Stats int64 totals, and may
-// replace the hooks of bind::Kernel. Its constructor runs with the GIL released.
+// replace the hooks of bind::Kernel. Its constructor runs with the GIL released, on a thread
+// of its own while the calling thread watches for Ctrl-C (build_interruptibly); a kernel
+// whose build is long takes a `const Cancel&` after prog, K(mesh, prog, cancel, params...),
+// and stops soon after it is set (by throwing any exception).
 #pragma once
 #include <nanobind/stl/string.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdint>
+#include <exception>
+#include <mutex>
 #include <optional>
+#include <thread>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
 #include "bind_arrays.hpp"
 #include "dispbench/checks.hpp"
+#include "dispbench/frame.hpp"
 #include "dispbench/parallel.hpp"
 #include "dispbench/ray.hpp"
 #include "dispbench/scene_data.hpp"
@@ -58,34 +68,46 @@ struct HitArrays {
 };
 
 // Runs body(i, ray, thread) for every ray of a trace call, over `threads` threads, with the
-// GIL released.
+// GIL released; the rays are given to body in frame `fr` (frame.hpp: origins and t bounds
+// scaled), the identity unless a tracer asks for its scene's frame.
 template <class F>
 void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
-                  const In<double>& tmax, int threads, F&& body) {
+                  const In<double>& tmax, int threads, F&& body, const Frame& fr = Frame()) {
     check::rays(origins.data(), origins.size(), dirs.data(), dirs.size(), tmin.data(),
                 tmin.size(), tmax.data(), tmax.size());
     check::threads(threads);
+    check_frame_origins(fr, origins.data(), tmin.size());
     const double *o = origins.data(), *d = dirs.data(), *t0 = tmin.data(), *t1 = tmax.data();
     nb::gil_scoped_release release;
     parallel_for(int64_t(tmin.size()), threads, [&](int64_t b, int64_t e, int tid) {
-        for (int64_t i = b; i < e; ++i)
-            body(i, make_ray(load3(o + 3 * i), load3(d + 3 * i), t0[i], t1[i]), tid);
+        for (int64_t i = b; i < e; ++i) {
+            V3 oi = load3(o + 3 * i);
+            double lo = t0[i], hi = t1[i];
+            frame_ray(fr, oi, lo, hi);
+            body(i, make_ray(oi, load3(d + 3 * i), lo, hi), tid);
+        }
     });
 }
 
 // A scene at one tracer's levels: the shared SceneData by reference and the tracer's own N
-// and edge_N. The scene must carry bounds; N one level per face.
+// and edge_N. The scene must carry bounds; N one level per face. With `framed`, the kernels
+// see the scene in its internal frame (frame.hpp: a scene far from unit size scaled by a
+// power of two, its vertices and bounds copied); without, in the user's units.
 class LeveledScene {
 public:
-    LeveledScene(const SceneData& s, const In<int32_t>& N)
-        : scene_(with_bounds(s)), levels_(s, checked(s, N)) {}
+    LeveledScene(const SceneData& s, const In<int32_t>& N, bool framed = false)
+        : scene_(with_bounds(s)), levels_(s, checked(s, N)),
+          geometry_(s, framed ? Frame::for_reach(shell_reach(s)) : Frame()) {}
 
     const SceneData& scene() const { return scene_; }
     const Levels& levels() const { return levels_; }
-    MeshView mesh() const { return scene_.mesh(levels_); }
-    DispProgram program() const { return scene_.program(); }
+    const Frame& frame() const { return geometry_.frame(); }
+    MeshView mesh() const { return geometry_.apply(scene_.mesh(levels_)); }
+    DispProgram program() const { return geometry_.apply(scene_.program()); }
     // The shared scene is counted in every tracer's bytes: each needs all of it.
-    size_t memory_bytes() const { return scene_.memory_bytes() + levels_.memory_bytes(); }
+    size_t memory_bytes() const {
+        return scene_.memory_bytes() + levels_.memory_bytes() + geometry_.memory_bytes();
+    }
 
 private:
     static const SceneData& with_bounds(const SceneData& s) {
@@ -99,7 +121,51 @@ private:
 
     const SceneData& scene_;
     Levels levels_;
+    FramedGeometry geometry_;
 };
+
+// A build's cancel flag: set by build_interruptibly when Ctrl-C arrives.
+using Cancel = std::atomic<bool>;
+
+// Runs work() on a thread of its own while the calling thread (holding the GIL) waits with
+// the GIL released and, every 50 ms, lets Python run its signal handlers
+// (PyErr_CheckSignals): on Ctrl-C it sets `cancel`, waits for work to stop and raises the
+// KeyboardInterrupt. The kernels stay free of Python: they only read the flag. Off the main
+// thread PyErr_CheckSignals does nothing, and the build simply runs to its end.
+template <class W>
+void build_interruptibly(Cancel& cancel, W&& work) {
+    std::mutex mu;
+    std::condition_variable cv;
+    bool done = false;
+    std::exception_ptr err;
+    std::thread th([&] {
+        try {
+            work();
+        } catch (...) {
+            err = std::current_exception();
+        }
+        std::lock_guard<std::mutex> lk(mu);
+        done = true;
+        cv.notify_all();
+    });
+    bool interrupted = false;
+    for (;;) {
+        bool finished;
+        {
+            nb::gil_scoped_release release;
+            std::unique_lock<std::mutex> lk(mu);
+            finished = cv.wait_for(lk, std::chrono::milliseconds(50), [&] { return done; });
+        }
+        if (finished) break;
+        if (!interrupted && PyErr_CheckSignals() != 0) {
+            interrupted = true;  // the handler's exception (KeyboardInterrupt) is now set
+            cancel.store(true);
+        }
+    }
+    th.join();
+    if (interrupted) throw nb::python_error();
+    if (err) std::rethrow_exception(err);
+}
 
 // Default hooks of a kernel.
 struct Kernel {
@@ -136,9 +202,16 @@ public:
     using Totals = std::vector<std::pair<const char*, int64_t Stats::*>>;
 
     template <class... P>
-    Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params) : at_(scene, N) {
-        nb::gil_scoped_release release;
-        kernel_.emplace(at_.mesh(), at_.program(), params...);
+    Tracer(const SceneData& scene, const In<int32_t>& N, const P&... params)
+        : at_(scene, N, true) {
+        Cancel cancel{false};
+        build_interruptibly(cancel, [&] {
+            if constexpr (std::is_constructible_v<K, const MeshView&, const DispProgram&,
+                                                  const Cancel&, const P&...>)
+                kernel_.emplace(at_.mesh(), at_.program(), cancel, params...);
+            else
+                kernel_.emplace(at_.mesh(), at_.program(), params...);
+        });
     }
 
     nb::dict trace(const In<double>& origins, const In<double>& dirs, const In<double>& tmin,
@@ -153,12 +226,13 @@ public:
         std::vector<Stats> stats(size_t(std::max(nt, 1)));
         [[maybe_unused]] auto guard = k.begin_trace();
         const auto start = std::chrono::steady_clock::now();
+        const double unscale = at_.frame().unscale;  // hit distances back to the user's units
         for_each_ray(origins, dirs, tmin, tmax, nt, [&](int64_t i, const Ray& r, int tid) {
             Hit h;
             k.trace(r, i, tid, h, stats[size_t(tid)]);
-            hits.set(size_t(i), h.t, h.prim, h.b, h.c, h.normal);
+            hits.set(size_t(i), h.t * unscale, h.prim, h.b, h.c, h.normal);
             for (size_t c = 0; c < counters.size(); ++c) per_ray[c][size_t(i)] = h.*counters[c].second;
-        });
+        }, at_.frame());
         const double wall_ns = double(std::chrono::duration_cast<std::chrono::nanoseconds>(
                                           std::chrono::steady_clock::now() - start).count());
         nb::dict r;
