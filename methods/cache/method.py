@@ -14,7 +14,6 @@ Memory guard: every thread's arena is allocated (and zero-filled) at ``prepare``
 N^2 scratch per thread whatever the budget; before that, their bytes (``face_caches_peak_bytes``
 of the binding) are compared with the available memory and ``InsufficientMemoryError`` (a
 ``MemoryError``, ``methods/memory.py``) is raised when they exceed it.
->>>>>>> robust
 """
 
 from __future__ import annotations

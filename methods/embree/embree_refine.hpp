@@ -1,6 +1,6 @@
 // The native Embree baselines' world-frame float32 ray and double refinement (embree,
 // embreegrid). pretess moved to a scene-centred float32 frame and a refinement on stored double
-// points (tessellate.hpp: Frame, refine_hit); the native methods keep the earlier scheme, which
+// points (tessellate.hpp: EmbreeFrame, refine_hit); the native methods keep the earlier scheme, which
 // stores no double points: Embree's float32 ray in world coordinates, and the hit recomputed on
 // the micro-triangle Embree names from grid_point (the very triangle direct tests). Scenes far
 // from unit size or origin lose float32 precision here as pretess's world frame did

@@ -29,6 +29,7 @@ import numpy as np
 
 from ...datasets import Rays, Scene
 from ..base import BuildStats, Hits, LevelMethod, core_tracer_args
+from ..memory import InsufficientMemoryError, available_bytes, guard
 from ..registry import MethodUnavailableError
 
 INSTALL_COMMAND = "apt-get install libembree-dev"
@@ -57,15 +58,9 @@ def embree_version(ext: ModuleType | None) -> str:
     return "" if ext is None else str(ext.embree_version())
 
 
-def available_bytes() -> int:
-    """Memory available to a new allocation (MemAvailable, else free physical pages)."""
-    from ..pretess.method import available_bytes as _available
-
-    return _available()
-
-
-class EmbreeMemoryError(MemoryError):
-    """A native Embree configuration does not fit in the available memory."""
+class EmbreeMemoryError(InsufficientMemoryError):
+    """A native Embree configuration does not fit in the available memory (the shared
+    guard's error, methods/memory.py)."""
 
 
 class NativeEmbreeMethod(LevelMethod):
@@ -129,10 +124,8 @@ class NativeEmbreeMethod(LevelMethod):
         levels = self.levels(scene)
         own = self._own_build_bytes(levels, scene)
         have = available_bytes()
-        if own >= have:
-            raise EmbreeMemoryError(
-                f"{self.name}: the build's own arrays need {own / 2**30:.2f} GiB but only "
-                f"{have / 2**30:.2f} GiB is available; lower N")
+        guard(own, f"{self.name}: the build's own arrays", "lower N", available=have,
+              error=EmbreeMemoryError)
         tracer_cls = getattr(self._ext, self._tracer_class)
         try:
             self._tracer = tracer_cls(
@@ -140,9 +133,10 @@ class NativeEmbreeMethod(LevelMethod):
                 quality=QUALITIES[self.quality], **self._kernel_args(levels),
                 budget_bytes=int(have - own), build_threads=self.threads)
         except MemoryError as e:
-            raise EmbreeMemoryError(
-                f"{self.name}: Embree's build needs more than the {(have - own) / 2**30:.2f} "
-                "GiB available (its memory monitor refused an allocation); lower N") from e
+            # Embree's monitor refused an allocation past the budget: it needs more than that.
+            raise EmbreeMemoryError(f"{self.name}: Embree's build", have - own + 1, have - own,
+                                    "lower N (Embree's memory monitor refused an allocation)"
+                                    ) from e
         self.scene = scene
         self._micro = int(np.sum(levels.astype(np.int64) ** 2))
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro, extra={

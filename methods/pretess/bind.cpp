@@ -300,7 +300,7 @@ private:
     bind::LeveledScene at_;
     MeshView mesh_;
     detail::Layout layout_;
-    Frame frame_;
+    EmbreeFrame frame_;
     std::vector<float> image_;
     std::vector<int32_t> indices_;
     std::vector<int64_t> face_offset_;

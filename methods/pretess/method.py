@@ -67,7 +67,6 @@ BVH build uses its internal (TBB) threads: all cores, whatever ``threads`` says.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from typing import Any, ClassVar
@@ -78,6 +77,7 @@ import numpy as np
 
 from ...datasets import Rays, Scene
 from ..base import BuildStats, Hits, LevelMethod, core_tracer_args
+from ..memory import InsufficientMemoryError, available_bytes, guard
 from . import _pretess
 
 # Embree's buffers as embreex fills them (its Vertex struct is x, y, z, r floats).
@@ -106,8 +106,9 @@ TFAR_MARGIN = 2.0 ** -17
 RETRACE_ROUNDS = 4
 
 
-class PretessMemoryError(MemoryError):
-    """A pretess configuration would not fit in the available memory."""
+class PretessMemoryError(InsufficientMemoryError):
+    """A pretess configuration would not fit in the available memory (the shared guard's
+    error, methods/memory.py, under the name pretess has always raised)."""
 
 
 def micro_counts(levels: np.ndarray, num_vertices: int) -> tuple[int, int]:
@@ -126,30 +127,13 @@ def estimate_bytes(levels: np.ndarray, num_vertices: int) -> int:
     return tris * PEAK_BYTES_PER_TRI + verts * PEAK_BYTES_PER_VERTEX
 
 
-def available_bytes() -> int:
-    """Memory available to a new allocation: MemAvailable, else free physical pages."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
-
-
 def check_memory(levels: np.ndarray, num_vertices: int, available: int | None = None) -> int:
     """Raise ``PretessMemoryError`` if the configuration's estimate exceeds ``available``."""
-    need = estimate_bytes(levels, num_vertices)
-    have = available_bytes() if available is None else int(available)
-    if need > have:
-        tris, _ = micro_counts(levels, num_vertices)
-        raise PretessMemoryError(
-            f"pretess: {tris:,} micro-triangles need an estimated {need / 2**30:.2f} GiB "
-            f"({need:,} bytes) but only {have / 2**30:.2f} GiB ({have:,} bytes) is available; "
-            "lower N, or use method 'direct', which stores no micro-triangles"
-        )
-    return need
+    tris, _ = micro_counts(levels, num_vertices)
+    return guard(estimate_bytes(levels, num_vertices), f"pretess: {tris:,} micro-triangles",
+                 "lower N, or use method 'direct', which stores no micro-triangles",
+                 available=available_bytes() if available is None else available,
+                 error=PretessMemoryError)
 
 
 class _Out:

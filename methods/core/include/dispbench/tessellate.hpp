@@ -31,7 +31,7 @@
 namespace dispbench {
 
 // The welded micro-surface in double (every point is grid_point's S, bitwise), so that the
-// float32 image Embree takes can be made in any frame (world_f32, Frame) and a hit can be
+// float32 image Embree takes can be made in any frame (world_f32, EmbreeFrame) and a hit can be
 // recomputed in double on the stored points without evaluating the displacement again.
 struct Tessellation {
     std::vector<double> points;        // (num_vertices, 3), world coordinates, double
@@ -262,7 +262,7 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
 // rounding of the exact o + s d), so that the float32 origin is near the scene too, however far
 // the double origin is; Embree's t (a length in the frame) is mapped back to the ray's t in
 // double, t = s + scale * t_embree / |d|.
-struct Frame {
+struct EmbreeFrame {
     double centre[3] = {0, 0, 0};
     double scale = 1, inv_scale = 1;  // world = centre + scale * frame
     double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};  // the padded box (world coordinates)
@@ -279,7 +279,7 @@ constexpr double kFramePad = 1.0 / 1024;
 
 // The frame of a tessellation's used points; invalid_argument for a non-finite or a
 // single-point micro-surface.
-inline Frame frame_of(const Tessellation& T) {
+inline EmbreeFrame frame_of(const Tessellation& T) {
     const double inf = std::numeric_limits<double>::infinity();
     double lo[3] = {inf, inf, inf}, hi[3] = {-inf, -inf, -inf};
     const int64_t nv = T.num_vertices();
@@ -292,7 +292,7 @@ inline Frame frame_of(const Tessellation& T) {
         }
     }
     double ext = 0;
-    Frame F;
+    EmbreeFrame F;
     for (int k = 0; k < 3; ++k) {
         if (!(std::isfinite(lo[k]) && std::isfinite(hi[k])))
             throw std::invalid_argument("pretess: the micro-surface has non-finite points");
@@ -322,7 +322,7 @@ inline Frame frame_of(const Tessellation& T) {
 }
 
 // float32 image of the points in frame F (unused points at the frame's origin).
-inline std::vector<float> frame_image(const Tessellation& T, const Frame& F) {
+inline std::vector<float> frame_image(const Tessellation& T, const EmbreeFrame& F) {
     const int64_t nv = T.num_vertices();
     std::vector<float> out(size_t(3 * nv), 0.0f);
     for (int64_t v = 0; v < nv; ++v) {
@@ -411,7 +411,7 @@ inline double inv_pow2_below(double x, double& pow2) {
 enum RayStatus { kRayOk = 0, kRayDirection = 1, kRayTooFar = 2 };
 constexpr double kMaxReach = 0x1p34;
 
-inline int embree_ray(const Frame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t_max, double margin,
                        bool back_off, float o32[3], float d32[3], float& tfar, double& start,
                        double& t_scale) {
     const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
