@@ -340,7 +340,7 @@ for val, msg in (("-1", r"refine: must be in \[0, "), ("2.5", r"refine: must be 
 add(C("march-jitter-string", "db.method('march', N=4, jitter='yes')", r"jitter: must be a bool"))
 add(C("march-seed-negative", "db.method('march', N=4, seed=-1)", r"seed: must be in"))
 add(C("pretess-oversize", "m = db.method('pretess', N=32767, threads=1); m.prepare(db.scene('pottery'))",
-      r"pretess: .* micro-triangles need an estimated", exc="MemoryError"))
+      r"pretess: .* micro-triangles \(welded, with Embree's BVH\) needs an estimated", exc="MemoryError"))
 
 # -- rays ---------------------------------------------------------------------------------------
 for fld in ("origins", "directions"):

@@ -357,8 +357,11 @@ def test_cells_nodes_plot(tmp_path):
     with pytest.raises(ResultsMissing, match="make bench"):
         make_figure(NAME, ctx)
     ctx.runs_csv.parent.mkdir(parents=True)
-    pd.DataFrame([{"method": "pretess", "knob": "N", "knob_value": 4, "scene": "icosphere",
-                   "rayset": "primary", "status": "ok"}]).to_csv(ctx.runs_csv, index=False)
+    # The columns that name a row's experiment (tables.load_frame) and little else.
+    ident = {"scene_params": "{}", "rayset_params": "{}", "date": "2026-01-01T00:00:00Z"}
+    pd.DataFrame([{"method": "pretess", "knob": "N", "knob_value": 4, "params": '{"N":4}',
+                   "scene": "icosphere", "rayset": "primary", "status": "ok", **ident}]
+                 ).to_csv(ctx.runs_csv, index=False)
     with pytest.raises(ResultsMissing, match="suite paper"):
         make_figure(NAME, ctx)
     rows = []
@@ -369,7 +372,7 @@ def test_cells_nodes_plot(tmp_path):
                                  ("march", {"mean_steps": 0.3 * N})):
             rows.append({"method": method, "knob": "N", "knob_value": N,
                          "params": json.dumps({"N": N}), "scene": "icosphere",
-                         "rayset": "primary", "status": "ok", **counters})
+                         "rayset": "primary", "status": "ok", **ident, **counters})
     pd.DataFrame(rows).to_csv(ctx.runs_csv, index=False)
     (png,) = make_figure(NAME, ctx)
     img = mpimg.imread(png)
