@@ -284,7 +284,8 @@ def test_tiles_needs_pixels_and_orders_are_validated():
     scene = db.scene("icosphere")
     with pytest.raises(ValueError, match="order: 'tiles' needs a camera-based"):
         make_rays("random", scene, count=10, order="tiles")
-    with pytest.raises(ValueError, match="order: must be one of given, tiles, shuffled, got 'zigzag'"):
+    with pytest.raises(ValueError,
+                       match="order: must be one of given, tiles, shuffled, got 'zigzag'"):
         make_rays("primary", scene, width=4, height=4, order="zigzag")
     rays = make_rays("random", scene, count=10)
     with pytest.raises(ValueError, match="order_seed"):

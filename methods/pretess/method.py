@@ -130,7 +130,8 @@ def estimate_bytes(levels: np.ndarray, num_vertices: int) -> int:
 def check_memory(levels: np.ndarray, num_vertices: int, available: int | None = None) -> int:
     """Raise ``PretessMemoryError`` if the configuration's estimate exceeds ``available``."""
     tris, _ = micro_counts(levels, num_vertices)
-    return guard(estimate_bytes(levels, num_vertices), f"pretess: {tris:,} micro-triangles (welded, with Embree's BVH)",
+    return guard(estimate_bytes(levels, num_vertices),
+                 f"pretess: {tris:,} micro-triangles (welded, with Embree's BVH)",
                  "lower N, or use method 'direct', which stores no micro-triangles",
                  available=available_bytes() if available is None else available,
                  error=PretessMemoryError)
