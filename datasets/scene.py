@@ -271,6 +271,25 @@ class Scene:
             h.update(self.h_lo.tobytes() + self.h_hi.tobytes())
         return h
 
+    # -- edits (datasets/edits.py) --------------------------------------------------------
+    def faces_touched_by(self, uv_rect: Any) -> np.ndarray:
+        """Faces whose heights may change when the texels of the scene's textures inside the
+        image-space rectangle ``uv_rect = (u0, v0, u1, v1)`` are edited ([0, 1]^2 is the
+        whole image, before the spec's ``scale``), from the faces' uv coverage: conservative
+        (every face that reads one of those texels is named), sorted int32. The ``faces`` to
+        pass to ``Method.update`` after such an edit."""
+        from .edits import faces_touched_by
+
+        return faces_touched_by(self, uv_rect)
+
+    def changed_faces(self, other: Scene) -> np.ndarray:
+        """Faces whose heights or shell bounds may differ in ``other``, a scene over the same
+        base mesh (ValueError otherwise): from the compiled programs, not from samples (none
+        if equal, the faces reading changed texels, or all). Conservative, sorted int32."""
+        from .edits import changed_faces
+
+        return changed_faces(self, other)
+
     def __repr__(self) -> str:
         return (
             f"Scene({self.name!r}, faces={self.num_faces}, vertices={len(self.vertices)}, "

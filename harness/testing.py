@@ -483,6 +483,68 @@ def check_concurrent(c: _Context) -> None:
              "after the concurrent calls a sequential trace gives other hits")
 
 
+def update_scenes(base: Scene) -> list[tuple[str, Scene, Scene, np.ndarray | None]]:
+    """The update check's edits of ``base``'s mesh: (what, scene A, scene B, faces to name).
+    An amplitude and noise change (every face), and a texture edited in a rectangle of its uv
+    (the faces ``faces_touched_by`` names), on face-varying spherical uv with seams."""
+    from ..datasets.edits import edit_texture
+
+    def on(spec: dict[str, Any], uv: Any = None) -> Scene:
+        return Scene(base.vertices, base.faces, base.normals, displacement=spec, uv=uv,
+                     name=f"{base.name}-update")
+
+    noisy = {"type": "sum", "terms": [{"type": "sphere", "radius": 1.0}, {
+        "type": "noise", "amplitude": 0.04, "frequency": 2.0, "seed": 1}]}
+    louder = {"type": "sum", "terms": [{"type": "sphere", "radius": 1.0}, {
+        "type": "noise", "amplitude": 0.06, "frequency": 2.0, "seed": 2}]}
+    p = base.vertices[base.faces] / np.linalg.norm(base.vertices[base.faces], axis=2,
+                                                   keepdims=True)
+    uv = np.stack([0.5 + np.arctan2(p[..., 1], p[..., 0]) / (2 * np.pi),
+                   np.arccos(np.clip(p[..., 2], -1, 1)) / np.pi], axis=2)
+    img = np.random.default_rng(KIT_SEED).random((16, 16))
+    tex = {"type": "sum", "terms": [{"type": "sphere", "radius": 1.0}, {
+        "type": "texture", "image": img, "amplitude": 0.05, "wrap": "repeat"}]}
+    rect = (0.2, 0.3, 0.55, 0.7)
+    a = on(tex, uv)
+    b = on(edit_texture(a.displacement, rect, lambda x: 1.0 - x), uv)
+    return [("noise amplitude and seed", on(noisy), on(louder), None),
+            ("texture rectangle", a, b, a.faces_touched_by(rect))]
+
+
+def check_update(c: _Context) -> None:
+    """``update`` gives, bitwise, the hits of a fresh ``prepare`` on the edited scene (prepare
+    on A, update to B, compare with prepare on B), and refuses a stale ``faces`` (an edit
+    outside the faces named) with a ValueError, leaving the method as it was."""
+    for what, a, b, faces in update_scenes(c.scene):
+        m = c.make(1)
+        m.prepare(a)
+        before = m.trace(c.rays)
+        changed = a.changed_faces(b)
+        if changed.size:
+            victim = int(changed[-1])
+            named = np.setdiff1d(changed if faces is None else faces, [victim])
+            try:
+                m.update(b, named)
+            except ValueError as e:
+                c.expect(f"face {victim}" in str(e), "update",
+                         f"{what}: the stale update's error {str(e)!r} does not name face "
+                         f"{victim}")
+            else:
+                raise c.fail("update", f"{what}: update(scene, faces) accepted faces that "
+                             f"leave out face {victim}, whose displacement changed")
+            why = _same_hits(m.trace(c.rays), before, counters=False)
+            c.expect(why is None, "update", f"{what}: a refused update changed the hits: {why}")
+        stats = m.update(b, faces)
+        c.expect(isinstance(stats, BuildStats), "update",
+                 f"update must return BuildStats, got {type(stats).__name__}")
+        got = m.trace(c.rays)
+        fresh = c.make(1)
+        fresh.prepare(b)
+        why = _same_hits(got, fresh.trace(c.rays), counters=False)
+        c.expect(why is None, "update", f"{what}: after update, the hits are not those of a "
+                 f"fresh prepare on the new scene: {why}")
+
+
 def check_bad_input(c: _Context) -> None:
     """Clear errors: trace before prepare (RuntimeError); an unknown parameter, a negative
     thread count, each of the class's ``bad_params`` and malformed rays (ValueError)."""
@@ -516,6 +578,7 @@ CHECKS: dict[str, Callable[[_Context], None]] = {
     "agrees_with_direct": check_agrees_with_direct,
     "agrees_with_brute_force": check_agrees_with_brute_force,
     "concurrent": check_concurrent,
+    "update": check_update,
     "bad_input": check_bad_input,
 }
 

@@ -7,6 +7,7 @@ import contextlib
 import functools
 import os
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -139,6 +140,14 @@ class Method(abc.ABC):
 
     A method may instead refuse a concurrent call with a RuntimeError saying so. The testing
     kit's ``concurrent`` check traces from two threads at once and compares bitwise.
+
+    Updates (contract): ``update(scene, faces)`` moves a prepared method to an edited scene
+    over the same base mesh, and the hits afterwards are bitwise a fresh ``prepare(scene)``'s.
+    ``Method.update`` refuses a stale ``faces`` (a face whose displacement changed but is not
+    named: ``Scene.changed_faces``) with a ValueError before anything changes, then calls
+    ``_update(scene, faces)``, whose default is a full ``prepare``; a subclass overrides
+    ``_update`` to reuse what the unnamed faces keep. The kit's ``update`` check compares an
+    update with a fresh build and tries a stale one (docs/plugins.md, "Updates").
     """
 
     name: ClassVar[str]
@@ -200,6 +209,47 @@ class Method(abc.ABC):
             rays = Rays.make(origins, directions, t_min, t_max)
         with _call_guard(self).hold(exclusive=not self.concurrent_trace):
             return self._trace(rays)
+
+    def update(self, scene: Scene, faces: Any = None) -> BuildStats:
+        """Make the prepared method trace ``scene``: the prepared scene's base mesh (vertices,
+        faces, normals, uv) with a changed displacement (another amplitude or seed, another
+        texture image, a texture edited in a rectangle), reusing what it can. ``faces`` names
+        the base faces whose heights may have changed (None: all); after a texture edit,
+        ``scene.faces_touched_by(uv_rect)`` names them.
+
+        Promise: after ``update`` the hits are bitwise those of a fresh ``prepare(scene)``.
+        A stale ``faces`` is refused, never traced: ``update`` first compares the two scenes'
+        compiled programs and bounds (``Scene.changed_faces``, conservative, O(program
+        size)) and raises a ValueError naming a face that may have changed but is not in
+        ``faces``; a scene over another base mesh is refused the same way. The method is left
+        as it was when ``update`` raises.
+
+        Subclasses implement ``_update(scene, faces)`` (faces a sorted int32 array, already
+        checked); its default is a full ``prepare(scene)``. Timed as build time."""
+        require_scene(self.name, scene)
+        with _call_guard(self).hold(exclusive=True):
+            if self.scene is None:
+                raise RuntimeError(f"{self.name}: call prepare(scene) before update()")
+            F = self.scene.num_faces
+            if faces is None:
+                ids = np.arange(F, dtype=np.int32)
+            else:
+                ids = np.unique(check_int_array("faces", faces, 0, F - 1, "face id", (None,))
+                                ).astype(np.int32)
+            from ..datasets.edits import stale_face
+
+            stale = stale_face(self.scene, scene, ids)
+            if stale is not None:
+                raise ValueError(
+                    f"faces: face {stale}'s displacement changed (Scene.changed_faces) but it "
+                    f"is not among the {len(ids)} faces named; pass it (or faces=None) to "
+                    "update")
+            return self._update(scene, ids)
+
+    def _update(self, scene: Scene, faces: np.ndarray) -> BuildStats:
+        """The work of ``update`` (``faces`` checked, sorted int32): a full ``prepare``
+        unless a subclass reuses more."""
+        return self.prepare(scene)
 
     def config(self) -> dict[str, Any]:
         """The parameters this instance was made with (for results rows)."""
@@ -351,6 +401,18 @@ class CoreTracerMethod(LevelMethod):
 
     def memory_bytes(self) -> int:
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())
+
+    def _update(self, scene: Scene, faces: np.ndarray) -> BuildStats:
+        """The C++ tracer's own ``update`` where its kernel has one (tracer_binding.hpp's
+        ``HasUpdate``: it rebuilds what the named faces' heights change, bitwise the build on
+        ``scene``), else a full ``prepare``."""
+        if self._tracer is None or not hasattr(self._tracer, "update"):
+            return self.prepare(scene)
+        t0 = time.perf_counter()
+        self._tracer.update(scene.core, np.ascontiguousarray(faces, np.int32), self.threads)
+        self.scene = scene
+        return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro,
+                          extra={"updated_faces": int(len(faces))})
 
 
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:

@@ -27,6 +27,7 @@ from . import (
     fig10_terrain,
     plot_cache,
     plot_cells_nodes,
+    plot_edit,
 )
 from .common import FigureContext, FigureUnavailable, ResultsMissing
 from .plots import PLOTS
@@ -39,7 +40,7 @@ FIGURES: dict[str, FigureFn] = {
     for m in (fig01_bumpy, fig02_cells2d, fig03_displacement1d, fig04_sphere_levels,
               fig05_shell3d, fig06_cell_indexing, fig07_exit_test, fig08_smooth_levels,
               fig09_pottery, fig10_terrain, plot_cache)
-} | PLOTS | {plot_cells_nodes.NAME: plot_cells_nodes.make}
+} | PLOTS | {plot_cells_nodes.NAME: plot_cells_nodes.make, plot_edit.NAME: plot_edit.make}
 
 TIMINGS_FIELDS = ("figure", "status", "seconds", "message")
 

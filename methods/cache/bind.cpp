@@ -78,6 +78,15 @@ struct Cache : bind::ShellKernel {
         for (const auto& c : caches) b += c.allocated_bytes();
         return b;
     }
+    // Method.update: the shell BVH and slabs of the new heights, and no cached face kept (a
+    // cached face holds the old micro-geometry; emptying every cache is the one invalidation
+    // FaceCache offers, and with keep = False every trace starts empty anyway).
+    void update(const MeshView& m, const DispProgram& p, const int32_t* faces, int64_t n,
+                int threads_) {
+        ShellKernel::update(m, p, faces, n, threads_);
+        slabs = all_face_slabs(m);
+        for (auto& c : caches) c.reset();
+    }
 };
 
 }  // namespace

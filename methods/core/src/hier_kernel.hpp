@@ -28,6 +28,13 @@ struct HierKernel : Kernel {
         trace_hier_ray(sc, r, h, s);
     }
     size_t memory_bytes() const { return sc.memory_bytes(); }
+    // Method.update: the named faces' trees rebuilt in place (HierScene::rebuild).
+    void update(const MeshView& m, const DispProgram& p, const int32_t* ids, int64_t n,
+                int threads) {
+        sc.mesh = m;
+        sc.prog = p;
+        sc.rebuild(ids, n, threads);
+    }
     // Per face: levels below the root (K) and leaf side in cells (L).
     nanobind::dict layout() const {
         std::vector<int32_t> K, L;

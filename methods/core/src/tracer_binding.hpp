@@ -18,6 +18,8 @@
 #include <chrono>
 #include <cstdint>
 #include <optional>
+#include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -73,19 +75,29 @@ void for_each_ray(const In<double>& origins, const In<double>& dirs, const In<do
     });
 }
 
-// A scene at one tracer's levels: the shared SceneData by reference and the tracer's own N
-// and edge_N. The scene must carry bounds; N one level per face.
+// A scene at one tracer's levels: the shared SceneData by pointer (rebind: Method.update) and
+// the tracer's own N and edge_N. The scene must carry bounds; N one level per face.
 class LeveledScene {
 public:
     LeveledScene(const SceneData& s, const In<int32_t>& N)
-        : scene_(with_bounds(s)), levels_(s, checked(s, N)) {}
+        : scene_(&with_bounds(s)), levels_(s, checked(s, N)) {}
 
-    const SceneData& scene() const { return scene_; }
+    const SceneData& scene() const { return *scene_; }
     const Levels& levels() const { return levels_; }
-    MeshView mesh() const { return scene_.mesh(levels_); }
-    DispProgram program() const { return scene_.program(); }
+    MeshView mesh() const { return scene_->mesh(levels_); }
+    DispProgram program() const { return scene_->program(); }
     // The shared scene is counted in every tracer's bytes: each needs all of it.
-    size_t memory_bytes() const { return scene_.memory_bytes() + levels_.memory_bytes(); }
+    size_t memory_bytes() const { return scene_->memory_bytes() + levels_.memory_bytes(); }
+
+    // Reads another SceneData over the same base mesh (Method.update): the levels and their
+    // conforming edges depend on the mesh alone, so they stay.
+    void rebind(const SceneData& s) {
+        check::scene(s, true);
+        if (s.faces != scene_->faces || s.vertices.size() != scene_->vertices.size())
+            check::fail("scene: an update needs the prepared scene's base mesh (" +
+                        std::to_string(scene_->num_faces()) + " faces)");
+        scene_ = &s;
+    }
 
 private:
     static const SceneData& with_bounds(const SceneData& s) {
@@ -97,9 +109,19 @@ private:
         return copy(N);
     }
 
-    const SceneData& scene_;
+    const SceneData* scene_;
     Levels levels_;
 };
+
+// Whether kernel K reuses its build on an update: K::update(mesh, program, faces, n, threads)
+// rebuilds what depends on the heights of the n named faces (sorted, distinct) and leaves the
+// result bitwise the constructor's on the new scene.
+template <class K, class = void>
+struct HasUpdate : std::false_type {};
+template <class K>
+struct HasUpdate<K, std::void_t<decltype(std::declval<K&>().update(
+                        std::declval<const MeshView&>(), std::declval<const DispProgram&>(),
+                        std::declval<const int32_t*>(), int64_t(0), 0))>> : std::true_type {};
 
 // Default hooks of a kernel.
 struct Kernel {
@@ -178,9 +200,29 @@ public:
     const K& kernel() const { return *kernel_; }
     const SceneData& scene() const { return at_.scene(); }
 
+    // Trace `scene` (same base mesh) from now on, rebuilding what the named faces' heights
+    // change (kernels with HasUpdate only); `owner` is the scene's Python object, held until
+    // the next update (the constructor's keep_alive holds the first).
+    void update(nb::object owner, const In<int32_t>& faces, int threads) {
+        const SceneData& s = nb::cast<const SceneData&>(owner);
+        check::threads(threads);
+        const int64_t F = s.num_faces(), n = int64_t(faces.size());
+        const int32_t* ids = faces.data();
+        for (int64_t i = 0; i < n; ++i)
+            if (ids[i] < 0 || ids[i] >= F || (i > 0 && ids[i] <= ids[i - 1]))
+                check::fail("faces: must be sorted distinct face ids in [0, " +
+                            std::to_string(F) + "), got " + std::to_string(ids[i]) +
+                            " at index " + std::to_string(i));
+        at_.rebind(s);
+        held_ = std::move(owner);
+        nb::gil_scoped_release release;
+        kernel_->update(at_.mesh(), at_.program(), ids, n, resolve_threads(threads));
+    }
+
 private:
     LeveledScene at_;
     std::optional<K> kernel_;
+    nb::object held_;
 };
 
 // Binds Tracer<K> as `name`: __init__(scene, N, params...) with the parameters' nb::arg
@@ -204,6 +246,8 @@ nb::class_<Tracer<K>> tracer(nb::module_& m, const char* name, const char* doc,
         nb::arg("origins"), nb::arg("directions"), nb::arg("tmin"), nb::arg("tmax"),
         nb::arg("threads") = 0);
     c.def("memory_bytes", &T::memory_bytes);
+    if constexpr (HasUpdate<K>::value)
+        c.def("update", &T::update, nb::arg("scene"), nb::arg("faces"), nb::arg("threads") = 0);
     // The SceneData read (its existing Python object: the tracer holds no copy).
     c.def_prop_ro("scene", &T::scene, nb::rv_policy::reference);
     return c;

@@ -514,6 +514,22 @@ struct HierScene {
         bvh.build(roots);
     }
 
+    // Method.update (hier_kernel.hpp): the plan depends on the levels alone, so the n named
+    // faces' trees (and stored heights) are rebuilt in their own slots, then the BVH over every
+    // face's root box (kept exactly in HierFace::blo / bhi): bitwise build()'s on the new
+    // program. mesh and prog must already be the new scene's.
+    void rebuild(const int32_t* ids, int64_t n, int threads) {
+        std::vector<Box> roots(faces.size());
+        for (size_t f = 0; f < roots.size(); ++f) {
+            roots[f].lo = V3(faces[f].blo[0], faces[f].blo[1], faces[f].blo[2]);
+            roots[f].hi = V3(faces[f].bhi[0], faces[f].bhi[1], faces[f].bhi[2]);
+        }
+        parallel_for(n, threads, [&](int64_t b, int64_t e, int) {
+            for (int64_t i = b; i < e; ++i) roots[size_t(ids[i])] = build_face(ids[i]);
+        }, 1);
+        bvh.build(roots);
+    }
+
     size_t node_bytes() const {
         return quads.capacity() * sizeof(HierQuad) + ranges.capacity() * sizeof(HierRange);
     }

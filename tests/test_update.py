@@ -1,0 +1,193 @@
+"""Method.update: after an edit of the displacement (amplitude, texture rectangle, noise seed),
+every registered method traces bitwise what a fresh prepare on the edited scene traces, and a
+stale ``faces`` (an edit outside the faces named) is refused. Scene.faces_touched_by is checked
+against sampled heights (an independent oracle: a sample can only show a face it missed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import dispbench as db
+from dispbench.datasets import Rays, Scene
+from dispbench.datasets.edits import edit_texture
+from dispbench.datasets.scenes.texture_plane import texture_plane
+from dispbench.harness.testing import _same_hits
+from dispbench.methods import registry
+
+SEED = 25
+
+
+def _plane(amplitude: float = 0.06) -> Scene:
+    return texture_plane(cells=4, tiles=1, texels=16, amplitude=amplitude, seed=3)
+
+
+def _with(scene: Scene, displacement: dict) -> Scene:
+    return Scene(scene.vertices, scene.faces, scene.normals, displacement=displacement,
+                 uv=scene.uv, name=scene.name + "-edited")
+
+
+def _noise_sphere(seed: int, amplitude: float = 0.03) -> Scene:
+    ico = db.scene("icosphere", subdivisions=1)
+    spec = {"type": "sum", "terms": [
+        {"type": "sphere", "radius": 1.0},
+        {"type": "noise", "amplitude": amplitude, "frequency": 3.0, "seed": seed}]}
+    return Scene(ico.vertices, ico.faces, ico.normals, displacement=spec, name=f"noise-{seed}")
+
+
+def _plane_rays(n: int = 500) -> Rays:
+    rng = np.random.default_rng(SEED)
+    o = np.column_stack([rng.uniform(-0.1, 1.1, n), rng.uniform(-0.1, 1.1, n), np.full(n, 1.0)])
+    d = np.column_stack([rng.normal(0, 0.2, n), rng.normal(0, 0.2, n), -np.ones(n)])
+    return Rays.make(o, d)
+
+
+def _sphere_rays(n: int = 500) -> Rays:
+    rng = np.random.default_rng(SEED)
+    o = rng.normal(size=(n, 3))
+    o = 2.5 * o / np.linalg.norm(o, axis=1, keepdims=True)
+    return Rays.make(o, rng.normal(size=(n, 3)) * 0.7 - o)
+
+
+def _bumped(block: np.ndarray) -> np.ndarray:
+    return block + 0.7 * np.cos(np.arange(block.size).reshape(block.shape))
+
+
+RECT = (0.3, 0.55, 0.55, 0.8)  # a quarter by a quarter of the image
+
+
+def _edits() -> dict[str, tuple[Scene, Scene, np.ndarray | None, Rays]]:
+    """name -> (scene A, scene B, the faces to name, rays)."""
+    a = _plane()
+    tex_b = _with(a, edit_texture(a.displacement, RECT, _bumped))
+    return {
+        "amplitude": (a, _plane(amplitude=0.09), None, _plane_rays()),
+        "texture-rect": (a, tex_b, a.faces_touched_by(RECT), _plane_rays()),
+        "noise-seed": (_noise_sphere(1), _noise_sphere(2), None, _sphere_rays()),
+    }
+
+
+EDITS = _edits()
+
+
+def _method_names() -> list[str]:
+    return [n for n in registry.names() if not registry.unavailable_reason(n)]
+
+
+def _make(name: str) -> db.Method:
+    cls = registry.get(name)
+    return cls(**{**dict(cls.smoke_params), "threads": 1})
+
+
+@pytest.mark.parametrize("edit", sorted(EDITS))
+@pytest.mark.parametrize("name", _method_names())
+def test_update_equals_fresh_prepare(name: str, edit: str) -> None:
+    a, b, faces, rays = EDITS[edit]
+    m = _make(name)
+    m.prepare(a)
+    before = m.trace(rays)
+    stats = m.update(b, faces)
+    assert isinstance(stats, db.BuildStats)
+    assert m.scene is b
+    got = m.trace(rays)
+    fresh = _make(name)
+    fresh.prepare(b)
+    want = fresh.trace(rays)
+    why = _same_hits(got, want, counters=False)
+    assert why is None, f"{name} after update ({edit}): {why}"
+    # Not vacuous: the edit changes what is traced.
+    assert _same_hits(before, want, counters=False) is not None
+    if name in {"direct", "march", "hier", "hierstore"}:  # exact accounts, no trace history
+        assert m.memory_bytes() == fresh.memory_bytes()
+
+
+@pytest.mark.parametrize("name", _method_names())
+def test_stale_faces_refused(name: str) -> None:
+    a, b, faces, rays = EDITS["texture-rect"]
+    m = _make(name)
+    m.prepare(a)
+    before = m.trace(rays)
+    changed = a.changed_faces(b)
+    assert changed.size and np.isin(changed, faces).all()
+    victim = int(changed[len(changed) // 2])
+    with pytest.raises(ValueError, match=f"face {victim}'s displacement changed"):
+        m.update(b, np.setdiff1d(faces, [victim]))
+    with pytest.raises(ValueError, match="face 0's displacement changed"):
+        m.update(EDITS["amplitude"][1], [])
+    # Refused, so still the prepared scene, bitwise.
+    assert m.scene is a
+    assert _same_hits(m.trace(rays), before, counters=False) is None
+
+
+def test_update_refuses_another_mesh_and_bad_faces() -> None:
+    a = _plane()
+    m = db.method("direct", N=4, threads=1)
+    with pytest.raises(RuntimeError, match="prepare"):
+        m.update(a)
+    m.prepare(a)
+    other = texture_plane(cells=5, tiles=1, texels=16, seed=3)
+    with pytest.raises(ValueError, match="base mesh"):
+        m.update(other)
+    with pytest.raises(ValueError, match=r"faces\[1\]"):
+        m.update(a, [0, a.num_faces])
+    with pytest.raises(ValueError, match="Scene"):
+        m.update("scene")  # type: ignore[arg-type]
+
+
+def _sampled_changes(a: Scene, b: Scene, per_face: int = 64) -> np.ndarray:
+    """Faces where sampled heights differ (corners, edges and random interior points)."""
+    rng = np.random.default_rng(SEED)
+    F = a.num_faces
+    w = rng.dirichlet(np.ones(3), size=per_face)
+    w = np.vstack([np.eye(3), [[0.5, 0.5, 0], [0, 0.5, 0.5], [0.5, 0, 0.5]], w])
+    fid = np.repeat(np.arange(F, dtype=np.int32), len(w))
+    bary = np.tile(w, (F, 1))
+    diff = a.heights(fid, bary) != b.heights(fid, bary)
+    return np.unique(fid[diff])
+
+
+@pytest.mark.parametrize("rect", [(0.3, 0.55, 0.55, 0.8), (0.0, 0.0, 0.07, 1.0),
+                                  (0.93, 0.93, 1.0, 1.0), (0.0, 0.0, 1.0, 1.0)])
+@pytest.mark.parametrize("tiles,wrap", [(1, "repeat"), (2.5, "repeat"), (1, "clamp")])
+def test_faces_touched_by_covers_sampled_changes(rect, tiles, wrap) -> None:
+    base = texture_plane(cells=6, tiles=tiles, texels=16, seed=4)
+    a = _with(base, {**base.displacement, "wrap": wrap})
+    b = _with(a, edit_texture(a.displacement, rect, _bumped))
+    touched = a.faces_touched_by(rect)
+    changed = _sampled_changes(a, b)
+    assert changed.size, "the edit must change some sampled height"
+    assert np.isin(changed, touched).all(), np.setdiff1d(changed, touched)
+    assert np.isin(changed, a.changed_faces(b)).all()
+    if rect != (0.0, 0.0, 1.0, 1.0) and tiles == 1:
+        assert touched.size < a.num_faces  # conservative, but not everything
+
+
+def test_faces_touched_by_follows_seams() -> None:
+    """Face-varying uv: a face whose corners map far from the edit can still read the edited
+    texels through a neighbour's uv on their shared edge (grid.hpp's seam rule)."""
+    base = texture_plane(cells=4, tiles=1, texels=16, seed=4)
+    cuv = base.corner_uv().copy()
+    cuv[1::2] = 1.0 - cuv[1::2]  # every odd face sees the image mirrored: seams everywhere
+    spec = base.displacement
+    a = Scene(base.vertices, base.faces, base.normals, displacement=spec, uv=cuv, name="seams")
+    rect = (0.05, 0.05, 0.3, 0.3)
+    b = Scene(a.vertices, a.faces, a.normals, displacement=edit_texture(spec, rect, _bumped),
+              uv=cuv, name="seams-edited")
+    changed = _sampled_changes(a, b)
+    assert changed.size
+    assert np.isin(changed, a.faces_touched_by(rect)).all()
+
+
+def test_changed_faces_kinds() -> None:
+    a = _plane()
+    F = a.num_faces
+    assert a.changed_faces(_with(a, a.displacement)).size == 0
+    assert a.changed_faces(_plane(amplitude=0.07)).size == F
+    n1, n2 = _noise_sphere(1), _noise_sphere(2)
+    assert n1.changed_faces(n2).size == n1.num_faces
+    tiny = _with(a, edit_texture(a.displacement, (0.5, 0.5, 0.5, 0.5), lambda x: x))
+    assert a.changed_faces(tiny).size == 0  # no texel centre inside a point-sized rect
+    with pytest.raises(ValueError, match="uv_rect"):
+        a.faces_touched_by((0.5, 0.5, 0.4, 0.6))
+    with pytest.raises(ValueError, match="no texture"):
+        n1.faces_touched_by((0, 0, 1, 1))
