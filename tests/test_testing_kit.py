@@ -13,7 +13,7 @@ import pytest
 
 from dispbench.harness import oracle
 from dispbench.methods import registry
-from dispbench.methods.base import Hits, LevelMethod
+from dispbench.methods.base import BuildStats, Hits, LevelMethod
 from dispbench.testing import CHECKS, MethodCheckError, check_method, kit_rays, kit_scene
 
 import brute
@@ -89,6 +89,15 @@ def _racy_trace(self, rays):
     return self._scratch
 
 
+def _stale_update(self, scene, faces):
+    self.scene = scene  # the inner tracer still traces the old scene
+    return BuildStats()
+
+
+def _unchecked_update(self, scene, faces=None):
+    return self.prepare(scene)  # never refuses a stale faces
+
+
 MUTANTS = {
     # the issue's list
     "bary_swapped": mutant("bary_swapped", lambda s, h, r: h.bary.__setitem__(
@@ -114,6 +123,9 @@ MUTANTS = {
                               lambda s, h, r: h.normal.__setitem__(~h.hit, np.nan)),
     "before_t_min": mutant("before_t_min", inner_trace=_ignore_t_min),
     "racy_scratch": mutant("racy_scratch", inner_trace=_racy_trace),
+    # updates: one keeps the old build, one skips Method.update's check of faces
+    "stale_update": mutant("stale_update", _update=_stale_update),
+    "unchecked_update": mutant("unchecked_update", update=_unchecked_update),
 }
 
 # The check meant to catch each mutant (check_method as a whole stops at the first failure,
@@ -127,6 +139,7 @@ CAUGHT_BY = {
     "normal_of_base_face": "agrees_with_direct", "counter_int64": "hits_contract",
     "miss_t_1e37": "hits_contract", "miss_normal_nan": "hits_contract",
     "before_t_min": "t_range", "racy_scratch": "concurrent",
+    "stale_update": "update", "unchecked_update": "update",
 }
 
 
@@ -140,7 +153,7 @@ def test_check_method_fails_the_mutant(label):
         check_method(MUTANTS[label])
     msg = str(err.value)
     assert msg.startswith(f"Mutant_{label} ({label}), check '"), msg
-    if label not in ("racy_scratch", "counter_int64"):  # a ray set's property, not a ray's
+    if label not in ("racy_scratch", "counter_int64", "unchecked_update"):  # not a ray's
         assert "first offending ray" in msg, msg
     check = CAUGHT_BY[label]
     with pytest.raises(MethodCheckError, match=f"^Mutant_{label} \\({label}\\), check "

@@ -191,3 +191,25 @@ def test_changed_faces_kinds() -> None:
         a.faces_touched_by((0.5, 0.5, 0.4, 0.6))
     with pytest.raises(ValueError, match="no texture"):
         n1.faces_touched_by((0, 0, 1, 1))
+
+
+@pytest.mark.parametrize("name", ["direct", "march", "hier", "hierstore", "cache"])
+def test_tracer_update_rebuilds_only_the_named_faces(name: str) -> None:
+    """The C++ update is partial: told that no face changed (bypassing Method.update's check),
+    hier's and hierstore's trees keep the old heights, and their hits differ from a fresh
+    build's on the edited scene, which is why the check refuses a stale ``faces`` (direct,
+    march and cache evaluate heights from the new program, so only their shells go stale, and
+    on these rays that does not show). Told every face, each matches the fresh build bitwise."""
+    a, b, faces, rays = EDITS["texture-rect"]
+    m = _make(name)
+    m.prepare(a)
+    fresh = _make(name)
+    fresh.prepare(b)
+    want = fresh.trace(rays)
+    m._tracer.update(b.core, np.zeros(0, np.int32), 1)
+    if name in {"hier", "hierstore"}:
+        assert _same_hits(m.trace(rays), want, counters=False) is not None
+    m._tracer.update(b.core, np.arange(a.num_faces, dtype=np.int32), 1)
+    assert _same_hits(m.trace(rays), want, counters=False) is None
+    with pytest.raises(ValueError, match="sorted distinct"):
+        m._tracer.update(b.core, np.array([3, 2], np.int32), 1)
