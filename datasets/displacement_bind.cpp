@@ -63,6 +63,31 @@ nb::tuple face_bounds(const SceneData& s, int threads, bool with_proven) {
     return nb::make_tuple(bind::out(std::move(lo), {F}), bind::out(std::move(hi), {F}));
 }
 
+// face_bounds on the named faces only (Scene.edited: the others keep their bounds), with the
+// options of the whole mesh, so that each face's bound is bitwise face_bounds's.
+nb::tuple face_bounds_of(const SceneData& s, In<int32_t> faces, int threads) {
+    const MeshView mv = s.mesh();
+    const DispProgram prog = s.program();
+    check::heights(mv.num_faces, faces.data(), faces.size(), 3 * faces.size());
+    check::threads(threads);
+    const size_t n = faces.size();
+    const int32_t* ids = faces.data();
+    std::vector<double> lo(n), hi(n);
+    const disp::RefineOptions opt = face_bound_options(prog, mv.num_faces);
+    {
+        nb::gil_scoped_release release;
+        parallel_for(int64_t(n), threads, [&](int64_t b, int64_t e, int) {
+            for (int64_t i = b; i < e; ++i) {
+                bool ok = false;
+                Interval r = face_bound(mv, prog, ids[i], opt, &ok);
+                lo[size_t(i)] = r.lo;
+                hi[size_t(i)] = r.hi;
+            }
+        }, 1);
+    }
+    return nb::make_tuple(bind::out(std::move(lo), {n}), bind::out(std::move(hi), {n}));
+}
+
 nb::ndarray<nb::numpy, double> eval_heights(const SceneData& s, In<int32_t> face_ids,
                                             In<double> bary) {
     const MeshView mv = s.mesh();
@@ -136,6 +161,8 @@ NB_MODULE(_displacement, m) {
     // Conservative (h_lo, h_hi) of the displacement over each face.
     m.def("face_bounds", &face_bounds, nb::arg("scene"), nb::arg("threads") = 0,
           nb::arg("with_proven") = false);
+    m.def("face_bounds_of", &face_bounds_of, nb::arg("scene"), nb::arg("faces"),
+          nb::arg("threads") = 0);
     // Heights at arbitrary barycentrics (face[i], bary[i]) of the continuous surface.
     m.def("eval_heights", &eval_heights, nb::arg("scene"), nb::arg("face_ids"), nb::arg("bary"));
 }

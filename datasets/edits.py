@@ -140,7 +140,17 @@ def changed_faces(old: Scene, new: Scene) -> np.ndarray:
     """Faces whose heights or shell bounds may differ between ``old`` and ``new`` (same base
     mesh, else ValueError): none when the programs are equal, the faces reading the changed
     texels when only texels of textures of unchanged size differ, all faces otherwise (another
-    amplitude, seed, frequency, type). Conservative; sorted int32."""
+    amplitude, seed, frequency, type); and any face whose bounds differ. Conservative; sorted
+    int32."""
+    out = program_changed_faces(old, new)
+    # The shells too (a user's h_range, or bounds computed otherwise).
+    bounds = np.flatnonzero((old.h_lo != new.h_lo) | (old.h_hi != new.h_hi))
+    return np.union1d(out, bounds).astype(np.int32)
+
+
+def program_changed_faces(old: Scene, new: Scene) -> np.ndarray:
+    """``changed_faces`` from the programs alone (no bounds read: ``new`` may not have them
+    yet, as when Scene's constructor reuses ``old``'s bounds)."""
     why = same_base_mesh(old, new)
     if why is not None:
         raise ValueError(f"scene: an update needs the prepared scene's base mesh; {why}")
@@ -166,9 +176,7 @@ def changed_faces(old: Scene, new: Scene) -> np.ndarray:
             out = np.union1d(out, faces_reading_texels(
                 old, int(node), (int(rows.min()), int(rows.max())),
                 (int(cols.min()), int(cols.max()))))
-    # The shells too (a user's h_range, or bounds computed otherwise).
-    bounds = np.flatnonzero((old.h_lo != new.h_lo) | (old.h_hi != new.h_hi))
-    return np.union1d(out, bounds).astype(np.int32)
+    return out.astype(np.int32)
 
 
 def stale_face(old: Scene, new: Scene, faces: np.ndarray) -> int | None:

@@ -53,6 +53,11 @@ class Scene:
         micro-surface stays closed (``grid.hpp``).
     name, meta
         A name that encodes the scene's parameters, and free metadata (camera, light, ...).
+    bounds_from
+        A scene over the same base mesh (vertices, faces, normals, uv; ValueError otherwise)
+        whose computed per-face bounds are reused on the faces this displacement cannot have
+        changed (``Scene.changed_faces``' rule, from the programs): bitwise the bounds computed
+        afresh, at the cost of the changed faces only. ``Scene.edited`` passes it.
     """
 
     def __init__(
@@ -65,6 +70,8 @@ class Scene:
         uv: Any = None,
         name: str = "custom",
         meta: Mapping[str, Any] | None = None,
+        *,
+        bounds_from: Scene | None = None,
     ) -> None:
         v = check_points("vertices", vertices)
         n = check_finite("normals", check_shape("normals", normals, (None, 3)))
@@ -98,7 +105,8 @@ class Scene:
         # and every tracer built on this scene reads it (bounds added once they are known).
         self._core = _displacement.SceneData(**self.core_arrays())
 
-        lo, hi = self._computed_bounds()
+        lo, hi = self._computed_bounds(bounds_from)
+        self._computed = (lo.copy(), hi.copy())
         if h_range is not None:
             lo, hi = self._given_bounds(h_range, lo, hi)
         pad = _REL_PAD * self.size + 1e-6 * (hi - lo)
@@ -173,11 +181,27 @@ class Scene:
         return _displacement.eval_heights(self._core, face_ids=fid, bary=b)
 
     # -- bounds -------------------------------------------------------------------------
-    def _computed_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _computed_bounds(self, bounds_from: Scene | None = None
+                         ) -> tuple[np.ndarray, np.ndarray]:
         """The evaluators' conservative per-face bounds, refused when not finite (a spec whose
-        values overflow double, e.g. a constant 1e308 scaled by 10, or noise gain 1e300)."""
-        lo, hi = _displacement.face_bounds(self._core, threads=0)
-        lo, hi = np.asarray(lo), np.asarray(hi)
+        values overflow double, e.g. a constant 1e308 scaled by 10, or noise gain 1e300); with
+        ``bounds_from``, computed on the faces whose program inputs changed only."""
+        F = self.num_faces
+        if bounds_from is None:
+            lo, hi = _displacement.face_bounds(self._core, threads=0)
+            lo, hi = np.asarray(lo), np.asarray(hi)
+            todo = np.arange(F)
+        else:
+            from .edits import program_changed_faces
+
+            if not isinstance(bounds_from, Scene):
+                raise ValueError(f"bounds_from: must be a Scene, got "
+                                 f"{type(bounds_from).__name__}")
+            todo = program_changed_faces(bounds_from, self)
+            lo, hi = (a.copy() for a in bounds_from._computed)
+            if todo.size:
+                sub_lo, sub_hi = _displacement.face_bounds_of(self._core, faces=todo, threads=0)
+                lo[todo], hi[todo] = sub_lo, sub_hi
         f = first_bad(~np.isfinite(lo) | ~np.isfinite(hi) | (lo > hi))
         if f is not None:
             raise ValueError(
@@ -186,13 +210,16 @@ class Scene:
             )
         # The bound covers the heights, but a NaN height has no bound: sample each face.
         bary = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1 / 3, 1 / 3, 1 / 3]], np.float64)
-        F = self.num_faces
-        h = self.heights(np.repeat(np.arange(F, dtype=np.int32), 4),
-                         np.tile(bary, (F, 1))).reshape(F, 4)
-        f = first_bad(~np.isfinite(h))
-        if f is not None:
+        n = len(todo)
+        if n == 0:
+            return lo, hi
+        h = self.heights(np.repeat(todo.astype(np.int32), 4),
+                         np.tile(bary, (n, 1))).reshape(n, 4)
+        i = first_bad(~np.isfinite(h))
+        if i is not None:
+            f = int(todo[i])
             raise ValueError(f"displacement: the height on face {f} is not finite "
-                             f"({h[f].tolist()} at its corners and centre)")
+                             f"({h[i].tolist()} at its corners and centre)")
         return lo, hi
 
     def _given_bounds(self, h_range: tuple[Any, Any], clo: np.ndarray, chi: np.ndarray
@@ -281,6 +308,15 @@ class Scene:
         from .edits import faces_touched_by
 
         return faces_touched_by(self, uv_rect)
+
+    def edited(self, displacement: Mapping[str, Any], name: str | None = None) -> Scene:
+        """This scene's base mesh, uv and meta with another displacement, its per-face bounds
+        computed only on the faces the new displacement can change (``bounds_from``): what an
+        editor calls after each edit, then ``Method.update(new, faces)``. Bitwise the scene
+        ``Scene(...)`` would build (same bounds, same key)."""
+        return Scene(self.vertices, self.faces, self.normals, displacement=displacement,
+                     uv=self.uv, name=self.name if name is None else name, meta=self.meta,
+                     bounds_from=self)
 
     def changed_faces(self, other: Scene) -> np.ndarray:
         """Faces whose heights or shell bounds may differ in ``other``, a scene over the same

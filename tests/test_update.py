@@ -213,3 +213,33 @@ def test_tracer_update_rebuilds_only_the_named_faces(name: str) -> None:
     assert _same_hits(m.trace(rays), want, counters=False) is None
     with pytest.raises(ValueError, match="sorted distinct"):
         m._tracer.update(b.core, np.array([3, 2], np.int32), 1)
+
+
+def _seam_scenes() -> tuple[Scene, Scene, tuple[float, float, float, float]]:
+    base = texture_plane(cells=4, tiles=1, texels=16, seed=4)
+    cuv = base.corner_uv().copy()
+    cuv[1::2] = 1.0 - cuv[1::2]
+    a = Scene(base.vertices, base.faces, base.normals, displacement=base.displacement, uv=cuv,
+              name="seams")
+    rect = (0.05, 0.05, 0.3, 0.3)
+    return a, _with(a, edit_texture(a.displacement, rect, _bumped)), rect
+
+
+@pytest.mark.parametrize("edit", [*sorted(EDITS), "seams"])
+def test_scene_edited_is_the_fresh_scene(edit: str) -> None:
+    """Scene.edited reuses the unchanged faces' bounds: bitwise a fresh Scene's bounds and
+    key, and the methods cannot tell them apart (update checks the bounds too)."""
+    if edit == "seams":
+        a, b, _ = _seam_scenes()
+    else:
+        a, b, _, _ = EDITS[edit]
+    e = a.edited(b.displacement, name=b.name)
+    b = Scene(a.vertices, a.faces, a.normals, displacement=b.displacement, uv=a.uv,
+              name=b.name, meta=a.meta)  # edited keeps the meta
+    assert np.array_equal(e.h_lo, b.h_lo) and np.array_equal(e.h_hi, b.h_hi)
+    assert e.key == b.key
+    assert a.changed_faces(e).tolist() == a.changed_faces(b).tolist()
+    other = texture_plane(cells=5, tiles=1, texels=16, seed=3)
+    with pytest.raises(ValueError, match="base mesh"):
+        Scene(other.vertices, other.faces, other.normals, displacement=other.displacement,
+              uv=other.uv, bounds_from=a)

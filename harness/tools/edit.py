@@ -5,8 +5,9 @@ For each case (scene, N, rays) and each edit, a prepared method is moved to the 
 with ``Method.update(scene, faces)`` and traced once. Measured, per method and edit, in one
 process, on the machine as it is (no repeats: an edit happens once):
 
-- ``scene_s``: making the edited ``Scene`` (its per-face bounds, computed for every face by the
-  C++ evaluators): paid once per edit whatever the method;
+- ``scene_s``: making the edited scene with ``Scene.edited`` (per-face bounds computed by the
+  C++ evaluators on the faces the edit can change only): paid once per edit whatever the
+  method; ``scene_full_s``: the same scene built afresh (every face's bounds), for comparison;
 - ``update_s``: ``m.update(edited, faces)`` (wall), with ``faces`` from
   ``Scene.faces_touched_by(rect)`` for a texture rectangle and all faces otherwise; this
   includes update's own check of the named faces against the two programs;
@@ -45,7 +46,8 @@ import numpy as np
 FRACTIONS = (0.01, 0.1, 1.0)
 EDIT_SEED = 25
 FIELDS = ("scene", "N", "rays", "method", "threads", "edit", "fraction", "faces",
-          "faces_share", "scene_s", "update_s", "first_trace_s", "prepare_s", "same")
+          "faces_share", "scene_s", "scene_full_s", "update_s", "first_trace_s", "prepare_s",
+          "same")
 
 
 @dataclass
@@ -64,9 +66,9 @@ class Case:
 ALL = ("direct", "hier", "hierstore", "cache", "pretess", "march", "embree")
 # The default suite's slice: under a minute on 2 loaded cores.
 SMALL: tuple[Case, ...] = (
-    Case("icosphere", {"subdivisions": 1}, 32, ("primary", {"width": 64, "height": 64}),
+    Case("icosphere", {"subdivisions": 2}, 32, ("primary", {"width": 96, "height": 96}),
          ("direct", "hier", "hierstore", "cache", "pretess", "march")),
-    Case("mesh", {}, 8, ("primary", {"width": 64, "height": 64}),
+    Case("mesh", {}, 16, ("primary", {"width": 96, "height": 96}),
          ("direct", "hier", "hierstore", "cache", "pretess", "march"), texture=True),
 )
 # The paper suite's table: the icosphere, bumpy, a textured own mesh (the shipped torus) and
@@ -119,20 +121,20 @@ def _rect(fraction: float, rng: np.random.Generator) -> tuple[float, float, floa
     return (float(u0), float(v0), float(u0) + side, float(v0) + side)
 
 
-def edits(base: Any) -> list[tuple[str, float, Any, np.ndarray | None]]:
-    """(edit name, edited uv fraction or 1, scene A, scene B, faces) for the scene ``base``:
-    A is ``base`` with its displacement under a unit scale (so that the amplitude edit changes
-    one parameter), B the edited scene (timed by the caller)."""
+def edits(base: Any) -> list[tuple[str, float, dict[str, Any], Callable[[Any], Any]]]:
+    """(edit name, edited uv fraction or 1, the edited spec, faces(A)) for the scene
+    ``base``; A is ``base`` with its displacement under a unit scale (so that the amplitude
+    edit changes one parameter), and faces(A) the faces to name (None: all)."""
     from ...datasets.edits import edit_texture
 
     spec = base.displacement
-    out: list[tuple[str, float, Callable[[], Any], Callable[[Any], Any]]] = []
-    out.append(("amplitude", 1.0, lambda: _rebuilt(base, {"type": "scale", "factor": 1.1,
-                                                          "of": spec}), lambda a: None))
+    out: list[tuple[str, float, dict[str, Any], Callable[[Any], Any]]] = []
+    out.append(("amplitude", 1.0, {"type": "scale", "factor": 1.1, "of": spec},
+                lambda a: None))
     seeded, n = _map_nodes(spec, "noise", lambda s: {**s, "seed": int(s["seed"]) + 1})
     if n:
-        out.append(("seed", 1.0, lambda: _rebuilt(base, {"type": "scale", "factor": 1.0,
-                                                         "of": seeded}), lambda a: None))
+        out.append(("seed", 1.0, {"type": "scale", "factor": 1.0, "of": seeded},
+                    lambda a: None))
     _, ntex = _map_nodes(spec, "texture", lambda s: s)
     if ntex:
         rng = np.random.default_rng(EDIT_SEED)
@@ -140,10 +142,9 @@ def edits(base: Any) -> list[tuple[str, float, Any, np.ndarray | None]]:
             rect = _rect(frac, rng)
             edited = edit_texture(spec, rect, lambda b: 1.0 - b)
             out.append((f"texture {frac:.0%}", frac,
-                        lambda e=edited: _rebuilt(base, {"type": "scale", "factor": 1.0,
-                                                         "of": e}),
+                        {"type": "scale", "factor": 1.0, "of": edited},
                         lambda a, r=rect: a.faces_touched_by(r)))
-    return out  # type: ignore[return-value]
+    return out
 
 
 def case_scene(case: Case) -> Any:
@@ -180,10 +181,13 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
         rays = db.rays(case.rays[0], base, **case.rays[1])
         N = base.meta["N"] if case.N == "meta" else case.N
         a = _rebuilt(base, {"type": "scale", "factor": 1.0, "of": base.displacement})
-        for name, frac, make_b, faces_of in edits(base):
+        for name, frac, spec_b, faces_of in edits(base):
             t0 = time.perf_counter()
-            b = make_b()
+            b = a.edited(spec_b)
             scene_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            _rebuilt(base, spec_b)
+            scene_full_s = time.perf_counter() - t0
             faces = faces_of(a)
             nf = a.num_faces if faces is None else len(faces)
             for mname in case.methods:
@@ -214,6 +218,7 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
                              "rays": f"{case.rays[0]} {len(rays)}", "method": mname,
                              "threads": threads, "edit": name, "fraction": frac, "faces": nf,
                              "faces_share": nf / a.num_faces, "scene_s": scene_s,
+                             "scene_full_s": scene_full_s,
                              "update_s": update_s, "first_trace_s": first_s,
                              "prepare_s": prepare_s, "same": same})
                 log(f"{base.name} {name:>13} {mname:>9}: update {update_s:.4f} s, first trace "
@@ -230,20 +235,21 @@ def report(rows: list[dict[str, Any]], threads: int, full: bool) -> str:
         f"Measured by `python -m dispbench.harness.tools.edit{' --full' if full else ''}` on "
         f"{platform.node()} ({os.cpu_count()} cores, {cpu}), {threads} thread(s), one edit "
         "each (no repeats), on the machine as it was (load not controlled). `scene_s` is "
-        "the edited Scene's construction (per-face bounds, every face), paid once per edit by "
-        "every method; `faces` the faces named to `update`; `prepare_s` a fresh build on the "
+        "`Scene.edited` (per-face bounds of the faces the edit can change only), paid once "
+        "per edit by every method, `scene_full_s` a new Scene with every face's bounds; "
+        "`faces` the faces named to `update`; `prepare_s` a fresh build on the "
         "edited scene; `same`: the updated method's hits equal the fresh build's bitwise.",
         "",
-        "| scene | N | edit | faces | scene_s | method | update_s | first_trace_s | "
-        "prepare_s | prepare/update | same |",
-        "|---|---|---|---:|---:|---|---:|---:|---:|---:|---|",
+        "| scene | N | edit | faces | scene_s | scene_full_s | method | update_s | "
+        "first_trace_s | prepare_s | prepare/update | same |",
+        "|---|---|---|---:|---:|---:|---|---:|---:|---:|---:|---|",
     ]
     for r in rows:
         ratio = r["prepare_s"] / r["update_s"] if r["update_s"] > 0 else float("inf")
         lines.append(
             f"| {r['scene']} | {r['N']} | {r['edit']} | {r['faces']} ({r['faces_share']:.0%}) "
-            f"| {r['scene_s']:.3f} | {r['method']} | {r['update_s']:.4f} | "
-            f"{r['first_trace_s']:.4f} | {r['prepare_s']:.4f} | {ratio:.1f} | {r['same']} |")
+            f"| {r['scene_s']:.3f} | {r['scene_full_s']:.3f} | {r['method']} | "
+            f"{r['update_s']:.4f} | {r['first_trace_s']:.4f} | {r['prepare_s']:.4f} | {ratio:.1f} | {r['same']} |")
     return "\n".join(lines) + "\n"
 
 
