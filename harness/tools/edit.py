@@ -249,7 +249,8 @@ def report(rows: list[dict[str, Any]], threads: int, full: bool) -> str:
         lines.append(
             f"| {r['scene']} | {r['N']} | {r['edit']} | {r['faces']} ({r['faces_share']:.0%}) "
             f"| {r['scene_s']:.3f} | {r['scene_full_s']:.3f} | {r['method']} | "
-            f"{r['update_s']:.4f} | {r['first_trace_s']:.4f} | {r['prepare_s']:.4f} | {ratio:.1f} | {r['same']} |")
+            f"{r['update_s']:.4f} | {r['first_trace_s']:.4f} | {r['prepare_s']:.4f} | "
+            f"{ratio:.1f} | {r['same']} |")
     return "\n".join(lines) + "\n"
 
 
