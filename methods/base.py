@@ -348,7 +348,8 @@ class LevelMethod(Method):
 
     knob: ClassVar[str] = "N"
     params: ClassVar[dict[str, str]] = {
-        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
+        "N": "detail level: N^2 micro-triangles per base triangle (int, one per face, or "
+             "'screen': per face from the scene's camera, micro-edges about a pixel)",
         "threads": "worker threads (0 = all cores)",
     }
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
@@ -356,17 +357,23 @@ class LevelMethod(Method):
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(threads=threads, **unknown)
-        self.N: int | np.ndarray = check_level(N)
+        self.N: int | np.ndarray | str = SCREEN if _is_screen(N) else check_level(N)
 
     def levels(self, scene: Scene) -> np.ndarray:
-        """This instance's level for each face of ``scene``, as (F,) int32."""
+        """This instance's level for each face of ``scene``, as (F,) int32 (with
+        ``N="screen"``, ``datasets.screen.screen_levels`` from the scene's camera)."""
         require_scene(self.name, scene)
+        if isinstance(self.N, str):
+            from ..datasets.screen import screen_levels
+
+            return screen_levels(scene)
         if isinstance(self.N, np.ndarray):
             check_level(self.N, scene.num_faces)
         return per_face_level(self.N, scene.num_faces)
 
     def config(self) -> dict[str, Any]:
-        return {"N": self.N if isinstance(self.N, int) else "per-face", "threads": self.threads}
+        n = self.N if isinstance(self.N, (int, str)) else "per-face"
+        return {"N": n, "threads": self.threads}
 
 
 class CoreTracerMethod(LevelMethod):
@@ -449,6 +456,14 @@ def check_threads(threads: Any) -> int:
         raise ValueError(f"threads: must be an integer in [0, {MAX_THREADS}] (0 = all cores), "
                          f"got {threads!r}") from None
     return t or (os.cpu_count() or 1)
+
+
+# The level knob's screen-adaptive value (LevelMethod, datasets/screen.py).
+SCREEN = "screen"
+
+
+def _is_screen(N: Any) -> bool:
+    return isinstance(N, str) and N == SCREEN
 
 
 def check_level(N: Any, num_faces: int | None = None, name: str = "N") -> int | np.ndarray:

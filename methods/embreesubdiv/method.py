@@ -62,7 +62,7 @@ class EmbreeSubdiv(NativeEmbreeMethod):
 
     def __init__(self, N: Any = 16, threads: int = 0, **params: Any) -> None:
         super().__init__(N=N, threads=threads, **params)
-        top = int(np.max(self.N))
+        top = 0 if isinstance(self.N, str) else int(np.max(self.N))  # "screen": at prepare
         if top > MAX_EDGE_LEVEL:
             raise ValueError(f"N: embreesubdiv takes levels up to {MAX_EDGE_LEVEL} (Embree's "
                              f"largest edge tessellation level), got {top}")
