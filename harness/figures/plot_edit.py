@@ -12,7 +12,7 @@ from pathlib import Path
 import pandas as pd
 
 from .common import FigureContext, ResultsMissing
-from .plots import panel_grid
+from .plots import _legend, panel_grid
 from .style import method_color, save_figure
 
 NAME = "plot_edit"
@@ -55,13 +55,12 @@ def make(ctx: FigureContext) -> list[Path]:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(str(scene))
-        ax.set_xlabel("edited share of the texture's uv area")
-        ax.set_ylabel("update s (dashed: fresh prepare s)")
-    handles, labels = axes[0].get_legend_handles_labels()
+        ax.set_xlabel("edited share of the uv area")
+        ax.set_ylabel("seconds")
     text = f"Drawn: {len(ok)} of {len(df)} rows of {path.name}"
     if dropped:
         text += f"; not drawn: {dropped} with no positive time (log axis)"
-    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels) or 1),
-               title=text + "; open squares: amplitude / seed edits (every face)")
+    _legend(fig, axes, text + "; open squares: amplitude / seed edits (every face); dashed: "
+            "a fresh prepare on the edited scene")
     ctx.rows_read[NAME] = len(df)
     return save_figure(fig, NAME, ctx)
