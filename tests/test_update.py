@@ -243,3 +243,19 @@ def test_scene_edited_is_the_fresh_scene(edit: str) -> None:
     with pytest.raises(ValueError, match="base mesh"):
         Scene(other.vertices, other.faces, other.normals, displacement=other.displacement,
               uv=other.uv, bounds_from=a)
+
+
+def test_the_edit_tool_reports_bitwise_updates() -> None:
+    """harness/tools/edit.py on a tiny case: one row per method and edit, every update
+    bitwise the fresh build (its ``same`` column), texture edits naming fewer faces."""
+    from dispbench.harness.tools.edit import Case, measure, report
+
+    cases = (Case("mesh", {}, 2, ("primary", {"width": 12, "height": 12}),
+                  ("direct", "hier", "cache"), texture=True, texels=16),)
+    rows = measure(cases, threads=1, log=lambda s: None)
+    assert {r["edit"] for r in rows} == {"amplitude", "texture 1%", "texture 10%",
+                                         "texture 100%"}
+    assert len(rows) == 4 * 3 and all(r["same"] is True for r in rows)
+    small = [r for r in rows if r["edit"] == "texture 1%"]
+    assert all(r["faces"] < r["faces"] / r["faces_share"] for r in small)
+    assert "| mesh+texture |" in report(rows, 1, False)

@@ -60,6 +60,7 @@ class Case:
     rays: tuple[str, dict[str, Any]]
     methods: tuple[str, ...]
     texture: bool = False       # give the scene a seeded texture (its own uv)
+    texels: int = 256           # of that texture, a side
     method_params: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -153,7 +154,8 @@ def case_scene(case: Case) -> Any:
 
     sc = make_scene(case.scene, **case.params)
     if case.texture:
-        tex = {"type": "texture", "image": _texture_image(), "amplitude": 0.05 * sc.size,
+        tex = {"type": "texture", "image": _texture_image(case.texels),
+               "amplitude": 0.05 * sc.size,
                "offset": 0.0, "wrap": "repeat"}
         spec = tex if sc.displacement["type"] == "constant" else {
             "type": "sum", "terms": [sc.displacement, tex]}
@@ -201,9 +203,13 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
                     log(f"{case.scene} {mname}: {e}")
                     continue
                 m.trace(rays)
-                t0 = time.perf_counter()
-                m.update(b, faces)
-                update_s = time.perf_counter() - t0
+                try:
+                    t0 = time.perf_counter()
+                    m.update(b, faces)
+                    update_s = time.perf_counter() - t0
+                except MemoryError as e:  # a full rebuild beside the old build (pretess)
+                    log(f"{case.scene} {mname} {name}: update refused: {e}")
+                    continue
                 t0 = time.perf_counter()
                 got = m.trace(rays)
                 first_s = time.perf_counter() - t0
