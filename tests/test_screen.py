@@ -55,7 +55,9 @@ def test_size_and_cap_and_camera_override() -> None:
 
 @pytest.mark.parametrize("name", ["direct", "hier", "pretess"])
 def test_screen_traces_as_the_explicit_levels(name: str) -> None:
-    sc = _scene()
+    base = _scene()
+    sc = Scene(base.vertices, base.faces, base.normals, displacement=base.displacement,
+               name=base.name, meta={**base.meta, "image_size": (160, 120)})
     rays = db.rays("primary", sc, width=48, height=36)
     m = db.method(name, N="screen", threads=1)
     stats = m.prepare(sc)

@@ -31,7 +31,8 @@ def _noise_sphere(seed: int, amplitude: float = 0.03) -> Scene:
     ico = db.scene("icosphere", subdivisions=1)
     spec = {"type": "sum", "terms": [
         {"type": "sphere", "radius": 1.0},
-        {"type": "noise", "amplitude": amplitude, "frequency": 3.0, "seed": seed}]}
+        {"type": "noise", "amplitude": amplitude, "frequency": 3.0, "octaves": 2,
+         "seed": seed}]}
     return Scene(ico.vertices, ico.faces, ico.normals, displacement=spec, name=f"noise-{seed}")
 
 
@@ -183,7 +184,7 @@ def test_changed_faces_kinds() -> None:
     F = a.num_faces
     assert a.changed_faces(_with(a, a.displacement)).size == 0
     assert a.changed_faces(_plane(amplitude=0.07)).size == F
-    n1, n2 = _noise_sphere(1), _noise_sphere(2)
+    n1, n2 = EDITS["noise-seed"][:2]
     assert n1.changed_faces(n2).size == n1.num_faces
     tiny = _with(a, edit_texture(a.displacement, (0.5, 0.5, 0.5, 0.5), lambda x: x))
     assert a.changed_faces(tiny).size == 0  # no texel centre inside a point-sized rect
