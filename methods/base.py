@@ -7,6 +7,7 @@ import contextlib
 import functools
 import os
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -142,6 +143,14 @@ class Method(abc.ABC):
 
     A method may instead refuse a concurrent call with a RuntimeError saying so. The testing
     kit's ``concurrent`` check traces from two threads at once and compares bitwise.
+
+    Updates (contract): ``update(scene, faces)`` moves a prepared method to an edited scene
+    over the same base mesh, and the hits afterwards are bitwise a fresh ``prepare(scene)``'s.
+    ``Method.update`` refuses a stale ``faces`` (a face whose displacement changed but is not
+    named: ``Scene.changed_faces``) with a ValueError before anything changes, then calls
+    ``_update(scene, faces)``, whose default is a full ``prepare``; a subclass overrides
+    ``_update`` to reuse what the unnamed faces keep. The kit's ``update`` check compares an
+    update with a fresh build and tries a stale one (docs/plugins.md, "Updates").
     """
 
     name: ClassVar[str]
@@ -209,6 +218,47 @@ class Method(abc.ABC):
             rays = Rays.make(origins, directions, t_min, t_max)
         with _call_guard(self).hold(exclusive=not self.concurrent_trace):
             return self._trace(rays)
+
+    def update(self, scene: Scene, faces: Any = None) -> BuildStats:
+        """Make the prepared method trace ``scene``: the prepared scene's base mesh (vertices,
+        faces, normals, uv) with a changed displacement (another amplitude or seed, another
+        texture image, a texture edited in a rectangle), reusing what it can. ``faces`` names
+        the base faces whose heights may have changed (None: all); after a texture edit,
+        ``scene.faces_touched_by(uv_rect)`` names them.
+
+        Promise: after ``update`` the hits are bitwise those of a fresh ``prepare(scene)``.
+        A stale ``faces`` is refused, never traced: ``update`` first compares the two scenes'
+        compiled programs and bounds (``Scene.changed_faces``, conservative, O(program
+        size)) and raises a ValueError naming a face that may have changed but is not in
+        ``faces``; a scene over another base mesh is refused the same way. The method is left
+        as it was when ``update`` raises.
+
+        Subclasses implement ``_update(scene, faces)`` (faces a sorted int32 array, already
+        checked); its default is a full ``prepare(scene)``. Timed as build time."""
+        require_scene(self.name, scene)
+        with _call_guard(self).hold(exclusive=True):
+            if self.scene is None:
+                raise RuntimeError(f"{self.name}: call prepare(scene) before update()")
+            F = self.scene.num_faces
+            if faces is None:
+                ids = np.arange(F, dtype=np.int32)
+            else:
+                ids = np.unique(check_int_array("faces", faces, 0, F - 1, "face id", (None,))
+                                ).astype(np.int32)
+            from ..datasets.edits import stale_face
+
+            stale = stale_face(self.scene, scene, ids)
+            if stale is not None:
+                raise ValueError(
+                    f"faces: face {stale}'s displacement changed (Scene.changed_faces) but it "
+                    f"is not among the {len(ids)} faces named; pass it (or faces=None) to "
+                    "update")
+            return self._update(scene, ids)
+
+    def _update(self, scene: Scene, faces: np.ndarray) -> BuildStats:
+        """The work of ``update`` (``faces`` checked, sorted int32): a full ``prepare``
+        unless a subclass reuses more."""
+        return self.prepare(scene)
 
     def config(self) -> dict[str, Any]:
         """The parameters this instance was made with (for results rows)."""
@@ -307,7 +357,8 @@ class LevelMethod(Method):
 
     knob: ClassVar[str] = "N"
     params: ClassVar[dict[str, str]] = {
-        "N": "detail level: N^2 micro-triangles per base triangle (int, or one per face)",
+        "N": "detail level: N^2 micro-triangles per base triangle (int, one per face, or "
+             "'screen': per face from the scene's camera, micro-edges about a pixel)",
         "threads": "worker threads (0 = all cores)",
     }
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
@@ -315,17 +366,23 @@ class LevelMethod(Method):
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(threads=threads, **unknown)
-        self.N: int | np.ndarray = check_level(N)
+        self.N: int | np.ndarray | str = SCREEN if _is_screen(N) else check_level(N)
 
     def levels(self, scene: Scene) -> np.ndarray:
-        """This instance's level for each face of ``scene``, as (F,) int32."""
+        """This instance's level for each face of ``scene``, as (F,) int32 (with
+        ``N="screen"``, ``datasets.screen.screen_levels`` from the scene's camera)."""
         require_scene(self.name, scene)
+        if isinstance(self.N, str):
+            from ..datasets.screen import screen_levels
+
+            return screen_levels(scene)
         if isinstance(self.N, np.ndarray):
             check_level(self.N, scene.num_faces)
         return per_face_level(self.N, scene.num_faces)
 
     def config(self) -> dict[str, Any]:
-        return {"N": self.N if isinstance(self.N, int) else "per-face", "threads": self.threads}
+        n = self.N if isinstance(self.N, (int, str)) else "per-face"
+        return {"N": n, "threads": self.threads}
 
 
 class CoreTracerMethod(LevelMethod):
@@ -360,6 +417,26 @@ class CoreTracerMethod(LevelMethod):
 
     def memory_bytes(self) -> int:
         return 0 if self._tracer is None else int(self._tracer.memory_bytes())
+
+    def _update(self, scene: Scene, faces: np.ndarray) -> BuildStats:
+        """The C++ tracer's own ``update`` where its kernel has one (tracer_binding.hpp's
+        ``HasUpdate``: it rebuilds what the named faces' heights change, bitwise the build on
+        ``scene``), else a full ``prepare``."""
+        if self._tracer is None or not hasattr(self._tracer, "update"):
+            return self.prepare(scene)
+        t0 = time.perf_counter()
+        try:
+            self._tracer.update(scene.core, np.ascontiguousarray(faces, np.int32), self.threads)
+        except ValueError as e:
+            # A scene far from unit size is traced in a power-of-two frame
+            # (tracer_binding.hpp); an edit that moves it leaves the tracer unchanged and
+            # asks for the build a fresh prepare would make.
+            if "moves the scene's internal frame" not in str(e):
+                raise
+            return self.prepare(scene)
+        self.scene = scene
+        return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro,
+                          extra={"updated_faces": int(len(faces))})
 
 
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:
@@ -396,6 +473,14 @@ def check_threads(threads: Any) -> int:
         raise ValueError(f"threads: must be an integer in [0, {MAX_THREADS}] (0 = all cores), "
                          f"got {threads!r}") from None
     return t or (os.cpu_count() or 1)
+
+
+# The level knob's screen-adaptive value (LevelMethod, datasets/screen.py).
+SCREEN = "screen"
+
+
+def _is_screen(N: Any) -> bool:
+    return isinstance(N, str) and N == SCREEN
 
 
 def check_level(N: Any, num_faces: int | None = None, name: str = "N") -> int | np.ndarray:
