@@ -260,3 +260,37 @@ def test_the_edit_tool_reports_bitwise_updates() -> None:
     small = [r for r in rows if r["edit"] == "texture 1%"]
     assert all(r["faces"] < r["faces"] / r["faces_share"] for r in small)
     assert "| mesh+texture |" in report(rows, 1, False)
+
+
+@pytest.mark.parametrize("name", ["direct", "hier", "hierstore", "march"])
+@pytest.mark.parametrize("scale", [1e-60, 1e60])
+@pytest.mark.parametrize("radius", [1.0, 3.0])
+def test_update_far_from_unit_size(name: str, scale: float, radius: float) -> None:
+    """Scenes far from unit size are traced in a power-of-two frame (tracer_binding.hpp): an
+    edit at 1e+-60 gives a fresh prepare's hits bitwise, whether the frame stays (an
+    amplitude edit) or moves (the sphere's radius 1 -> 3 triples the shell's reach: the
+    tracer is then prepared again, and says so by not reporting updated faces)."""
+    ico = db.scene("icosphere", subdivisions=1)
+
+    def scene(r: float, amplitude: float) -> Scene:
+        spec = {"type": "sum", "terms": [
+            {"type": "sphere", "radius": r * scale},
+            {"type": "scale", "factor": scale, "of": {
+                "type": "noise", "amplitude": amplitude, "frequency": 3.0 / scale,
+                "octaves": 2}}]}
+        return Scene(ico.vertices * scale, ico.faces, ico.normals, displacement=spec,
+                     name="far")
+
+    a, b = scene(1.0, 0.03), scene(radius, 0.1)
+    rays = _sphere_rays(300)
+    rays = Rays.make(rays.origins * scale * 1.5, rays.directions)
+    m = _make(name)
+    m.prepare(a)
+    stats = m.update(b)
+    assert ("updated_faces" in stats.extra) == (radius == 1.0), stats.extra
+    fresh = _make(name)
+    fresh.prepare(b)
+    got, want = m.trace(rays), fresh.trace(rays)
+    assert want.hit.mean() > 0.1
+    why = _same_hits(got, want, counters=False)
+    assert why is None, f"{name} after update at scale {scale}: {why}"
