@@ -366,6 +366,22 @@ inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
     }
 }
 
+// The per-ray walk (trace_hier_ray) is compiled twice (target_clones, AVX2 and baseline
+// x86-64) with everything it calls forced inline, so that the vector tests below run in
+// AVX2 registers inside one clone without a call per node.
+#if defined(__GNUC__)
+#define HIER_INLINE inline __attribute__((always_inline))
+#define HIER_LAMBDA_INLINE __attribute__((always_inline))
+#else
+#define HIER_LAMBDA_INLINE
+#define HIER_INLINE inline
+#endif
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define HIER_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define HIER_CLONES
+#endif
+
 // Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is compiled
 // twice (target_clones): for AVX2 (one ymm register; the loader picks it where the CPU has
 // it) and for baseline x86-64 (two SSE2 registers). Both run the same IEEE operations as the
@@ -395,10 +411,7 @@ inline HierV4 codes4(const uint8_t* p) {
 // box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the
 // verdict changes nothing, since t0 only grows and t1 only shrinks). Returns the mask of
 // children entered; their boxes and entry t in cb, t0.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-__attribute__((target_clones("avx2", "default")))
-#endif
-inline int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r, double tbest,
+HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r, double tbest,
                          DBox cb[4], double t0[4]) {
     HierV4 vt0 = {r.tmin, r.tmin, r.tmin, r.tmin}, vt1 = {tbest, tbest, tbest, tbest};
     HierV4 vlo[3], vhi[3];
@@ -428,7 +441,7 @@ inline int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r, dou
     return mask;
 }
 
-inline bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
+HIER_INLINE bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
     t0 = r.tmin;
     double t1 = tbest;
     for (int a = 0; a < 3; ++a) {
@@ -692,8 +705,8 @@ struct HierScene {
         return better;
     }
 
-    void trace_face(int64_t f, const Ray& r, HierHit& hit, double& tbest,
-                    HierStats& st) const {
+    HIER_INLINE void trace_face(int64_t f, const Ray& r, HierHit& hit, double& tbest,
+                                HierStats& st) const {
         const HierFace& hf = faces[size_t(f)];
         // The face's own box first: a top-level leaf may hold several faces.
         detail::DBox rootb;
@@ -976,8 +989,62 @@ private:
     }
 };
 
+namespace detail {
+
+// Bvh::traverse (bvh.hpp) over the faces' root boxes, the same tests in the same order (so
+// the same faces are visited in the same order), written here so that it and the per-face
+// walk inline into trace_hier_ray's clones.
+template <class F>
+HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, F&& visit) {
+    if (bvh.prims.empty()) return;
+    const BvhNode* nodes = bvh.nodes.data();
+    auto slab = [&](const BvhNode& nd, double& t0) {
+        t0 = r.tmin;
+        double t1 = tbest;
+        for (int a = 0; a < 3; ++a) {
+            const double inv = r.inv_d[a], o = r.o[a];
+            double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
+            if (ta > tb) std::swap(ta, tb);
+            if (ta > t0) t0 = ta;
+            if (tb < t1) t1 = tb;
+            if (!(t0 <= t1)) return false;
+        }
+        return true;
+    };
+    int32_t stack[Bvh::kStack];
+    int sp = 0;
+    double t0;
+    if (!slab(nodes[0], t0)) return;
+    stack[sp++] = 0;
+    while (sp > 0) {
+        const BvhNode& nd = nodes[stack[--sp]];
+        if (nd.count > 0) {
+            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
+            continue;
+        }
+        double la, ra;
+        const bool hl = slab(nodes[nd.first], la);
+        const bool hr = slab(nodes[nd.first + 1], ra);
+        if (hl && hr) {
+            if (la <= ra) {
+                stack[sp++] = nd.first + 1;
+                stack[sp++] = nd.first;
+            } else {
+                stack[sp++] = nd.first;
+                stack[sp++] = nd.first + 1;
+            }
+        } else if (hl) {
+            stack[sp++] = nd.first;
+        } else if (hr) {
+            stack[sp++] = nd.first + 1;
+        }
+    }
+}
+
+}  // namespace detail
+
 // First hit of one ray over all base triangles.
-inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, HierStats& st) {
+HIER_CLONES inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, HierStats& st) {
     hit.t = INFINITY;
     hit.prim = -1;
     hit.b = hit.c = 0;
@@ -985,7 +1052,10 @@ inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, Hier
     hit.cells = hit.nodes = hit.faces = hit.subs = hit.leaves = 0;
     // Hits in the closed interval [t_min, t_max] (README): the leaf tests are t < t_best.
     double tbest = std::nextafter(r.tmax, INFINITY);
-    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) { sc.trace_face(f, r, hit, tb, st); });
+    detail::hier_top_traverse(sc.bvh, r, tbest,
+                              [&](int32_t f, double& tb) HIER_LAMBDA_INLINE {
+                                  sc.trace_face(f, r, hit, tb, st);
+                              });
 }
 
 }  // namespace dispbench
