@@ -382,10 +382,11 @@ inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
 #define HIER_CLONES
 #endif
 
-// Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is compiled
-// twice (target_clones): for AVX2 (one ymm register; the loader picks it where the CPU has
-// it) and for baseline x86-64 (two SSE2 registers). Both run the same IEEE operations as the
-// scalar code, so the same doubles come out on every machine.
+// Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is inlined into
+// both clones of trace_hier_ray: for AVX2 (one ymm register; the loader picks it where the
+// CPU has it) and for baseline x86-64 (two SSE2 registers). Both run the same IEEE operations
+// as the scalar code (no FMA: AVX2 does not imply it, and -ffp-contract=off), so the same
+// doubles come out on every machine.
 typedef double HierV4 __attribute__((vector_size(32)));
 typedef int64_t HierM4 __attribute__((vector_size(32)));
 typedef int32_t HierI4 __attribute__((vector_size(16)));
