@@ -392,6 +392,7 @@ typedef int64_t HierM4 __attribute__((vector_size(32)));
 typedef int32_t HierI4 __attribute__((vector_size(16)));
 // Two doubles (x and y of one point): one SSE2 register.
 typedef double HierV2 __attribute__((vector_size(16)));
+typedef int64_t HierM2 __attribute__((vector_size(16)));
 
 // Four 8-bit codes as doubles (exact). GCC widens bytes one by one from a vector
 // conversion; two SSE2 unpacks do it in two instructions.
@@ -1023,9 +1024,24 @@ HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, 
             for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
             continue;
         }
-        double la, ra;
-        const bool hl = slab(nodes[nd.first], la);
-        const bool hr = slab(nodes[nd.first + 1], ra);
+        // Both children at once, lane 0 the left: the scalar test's operations lane by lane
+        // (the swap as a select, NaN ignored alike); computing all three axes before the
+        // verdict changes nothing, since t0 only grows and t1 only shrinks.
+        const BvhNode &L = nodes[nd.first], &R = nodes[nd.first + 1];
+        HierV2 t0v = {r.tmin, r.tmin}, t1v = {tbest, tbest};
+        for (int a = 0; a < 3; ++a) {
+            const double inv = r.inv_d[a], o = r.o[a];
+            const HierV2 lo = {double(L.lo[a]), double(R.lo[a])};
+            const HierV2 hi = {double(L.hi[a]), double(R.hi[a])};
+            const HierV2 ta = (lo - o) * inv, tb = (hi - o) * inv;
+            const HierM2 sw = ta > tb;
+            const HierV2 tn = sw ? tb : ta, tf = sw ? ta : tb;
+            t0v = tn > t0v ? tn : t0v;
+            t1v = tf < t1v ? tf : t1v;
+        }
+        const HierM2 in = t0v <= t1v;
+        const bool hl = in[0] != 0, hr = in[1] != 0;
+        const double la = t0v[0], ra = t0v[1];
         if (hl && hr) {
             if (la <= ra) {
                 stack[sp++] = nd.first + 1;
