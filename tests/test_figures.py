@@ -808,3 +808,26 @@ def test_gallery_lists_every_page(tmp_path: Path) -> None:
     a, b, c = (text.index(f"({s}.png)") for s in
                ("plot_speed_vs_n", "plot_speed_vs_n_p2", "plot_speed_vs_n_p10"))
     assert a < b < c
+
+
+def test_plot_edit_is_readable(tmp_path: Path) -> None:
+    """plot_edit from a synthetic edit.csv (two scenes, three methods, texture and amplitude
+    edits): a non-blank image, no overlapping text, the width bound."""
+    rows = []
+    for scene in ("torus", "bumpy"):
+        for method in ("direct", "hierstore", "pretess"):
+            for edit, frac in (("texture 1%", 0.01), ("texture 10%", 0.1),
+                               ("texture 100%", 1.0), ("amplitude", 1.0)):
+                rows.append({"scene": scene, "method": method, "edit": edit,
+                             "fraction": frac, "update_s": 0.01 + frac * 0.2,
+                             "prepare_s": 0.3})
+    res = tmp_path / "results"
+    res.mkdir()
+    pd.DataFrame(rows).to_csv(res / "edit.csv", index=False)
+    ctx = _ctx(tmp_path, kept_figures=[], dpi=30)
+    paths = make_figure("plot_edit", ctx)
+    _assert_nonblank(next(p for p in paths if p.suffix == ".png"))
+    (fig,) = ctx.kept_figures
+    assert not _overlaps(fig)
+    assert fig.get_figwidth() <= 12.0
+    plt.close(fig)

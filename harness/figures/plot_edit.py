@@ -7,12 +7,20 @@ drawn at share 1 as open markers. Rows not drawn are counted under the figure.""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import pandas as pd
 
 from .common import FigureContext, ResultsMissing
-from .plots import _legend, panel_grid
+from .layout import (
+    finish_axes,
+    fit_legend,
+    legend_entries,
+    note_width,
+    panel_grid,
+    short,
+)
 from .style import method_color, save_figure
 
 NAME = "plot_edit"
@@ -52,15 +60,15 @@ def make(ctx: FigureContext) -> list[Path]:
             if not other.empty:
                 ax.plot(other["fraction"], other["update_s"], "s", mfc="none", color=color,
                         label=None if not tex.empty else str(method))
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(str(scene))
-        ax.set_xlabel("edited share of the uv area")
-        ax.set_ylabel("seconds")
+        finish_axes(ax, short(str(scene)), "edited share of the uv area", "seconds")
     text = f"Drawn: {len(ok)} of {len(df)} rows of {path.name}"
     if dropped:
         text += f"; not drawn: {dropped} with no positive time (log axis)"
-    _legend(fig, axes, text + "; open squares: amplitude / seed edits (every face); dashed: "
-            "a fresh prepare on the edited scene")
+    text += ("; open squares: amplitude / seed edits (every face); dashed: a fresh prepare "
+             "on the edited scene")
+
+
+    handles, labels = legend_entries(axes)
+    fit_legend(fig, handles, labels, textwrap.fill(text, note_width(fig)))
     ctx.rows_read[NAME] = len(df)
     return save_figure(fig, NAME, ctx)
