@@ -421,7 +421,8 @@ def check_concurrent(c: _Context) -> None:
     sets = [big.subset(np.arange(k, len(big), 3)) for k in range(3)]
     seq = {"long": m.trace(big), **{k: m.trace(r) for k, r in enumerate(sets)}}
     again = {"long": m.trace(big), **{k: m.trace(r) for k, r in enumerate(sets)}}
-    counters = all(_same_hits(again[k], seq[k], True) is None for k in seq)
+    counters = getattr(c.cls, "deterministic_counters", True) and all(
+        _same_hits(again[k], seq[k], True) is None for k in seq)
     got: list[tuple[Any, Hits]] = []
     errors: list[BaseException] = []
     lock = threading.Lock()

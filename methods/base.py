@@ -161,6 +161,10 @@ class Method(abc.ABC):
     bad_params: ClassVar[tuple[dict[str, Any], ...]] = ()
     direct_agreement: ClassVar[dict[str, Any]] = DIRECT_AGREEMENT
     concurrent_trace: ClassVar[bool] = False
+    # Whether two identical calls give the same per-ray counters (the hits always must). False
+    # for a method whose counters record state that depends on thread scheduling (cache: which
+    # of its per-thread caches held a face); check_method then compares hits only.
+    deterministic_counters: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -41,6 +41,9 @@ class Cache(CoreTracerMethod):
 
     name: ClassVar[str] = "cache"
     counter_names: ClassVar[tuple[str, ...]] = ("tessellated", "faces", "triangles")
+    # With threads > 1, which per-thread cache holds a face depends on which thread took
+    # which chunk of rays: "tessellated" and its kin vary between identical calls.
+    deterministic_counters: ClassVar[bool] = False
     stat_names: ClassVar[tuple[str, ...]] = (
         "tessellations", "evictions", "peak_bytes", "tess_share")
     description: ClassVar[str] = (
