@@ -35,6 +35,7 @@ namespace dispbench {
 inline int64_t face_slot_bytes(int N) {
     const int64_t n2 = int64_t(N) * N;
     return face_points(N) * 3 * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
+           n2 * 3 * int64_t(sizeof(uint32_t)) + n2 * 4 * int64_t(sizeof(uint8_t)) +
            face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 4 * int64_t(sizeof(int32_t));
 }
 
@@ -122,6 +123,8 @@ public:
         nodes_per_ = face_bvh_nodes(n2);
         points_.resize(size_t(slots * pts_per_));
         cells_.resize(size_t(slots * cells_per_));
+        verts_.resize(size_t(slots * cells_per_ * 3));
+        local_.resize(size_t(slots * cells_per_ * 4));
         nodes_.resize(size_t(slots * nodes_per_));
         face_of_.assign(size_t(slots), -1);
         prev_.assign(size_t(slots), -1);
@@ -184,6 +187,7 @@ public:
     int64_t slots() const { return slots_; }
     size_t allocated_bytes() const {
         return points_.capacity() * sizeof(double) + cells_.capacity() * sizeof(uint32_t) +
+               verts_.capacity() * sizeof(uint32_t) + local_.capacity() * sizeof(uint8_t) +
                nodes_.capacity() * sizeof(BvhNode) +
                (face_of_.capacity() + prev_.capacity() + next_.capacity() +
                 slot_of_.capacity()) * sizeof(int32_t) +
@@ -197,7 +201,8 @@ private:
     int N_;
     int64_t slots_, pts_per_, cells_per_, nodes_per_;
     std::vector<double> points_;
-    std::vector<uint32_t> cells_;
+    std::vector<uint32_t> cells_, verts_;
+    std::vector<uint8_t> local_;
     std::vector<BvhNode> nodes_;
     std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
     std::vector<int32_t> slot_of_;                // per face: its slot, or -1
@@ -211,6 +216,8 @@ private:
         g.N = N;
         g.points = points_.data() + s * pts_per_;
         g.cells = cells_.data() + s * cells_per_;
+        g.verts = verts_.data() + s * cells_per_ * 3;
+        g.local = local_.data() + s * cells_per_ * 4;
         g.nodes = nodes_.data() + s * nodes_per_;
         return g;
     }
@@ -229,6 +236,43 @@ private:
     }
 };
 
+// Bvh::traverse (bvh.hpp) over the shell BVH with FaceRay's unrolled slab test: the same
+// nodes in the same order (near child first by the same entry t), so the faces are visited as
+// direct visits them and ties between faces resolve alike.
+template <class F>
+inline void traverse_shells(const Bvh& bvh, const FaceRay& fr, double& tbest, F&& visit) {
+    if (bvh.prims.empty()) return;
+    int32_t stack[Bvh::kStack];
+    int sp = 0;
+    double t0;
+    if (!fr.slab(bvh.nodes[0], tbest, t0)) return;
+    stack[sp++] = 0;
+    while (sp > 0) {
+        const BvhNode& nd = bvh.nodes[size_t(stack[--sp])];
+        if (nd.count > 0) {
+            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
+            continue;
+        }
+        double la, ra;
+        const bool hl = fr.slab(bvh.nodes[size_t(nd.first)], tbest, la);
+        const bool hr = fr.slab(bvh.nodes[size_t(nd.first + 1)], tbest, ra);
+        if (hl && hr) {
+            // Push the far child first so the near one is processed next.
+            if (la <= ra) {
+                stack[sp++] = nd.first + 1;
+                stack[sp++] = nd.first;
+            } else {
+                stack[sp++] = nd.first;
+                stack[sp++] = nd.first + 1;
+            }
+        } else if (hl) {
+            stack[sp++] = nd.first;
+        } else if (hr) {
+            stack[sp++] = nd.first + 1;
+        }
+    }
+}
+
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
 // meets is intersected through its cached micro-triangle BVH.
 inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& slabs,
@@ -238,15 +282,16 @@ inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& 
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
     hit.tessellated = hit.faces = hit.triangles = 0;
+    const FaceRay fr(r);
     // Hits in the closed interval [t_min, t_max] (README): the face tests are t < t_best.
     double tbest = std::nextafter(r.tmax, INFINITY);
-    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+    traverse_shells(sc.bvh, fr, tbest, [&](int32_t f, double& tb) {
         if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
         ++hit.faces;
         const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
-        FaceHit fh;
+        FaceHit fh{};
         bool found = false;
-        hit.triangles += intersect_face(g, r, tb, fh, found);
+        hit.triangles += intersect_face(g, r, fr, tb, fh, found);
         if (found) {
             hit.t = fh.t;
             hit.prim = f;

@@ -8,7 +8,14 @@
 // Storage (all sized from N alone, so a cache slot can be preallocated):
 //   points  (N+1)(N+2)/2 displaced grid points, row i holding j = 0 .. N - i   (24 B each)
 //   cells   N^2 packed cells (i << 16 | j << 1 | upper), in BVH leaf order       (4 B each)
+//   verts   3 N^2 slots: a leaf of triangles [first, first + count) lists its distinct
+//           corners at [3 first, 3 first + nv) as offsets into points          (12 B per cell)
+//   local   4 N^2 bytes: a cell's three corners as indices into its leaf's list; byte 3
+//           of a leaf's first cell holds nv                                    (4 B per cell)
 //   nodes   face_bvh_nodes(N^2) nodes of 32 B (float boxes rounded outward, like bvh.hpp)
+// The leaf lists let a ray shear each corner of a leaf once (about 9 corners for 8 cells)
+// instead of three times per cell: intersect_sheared on the same sheared values is bitwise
+// intersect_triangle (ray.hpp).
 #pragma once
 #include <algorithm>
 #include <cfloat>
@@ -65,7 +72,42 @@ struct FaceGeom {
     int N = 0;
     double* points = nullptr;  // (face_points(N), 3)
     uint32_t* cells = nullptr;  // (N^2,)
+    uint32_t* verts = nullptr;  // (3 N^2,)
+    uint8_t* local = nullptr;   // (4 N^2,)
     BvhNode* nodes = nullptr;   // (face_bvh_nodes(N^2),)
+};
+
+// The per-ray constants of the face kernels, unpacked once per ray: V3's runtime index
+// (a[r.kx]) costs a branch per use in the inner loops. Every value is the one Ray holds, and
+// every formula below does the operations of shear_point and Bvh::slab in their order, so the
+// results are bitwise theirs.
+struct FaceRay {
+    double o[3], inv[3];
+    int kx, ky, kz;
+    double Sx, Sy, Sz, tmin;
+    explicit FaceRay(const Ray& r)
+        : o{r.o.x, r.o.y, r.o.z}, inv{r.inv_d.x, r.inv_d.y, r.inv_d.z}, kx(r.kx), ky(r.ky),
+          kz(r.kz), Sx(r.Sx), Sy(r.Sy), Sz(r.Sz), tmin(r.tmin) {}
+    // shear_point(r, p): (p - o) then the shear, as ray.hpp orders them.
+    Sheared shear(const double* p) const {
+        const double ax = p[kx] - o[kx], ay = p[ky] - o[ky], az = p[kz] - o[kz];
+        return {ax - Sx * az, ay - Sy * az, Sz * az};
+    }
+    // Bvh::slab (bvh.hpp) on a float box, unrolled; whether [tmin, tbest] meets the box, and
+    // its entry t0.
+    bool slab(const BvhNode& nd, double tbest, double& t0) const {
+        double t1 = tbest;
+        t0 = tmin;
+        for (int a = 0; a < 3; ++a) {
+            double ta = (double(nd.lo[a]) - o[a]) * inv[a], tb = (double(nd.hi[a]) - o[a]) * inv[a];
+            if (ta > tb) std::swap(ta, tb);
+            // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
+            if (ta > t0) t0 = ta;
+            if (tb < t1) t1 = tb;
+            if (!(t0 <= t1)) return false;
+        }
+        return true;
+    }
 };
 
 // Build scratch: one micro-triangle's cell and centroid (float is enough to order them).
@@ -240,44 +282,48 @@ inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, Fa
     double lo[3], hi[3];
     detail::face_split(g, scratch, 0, n2, 0, next, lo, hi, order != nullptr);
     for (int64_t l = 0; l < n2; ++l) g.cells[l] = scratch[l].code;
-}
-
-namespace detail {
-
-inline bool face_slab(const BvhNode& nd, const Ray& r, double tbest, double& t0) {
-    double t1 = tbest;
-    t0 = r.tmin;
-    for (int a = 0; a < 3; ++a) {
-        double inv = r.inv_d[a], o = r.o[a];
-        double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
-        if (ta > tb) std::swap(ta, tb);
-        // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-        if (ta > t0) t0 = ta;
-        if (tb < t1) t1 = tb;
-        if (!(t0 <= t1)) return false;
+    // Each leaf's distinct corners (a linear search over at most 3 kFaceLeaf of them).
+    for (int32_t nd = 0; nd < next; ++nd) {
+        const BvhNode& leaf = g.nodes[nd];
+        if (leaf.count == 0) continue;
+        uint32_t* vl = g.verts + 3 * int64_t(leaf.first);
+        int nv = 0;
+        for (int32_t q = 0; q < leaf.count; ++q) {
+            int cg[3][2];
+            cell_corners(g.cells[leaf.first + q], cg);
+            uint8_t* loc = g.local + 4 * int64_t(leaf.first + q);
+            for (int m = 0; m < 3; ++m) {
+                const uint32_t off = uint32_t(3 * point_index(N, cg[m][0], cg[m][1]));
+                int k = 0;
+                while (k < nv && vl[k] != off) ++k;
+                if (k == nv) vl[nv++] = off;
+                loc[m] = uint8_t(k);
+            }
+            loc[3] = 0;
+        }
+        g.local[4 * int64_t(leaf.first) + 3] = uint8_t(nv);
     }
-    return true;
 }
-
-}  // namespace detail
 
 // Nearest hit of r with t in [tmin, tbest) among the face's micro-triangles; lowers tbest.
-// Returns the number of micro-triangles tested (a cost counter).
-inline int32_t intersect_face(const FaceGeom& g, const Ray& r, double& tbest, FaceHit& hit,
-                              bool& found) {
+// Returns the number of micro-triangles tested (a cost counter). `fr` is FaceRay(r).
+inline int32_t intersect_face(const FaceGeom& g, const Ray& r, const FaceRay& fr,
+                              double& tbest, FaceHit& hit, bool& found) {
+    (void)r;
     int32_t stack[64];
     int sp = 0;
     int32_t tested = 0;
     double ta, tb;
-    if (!detail::face_slab(g.nodes[0], r, tbest, ta)) return 0;
+    if (!fr.slab(g.nodes[0], tbest, ta)) return 0;
     stack[sp++] = 0;
     const double invN = 1.0 / g.N;
+    Sheared sv[3 * kFaceLeaf];
     while (sp > 0) {
         const BvhNode& nd = g.nodes[stack[--sp]];
         if (nd.count == 0) {
             // Near child on top; the order prunes, it does not change the nearest t.
-            const bool hl = detail::face_slab(g.nodes[nd.first], r, tbest, ta);
-            const bool hr = detail::face_slab(g.nodes[nd.first + 1], r, tbest, tb);
+            const bool hl = fr.slab(g.nodes[nd.first], tbest, ta);
+            const bool hr = fr.slab(g.nodes[nd.first + 1], tbest, tb);
             if (hl && hr) {
                 const bool left_near = ta <= tb;
                 stack[sp++] = nd.first + (left_near ? 1 : 0);
@@ -289,17 +335,20 @@ inline int32_t intersect_face(const FaceGeom& g, const Ray& r, double& tbest, Fa
             }
             continue;
         }
-        for (int32_t q = 0; q < nd.count; ++q) {
-            int cg[3][2];
-            cell_corners(g.cells[nd.first + q], cg);
-            V3 S[3];
-            for (int m = 0; m < 3; ++m) S[m] = load3(g.points + 3 * point_index(g.N, cg[m][0], cg[m][1]));
+        const uint32_t* vl = g.verts + 3 * int64_t(nd.first);
+        const uint8_t* loc = g.local + 4 * int64_t(nd.first);
+        const int nv = loc[3];
+        for (int k = 0; k < nv; ++k) sv[k] = fr.shear(g.points + vl[k]);
+        for (int32_t q = 0; q < nd.count; ++q, loc += 4) {
             ++tested;
             TriHit th;
-            if (!intersect_triangle(r, S[0], S[1], S[2], r.tmin, tbest, th)) continue;
+            if (!intersect_sheared(sv[loc[0]], sv[loc[1]], sv[loc[2]], fr.tmin, tbest, th))
+                continue;
             tbest = th.t;
             found = true;
             hit.t = th.t;
+            int cg[3][2];
+            cell_corners(g.cells[nd.first + q], cg);
             // Base barycentrics exactly as direct forms them from its corners' bary.
             const double wq[3] = {th.u, th.v, th.w};
             double bb = 0, bc = 0;
@@ -309,7 +358,9 @@ inline int32_t intersect_face(const FaceGeom& g, const Ray& r, double& tbest, Fa
             }
             hit.b = bb;
             hit.c = bc;
-            hit.normal = normalize(cross(S[1] - S[0], S[2] - S[0]));
+            const V3 S0 = load3(g.points + vl[loc[0]]), S1 = load3(g.points + vl[loc[1]]),
+                     S2 = load3(g.points + vl[loc[2]]);
+            hit.normal = normalize(cross(S1 - S0, S2 - S0));
         }
     }
     return tested;
