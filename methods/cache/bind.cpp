@@ -21,6 +21,7 @@ struct Cache : bind::ShellKernel {
     bool keep;
     int64_t slot_bytes = 0, peak_bytes = 0;
     std::vector<FaceSlabs> slabs;
+    std::vector<ChildPair> pairs;
     std::vector<FaceCache> caches;
     std::mutex busy;
 
@@ -31,6 +32,7 @@ struct Cache : bind::ShellKernel {
         for (int64_t f = 0; f < m.num_faces; ++f) max_level = std::max(max_level, m.N[f]);
         slot_bytes = face_slot_bytes(max_level);
         slabs = all_face_slabs(m);
+        pairs = child_pairs(sc.bvh);
         caches.reserve(size_t(threads));
         for (int t = 0; t < threads; ++t) caches.emplace_back(m.num_faces, max_level, slots_per_thread);
     }
@@ -55,7 +57,7 @@ struct Cache : bind::ShellKernel {
         return lock;
     }
     void trace(const Ray& r, int64_t, int tid, CacheHit& h, CacheStats&) {
-        trace_cache_ray(sc, slabs, caches[size_t(tid)], r, h);
+        trace_cache_ray(sc, pairs, slabs, caches[size_t(tid)], r, h);
     }
     // The caches' own stats; peak bytes = resident slots at their peak, summed over threads.
     void end_trace(std::vector<CacheStats>& st, double wall_ns, nb::dict& r) {
@@ -69,9 +71,10 @@ struct Cache : bind::ShellKernel {
         r["peak_bytes"] = peak_slots * slot_bytes;
         r["tess_share"] = wall_ns > 0 ? double(tess_ns) / (wall_ns * threads) : 0.0;
     }
-    // Shell BVH, slabs and the peak bytes of tessellated faces held by any trace so far.
+    // Shell BVH, its child pairs, slabs and the peak bytes of tessellated faces held by any trace so far.
     size_t memory_bytes() const {
-        return sc.memory_bytes() + slabs.capacity() * sizeof(FaceSlabs) + size_t(peak_bytes);
+        return sc.memory_bytes() + slabs.capacity() * sizeof(FaceSlabs) +
+               pairs.capacity() * sizeof(ChildPair) + size_t(peak_bytes);
     }
     size_t arena_bytes() const {
         size_t b = 0;

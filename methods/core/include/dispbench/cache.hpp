@@ -36,7 +36,7 @@ inline int64_t face_slot_bytes(int N) {
     const int64_t n2 = int64_t(N) * N;
     return face_points(N) * 3 * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
            n2 * 3 * int64_t(sizeof(uint32_t)) + n2 * 4 * int64_t(sizeof(uint8_t)) +
-           face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 4 * int64_t(sizeof(int32_t));
+           face_wide_nodes(n2) * int64_t(sizeof(WideNode)) + 4 * int64_t(sizeof(int32_t));
 }
 
 struct CacheStats {
@@ -120,12 +120,13 @@ public:
         const int64_t n2 = int64_t(N_) * N_;
         pts_per_ = 3 * face_points(N_);
         cells_per_ = n2;
-        nodes_per_ = face_bvh_nodes(n2);
+        nodes_per_ = face_wide_nodes(n2);
         points_.resize(size_t(slots * pts_per_));
         cells_.resize(size_t(slots * cells_per_));
         verts_.resize(size_t(slots * cells_per_ * 3));
         local_.resize(size_t(slots * cells_per_ * 4));
-        nodes_.resize(size_t(slots * nodes_per_));
+        wide_.resize(size_t(slots * nodes_per_));
+        nodes_.resize(size_t(face_bvh_nodes(n2)));  // the binary BVH while a face is built
         face_of_.assign(size_t(slots), -1);
         prev_.assign(size_t(slots), -1);
         next_.assign(size_t(slots), -1);
@@ -188,7 +189,7 @@ public:
     size_t allocated_bytes() const {
         return points_.capacity() * sizeof(double) + cells_.capacity() * sizeof(uint32_t) +
                verts_.capacity() * sizeof(uint32_t) + local_.capacity() * sizeof(uint8_t) +
-               nodes_.capacity() * sizeof(BvhNode) +
+               nodes_.capacity() * sizeof(BvhNode) + wide_.capacity() * sizeof(WideNode) +
                (face_of_.capacity() + prev_.capacity() + next_.capacity() +
                 slot_of_.capacity()) * sizeof(int32_t) +
                scratch_.capacity() * sizeof(FaceBuildItem) +
@@ -204,6 +205,7 @@ private:
     std::vector<uint32_t> cells_, verts_;
     std::vector<uint8_t> local_;
     std::vector<BvhNode> nodes_;
+    std::vector<WideNode> wide_;
     std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
     std::vector<int32_t> slot_of_;                // per face: its slot, or -1
     std::vector<FaceBuildItem> scratch_;
@@ -218,7 +220,8 @@ private:
         g.cells = cells_.data() + s * cells_per_;
         g.verts = verts_.data() + s * cells_per_ * 3;
         g.local = local_.data() + s * cells_per_ * 4;
-        g.nodes = nodes_.data() + s * nodes_per_;
+        g.nodes = nodes_.data();
+        g.wide = wide_.data() + s * nodes_per_;
         return g;
     }
     void unlink(int64_t s) {
@@ -236,11 +239,33 @@ private:
     }
 };
 
-// Bvh::traverse (bvh.hpp) over the shell BVH with FaceRay's unrolled slab test: the same
-// nodes in the same order (near child first by the same entry t), so the faces are visited as
-// direct visits them and ties between faces resolve alike.
+// The shell BVH's two children of every inner node side by side, their boxes as doubles axis
+// by axis (the exact values of the float boxes), so that one ray tests both in SSE2 lanes.
+struct alignas(16) ChildPair {
+    double lo[3][2], hi[3][2];
+};
+
+inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
+    std::vector<ChildPair> out(bvh.nodes.size());
+    for (size_t b = 0; b < bvh.nodes.size(); ++b) {
+        const BvhNode& nd = bvh.nodes[b];
+        if (nd.count > 0) continue;
+        for (int c = 0; c < 2; ++c)
+            for (int a = 0; a < 3; ++a) {
+                out[b].lo[a][c] = double(bvh.nodes[size_t(nd.first + c)].lo[a]);
+                out[b].hi[a][c] = double(bvh.nodes[size_t(nd.first + c)].hi[a]);
+            }
+    }
+    return out;
+}
+
+// Bvh::traverse (bvh.hpp) over the shell BVH, both children of a node tested at once with
+// Bvh::slab's exact operations (the lane rule of detail::wide_slab): the same nodes in the same
+// order (near child first by the same entry t), so the faces are visited as direct visits
+// them and ties between faces resolve alike.
 template <class F>
-inline void traverse_shells(const Bvh& bvh, const FaceRay& fr, double& tbest, F&& visit) {
+inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
+                            const FaceRay& fr, double& tbest, F&& visit) {
     if (bvh.prims.empty()) return;
     int32_t stack[Bvh::kStack];
     int sp = 0;
@@ -248,16 +273,26 @@ inline void traverse_shells(const Bvh& bvh, const FaceRay& fr, double& tbest, F&
     if (!fr.slab(bvh.nodes[0], tbest, t0)) return;
     stack[sp++] = 0;
     while (sp > 0) {
-        const BvhNode& nd = bvh.nodes[size_t(stack[--sp])];
+        const int32_t b = stack[--sp];
+        const BvhNode& nd = bvh.nodes[size_t(b)];
         if (nd.count > 0) {
             for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
             continue;
         }
-        double la, ra;
-        const bool hl = fr.slab(bvh.nodes[size_t(nd.first)], tbest, la);
-        const bool hr = fr.slab(bvh.nodes[size_t(nd.first + 1)], tbest, ra);
+        const ChildPair& cp = pairs[size_t(b)];
+        __m128d n = _mm_set1_pd(fr.tmin), f = _mm_set1_pd(tbest);
+        for (int a = 0; a < 3; ++a) {
+            const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
+            const __m128d ta = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.lo[a]), o), inv);
+            const __m128d tb = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.hi[a]), o), inv);
+            n = _mm_max_pd(_mm_min_pd(tb, ta), n);
+            f = _mm_min_pd(_mm_max_pd(ta, tb), f);
+        }
+        const int m = _mm_movemask_pd(_mm_cmple_pd(n, f));
+        const bool hl = m & 1, hr = m & 2;
         if (hl && hr) {
             // Push the far child first so the near one is processed next.
+            const double la = _mm_cvtsd_f64(n), ra = _mm_cvtsd_f64(_mm_unpackhi_pd(n, n));
             if (la <= ra) {
                 stack[sp++] = nd.first + 1;
                 stack[sp++] = nd.first;
@@ -275,8 +310,9 @@ inline void traverse_shells(const Bvh& bvh, const FaceRay& fr, double& tbest, F&
 
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
 // meets is intersected through its cached micro-triangle BVH.
-inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& slabs,
-                            FaceCache& cache, const Ray& r, CacheHit& hit) {
+inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& pairs,
+                            const std::vector<FaceSlabs>& slabs, FaceCache& cache, const Ray& r,
+                            CacheHit& hit) {
     hit.t = INFINITY;
     hit.prim = -1;
     hit.b = hit.c = 0;
@@ -285,13 +321,13 @@ inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& 
     const FaceRay fr(r);
     // Hits in the closed interval [t_min, t_max] (README): the face tests are t < t_best.
     double tbest = std::nextafter(r.tmax, INFINITY);
-    traverse_shells(sc.bvh, fr, tbest, [&](int32_t f, double& tb) {
+    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) {
         if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
         ++hit.faces;
         const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
         FaceHit fh{};
         bool found = false;
-        hit.triangles += intersect_face(g, r, fr, tb, fh, found);
+        hit.triangles += intersect_face(g, fr, tb, fh, found);
         if (found) {
             hit.t = fh.t;
             hit.prim = f;

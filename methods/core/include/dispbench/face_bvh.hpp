@@ -12,7 +12,10 @@
 //           corners at [3 first, 3 first + nv) as offsets into points          (12 B per cell)
 //   local   4 N^2 bytes: a cell's three corners as indices into its leaf's list; byte 3
 //           of a leaf's first cell holds nv                                    (4 B per cell)
-//   nodes   face_bvh_nodes(N^2) nodes of 32 B (float boxes rounded outward, like bvh.hpp)
+//   wide    face_wide_nodes(N^2) 4-wide nodes of 128 B: the median-split binary BVH (built
+//           in a per-cache scratch of face_bvh_nodes(N^2) BvhNodes, float boxes rounded outward
+//           like bvh.hpp) collapsed to 4 children per node, boxes stored axis by axis so that a
+//           ray tests the 4 children in SSE2 lanes with the scalar test's exact operations
 // The leaf lists let a ray shear each corner of a leaf once (about 9 corners for 8 cells)
 // instead of three times per cell: intersect_sheared on the same sheared values is bitwise
 // intersect_triangle (ray.hpp).
@@ -21,6 +24,7 @@
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
+#include <emmintrin.h>
 #include <utility>
 #include <vector>
 
@@ -40,6 +44,31 @@ inline int64_t face_bvh_nodes(int64_t n) {
     if (n <= kFaceLeaf) return 1;
     return 1 + face_bvh_nodes(n / 2) + face_bvh_nodes(n - n / 2);
 }
+
+namespace detail {
+// 4-wide nodes collapse_wide makes from a binary node over n triangles.
+inline int64_t wide_from(int64_t n) {
+    int64_t kids[4], k = 0, total = 1;
+    const int64_t halves[2] = {n / 2, n - n / 2};
+    for (int64_t h : halves) {
+        if (h > kFaceLeaf) kids[k++] = h / 2, kids[k++] = h - h / 2;
+        else kids[k++] = h;
+    }
+    for (int64_t q = 0; q < k; ++q)
+        if (kids[q] > kFaceLeaf) total += wide_from(kids[q]);
+    return total;
+}
+}  // namespace detail
+
+// 4-wide nodes of a face of n triangles (a single leaf, n <= kFaceLeaf, takes one node).
+inline int64_t face_wide_nodes(int64_t n) { return n <= kFaceLeaf ? 1 : detail::wide_from(n); }
+
+// Up to four children: child k is a leaf of triangles [first[k], first[k] + count[k]) when
+// count[k] > 0, a node when count[k] == 0, absent when count[k] < 0.
+struct alignas(16) WideNode {
+    float lo[3][4], hi[3][4];
+    int32_t first[4], count[4];
+};
 
 inline int64_t face_points(int N) { return int64_t(N + 1) * (N + 2) / 2; }
 
@@ -74,7 +103,8 @@ struct FaceGeom {
     uint32_t* cells = nullptr;  // (N^2,)
     uint32_t* verts = nullptr;  // (3 N^2,)
     uint8_t* local = nullptr;   // (4 N^2,)
-    BvhNode* nodes = nullptr;   // (face_bvh_nodes(N^2),)
+    BvhNode* nodes = nullptr;   // (face_bvh_nodes(N^2),) build scratch, shared by a cache
+    WideNode* wide = nullptr;   // (face_wide_nodes(N^2),)
 };
 
 // The per-ray constants of the face kernels, unpacked once per ray: V3's runtime index
@@ -222,6 +252,44 @@ inline void param_split(ParamCell* c, int64_t begin, int64_t end) {
 
 }  // namespace detail
 
+namespace detail {
+
+// Node `b` of the binary BVH as a 4-wide node: its children, each inner child replaced by its
+// own two children. A root leaf becomes a node with one child.
+inline int32_t collapse_wide(FaceGeom& g, int32_t b, int32_t& next) {
+    const int32_t w = next++;
+    int32_t kids[4];
+    int k = 0;
+    const BvhNode& root = g.nodes[b];
+    if (root.count > 0) {
+        kids[k++] = b;
+    } else {
+        for (int32_t c = root.first; c < root.first + 2; ++c) {
+            if (g.nodes[c].count > 0) kids[k++] = c;
+            else kids[k++] = g.nodes[c].first, kids[k++] = g.nodes[c].first + 1;
+        }
+    }
+    for (int q = 0; q < 4; ++q) {
+        WideNode& wn = g.wide[w];
+        if (q >= k) {
+            for (int a = 0; a < 3; ++a) wn.lo[a][q] = 0, wn.hi[a][q] = 0;
+            wn.first[q] = 0, wn.count[q] = -1;
+            continue;
+        }
+        const BvhNode& c = g.nodes[kids[q]];
+        for (int a = 0; a < 3; ++a) wn.lo[a][q] = c.lo[a], wn.hi[a][q] = c.hi[a];
+        if (c.count > 0) {
+            wn.first[q] = c.first, wn.count[q] = c.count;
+        } else {
+            const int32_t child = collapse_wide(g, kids[q], next);
+            g.wide[w].first[q] = child, g.wide[w].count[q] = 0;
+        }
+    }
+    return w;
+}
+
+}  // namespace detail
+
 // The cells of a level-N face ordered by a median-split kd-tree over their centroids in
 // parameter space. The displaced surface is a smooth image of the parameter triangle, so
 // halving this order (the same for every face of the level) gives a good BVH with no
@@ -303,43 +371,83 @@ inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, Fa
         }
         g.local[4 * int64_t(leaf.first) + 3] = uint8_t(nv);
     }
+    int32_t next_wide = 0;
+    detail::collapse_wide(g, 0, next_wide);
 }
 
+namespace detail {
+
+// FaceRay::slab on the four children of a wide node at once, two SSE2 double lanes at a time:
+// the same subtractions and products, and min/max whose operand order keeps the scalar test's
+// NaN rule (_mm_max_pd(a, b) is a > b ? a : b, so a NaN entry never moves t0 or t1). Returns
+// the mask of children met; t0 gets their entry t.
+inline int wide_slab(const WideNode& wn, const FaceRay& fr, double tbest, double t0[4]) {
+    __m128d n0 = _mm_set1_pd(fr.tmin), n1 = n0, f0 = _mm_set1_pd(tbest), f1 = f0;
+    for (int a = 0; a < 3; ++a) {
+        const __m128 lo = _mm_load_ps(wn.lo[a]), hi = _mm_load_ps(wn.hi[a]);
+        const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
+        const __m128d ta0 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(lo), o), inv);
+        const __m128d tb0 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(hi), o), inv);
+        const __m128d ta1 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(lo, lo)), o), inv);
+        const __m128d tb1 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(hi, hi)), o), inv);
+        // Scalar: if (ta > tb) swap; near = ta > tb ? tb : ta, far = ta > tb ? ta : tb.
+        n0 = _mm_max_pd(_mm_min_pd(tb0, ta0), n0);
+        n1 = _mm_max_pd(_mm_min_pd(tb1, ta1), n1);
+        f0 = _mm_min_pd(_mm_max_pd(ta0, tb0), f0);
+        f1 = _mm_min_pd(_mm_max_pd(ta1, tb1), f1);
+    }
+    _mm_storeu_pd(t0, n0);
+    _mm_storeu_pd(t0 + 2, n1);
+    const int m = _mm_movemask_pd(_mm_cmple_pd(n0, f0)) | (_mm_movemask_pd(_mm_cmple_pd(n1, f1)) << 2);
+    const __m128i cnt = _mm_load_si128(reinterpret_cast<const __m128i*>(wn.count));
+    const int valid = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(cnt, _mm_set1_epi32(-1))));
+    return m & valid;
+}
+
+}  // namespace detail
+
 // Nearest hit of r with t in [tmin, tbest) among the face's micro-triangles; lowers tbest.
-// Returns the number of micro-triangles tested (a cost counter). `fr` is FaceRay(r).
-inline int32_t intersect_face(const FaceGeom& g, const Ray& r, const FaceRay& fr,
-                              double& tbest, FaceHit& hit, bool& found) {
-    (void)r;
-    int32_t stack[64];
+// Returns the number of micro-triangles tested (a cost counter). `fr` is FaceRay(r). Children
+// are visited nearest entry first; the order prunes, it does not change the nearest t.
+inline int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, double& tbest, FaceHit& hit,
+                              bool& found) {
+    // Entries: a node (count 0) or a leaf, with the entry t of its box.
+    struct Entry {
+        double t0;
+        int32_t first, count;
+    };
+    Entry stack[3 * 32 + 4];
     int sp = 0;
     int32_t tested = 0;
-    double ta, tb;
-    if (!fr.slab(g.nodes[0], tbest, ta)) return 0;
-    stack[sp++] = 0;
+    stack[sp++] = {fr.tmin, 0, 0};
     const double invN = 1.0 / g.N;
     Sheared sv[3 * kFaceLeaf];
     while (sp > 0) {
-        const BvhNode& nd = g.nodes[stack[--sp]];
-        if (nd.count == 0) {
-            // Near child on top; the order prunes, it does not change the nearest t.
-            const bool hl = fr.slab(g.nodes[nd.first], tbest, ta);
-            const bool hr = fr.slab(g.nodes[nd.first + 1], tbest, tb);
-            if (hl && hr) {
-                const bool left_near = ta <= tb;
-                stack[sp++] = nd.first + (left_near ? 1 : 0);
-                stack[sp++] = nd.first + (left_near ? 0 : 1);
-            } else if (hl) {
-                stack[sp++] = nd.first;
-            } else if (hr) {
-                stack[sp++] = nd.first + 1;
+        const Entry e = stack[--sp];
+        if (e.t0 > tbest) continue;  // its box starts beyond the nearest hit so far
+        if (e.count == 0) {
+            const WideNode& wn = g.wide[e.first];
+            double t0[4];
+            int m = detail::wide_slab(wn, fr, tbest, t0);
+            // Push far to near: up to 4 entries sorted by t0, descending.
+            Entry kids[4];
+            int k = 0;
+            while (m) {
+                const int q = __builtin_ctz(unsigned(m));
+                m &= m - 1;
+                Entry c{t0[q], wn.first[q], wn.count[q]};
+                int p = k++;
+                while (p > 0 && kids[p - 1].t0 < c.t0) kids[p] = kids[p - 1], --p;
+                kids[p] = c;
             }
+            for (int q = 0; q < k; ++q) stack[sp++] = kids[q];
             continue;
         }
-        const uint32_t* vl = g.verts + 3 * int64_t(nd.first);
-        const uint8_t* loc = g.local + 4 * int64_t(nd.first);
+        const uint32_t* vl = g.verts + 3 * int64_t(e.first);
+        const uint8_t* loc = g.local + 4 * int64_t(e.first);
         const int nv = loc[3];
         for (int k = 0; k < nv; ++k) sv[k] = fr.shear(g.points + vl[k]);
-        for (int32_t q = 0; q < nd.count; ++q, loc += 4) {
+        for (int32_t q = 0; q < e.count; ++q, loc += 4) {
             ++tested;
             TriHit th;
             if (!intersect_sheared(sv[loc[0]], sv[loc[1]], sv[loc[2]], fr.tmin, tbest, th))
@@ -348,7 +456,7 @@ inline int32_t intersect_face(const FaceGeom& g, const Ray& r, const FaceRay& fr
             found = true;
             hit.t = th.t;
             int cg[3][2];
-            cell_corners(g.cells[nd.first + q], cg);
+            cell_corners(g.cells[e.first + q], cg);
             // Base barycentrics exactly as direct forms them from its corners' bary.
             const double wq[3] = {th.u, th.v, th.w};
             double bb = 0, bc = 0;
