@@ -159,7 +159,8 @@ def test_each_trace_starts_cold(ico):
     c = db.method("cache", N=4, threads=1)
     c.prepare(ico)
     a, b = c.trace(rays), c.trace(rays)
-    assert a.stats == {**b.stats, "tess_share": a.stats["tess_share"]}
+    timed = ("tess_share", "tess_ns_per_tri")  # wall-clock stats differ between traces
+    assert a.stats == {**b.stats, **{k: a.stats[k] for k in timed}}
     np.testing.assert_array_equal(a.counters["tessellated"], b.counters["tessellated"])
 
 

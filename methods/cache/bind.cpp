@@ -61,15 +61,18 @@ struct Cache : bind::ShellKernel {
     }
     // The caches' own stats; peak bytes = resident slots at their peak, summed over threads.
     void end_trace(std::vector<CacheStats>& st, double wall_ns, nb::dict& r) {
-        int64_t peak_slots = 0, tess_ns = 0;
+        int64_t peak_slots = 0, tess_ns = 0, tess_tris = 0;
         for (size_t t = 0; t < caches.size(); ++t) {
             st[t] = caches[t].stats;
             peak_slots += caches[t].stats.peak_resident;
             tess_ns += caches[t].stats.tess_ns;
+            tess_tris += caches[t].stats.tess_tris;
         }
         peak_bytes = std::max(peak_bytes, peak_slots * slot_bytes);
         r["peak_bytes"] = peak_slots * slot_bytes;
         r["tess_share"] = wall_ns > 0 ? double(tess_ns) / (wall_ns * threads) : 0.0;
+        // A miss's price: tessellation and BVH build time per micro-triangle (NaN: none).
+        r["tess_ns_per_tri"] = tess_tris > 0 ? double(tess_ns) / double(tess_tris) : NAN;
     }
     // Shell BVH, its child pairs, slabs and the peak bytes of tessellated faces held by any trace so far.
     size_t memory_bytes() const {

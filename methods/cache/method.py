@@ -36,7 +36,7 @@ class Cache(CoreTracerMethod):
     name: ClassVar[str] = "cache"
     counter_names: ClassVar[tuple[str, ...]] = ("tessellated", "faces", "triangles")
     stat_names: ClassVar[tuple[str, ...]] = (
-        "tessellations", "evictions", "peak_bytes", "tess_share")
+        "tessellations", "evictions", "peak_bytes", "tess_share", "tess_ns_per_tri")
     description: ClassVar[str] = (
         "geometry caching: faces tessellated on first use, LRU-evicted within a byte budget"
     )

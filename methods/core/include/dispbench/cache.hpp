@@ -41,6 +41,7 @@ inline int64_t face_slot_bytes(int N) {
 
 struct CacheStats {
     int64_t tessellations = 0, evictions = 0, tess_ns = 0;
+    int64_t tess_tris = 0;  // micro-triangles of the faces tessellated (for ns per micro-triangle)
     int64_t resident = 0, peak_resident = 0;
 };
 
@@ -181,6 +182,7 @@ public:
         stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                              std::chrono::steady_clock::now() - t0).count();
         ++stats.tessellations;
+        stats.tess_tris += int64_t(g.N) * g.N;
         ++hit.tessellated;
         return g;
     }
