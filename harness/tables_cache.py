@@ -1,6 +1,8 @@
 """The geometry-cache table (``results/tables/cache.md``): the ``cache`` method's hit rate,
 tessellations per 1,000 rays, speed and peak bytes per (budget, ray order), beside ``direct``,
-``pretess`` and ``march`` on the same rays. Read from runs.csv; never runs a benchmark.
+``pretess`` and ``march`` on the same rays, against the warm unlimited cache (kept 100 %) of
+the same rays, and the anchor of issue 27: the warm cache holding every face against pretess.
+Read from runs.csv; never runs a benchmark.
 
 A row's budget is its ``budget_fraction`` (of the whole tessellation's bytes) or its
 ``budget_mb``; its order is the ray set's ``order`` (or that of the primary rays it derives
@@ -82,7 +84,7 @@ def cache_frame(df: pd.DataFrame) -> pd.DataFrame:
     ok["start"] = [cache_start(p) if m == "cache" else "" for m, p in
                    zip(ok["method"], ok["params"], strict=True)]
     stats = [_json(s) for s in ok["stats"]] if "stats" in ok.columns else [{}] * len(ok)
-    for k in ("tessellations", "evictions", "peak_bytes", "tess_share"):
+    for k in ("tessellations", "evictions", "peak_bytes", "tess_share", "tess_ns_per_tri"):
         ok[k] = [s.get(k, math.nan) for s in stats]
     n = pd.to_numeric(ok["n_rays"], errors="coerce")
     nan = pd.Series(math.nan, index=ok.index)
@@ -116,6 +118,54 @@ def below_direct(ok: pd.DataFrame) -> list[dict[str, Any]]:
     return out
 
 
+def _warm_full(cache_rows: pd.DataFrame) -> pd.Series:
+    """Median Mrays/s per ray order of the kept cache holding every face (budget 100 %)."""
+    w = cache_rows[(cache_rows["start"] == "kept") & (cache_rows["budget_key"] == 1.0)]
+    return w.groupby("order")["mrays"].median()
+
+
+def anchor_rows(ok: pd.DataFrame) -> list[dict[str, Any]]:
+    """The warm cache holding every face (kept, 100 %) beside pretess and direct on the same
+    scene, N, rays, order and threads: issue 27's anchor (within 10 % of pretess)."""
+    out = []
+    key = ["scene_label", "N", "rays", "order", "threads"]
+    med = ok[ok["method"].isin(("pretess", "direct"))].groupby(["method", *key])["mrays"].median()
+    warm = ok[(ok["method"] == "cache") & (ok["start"] == "kept") & (ok["budget_key"] == 1.0)]
+    for k, g in warm.groupby(key, sort=True):
+        p = med.get(("pretess", *k), math.nan)
+        out.append({**dict(zip(key, k, strict=True)), "cache": g["mrays"].median(),
+                    "pretess": p, "direct": med.get(("direct", *k), math.nan)})
+    return out
+
+
+def anchor_section(ok: pd.DataFrame) -> list[str]:
+    """Markdown: the anchor rows, and the small cache (kept, tiles, 25 %) against the warm
+    unlimited one, beside Benthin et al. 2015's 91 %."""
+    rows = anchor_rows(ok)
+    lines = ["## Anchor: the warm cache holding every face against pretess", ""]
+    if not rows:
+        return lines + ["No kept 100 % cache rows yet (the `cache` suite's anchor sweep).", ""]
+    lines += ["| scene | N | rays | order | threads | pretess Mrays/s | direct | "
+              "cache (warm, everything cached) | cache / pretess |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['scene_label']} | {r['N']:g} | {r['rays']} | {r['order']} | "
+                     f"{r['threads']} | {_fmt(r['pretess'], '.3f')} | {_fmt(r['direct'], '.3f')} | "
+                     f"{_fmt(r['cache'], '.3f')} | {_fmt(r['cache'] / r['pretess'], '.2f')} |")
+    c = ok[(ok["method"] == "cache") & (ok["start"] == "kept") & (ok["order"] == "tiles")]
+    small = []
+    for (sc, N, rays, th), g in c.groupby(["scene_label", "N", "rays", "threads"], sort=True):
+        full = g[g["budget_key"] == 1.0]["mrays"].median()
+        quarter = g[g["budget_key"] == 0.25]["mrays"].median()
+        if not (math.isnan(full) or math.isnan(quarter)):
+            small.append(f"- {sc}, N = {N:g}, {rays}, {th} thread(s): 25 % kept, tiles = "
+                         f"{quarter / full:.2f} x the warm unlimited cache")
+    lines += ["", "A small cache (kept, tile order, 25 % of the whole tessellation) against the "
+              "warm unlimited cache (Benthin et al. 2015: at least 0.91 with a 60 MB cache):", ""]
+    lines += small or ["- no kept 25 % and 100 % tile-order rows on the same rays yet"]
+    return lines + [""]
+
+
 def cache_table(df: pd.DataFrame) -> str:
     """Markdown: one section per (scene, N, rays, threads); budgets x orders as rows."""
     ok = cache_frame(df)
@@ -132,23 +182,34 @@ def cache_table(df: pd.DataFrame) -> str:
         "fraction of trace time spent tessellating. Start `kept`: the cache is carried from one "
         "trace to the next (`keep = true`), so the timed traces start from the warm-up's "
         "cache (a renderer's next frame). The reference methods trace the same rays "
-        "(Mrays/s, median of the repeats).", ""]
+        "(Mrays/s, median of the repeats). x pretess: against `pretess` on the same rays; "
+        "x warm 100 %: against the cache holding every face, kept across traces, on the same "
+        "rays (the unlimited cache at steady state; Benthin et al. 2015 reached 91 % of it "
+        "with a 60 MB cache); tess ns / tri: tessellation and BVH build time per "
+        "micro-triangle tessellated, the price of every miss.", ""]
+    lines += anchor_section(ok)
     for (sc, N, rays, th), g in ok.groupby(["scene_label", "N", "rays", "threads"], sort=True):
         c = g[g["method"] == "cache"]
         if c.empty:
             continue
         lines += [f"## {sc}, N = {N:g}, {rays}, {th} thread(s)", "",
                   "| budget | start | order | hit rate | tess / 1k rays | evictions / 1k rays | "
-                  "Mrays/s | x direct | peak bytes | tess share |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "Mrays/s | x direct | peak bytes | tess share | x pretess | x warm 100 % | "
+                  "tess ns / tri |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         direct = g[g["method"] == "direct"].groupby("order")["mrays"].median()
+        pretess = g[g["method"] == "pretess"].groupby("order")["mrays"].median()
+        warm = _warm_full(c)
         for _, r in c.sort_values(["start", "budget_key", "order"]).iterrows():
             d = direct.get(r["order"], math.nan)
             lines.append(
                 f"| {r['budget']} | {r['start']} | {r['order']} | {_fmt(r['hit_rate'], '.4f')} | "
                 f"{_fmt(r['tess_per_1k'], '.1f')} | {_fmt(r['evict_per_1k'], '.1f')} | "
                 f"{_fmt(r['mrays'], '.3f')} | {_fmt(r['mrays'] / d, '.2f')} | "
-                f"{_fmt(r['peak_bytes'], '.0f')} | {_fmt(r['tess_share'], '.2f')} |")
+                f"{_fmt(r['peak_bytes'], '.0f')} | {_fmt(r['tess_share'], '.2f')} | "
+                f"{_fmt(r['mrays'] / pretess.get(r['order'], math.nan), '.2f')} | "
+                f"{_fmt(r['mrays'] / warm.get(r['order'], math.nan), '.2f')} | "
+                f"{_fmt(r['tess_ns_per_tri'], '.0f')} |")
         refs = [f"{m} {o}: {_fmt(v, '.3f')}" for (m, o), v in
                 g[g["method"].isin(REFERENCES)].groupby(["method", "order"])["mrays"]
                 .median().items()]

@@ -344,14 +344,17 @@ def _cache_runs(path, with_cache: bool = True) -> None:
         for m, speed in (("direct", 0.5), ("pretess", 5.0)):
             rows.append({**base, "run_key": f"{m}-{order}", "method": m,
                          "params": '{"N":64,"threads":1}', "mrays_per_s": speed, "stats": "{}"})
-        for frac, speed, tess in ((0.01, 0.05, 4.0), (1.0, 2.0, 0.2)):
-            rows.append({**base, "run_key": f"cache-{order}-{frac}", "method": "cache",
-                         "params": json.dumps({"N": 64, "budget_fraction": frac, "threads": 1}),
+        for frac, keep, speed, tess in ((0.01, False, 0.05, 4.0), (1.0, False, 2.0, 0.2),
+                                        (0.25, True, 3.8, 0.1), (1.0, True, 4.0, 0.0)):
+            params = {"N": 64, "budget_fraction": frac, "threads": 1, **({"keep": True} if keep
+                                                                        else {})}
+            rows.append({**base, "run_key": f"cache-{order}-{frac}-{keep}", "method": "cache",
+                         "params": json.dumps(params),
                          "mrays_per_s": speed if order == "tiles" else speed / 2,
                          "mean_tessellated": tess, "mean_faces": 4.0,
                          "stats": json.dumps({"tessellations": int(tess * 1024),
                                               "evictions": 100, "peak_bytes": 300000,
-                                              "tess_share": 0.5})})
+                                              "tess_share": 0.5, "tess_ns_per_tri": 80.0})})
     results.write_rows(path, [r for r in rows if with_cache or r["method"] != "cache"])
 
 
@@ -375,6 +378,15 @@ def test_cache_table_and_plot(tmp_path):
     # budget 1 %, tiles: hit rate 1 - 4 / 4 = 0; 4,000 tessellations per 1,000 rays; 0.1 x direct.
     assert "| 1 % | cold | tiles | 0.0000 | 4000.0 | 97.7 | 0.050 | 0.10 | 300000 | 0.50 |" in text
     assert "| 100 % | cold | shuffled | 0.9500 | 200.0 |" in text
+    # x pretess 0.05 / 5 = 0.01, x warm 100 % (kept, tiles: 4.0) 0.05 / 4 = 0.01, 80 ns/tri.
+    assert "| 0.50 | 0.01 | 0.01 | 80 |" in text
+    assert "| 25 % | kept | tiles | 0.9750 | 100.0 | 97.7 | 3.800 | 7.60 | 300000 | 0.50 | " \
+           "0.76 | 0.95 | 80 |" in text
+    # The anchor: the kept 100 % cache against pretess on the same rays (4.0 / 5.0).
+    anchor = text.split("## Anchor: the warm cache holding every face against pretess")[1]
+    assert "| icosphere(subdivisions=2) | 64 | primary 32x32 | tiles | 1 | 5.000 | 0.500 | " \
+           "4.000 | 0.80 |" in anchor
+    assert "25 % kept, tiles = 0.95 x the warm unlimited cache" in anchor
     below = text.split("## Where the cache falls below direct")[1]
     assert "budget 1 %" in below and "budget 100 %" not in below
     paths = FIGURES["plot_cache"](ctx)

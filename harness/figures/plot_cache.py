@@ -1,8 +1,9 @@
 """plot_cache: the geometry cache's speed against its budget, one line per ray order (and per
 start: a cold cache per trace, or kept across traces), with direct, pretess and march on the
-same rays as horizontal references; one panel per scene, N, ray set and thread count (from
-results/runs.csv, rows of the `cache` suite or the default suite's slice). Rows not drawn are
-counted under the figure by reason."""
+same rays as horizontal references, and 0.91 x the warm unlimited cache (kept, 100 %,
+tiles; Benthin et al. 2015's mark for a small cache); one panel per scene, N, ray set and
+thread count (from results/runs.csv, rows of the `cache` suite or the default suite's
+slice). Rows not drawn are counted under the figure by reason."""
 
 from __future__ import annotations
 
@@ -71,6 +72,11 @@ def make(ctx: FigureContext) -> list[Path]:
             ax.plot(100 * s.index, s.values, ls=_ORDER_STYLE.get(order, ":"),
                     marker="o" if start == "cold" else "s", mfc="none" if start == "kept" else None,
                     color=method_color("cache"), label=f"cache {start}, {order}")
+        warm = c[(c["start"] == "kept") & (c["budget_key"] == 1.0) & (c["order"] == "tiles")]
+        if not warm.empty:
+            # Benthin et al. 2015: a small cache reached at least 91 % of the unlimited one.
+            ax.axhline(0.91 * warm["mrays"].median(), color="0.5", lw=0.8, ls=":",
+                       label="0.91 x warm 100 %, tiles (Benthin 2015)")
         orders = set(c["order"])
         refs = g[g["method"] != "cache"]
         off = ~refs["order"].isin(orders)
@@ -86,5 +92,6 @@ def make(ctx: FigureContext) -> list[Path]:
         ax.set_xlabel("budget (% of the whole tessellation)")
         ax.set_ylabel("Mrays/s")
     fig.suptitle("Geometry cache: speed against budget")
-    footnote(fig, axes, ctx, NAME, "Horizontal lines: the reference methods on the same rays.")
+    footnote(fig, axes, ctx, NAME, "Horizontal lines: the reference methods on the same rays; "
+             "dotted grey: 0.91 x the warm unlimited cache.")
     return save_figure(fig, NAME, ctx)
