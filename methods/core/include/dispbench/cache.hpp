@@ -11,7 +11,10 @@
 // is not used here.
 //
 // Budget: every slot has the bytes of one face at the scene's largest level (points, cells,
-// BVH nodes, bookkeeping), so a budget of B bytes holds floor(B / slot_bytes) faces. The
+// leaf corner lists, 4-wide BVH nodes, bookkeeping), so a budget of B bytes holds
+// floor(B / slot_bytes) faces. Every buffer's size is non-decreasing in the level (for the
+// wide nodes, face_wide_nodes(L^2), checked for every L up to 2000), so a face of a lower
+// level fits the slot. The
 // arena is allocated once at construction; nothing is allocated per ray or per tessellation.
 //
 // Threads: a FaceCache is written by every ray that uses it (LRU links, slots, stats), so it
