@@ -1,8 +1,9 @@
 """plot_cache: the geometry cache's speed against its budget, one line per ray order (and per
 start: a cold cache per trace, or kept across traces), with direct, pretess and march on the
-same rays as horizontal references; one panel per scene, N, ray set and thread count (from
-results/runs.csv, rows of the `cache` suite or the default suite's slice). Rows not drawn are
-counted under the figure by reason."""
+same rays as horizontal references, and 0.91 x the warm unlimited cache (kept, 100 %,
+tiles; Benthin et al. 2015's mark for a small cache); one panel per scene, N, ray set and
+thread count (from results/runs.csv, rows of the `cache` suite or the default suite's
+slice). Rows not drawn are counted under the figure by reason."""
 
 from __future__ import annotations
 
@@ -77,6 +78,11 @@ def make(ctx: FigureContext) -> list[Path]:
             error_bars(ax, 100 * s.index, go.groupby("budget_key")["mrays_lo"].min()
                        .reindex(s.index), go.groupby("budget_key")["mrays_hi"].max()
                        .reindex(s.index), method_color("cache"))
+        warm = c[(c["start"] == "kept") & (c["budget_key"] == 1.0) & (c["order"] == "tiles")]
+        if not warm.empty:
+            # Benthin et al. 2015: a small cache reached at least 91 % of the unlimited one.
+            ax.axhline(0.91 * warm["mrays"].median(), color="0.5", lw=0.8, ls=":",
+                       label="0.91 x warm 100 %, tiles (Benthin 2015)")
         orders = set(c["order"])
         refs = g[g["method"] != "cache"]
         off = ~refs["order"].isin(orders)
@@ -92,5 +98,5 @@ def make(ctx: FigureContext) -> list[Path]:
 
     return paged_plot(ctx, NAME, [(k, None) for k in keys], draw,
                       "Geometry cache: speed against budget",
-                      ["Horizontal lines: the reference methods on the same rays. "
-                       + ERROR_BAR_NOTE], h=3.1)
+                      ["Horizontal lines: the reference methods on the same rays; dotted "
+                       "grey: 0.91 x the warm unlimited cache. " + ERROR_BAR_NOTE], h=3.1)

@@ -21,6 +21,7 @@ struct Cache : bind::ShellKernel {
     bool keep;
     int64_t slot_bytes = 0, peak_bytes = 0;
     std::vector<FaceSlabs> slabs;
+    std::vector<ChildPair> pairs;
     std::vector<FaceCache> caches;
     std::mutex busy;
 
@@ -31,6 +32,7 @@ struct Cache : bind::ShellKernel {
         for (int64_t f = 0; f < m.num_faces; ++f) max_level = std::max(max_level, m.N[f]);
         slot_bytes = face_slot_bytes(max_level);
         slabs = all_face_slabs(m);
+        pairs = child_pairs(sc.bvh);
         caches.reserve(size_t(threads));
         for (int t = 0; t < threads; ++t) {
             // Each arena is zero-filled as it is allocated (seconds for gigabytes): Ctrl-C
@@ -60,23 +62,28 @@ struct Cache : bind::ShellKernel {
         return lock;
     }
     void trace(const Ray& r, int64_t, int tid, CacheHit& h, CacheStats&) {
-        trace_cache_ray(sc, slabs, caches[size_t(tid)], r, h);
+        trace_cache_ray(sc, pairs, slabs, caches[size_t(tid)], r, h);
     }
     // The caches' own stats; peak bytes = resident slots at their peak, summed over threads.
     void end_trace(std::vector<CacheStats>& st, double wall_ns, nb::dict& r) {
-        int64_t peak_slots = 0, tess_ns = 0;
+        int64_t peak_slots = 0, tess_ns = 0, tess_tris = 0;
         for (size_t t = 0; t < caches.size(); ++t) {
             st[t] = caches[t].stats;
             peak_slots += caches[t].stats.peak_resident;
             tess_ns += caches[t].stats.tess_ns;
+            tess_tris += caches[t].stats.tess_tris;
         }
         peak_bytes = std::max(peak_bytes, peak_slots * slot_bytes);
         r["peak_bytes"] = peak_slots * slot_bytes;
         r["tess_share"] = wall_ns > 0 ? double(tess_ns) / (wall_ns * threads) : 0.0;
+        // A miss's price: tessellation and BVH build time per micro-triangle (NaN: none).
+        // 0 when nothing was tessellated (stats are finite totals; the tables blank it then).
+        r["tess_ns_per_tri"] = tess_tris > 0 ? double(tess_ns) / double(tess_tris) : 0.0;
     }
-    // Shell BVH, slabs and the peak bytes of tessellated faces held by any trace so far.
+    // Shell BVH, its child pairs, slabs and the peak bytes of tessellated faces held by any trace so far.
     size_t memory_bytes() const {
-        return sc.memory_bytes() + slabs.capacity() * sizeof(FaceSlabs) + size_t(peak_bytes);
+        return sc.memory_bytes() + slabs.capacity() * sizeof(FaceSlabs) +
+               pairs.capacity() * sizeof(ChildPair) + size_t(peak_bytes);
     }
     size_t arena_bytes() const {
         size_t b = 0;
@@ -89,6 +96,7 @@ struct Cache : bind::ShellKernel {
     void update(const MeshView& m, const DispProgram& p, const int32_t* faces, int64_t n,
                 int threads_) {
         ShellKernel::update(m, p, faces, n, threads_);
+        pairs = child_pairs(sc.bvh);  // the shell BVH was rebuilt: its child boxes with it
         slabs = all_face_slabs(m);
         for (auto& c : caches) c.reset();
     }

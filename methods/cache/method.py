@@ -45,7 +45,7 @@ class Cache(CoreTracerMethod):
     # which chunk of rays: "tessellated" and its kin vary between identical calls.
     deterministic_counters: ClassVar[bool] = False
     stat_names: ClassVar[tuple[str, ...]] = (
-        "tessellations", "evictions", "peak_bytes", "tess_share")
+        "tessellations", "evictions", "peak_bytes", "tess_share", "tess_ns_per_tri")
     description: ClassVar[str] = (
         "geometry caching: faces tessellated on first use, LRU-evicted within a byte budget"
     )

@@ -11,7 +11,10 @@
 // is not used here.
 //
 // Budget: every slot has the bytes of one face at the scene's largest level (points, cells,
-// BVH nodes, bookkeeping), so a budget of B bytes holds floor(B / slot_bytes) faces. The
+// leaf corner lists, 4-wide BVH nodes, bookkeeping), so a budget of B bytes holds
+// floor(B / slot_bytes) faces. Every buffer's size is non-decreasing in the level (for the
+// wide nodes, face_wide_nodes(L^2), checked for every L up to 2000), so a face of a lower
+// level fits the slot. The
 // arena is allocated once at construction; nothing is allocated per ray or per tessellation.
 //
 // Threads: a FaceCache is written by every ray that uses it (LRU links, slots, stats), so it
@@ -35,11 +38,13 @@ namespace dispbench {
 inline int64_t face_slot_bytes(int N) {
     const int64_t n2 = int64_t(N) * N;
     return face_points(N) * 3 * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
-           face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 4 * int64_t(sizeof(int32_t));
+           n2 * 3 * int64_t(sizeof(uint32_t)) + n2 * 4 * int64_t(sizeof(uint8_t)) +
+           face_wide_nodes(n2) * int64_t(sizeof(WideNode)) + 4 * int64_t(sizeof(int32_t));
 }
 
 struct CacheStats {
     int64_t tessellations = 0, evictions = 0, tess_ns = 0;
+    int64_t tess_tris = 0;  // micro-triangles of the faces tessellated (for ns per micro-triangle)
     int64_t resident = 0, peak_resident = 0;
 };
 
@@ -119,10 +124,13 @@ public:
         const int64_t n2 = int64_t(N_) * N_;
         pts_per_ = 3 * face_points(N_);
         cells_per_ = n2;
-        nodes_per_ = face_bvh_nodes(n2);
+        nodes_per_ = face_wide_nodes(n2);
         points_.resize(size_t(slots * pts_per_));
         cells_.resize(size_t(slots * cells_per_));
-        nodes_.resize(size_t(slots * nodes_per_));
+        verts_.resize(size_t(slots * cells_per_ * 3));
+        local_.resize(size_t(slots * cells_per_ * 4));
+        wide_.resize(size_t(slots * nodes_per_));
+        nodes_.resize(size_t(face_bvh_nodes(n2)));  // the binary BVH while a face is built
         face_of_.assign(size_t(slots), -1);
         prev_.assign(size_t(slots), -1);
         next_.assign(size_t(slots), -1);
@@ -177,6 +185,7 @@ public:
         stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
                              std::chrono::steady_clock::now() - t0).count();
         ++stats.tessellations;
+        stats.tess_tris += int64_t(g.N) * g.N;
         ++hit.tessellated;
         return g;
     }
@@ -184,7 +193,8 @@ public:
     int64_t slots() const { return slots_; }
     size_t allocated_bytes() const {
         return points_.capacity() * sizeof(double) + cells_.capacity() * sizeof(uint32_t) +
-               nodes_.capacity() * sizeof(BvhNode) +
+               verts_.capacity() * sizeof(uint32_t) + local_.capacity() * sizeof(uint8_t) +
+               nodes_.capacity() * sizeof(BvhNode) + wide_.capacity() * sizeof(WideNode) +
                (face_of_.capacity() + prev_.capacity() + next_.capacity() +
                 slot_of_.capacity()) * sizeof(int32_t) +
                scratch_.capacity() * sizeof(FaceBuildItem) +
@@ -197,8 +207,10 @@ private:
     int N_;
     int64_t slots_, pts_per_, cells_per_, nodes_per_;
     std::vector<double> points_;
-    std::vector<uint32_t> cells_;
+    std::vector<uint32_t> cells_, verts_;
+    std::vector<uint8_t> local_;
     std::vector<BvhNode> nodes_;
+    std::vector<WideNode> wide_;
     std::vector<int32_t> face_of_, prev_, next_;  // per slot: its face, LRU neighbours
     std::vector<int32_t> slot_of_;                // per face: its slot, or -1
     std::vector<FaceBuildItem> scratch_;
@@ -211,7 +223,10 @@ private:
         g.N = N;
         g.points = points_.data() + s * pts_per_;
         g.cells = cells_.data() + s * cells_per_;
-        g.nodes = nodes_.data() + s * nodes_per_;
+        g.verts = verts_.data() + s * cells_per_ * 3;
+        g.local = local_.data() + s * cells_per_ * 4;
+        g.nodes = nodes_.data();
+        g.wide = wide_.data() + s * nodes_per_;
         return g;
     }
     void unlink(int64_t s) {
@@ -233,10 +248,16 @@ private:
 // allocated_bytes() reports once it is (the memory guard, methods/cache/method.py).
 inline int64_t face_cache_bytes(int64_t num_faces, int N, int64_t slots) {
     const int64_t n2 = int64_t(N) * N;
-    return slots * (3 * face_points(N) * int64_t(sizeof(double)) + n2 * int64_t(sizeof(uint32_t)) +
-                    face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + 3 * int64_t(sizeof(int32_t))) +
-           num_faces * int64_t(sizeof(int32_t)) + n2 * int64_t(sizeof(FaceBuildItem)) +
-           n2 * int64_t(sizeof(uint32_t));
+    // The arena (FaceCache's constructor, array by array): points, cells, leaf corner lists,
+    // local corner indices and the wide nodes per slot; the binary build scratch, the LRU
+    // links, the face->slot map, the build items and the parameter-order cells once.
+    return slots * (3 * face_points(N) * int64_t(sizeof(double)) +
+                    n2 * int64_t(sizeof(uint32_t)) + 3 * n2 * int64_t(sizeof(uint32_t)) +
+                    4 * n2 * int64_t(sizeof(uint8_t)) +
+                    face_wide_nodes(n2) * int64_t(sizeof(WideNode)) +
+                    3 * int64_t(sizeof(int32_t))) +
+           face_bvh_nodes(n2) * int64_t(sizeof(BvhNode)) + num_faces * int64_t(sizeof(int32_t)) +
+           n2 * int64_t(sizeof(FaceBuildItem)) + n2 * int64_t(sizeof(uint32_t));
 }
 // The peak of making `threads` such caches one after the other: all of them, plus the
 // transient cells of param_order_cells while the last is made.
@@ -246,24 +267,95 @@ inline int64_t face_caches_peak_bytes(int64_t num_faces, int N, int64_t slots, i
            n2 * int64_t(sizeof(detail::ParamCell) + sizeof(uint32_t));
 }
 
+// The shell BVH's two children of every inner node side by side, their boxes as doubles axis
+// by axis (the exact values of the float boxes), so that one ray tests both in SSE2 lanes.
+struct alignas(16) ChildPair {
+    double lo[3][2], hi[3][2];
+};
+
+inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
+    std::vector<ChildPair> out(bvh.nodes.size());
+    for (size_t b = 0; b < bvh.nodes.size(); ++b) {
+        const BvhNode& nd = bvh.nodes[b];
+        if (nd.count > 0) continue;
+        for (int c = 0; c < 2; ++c)
+            for (int a = 0; a < 3; ++a) {
+                out[b].lo[a][c] = double(bvh.nodes[size_t(nd.first + c)].lo[a]);
+                out[b].hi[a][c] = double(bvh.nodes[size_t(nd.first + c)].hi[a]);
+            }
+    }
+    return out;
+}
+
+// Bvh::traverse (bvh.hpp) over the shell BVH, both children of a node tested at once with
+// Bvh::slab's exact operations (the lane rule of detail::wide_slab): the same nodes in the same
+// order (near child first by the same entry t), so the faces are visited as direct visits
+// them and ties between faces resolve alike.
+template <class F>
+inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
+                            const FaceRay& fr, double& tbest, F&& visit) {
+    if (bvh.prims.empty()) return;
+    int32_t stack[Bvh::kStack];
+    int sp = 0;
+    double t0;
+    if (!fr.slab(bvh.nodes[0], tbest, t0)) return;
+    stack[sp++] = 0;
+    while (sp > 0) {
+        const int32_t b = stack[--sp];
+        const BvhNode& nd = bvh.nodes[size_t(b)];
+        if (nd.count > 0) {
+            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
+            continue;
+        }
+        const ChildPair& cp = pairs[size_t(b)];
+        __m128d n = _mm_set1_pd(fr.tmin), f = _mm_set1_pd(tbest);
+        for (int a = 0; a < 3; ++a) {
+            const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
+            const __m128d ta = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.lo[a]), o), inv);
+            const __m128d tb = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.hi[a]), o), inv);
+            n = _mm_max_pd(_mm_min_pd(tb, ta), n);
+            f = _mm_min_pd(_mm_max_pd(ta, tb), f);
+        }
+        const int m = _mm_movemask_pd(_mm_cmple_pd(n, f));
+        const bool hl = m & 1, hr = m & 2;
+        if (hl && hr) {
+            // Push the far child first so the near one is processed next.
+            const double la = _mm_cvtsd_f64(n), ra = _mm_cvtsd_f64(_mm_unpackhi_pd(n, n));
+            if (la <= ra) {
+                stack[sp++] = nd.first + 1;
+                stack[sp++] = nd.first;
+            } else {
+                stack[sp++] = nd.first;
+                stack[sp++] = nd.first + 1;
+            }
+        } else if (hl) {
+            stack[sp++] = nd.first;
+        } else if (hr) {
+            stack[sp++] = nd.first + 1;
+        }
+    }
+}
+
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
 // meets is intersected through its cached micro-triangle BVH.
-inline void trace_cache_ray(const ShellScene& sc, const std::vector<FaceSlabs>& slabs,
-                            FaceCache& cache, const Ray& r, CacheHit& hit) {
+inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& pairs,
+                            const std::vector<FaceSlabs>& slabs, FaceCache& cache, const Ray& r,
+                            CacheHit& hit) {
     hit.t = INFINITY;
     hit.prim = -1;
     hit.b = hit.c = 0;
     hit.normal = V3(0, 0, 0);
     hit.tessellated = hit.faces = hit.triangles = 0;
+    const FaceRay fr(r);
     // Hits in the closed interval [t_min, t_max] (README): the face tests are t < t_best.
     double tbest = std::nextafter(r.tmax, INFINITY);
-    sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {
+    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) {
         if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
         ++hit.faces;
         const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
-        FaceHit fh;
+        FaceHit fh{};
         bool found = false;
-        hit.triangles += intersect_face(g, r, tb, fh, found);
+        hit.triangles += intersect_face(g, fr, tb, fh, found);
         if (found) {
             hit.t = fh.t;
             hit.prim = f;
