@@ -162,6 +162,7 @@ def test_bad_suite_names_the_field(tmp_path):
         load_suite("no-such-suite")
 
 
+@pytest.mark.slow  # 6-60 s of worker processes: CI's make test-slow runs it
 def test_quick_suite_end_to_end(tmp_path, capsys):
     methods = [m for m in ("direct", "pretess", "march") if m in registry.names()]
     raysets = _available_raysets(["primary", "shadow", "random", "inside"])
@@ -234,6 +235,7 @@ def test_quick_suite_end_to_end(tmp_path, capsys):
     assert len(results.read_rows(csv_path)) == len(jobs)
 
 
+@pytest.mark.slow  # 6-60 s of worker processes: CI's make test-slow runs it
 def test_failures_become_rows_with_reasons(tmp_path, plugin):
     body = ('[[sweep]]\nmethods = ["t_misses", "t_boom", "t_exit", "t_hog"]\nN = [1]\n'
             'scenes = ["icosphere"]\nraysets = ["primary"]\nthreads = [1]\n'
@@ -259,6 +261,7 @@ def test_failures_become_rows_with_reasons(tmp_path, plugin):
     assert sorted(r["method"] for r in again) == ["t_boom", "t_exit"]
 
 
+@pytest.mark.slow  # 6-60 s of worker processes: CI's make test-slow runs it
 def test_killed_sweep_leaves_a_valid_table_and_resumes(tmp_path, plugin):
     body = ('[[sweep]]\nmethods = ["t_sleep"]\nN = [3, 4, 5, 6, 7]\n'
             'scenes = ["icosphere"]\nraysets = ["primary"]\nthreads = [1]\n')
@@ -287,6 +290,7 @@ def test_killed_sweep_leaves_a_valid_table_and_resumes(tmp_path, plugin):
     assert {r["run_key"] for r in before} <= {r["run_key"] for r in after}
 
 
+@pytest.mark.slow  # 6-60 s of worker processes: CI's make test-slow runs it
 def test_dask_executor_on_a_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     body = ('[[sweep]]\nmethods = ["direct"]\nN = [1, 2]\nscenes = ["icosphere"]\n'

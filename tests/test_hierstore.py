@@ -107,7 +107,7 @@ def test_watertight_from_inside(rng_seed):
     assert h.stats["overruns"] == 0 and h.hit.all(), f"{(~h.hit).sum()} rays leaked"
 
 
-@pytest.mark.parametrize("N", [1, 7, 64, "per-face"])
+@pytest.mark.parametrize("N", [1, 7, pytest.param(64, marks=pytest.mark.slow), "per-face"])
 def test_height_bytes_accounted(N, rng_seed):
     """The stored grid is what height_bytes predicts, on top of exactly hier's memory."""
     scene = db.scene("pottery")
