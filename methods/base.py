@@ -415,6 +415,7 @@ class CoreTracerMethod(LevelMethod):
         return levels
 
     def _trace(self, rays: Rays) -> Hits:
+        check_ray_reach(self.name, self.scene, rays)
         r = self._tracer.trace(rays.origins, rays.directions, rays.t_min, rays.t_max,
                                self.threads)
         return core_hits(r, self.counter_names, self.stat_names)
@@ -441,6 +442,52 @@ class CoreTracerMethod(LevelMethod):
         self.scene = scene
         return BuildStats(time.perf_counter() - t0, self.memory_bytes(), self._micro,
                           extra={"updated_faces": int(len(faces))})
+
+
+# A ray that meets the scene farther than this many scene radii from its origin cannot have its
+# hit point resolved to 2^-18 of the scene in double (t's rounding, 2^-52 of the distance,
+# exceeds it): pretess refuses the same (its frame, tessellate.hpp).
+MAX_REACH_RADII = 2.0**34
+
+
+def _reach_sphere(scene: Scene) -> tuple[np.ndarray, float]:
+    """Centre and radius of a sphere holding the scene's shell (vertex box, plus the largest
+    height along the longest normal)."""
+    lo, hi = scene.vertices.min(axis=0), scene.vertices.max(axis=0)
+    c = 0.5 * lo + 0.5 * hi
+    h = float(max(np.abs(scene.h_lo).max(initial=0.0), np.abs(scene.h_hi).max(initial=0.0)))
+    n = float(np.abs(scene.normals).max(initial=0.0)) * np.sqrt(3.0)
+    return c, 0.5 * scene.size + h * n
+
+
+def check_ray_reach(name: str, scene: Scene | None, rays: Rays) -> None:
+    """Refuse (ValueError naming the first such ray) rays that can reach the scene from
+    farther than MAX_REACH_RADII scene radii: their double t resolves less than 2^-18 of the
+    scene's size (at 1e20 unit-scene radii t is off by 1e4, and a method may miss). Costs two
+    reductions per trace when every origin is near (the common case)."""
+    if scene is None or len(rays) == 0:
+        return
+    c, R = _reach_sphere(scene)
+    lim = MAX_REACH_RADII * R
+    o = rays.origins
+    if max(float(o.max()), -float(o.min())) <= lim - float(np.abs(c).max()):
+        return
+    w = c[None, :] - o
+    dist = np.linalg.norm(w / lim, axis=1) * lim  # scaled: no overflow at 1e300
+    d = rays.directions
+    dn = np.linalg.norm(d, axis=1)
+    # The angle between the ray and the direction to the centre, from the cross product (its
+    # sine is exact to rounding, unlike 1 - cos^2 at these tiny angles).
+    sin = np.linalg.norm(np.cross(w / dist[:, None], d / dn[:, None]), axis=1)
+    toward = (w * d).sum(axis=1) > 0
+    reaches = rays.t_max * dn >= dist - R
+    bad = (dist > lim) & toward & (sin <= R / dist * (1 + 1e-9) + 1e-15) & reaches
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"origins[{i}]: {name}: the ray meets the scene about {dist[i] / R:.3g} scene "
+            f"radii from its origin, beyond 2^34: a double t there resolves less than 2^-18 "
+            f"of the scene's size; give the ray an origin nearer the scene")
 
 
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:

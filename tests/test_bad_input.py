@@ -405,13 +405,14 @@ for meth in ("direct", "march", "pretess", *NATIVE_EMBREE):
             assert h.hit.all(), int(h.hit.sum())
             p = o + h.t[:, None] * d
             assert np.abs(np.linalg.norm(p, axis=1) - 1).max() < 0.05""", OK))
+# A ray meeting the scene from 1e30 scene sizes away: refused at once (its double t cannot
+# resolve the hit; methods/base.py check_ray_reach), never a hang.
 add(C("march-origin-1e30-terminates", """
     o = np.array([[1e30, 0.0, 0.0]]); d = np.array([[-1.0, 0.0, 0.0]])
-    h = prepared('march', N=4).trace(o, d)
-    assert h.t[0] > 0""", OK, sub=True))
+    prepared('march', N=4).trace(o, d)""", r"origins\[0\]: march: .*beyond 2\^34", sub=True))
 add(C("direct-origin-1e30-terminates", """
     o = np.array([[1e30, 0.0, 0.0]]); d = np.array([[-1.0, 0.0, 0.0]])
-    prepared('direct', N=4).trace(o, d)""", OK, sub=True))
+    prepared('direct', N=4).trace(o, d)""", r"origins\[0\]: direct: .*beyond 2\^34", sub=True))
 add(C("march-origin-1e10-hits", """
     o = np.array([[1e10, 0.3, 0.2], [0.0, -1e10, 0.1]]); d = -o / np.linalg.norm(o, axis=1)[:, None]
     h = prepared('march', N=16).trace(o, d)

@@ -137,12 +137,32 @@ def test_a_sliver_is_degenerate_at_every_scale(s):
 @pytest.mark.parametrize("name", EXACT + ["march"])
 def test_origin_beyond_the_frame_is_refused(name):
     """A scene of size 1e-90 is traced scaled up by about 2^299; an origin more than 1e100
-    times its size away would leave the kernels' range there, and is refused by name."""
+    times its size away would leave the kernels' range there, and is refused by name (first by
+    methods/base.py's check_ray_reach: a ray meeting the scene from beyond 2^34 scene radii;
+    the binding's own check of the framed coordinates is behind it)."""
     scene = scene_at(1e-90)
     m = db.method(name, N=4, threads=1, **_params(name))
     m.prepare(scene)
     o = np.array([[0.9e-90, 0.0, 0.0], [1e20, 0.0, 0.0]])
     d = np.array([[-1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
-    with pytest.raises(ValueError, match=r"trace: origins\[1\] has a coordinate 1e\+20"):
+    with pytest.raises(ValueError, match=r"origins\[1\]: .*beyond 2\^34"):
         m.trace(o, d)
     assert m.trace(o[:1], d[:1]).hit[0]
+
+
+@pytest.mark.parametrize("name", ["direct", "hier", "hierstore", "cache", "march"])
+def test_rays_from_beyond_double_resolution_are_refused(name):
+    """A unit scene and rays from 1e15 to 1e30 away along -x: a double t there cannot resolve
+    the hit to 2^-18 of the scene (at 1e20 every method was off by 1.6e4 and cache missed), so
+    the ray is refused by name; one from 1e10 still hits at the right t, and a far ray that
+    points away from the scene is traced (a miss)."""
+    sc = db.scene("icosphere")
+    m = db.method(name, N=8, threads=1, **_params(name))
+    m.prepare(sc)
+    dirs = np.array([[-1.0, 0.0, 0.0]])
+    for far in (1e15, 1e20, 1e30):
+        with pytest.raises(ValueError, match=r"origins\[0\]: .*beyond 2\^34"):
+            m.trace(np.array([[far, 0.01, 0.02]]), dirs)
+    near = m.trace(np.array([[1e10, 0.01, 0.02]]), dirs)
+    assert near.hit[0] and abs(near.t[0] - 1e10 + 1.0) < 0.01
+    assert not m.trace(np.array([[1e20, 0.01, 0.02]]), -dirs).hit[0]
