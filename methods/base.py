@@ -460,15 +460,17 @@ def _reach_sphere(scene: Scene) -> tuple[np.ndarray, float]:
     return c, 0.5 * scene.size + h * n
 
 
-def check_ray_reach(name: str, scene: Scene | None, rays: Rays) -> None:
+def check_ray_reach(name: str, scene: Scene | None, rays: Rays,
+                    max_radii: float = MAX_REACH_RADII, why: str = "a double t") -> None:
     """Refuse (ValueError naming the first such ray) rays that can reach the scene from
-    farther than MAX_REACH_RADII scene radii: their double t resolves less than 2^-18 of the
-    scene's size (at 1e20 unit-scene radii t is off by 1e4, and a method may miss). Costs two
-    reductions per trace when every origin is near (the common case)."""
+    farther than ``max_radii`` scene radii (default MAX_REACH_RADII): their double t resolves
+    less than 2^-18 of the scene's size (at 1e20 unit-scene radii t is off by 1e4, and a
+    method may miss). Costs two reductions per trace when every origin is near (the common
+    case)."""
     if scene is None or len(rays) == 0:
         return
     c, R = _reach_sphere(scene)
-    lim = MAX_REACH_RADII * R
+    lim = max_radii * R
     o = rays.origins
     if max(float(o.max()), -float(o.min())) <= lim - float(np.abs(c).max()):
         return
@@ -486,8 +488,9 @@ def check_ray_reach(name: str, scene: Scene | None, rays: Rays) -> None:
         i = int(np.argmax(bad))
         raise ValueError(
             f"origins[{i}]: {name}: the ray meets the scene about {dist[i] / R:.3g} scene "
-            f"radii from its origin, beyond 2^34: a double t there resolves less than 2^-18 "
-            f"of the scene's size; give the ray an origin nearer the scene")
+            f"radii from its origin, beyond 2^{int(np.log2(max_radii))}: {why} there resolves "
+            f"less than {'2^-18' if why == 'a double t' else '2^-14'} of the scene's size; "
+            "give the ray an origin nearer the scene")
 
 
 def core_tracer_args(scene: Scene, levels: np.ndarray) -> dict[str, Any]:

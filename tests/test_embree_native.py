@@ -234,3 +234,22 @@ def test_the_worker_writes_an_unavailable_row(monkeypatch, tmp_path):
     assert worker.main([str(job), str(out)]) == 0
     row = json.loads(out.read_text())
     assert row["status"] == "unavailable" and "apt-get install x" in row["reason"]
+
+
+@pytest.mark.parametrize("name", NATIVE)
+def test_float32_world_limits_are_checked(name: str) -> None:
+    """The native methods take world coordinates in float32 (no scene-centred frame): a ray
+    from 1e3 scene radii still hits at the right t, one from 1e5 is refused by name, and a
+    scene centred 1e6 of its sizes from the origin is refused at prepare."""
+    sc = db.scene("icosphere")
+    m = db.method(name, N=8, threads=1)
+    m.prepare(sc)
+    d = np.array([[-1.0, 0.0, 0.0]])
+    h = m.trace(np.array([[1e3, 0.01, 0.02]]), d)
+    assert h.hit[0] and abs(h.t[0] - 1e3 + 0.998) < 0.01
+    with pytest.raises(ValueError, match=r"origins\[0\]: .*beyond 2\^10: a float32 origin"):
+        m.trace(np.array([[1e5, 0.01, 0.02]]), d)
+    far = db.Scene(sc.vertices + 1e6, sc.faces, sc.normals,
+                   displacement={"type": "constant", "value": 0.0})
+    with pytest.raises(ValueError, match="takes world coordinates in float32"):
+        db.method(name, N=8, threads=1).prepare(far)

@@ -4,7 +4,7 @@
 // stores no double points: Embree's float32 ray in world coordinates, and the hit recomputed on
 // the micro-triangle Embree names from grid_point (the very triangle direct tests). Scenes far
 // from unit size or origin lose float32 precision here as pretess's world frame did
-// (docs/embree.md, "Precision").
+// (docs/embree.md, "Rays, the interval and precision").
 #pragma once
 
 #include <algorithm>

@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ...datasets import Rays, Scene
-from ..base import BuildStats, Hits, LevelMethod, core_tracer_args
+from ..base import BuildStats, Hits, LevelMethod, check_ray_reach, core_tracer_args
 from ..memory import InsufficientMemoryError, available_bytes, guard
 from ..registry import MethodUnavailableError
 
@@ -56,6 +56,11 @@ def load_extension(package: str, module: str) -> tuple[ModuleType | None, str]:
 def embree_version(ext: ModuleType | None) -> str:
     """The version of the Embree library ``ext`` is linked against ("" without it)."""
     return "" if ext is None else str(ext.embree_version())
+
+
+# Ray origins and scene centres beyond this many scene sizes lose more than 2^-14 of the scene
+# in the float32 world image these methods trace.
+NATIVE_MAX_RADII = 2.0**10
 
 
 class EmbreeMemoryError(InsufficientMemoryError):
@@ -119,9 +124,21 @@ class NativeEmbreeMethod(LevelMethod):
         return {}
 
     def prepare(self, scene: Scene) -> BuildStats:
-        """Build the Embree scene (and its BVH: rtcCommitScene), all timed here."""
+        """Build the Embree scene (and its BVH: rtcCommitScene), all timed here. A scene whose
+        float32 world image cannot hold it (its extent outside 2^-60 .. 2^60, or its centre
+        farther than 2^10 of its sizes from the origin) is refused: Embree's triangles are its
+        float32 rounding in world coordinates (docs/embree.md, "Rays, the interval and
+        precision")."""
         t0 = time.perf_counter()
         levels = self.levels(scene)
+        lo, hi = scene.vertices.min(axis=0), scene.vertices.max(axis=0)
+        centre = float(np.abs(0.5 * lo + 0.5 * hi).max())
+        if not (2.0**-60 <= scene.size <= 2.0**60) or centre > NATIVE_MAX_RADII * scene.size:
+            raise ValueError(
+                f"scene: {self.name} takes world coordinates in float32: a scene of size "
+                f"{scene.size:.3g} centred {centre:.3g} from the origin is outside what it "
+                "holds (size 2^-60 .. 2^60, centre within 2^10 sizes); use pretess, which "
+                "traces in a frame centred on the scene")
         own = self._own_build_bytes(levels, scene)
         have = available_bytes()
         guard(own, f"{self.name}: the build's own arrays", "lower N", available=have,
@@ -146,6 +163,10 @@ class NativeEmbreeMethod(LevelMethod):
 
     def _trace(self, rays: Rays) -> Hits:
         assert self._tracer is not None
+        # Embree sees world coordinates in float32 here (no scene-centred frame, unlike
+        # pretess): a ray from beyond 2^10 scene radii has a float32 origin rounded by more
+        # than 2^-14 of the scene, and is refused rather than traced to a wrong face.
+        check_ray_reach(self.name, self.scene, rays, NATIVE_MAX_RADII, "a float32 origin")
         t0 = np.ascontiguousarray(rays.t_min, np.float64)
         bad = np.flatnonzero(~np.isfinite(t0))
         if bad.size:
