@@ -314,6 +314,9 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
+@pytest.mark.skipif(not (ROOT / "harness").is_dir(),
+                    reason="reads the source tree, which is beside the tests in the repository "
+                           "only (not in the wheel run from outside the checkout)")
 def test_no_import_loops_between_cli_modules_and_scene_and_mesh_io():
     assert not {"harness.cli"} & _imports(ROOT / "harness" / "render_cli.py")
     assert not {"harness.render_cli"} & _imports(ROOT / "harness" / "cli.py")
