@@ -36,20 +36,9 @@ inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t*
     const FaceGrid fg(m, prog, f, N);  // the face's constants once for its three corners
     GridPoint g[3];
     for (int q = 0; q < 3; ++q) g[q] = fg.point(cc.g[q][0], cc.g[q][1], cc.g[q][2]);
-    // The watertight test's sheared edge functions, without its inside check.
-    const V3 a = g[0].S - r.o, b = g[1].S - r.o, c = g[2].S - r.o;
-    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
-    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
-    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
-    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
-    const double det = w[0] + w[1] + w[2];
-    if (det == 0) return false;
-    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
-    out.t = T / det;
-    // Weights of the corners; outside by rounding: clamp and renormalise.
-    double s = 0;
-    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
-    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    const V3 S[3] = {g[0].S, g[1].S, g[2].S};
+    double w[3], s;
+    if (!sheared_plane_hit(r, S, out.t, w, s)) return false;
     double bb = 0, bc = 0;
     for (int q = 0; q < 3; ++q) {
         bb += w[q] * g[q].bary[1];

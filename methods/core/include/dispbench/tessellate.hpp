@@ -575,6 +575,28 @@ inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const
     h.t = start + double(t_embree) * t_scale;
 }
 
+// The double hit of ray r on the plane of triangle S (the watertight test's sheared edge
+// functions, without its inside check): t, and the corners' weights w (sum s) clamped into the
+// triangle where rounding put the ray just outside it. False only for a triangle degenerate
+// as seen along the ray (det == 0). Shared by pretess's refinement and the native methods'.
+inline bool sheared_plane_hit(const Ray& r, const V3 S[3], double& t, double w[3], double& s) {
+    const V3 a = S[0] - r.o, b = S[1] - r.o, c = S[2] - r.o;
+    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
+    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
+    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
+    w[0] = Cx * By - Cy * Bx;
+    w[1] = Ax * Cy - Ay * Cx;
+    w[2] = Bx * Ay - By * Ax;
+    const double det = w[0] + w[1] + w[2];
+    if (det == 0) return false;
+    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
+    t = T / det;
+    s = 0;
+    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
+    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    return true;
+}
+
 // The double-precision hit of a ray on the micro-triangle Embree named (id), from the stored
 // double points (grid_point's S, so this is the very triangle `direct` tests, not its float32
 // rounding; no displacement is evaluated), with the shear transform of the watertight test.
@@ -592,20 +614,8 @@ inline bool refine_hit(const MeshView& m, const detail::Layout& L, const int64_t
     for (int q = 0; q < 3; ++q)
         S[q] = load3(points + 3 * detail::vertex_id(m, L, f, N, cc.g[q][0], cc.g[q][1],
                                                     cc.g[q][2]));
-    // The watertight test's sheared edge functions, without its inside check.
-    const V3 a = S[0] - r.o, b = S[1] - r.o, c = S[2] - r.o;
-    const double Ax = a[r.kx] - r.Sx * a[r.kz], Ay = a[r.ky] - r.Sy * a[r.kz];
-    const double Bx = b[r.kx] - r.Sx * b[r.kz], By = b[r.ky] - r.Sy * b[r.kz];
-    const double Cx = c[r.kx] - r.Sx * c[r.kz], Cy = c[r.ky] - r.Sy * c[r.kz];
-    double w[3] = {Cx * By - Cy * Bx, Ax * Cy - Ay * Cx, Bx * Ay - By * Ax};
-    const double det = w[0] + w[1] + w[2];
-    if (det == 0) return false;
-    const double T = w[0] * (r.Sz * a[r.kz]) + w[1] * (r.Sz * b[r.kz]) + w[2] * (r.Sz * c[r.kz]);
-    out.t = T / det;
-    // Weights of the corners; outside by rounding: clamp and renormalise.
-    double s = 0;
-    for (int q = 0; q < 3; ++q) s += (w[q] = std::max(0.0, w[q] / det));
-    if (!(s > 0)) w[0] = w[1] = w[2] = s = 1.0;
+    double w[3], s;
+    if (!sheared_plane_hit(r, S, out.t, w, s)) return false;
     // The corners' base barycentrics, as grid_point computes them (count times 1/N).
     const double invN = 1.0 / N;
     double bb = 0, bc = 0;
