@@ -122,14 +122,13 @@ public:
         {
             nb::gil_scoped_release release;
             parallel_for(int64_t(n), threads, [&](int64_t b, int64_t e, int) {
-                for (int64_t i = b; i < e; ++i) {
-                    const int st = embree_ray(frame_, load3(o + 3 * i), load3(d + 3 * i), ts[i],
-                                              tm[i], margin, back_off, po + 3 * i, pd + 3 * i,
-                                              pt[i], ps[i], pk[i]);
-                    if (st != kRayOk) {
-                        why.store(st);
-                        bad.store(i);
-                    }
+                int64_t bad_i = -1;
+                int why_i = 0;
+                embree_rays(frame_, o, d, ts, tm, margin, back_off, po, pd, pt, ps, pk, b, e,
+                            bad_i, why_i);
+                if (bad_i >= 0) {
+                    why.store(why_i);
+                    bad.store(bad_i);
                 }
             }, 8192);
         }
@@ -189,34 +188,8 @@ public:
         uint8_t* obl = below.data();
         const int64_t total = num_triangles_;
         nb::gil_scoped_release release;
-        for (size_t k = 0; k < m; ++k) {
-            const size_t i = size_t(begin) + k;
-            MicroHit h;
-            bool keep = id[k] >= 0 && id[k] < total;
-            obl[i] = 0;
-            if (keep) {
-                decode_hit(index_, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
-                if (check) {
-                    if (h.t < t0[i]) obl[i] = 1;
-                    keep = h.t >= t0[i] && h.t <= t1[i];
-                }
-            }
-            om[i] = keep ? id[k] : -1;
-            if (!keep) {
-                ot[i] = INFINITY;
-                op[i] = -1;
-                ob[2 * i] = ob[2 * i + 1] = 0.0;
-                on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
-                continue;
-            }
-            ot[i] = h.t;
-            op[i] = h.face;
-            ob[2 * i] = h.b;
-            ob[2 * i + 1] = h.c;
-            on[3 * i] = h.normal.x;
-            on[3 * i + 1] = h.normal.y;
-            on[3 * i + 2] = h.normal.z;
-        }
+        decode_hits(index_, total, id, pu, pv, pn, pt, ps, pk, t0, t1, check, int64_t(begin),
+                    int64_t(m), ot, op, ob, on, om, obl);
     }
 
     // The optional precision step: every hit (micro >= 0) recomputed in double on the stored

@@ -141,12 +141,16 @@ class _Out:
     """The output rows of one trace pass (Hits arrays, Embree's micro id, the below flag)."""
 
     def __init__(self, n: int) -> None:
-        self.t = np.empty(n)
-        self.prim = np.empty(n, np.int32)
-        self.bary = np.empty((n, 2))
-        self.normal = np.empty((n, 3))
-        self.micro = np.empty(n, np.int32)
-        self.below = np.empty(n, np.uint8)
+        # One allocation for all six (views at aligned offsets, the doubles first): a fresh
+        # buffer's first touch (page faults) was a quarter of the decode's time with six
+        # (pretess_overhead's breakdown); one large block is faulted in fewer, larger pages.
+        buf = np.empty(57 * n, np.uint8)
+        self.t = buf[: 8 * n].view(np.float64)
+        self.bary = buf[8 * n: 24 * n].view(np.float64).reshape(n, 2)
+        self.normal = buf[24 * n: 48 * n].view(np.float64).reshape(n, 3)
+        self.prim = buf[48 * n: 52 * n].view(np.int32)
+        self.micro = buf[52 * n: 56 * n].view(np.int32)
+        self.below = buf[56 * n:]
 
     def put(self, rows: np.ndarray, other: _Out) -> None:
         for key in ("t", "prim", "bary", "normal", "micro", "below"):

@@ -254,6 +254,11 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
 
 
 // ---- pretess's float32 frame, Embree rays, the hit decode and the refinement ----
+
+// The per-ray conversion and decode are inlined into their loops: called out of line, each
+// call spilled the ray to the stack and reloaded every captured pointer (a third of their time
+// at about 25 ns per ray, measured in harness/tools/pretess_overhead.py's breakdown).
+#define DISPBENCH_RAY_INLINE inline __attribute__((always_inline))
 //
 // Embree is float32. Its image of the micro-surface is taken in a frame centred on the
 // micro-surface's bounding box and scaled by a power of two (exact) to a half-extent in
@@ -362,9 +367,17 @@ inline int64_t merged_triangles(const Tessellation& T, const std::vector<float>&
     return count;
 }
 
+// std::max and std::min by value (the same result, a < b ? b : a): the reference versions
+// sent the hot per-ray operands through the stack.
+DISPBENCH_RAY_INLINE double vmax(double a, double b) { return a < b ? b : a; }
+DISPBENCH_RAY_INLINE double vmin(double a, double b) { return b < a ? b : a; }
+DISPBENCH_RAY_INLINE float vmin(float a, float b) { return b < a ? b : a; }
+DISPBENCH_RAY_INLINE int vmax(int a, int b) { return a < b ? b : a; }
+DISPBENCH_RAY_INLINE int vmin(int a, int b) { return b < a ? b : a; }
+
 // The float32 next above float(x) for x >= 0 (FLT_MAX for x beyond it): nextafter's result,
 // by the bit pattern (libm's call costs more than the rest of a ray's conversion).
-inline float float_above(double x) {
+DISPBENCH_RAY_INLINE float float_above(double x) {
     const double fmax = double(std::numeric_limits<float>::max());
     if (!(x < fmax)) return std::numeric_limits<float>::max();
     float f = float(x);
@@ -372,13 +385,13 @@ inline float float_above(double x) {
     std::memcpy(&bits, &f, 4);
     ++bits;  // x >= 0 finite: the next float up (0 -> the least subnormal)
     std::memcpy(&f, &bits, 4);
-    return std::min(f, std::numeric_limits<float>::max());
+    return vmin(f, std::numeric_limits<float>::max());
 }
 
 // 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, and 2^e in
 // `pow2`, from its exponent bits (no division; 0 when x is subnormal or 2^-e would not be a
 // normal double).
-inline double inv_pow2_below(double x, double& pow2) {
+DISPBENCH_RAY_INLINE double inv_pow2_below(double x, double& pow2) {
     uint64_t bits;
     std::memcpy(&bits, &x, 8);
     const int64_t E = int64_t((bits >> 52) & 0x7ff);  // biased exponent of x
@@ -411,10 +424,11 @@ inline double inv_pow2_below(double x, double& pow2) {
 enum RayStatus { kRayOk = 0, kRayDirection = 1, kRayTooFar = 2 };
 constexpr double kMaxReach = 0x1p34;
 
-inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t_max, double margin,
+__attribute__((noinline)) inline int embree_ray_general(const EmbreeFrame& F, V3 o, V3 d, double t_start,
+                       double t_max, double margin,
                        bool back_off, float o32[3], float d32[3], float& tfar, double& start,
                        double& t_scale) {
-    const double dmax = std::max(std::fabs(d.x), std::max(std::fabs(d.y), std::fabs(d.z)));
+    const double dmax = vmax(std::fabs(d.x), vmax(std::fabs(d.y), std::fabs(d.z)));
     double inv_kappa;
     const double kappa = inv_pow2_below(dmax, inv_kappa);
     if (!(kappa > 0)) return kRayDirection;
@@ -426,7 +440,7 @@ inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t
         return std::fabs(s) * dmax > kMaxReach * F.scale ? kRayTooFar : kRayOk;
     };
     const double oc0 = F.centre[0] - o.x, oc1 = F.centre[1] - o.y, oc2 = F.centre[2] - o.z;
-    const double oc_inf = std::max(std::fabs(oc0), std::max(std::fabs(oc1), std::fabs(oc2)));
+    const double oc_inf = vmax(std::fabs(oc0), vmax(std::fabs(oc1), std::fabs(oc2)));
     double p[3];
     if (oc_inf <= F.close * F.scale && std::fabs(t_start) * dmax <= F.close * F.scale) {
         // Close to the scene (the common case: cameras, secondary rays): the start stays at
@@ -434,21 +448,23 @@ inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t
         // 2^-24 of that), tfar reaches t_max.
         double s = t_start;
         if (back_off) {
-            const double reach = std::max(1.0, (oc_inf + std::fabs(t_start) * dmax) *
+            const double reach = vmax(1.0, (oc_inf + std::fabs(t_start) * dmax) *
                                                    F.inv_scale);
             s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
         }
         start = s;
-        for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
+        p[0] = (o.x + s * d.x - F.centre[0]) * F.inv_scale;
+        p[1] = (o.y + s * d.y - F.centre[1]) * F.inv_scale;
+        p[2] = (o.z + s * d.z - F.centre[2]) * F.inv_scale;
         o32[0] = float(p[0]), o32[1] = float(p[1]), o32[2] = float(p[2]);
-        const double reach = std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
-                                      std::max(std::fabs(p[2]), 1.0));
+        const double reach = vmax(vmax(std::fabs(p[0]), std::fabs(p[1])),
+                                      vmax(std::fabs(p[2]), 1.0));
         const double inv_t_scale = F.inv_scale * inv_kappa;
         const double span = (t_max - s) * inv_t_scale;
         tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
         return status(s);
     }
-    const double o_inf = std::max(std::fabs(o.x), std::max(std::fabs(o.y), std::fabs(o.z)));
+    const double o_inf = vmax(std::fabs(o.x), vmax(std::fabs(o.y), std::fabs(o.z)));
     const double len2 = dk.x * dk.x + dk.y * dk.y + dk.z * dk.z;  // in [1, 12)
     const double dkmax = dmax * kappa;                          // in [1, 2)
     const double inv = 1.0 / (len2 * dkmax);
@@ -458,13 +474,17 @@ inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t
     const double t_in = (tc - rt) * kappa, t_out = (tc + rt) * kappa;
     const bool far = o_inf > F.near;
     auto frame_point = [&](double s) {
-        if (far)
-            for (int k = 0; k < 3; ++k)
-                p[k] = (std::fma(s, d[k], o[k]) - F.centre[k]) * F.inv_scale;
-        else
-            for (int k = 0; k < 3; ++k) p[k] = (o[k] + s * d[k] - F.centre[k]) * F.inv_scale;
-        return std::max(std::max(std::fabs(p[0]), std::fabs(p[1])),
-                        std::max(std::fabs(p[2]), 1.0));
+        if (far) {
+            p[0] = (std::fma(s, d.x, o.x) - F.centre[0]) * F.inv_scale;
+            p[1] = (std::fma(s, d.y, o.y) - F.centre[1]) * F.inv_scale;
+            p[2] = (std::fma(s, d.z, o.z) - F.centre[2]) * F.inv_scale;
+        } else {
+            p[0] = (o.x + s * d.x - F.centre[0]) * F.inv_scale;
+            p[1] = (o.y + s * d.y - F.centre[1]) * F.inv_scale;
+            p[2] = (o.z + s * d.z - F.centre[2]) * F.inv_scale;
+        }
+        return vmax(vmax(std::fabs(p[0]), std::fabs(p[1])),
+                        vmax(std::fabs(p[2]), 1.0));
     };
     double s = t_start;
     if (t_in > t_start) {
@@ -473,7 +493,7 @@ inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t
         const double reach = frame_point(t_start);
         s = t_start - (margin * reach * t_scale + 0x1p-50 * std::fabs(t_start));
     }
-    const double t_end = std::min(t_max, t_out);
+    const double t_end = vmin(t_max, t_out);
     start = s;
     if (!(t_end >= t_start)) {
         o32[0] = o32[1] = o32[2] = 0.0f;
@@ -487,6 +507,71 @@ inline int embree_ray(const EmbreeFrame& F, V3 o, V3 d, double t_start, double t
     const double round = 0x1p-50 * (std::fabs(t_end) + std::fabs(s)) * inv_t_scale;
     tfar = float_above(span + margin * (std::fabs(span) + reach) + round);
     return status(s);
+}
+
+// embree_ray for one double ray: the rays close to the scene (cameras, secondary rays: all
+// of them in the harness's ray sets) inline, the same arithmetic as embree_ray_general's close
+// branch in registers; the rest out of line (embree_ray_general). Answers are bitwise those of
+// embree_ray_general (tests/test_pretess.py compares the two on every ray set).
+DISPBENCH_RAY_INLINE int embree_ray(const EmbreeFrame& F, const double* o, const double* d,
+                                    double t_start, double t_max, double margin, bool back_off,
+                                    float* o32, float* d32, float& tfar, double& start,
+                                    double& t_scale) {
+    const double ox = o[0], oy = o[1], oz = o[2], dx = d[0], dy = d[1], dz = d[2];
+    const double dmax = vmax(std::fabs(dx), vmax(std::fabs(dy), std::fabs(dz)));
+    const double oc0 = F.centre[0] - ox, oc1 = F.centre[1] - oy, oc2 = F.centre[2] - oz;
+    const double oc_inf = vmax(std::fabs(oc0), vmax(std::fabs(oc1), std::fabs(oc2)));
+    const double close = F.close * F.scale;
+    double inv_kappa;
+    const double kappa = inv_pow2_below(dmax, inv_kappa);
+    if (!(kappa > 0 && oc_inf <= close && std::fabs(t_start) * dmax <= close))
+        return embree_ray_general(F, V3(ox, oy, oz), V3(dx, dy, dz), t_start, t_max, margin,
+                                  back_off, o32, d32, tfar, start, t_scale);
+    const double ts = F.scale * kappa;
+    t_scale = ts;
+    d32[0] = float(kappa * dx), d32[1] = float(kappa * dy), d32[2] = float(kappa * dz);
+    double s = t_start;
+    if (back_off) {
+        const double reach = vmax(1.0, (oc_inf + std::fabs(t_start) * dmax) * F.inv_scale);
+        s = t_start - (margin * reach * ts + 0x1p-50 * std::fabs(t_start));
+    }
+    start = s;
+    const double p0 = (ox + s * dx - F.centre[0]) * F.inv_scale;
+    const double p1 = (oy + s * dy - F.centre[1]) * F.inv_scale;
+    const double p2 = (oz + s * dz - F.centre[2]) * F.inv_scale;
+    o32[0] = float(p0), o32[1] = float(p1), o32[2] = float(p2);
+    const double reach = vmax(vmax(std::fabs(p0), std::fabs(p1)), vmax(std::fabs(p2), 1.0));
+    const double span = (t_max - s) * (F.inv_scale * inv_kappa);
+    tfar = !(t_max >= s) ? -1.0f : float_above(span + margin * (span + reach));
+    return std::fabs(s) * dmax > kMaxReach * F.scale ? kRayTooFar : kRayOk;
+}
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define DISPBENCH_RAY_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define DISPBENCH_RAY_CLONES
+#endif
+
+// embree_ray over rays b .. e (arrays as in Core::rays); the last refused ray's index and
+// status go to bad and why. Compiled twice (AVX2 and baseline x86-64, the loader picks): the
+// VEX encoding's three-operand forms and 16 more registers cut the conversion's instructions
+// by a quarter; the same IEEE operations run in both (no FMA: AVX2 does not imply it, and
+// -ffp-contract=off), so the same floats come out on every machine.
+DISPBENCH_RAY_CLONES inline void embree_rays(const EmbreeFrame& frame, const double* o,
+                                             const double* d, const double* ts,
+                                             const double* tm, double margin, bool back_off,
+                                             float* o32, float* d32, float* tfar, double* start,
+                                             double* t_scale, int64_t b, int64_t e,
+                                             int64_t& bad, int& why) {
+    const EmbreeFrame F = frame;
+    for (int64_t i = b; i < e; ++i) {
+        const int st = embree_ray(F, o + 3 * i, d + 3 * i, ts[i], tm[i], margin, back_off,
+                                  o32 + 3 * i, d32 + 3 * i, tfar[i], start[i], t_scale[i]);
+        if (st != kRayOk) {
+            why = st;
+            bad = i;
+        }
+    }
 }
 
 // A hit in base-triangle terms.
@@ -516,16 +601,23 @@ struct MicroIndex {
     const int32_t* levels = nullptr;
     int uniform_N = 0;
     int64_t n2 = 0;
-    double inv_N = 0;
+    double inv_N = 0, inv_n2 = 0;
 
     MicroIndex() = default;
     MicroIndex(const int64_t* fo, int64_t F, const int32_t* lv, int uN)
         : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN),
-          inv_N(uN > 0 ? 1.0 / uN : 0.0) {}
+          inv_N(uN > 0 ? 1.0 / uN : 0.0), inv_n2(uN > 0 ? 1.0 / (double(uN) * uN) : 0.0) {}
 
-    int64_t face(int64_t id) const {
-        // ids are below 2^31 (tessellate refuses more): a 32-bit division.
-        if (uniform_N > 0) return int64_t(uint32_t(id) / uint32_t(n2));
+    DISPBENCH_RAY_INLINE int64_t face(int64_t id) const {
+        if (uniform_N > 0) {
+            // id / N^2 by a multiplication (the division's latency was the decode's longest
+            // step): ids are below 2^31, so the double product is within one of the quotient,
+            // and one step each way makes it exact.
+            int64_t f = int64_t(double(id) * inv_n2);
+            f -= int64_t(f * n2 > id);
+            f += int64_t((f + 1) * n2 <= id);
+            return f;
+        }
         return face_of_micro(face_offset, num_faces, 0, id);
     }
 };
@@ -540,7 +632,7 @@ struct MicroIndex {
 // and c = (k + 1 - v) / N. The unit normal is Ng's direction (as embreex returns it, along
 // the winding's (v1 - v0) x (v2 - v0)); t = start + t_scale t_embree (t_scale from
 // embree_ray, a power of two).
-inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
+DISPBENCH_RAY_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
                        float t_embree, double start, double t_scale, MicroHit& h) {
     const int64_t f = mi.face(id);
     const int N = mi.levels[f];
@@ -549,21 +641,20 @@ inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const
     // The double sqrt is within one row of the truth: one branch-free step each way (a
     // mispredicted loop branch per hit cost more than the rest of the decode).
     int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
-    i = std::max(0, std::min(N - 1, i));
+    i = vmax(0, vmin(N - 1, i));
     i -= int(i > 0 && row_start(N, i) > L);
     i += int(i + 1 < N && row_start(N, i + 1) <= L);
     const int q = int(L - row_start(N, i));
     const int j = q >> 1;
     const double invN = mi.uniform_N > 0 ? mi.inv_N : 1.0 / N;
-    if ((q & 1) == 0) {
-        const int k = N - 1 - i - j;
-        h.b = (j + double(u)) * invN;
-        h.c = (k + double(v)) * invN;
-    } else {
-        const int k = N - 2 - i - j;
-        h.b = (j + 1 - double(u)) * invN;
-        h.c = (k + 1 - double(v)) * invN;
-    }
+    // Branch-free (a lower or an upper cell is a coin toss on random rays): the upper cell's
+    // (j + 1 - u, k + 1 - v) with its k = N - 2 - i - j is (j + 1) + (-u), (N - 1 - i - j) + (-v),
+    // the same doubles as the subtraction.
+    const int odd = q & 1;
+    const int k = N - 1 - i - j;
+    const double su = odd ? -double(u) : double(u), sv = odd ? -double(v) : double(v);
+    h.b = (double(j + odd) + su) * invN;
+    h.c = (double(k) + sv) * invN;
     h.face = int32_t(f);
     const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
     const double l2 = dot(g, g);
@@ -571,8 +662,52 @@ inline void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const
     // without the double sqrt and division). Ng is float32, so |Ng|^2 is in float's range.
     const float r0 = 1.0f / std::sqrt(float(l2));
     const double r = double(r0) * (1.5 - 0.5 * l2 * double(r0) * double(r0));
-    h.normal = l2 > 0 && std::isfinite(r) ? r * g : V3(0, 0, 0);
+    const bool unit = l2 > 0 && std::isfinite(r);
+    h.normal = V3(unit ? r * g.x : 0.0, unit ? r * g.y : 0.0, unit ? r * g.z : 0.0);
     h.t = start + double(t_embree) * t_scale;
+}
+
+// decode_hit over Embree's hits of rays begin .. begin + m (Embree's outputs m long, the
+// rays' arrays n long; see Core::decode), kept only inside the closed [t0, t1] when `check`;
+// a hit before t0 is flagged in `below` for the caller to retrace. Compiled twice (AVX2 and
+// baseline x86-64) for the reason embree_rays is, the same IEEE operations in both.
+DISPBENCH_RAY_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
+                                             const int32_t* id, const float* pu,
+                                             const float* pv, const float* pn, const float* pt,
+                                             const double* ps, const double* pk,
+                                             const double* t0, const double* t1, bool check,
+                                             int64_t begin, int64_t m, double* ot, int32_t* op,
+                                             double* ob, double* on, int32_t* om,
+                                             uint8_t* obl) {
+    const MicroIndex mi = index;
+    for (int64_t k = 0; k < m; ++k) {
+        const int64_t i = begin + k;
+        MicroHit h;
+        bool keep = id[k] >= 0 && id[k] < total;
+        obl[i] = 0;
+        if (keep) {
+            decode_hit(mi, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
+            if (check) {
+                if (h.t < t0[i]) obl[i] = 1;
+                keep = h.t >= t0[i] && h.t <= t1[i];
+            }
+        }
+        om[i] = keep ? id[k] : -1;
+        if (!keep) {
+            ot[i] = INFINITY;
+            op[i] = -1;
+            ob[2 * i] = ob[2 * i + 1] = 0.0;
+            on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
+            continue;
+        }
+        ot[i] = h.t;
+        op[i] = h.face;
+        ob[2 * i] = h.b;
+        ob[2 * i + 1] = h.c;
+        on[3 * i] = h.normal.x;
+        on[3 * i + 1] = h.normal.y;
+        on[3 * i + 2] = h.normal.z;
+    }
 }
 
 // The double hit of ray r on the plane of triangle S (the watertight test's sheared edge
