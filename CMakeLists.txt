@@ -15,9 +15,11 @@ find_package(Threads REQUIRED)
 
 # Two header-only C++ floors, included downward only: datasets/core (vectors, meshes, the
 # displacement evaluators, the level-N grid, scene arrays and their checks: what a scene is)
-# and methods/core (rays, shells, BVHs and the tracers, which include the data floor). Each
-# floor's binding helpers sit beside it in core/src; the data floor's extension gets the data
-# floor's directories alone, so an include of a method header there fails to compile.
+# and methods/core, the kit every method shares (rays, shells, BVHs, the tracer binding; it
+# includes the data floor). A method's own kernel headers sit in its folder beside bind.cpp
+# (methods/<m>/), on the include path of that method's module alone. Each floor's binding
+# helpers sit beside it in core/src; the data floor's extension gets the data floor's
+# directories alone, so an include of a method header there fails to compile.
 set(DISPBENCH_DATA_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/datasets/core/include)
 set(DISPBENCH_METHODS_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/include)
 set(DISPBENCH_DATA_BIND ${CMAKE_CURRENT_SOURCE_DIR}/datasets/core/src)
@@ -26,7 +28,9 @@ set(DISPBENCH_METHODS_BIND ${CMAKE_CURRENT_SOURCE_DIR}/methods/core/src)
 if(DISPBENCH_CPP_TESTS)
   enable_testing()
   add_executable(dispbench_core_tests tests/cpp/test_core.cpp)
-  target_include_directories(dispbench_core_tests PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE})
+  # The kernels it tests by name, from their method folders.
+  target_include_directories(dispbench_core_tests PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE}
+                             ${CMAKE_CURRENT_SOURCE_DIR}/methods/direct ${CMAKE_CURRENT_SOURCE_DIR}/methods/march)
   target_link_libraries(dispbench_core_tests PRIVATE Threads::Threads)
   target_compile_options(dispbench_core_tests PRIVATE -O1 -g -ffp-contract=off -Wall -Wextra)
   add_test(NAME core COMMAND dispbench_core_tests)
@@ -68,29 +72,33 @@ function(dispbench_module name dest floor)
 endfunction()
 
 dispbench_module(_displacement dispbench/datasets DATA datasets/displacement_bind.cpp)
-dispbench_module(_direct dispbench/methods/direct METHODS methods/direct/bind.cpp)
-dispbench_module(_pretess dispbench/methods/pretess METHODS methods/pretess/bind.cpp)
-dispbench_module(_march dispbench/methods/march METHODS methods/march/bind.cpp)
-dispbench_module(_hier dispbench/methods/hier METHODS methods/hier/bind.cpp)
-dispbench_module(_hierstore dispbench/methods/hierstore METHODS methods/hierstore/bind.cpp)
-dispbench_module(_cache dispbench/methods/cache METHODS methods/cache/bind.cpp)
 
-# The native Embree 3 baselines (embree, embreegrid, embreesubdiv), built only where Embree 3
-# with its headers is installed (Debian/Ubuntu: apt-get install libembree-dev). Without it the
-# three methods are registered as unavailable and say how to install it; everything else
-# builds and runs. Their kernels include Embree's headers and call the library: the sanitizer
-# build of the C++ unit tests (DISPBENCH_PYTHON=OFF) does not build them.
-find_package(embree 3 QUIET)
-if(embree_FOUND)
-  message(STATUS "dispbench: Embree ${embree_VERSION} found: building embree, embreegrid, embreesubdiv")
-  set(DISPBENCH_EMBREE_INCLUDE ${CMAKE_CURRENT_SOURCE_DIR}/methods/embree)
-  foreach(_m embree embreegrid embreesubdiv)
-    dispbench_module(_${_m} dispbench/methods/${_m} METHODS methods/${_m}/bind.cpp)
-    target_include_directories(_${_m} PRIVATE ${DISPBENCH_EMBREE_INCLUDE}
-                               ${CMAKE_CURRENT_SOURCE_DIR}/methods/${_m})
-    target_link_libraries(_${_m} PRIVATE embree)
-  endforeach()
-else()
-  message(STATUS "dispbench: Embree 3 not found: the methods embree, embreegrid and "
-                 "embreesubdiv are not built (install: apt-get install libembree-dev)")
-endif()
+# Every method folder with a bind.cpp is one extension, methods/<m>/bind.cpp -> module _<m>,
+# installed as dispbench.methods.<m>._<m>; no line here names a method. A folder may hold a
+# method.cmake, included just before its module is made, that sets:
+#   DISPBENCH_METHOD_ENABLED  OFF to skip the module (e.g. a system library is missing);
+#   DISPBENCH_METHOD_INCLUDE  extra include directories;
+#   DISPBENCH_METHOD_LIBS     extra libraries to link;
+#   DISPBENCH_METHOD_OPTIONS  extra compile options.
+# (the method's name is in DISPBENCH_METHOD, its folder in DISPBENCH_METHOD_DIR). CONFIGURE_DEPENDS
+# re-runs the glob at build time, so a new folder is picked up without a fresh configure.
+file(GLOB _dispbench_binds CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/methods/*/bind.cpp)
+foreach(_bind IN LISTS _dispbench_binds)
+  get_filename_component(DISPBENCH_METHOD_DIR ${_bind} DIRECTORY)
+  get_filename_component(DISPBENCH_METHOD ${DISPBENCH_METHOD_DIR} NAME)
+  set(DISPBENCH_METHOD_ENABLED ON)
+  set(DISPBENCH_METHOD_INCLUDE "")
+  set(DISPBENCH_METHOD_LIBS "")
+  set(DISPBENCH_METHOD_OPTIONS "")
+  if(EXISTS ${DISPBENCH_METHOD_DIR}/method.cmake)
+    include(${DISPBENCH_METHOD_DIR}/method.cmake)
+  endif()
+  if(NOT DISPBENCH_METHOD_ENABLED)
+    continue()
+  endif()
+  set(_target _${DISPBENCH_METHOD})
+  dispbench_module(${_target} dispbench/methods/${DISPBENCH_METHOD} METHODS ${_bind})
+  target_include_directories(${_target} PRIVATE ${DISPBENCH_METHOD_DIR} ${DISPBENCH_METHOD_INCLUDE})
+  target_link_libraries(${_target} PRIVATE ${DISPBENCH_METHOD_LIBS})
+  target_compile_options(${_target} PRIVATE ${DISPBENCH_METHOD_OPTIONS})
+endforeach()

@@ -5,7 +5,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 SUITE  ?= default
-SOURCES := $(shell find dispbench harness methods datasets -name '*.py' -o -name '*.cpp' -o -name '*.hpp') \
+SOURCES := $(shell find dispbench harness methods datasets -name '*.py' -o -name '*.cpp' -o -name '*.hpp' -o -name '*.cmake') \
            CMakeLists.txt pyproject.toml
 
 .PHONY: setup test test-slow lint bench figures clean

@@ -6,7 +6,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "dispbench/cache.hpp"
+#include "cache.hpp"
 #include "shell_kernel.hpp"
 
 using namespace dispbench;

@@ -1,6 +1,6 @@
 // dispbench.methods.direct._direct: the direct column traversal (direct.hpp) bound through
 // the one tracer binding (tracer_binding.hpp).
-#include "dispbench/direct.hpp"
+#include "direct.hpp"
 #include "shell_kernel.hpp"
 
 using namespace dispbench;

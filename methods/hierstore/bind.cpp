@@ -1,6 +1,6 @@
 // dispbench.methods.hierstore._hierstore: hier's traversal (hier.hpp) over the level-N grid
 // heights kept from the build, bound through the one tracer binding (tracer_binding.hpp).
-#include "hier_kernel.hpp"
+#include "../hier/hier_kernel.hpp"
 
 using namespace dispbench;
 

@@ -1,6 +1,6 @@
 // dispbench.methods.march._march: the fixed-step ray march (march.hpp) bound through the one
 // tracer binding (tracer_binding.hpp).
-#include "dispbench/march.hpp"
+#include "march.hpp"
 #include "shell_kernel.hpp"
 
 using namespace dispbench;

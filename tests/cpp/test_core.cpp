@@ -15,8 +15,8 @@
 
 #include "dispbench/checks.hpp"
 #include "dispbench/bvh.hpp"
-#include "dispbench/direct.hpp"
-#include "dispbench/march.hpp"
+#include "direct.hpp"
+#include "march.hpp"
 
 using namespace dispbench;
 

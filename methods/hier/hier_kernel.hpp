@@ -4,7 +4,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "dispbench/hier.hpp"
+#include "hier.hpp"
 #include "tracer_binding.hpp"
 
 namespace dispbench::bind {

@@ -20,8 +20,8 @@
 #include <cmath>
 
 #include "dispbench/grid.hpp"
+#include "dispbench/shell_scene.hpp"
 #include "hull_search.hpp"
-#include "shell_scene.hpp"
 
 namespace dispbench {
 

@@ -28,10 +28,10 @@
 #include <utility>
 #include <vector>
 
-#include "bvh.hpp"
+#include "dispbench/bvh.hpp"
 #include "dispbench/grid.hpp"
-#include "ray.hpp"
-#include "tessellate.hpp"
+#include "dispbench/ray.hpp"
+#include "dispbench/tessellate.hpp"
 
 namespace dispbench {
 

@@ -27,7 +27,7 @@
 #include <cmath>
 #include <cstdint>
 
-#include "shell_scene.hpp"
+#include "dispbench/shell_scene.hpp"
 
 namespace dispbench {
 

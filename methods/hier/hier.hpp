@@ -47,7 +47,7 @@
 #include <vector>
 
 #include "dispbench/adjacency.hpp"
-#include "bvh.hpp"
+#include "dispbench/bvh.hpp"
 #include "dispbench/grid.hpp"
 #include "dispbench/mesh.hpp"
 #include "dispbench/parallel.hpp"

@@ -22,7 +22,7 @@
 #include <cmath>
 
 #include "dispbench/grid.hpp"
-#include "ray.hpp"
+#include "dispbench/ray.hpp"
 
 namespace dispbench {
 

@@ -30,7 +30,7 @@
 #include <vector>
 
 #include "face_bvh.hpp"
-#include "shell_scene.hpp"
+#include "dispbench/shell_scene.hpp"
 
 namespace dispbench {
 
