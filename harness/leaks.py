@@ -13,7 +13,8 @@ extensions and the Python sources of the data floor, of ``methods/*.py`` and of 
 method); a row traced by other code is started again, never topped up, and a change to one
 method retraces only that method's rows.
 ``<results>/leaks.md`` is rewritten from those files after every row. A configuration that
-cannot be built (pretess's memory guard) becomes a row saying so.
+cannot be built (a method's memory guard) becomes a row saying so. The methods traced by
+default are those declaring ``leak_benchmark`` (``Method``; harness/declared.py).
 """
 
 from __future__ import annotations
@@ -34,7 +35,6 @@ from .cli_common import add_plugin_option, positive_int
 
 SCENES = ("icosphere", "icosphere-smooth", "bumpy", "pottery")
 LEVELS: tuple[int | str, ...] = (1, 4, 37, 100, 1000, "random")
-METHODS = ("direct", "hier", "hierstore", "pretess", "march", "embree", "embreegrid")
 CHUNK = 100_000
 # Random per-face levels: uniform in [1, RANDOM_N_MAX], seeded by the scene name.
 RANDOM_N_MAX = 64
@@ -56,10 +56,10 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
     Python (``methods/*.py`` but the registry and the package's ``__init__``, which only map
     names to classes and decide no answer, so that adding a method retraces nothing) and the
     method's own folder (its Python and extension) and those of the classes it derives from
-    (hierstore is hier's traversal), plus pretess's folder for the vertices
-    family (its tessellation makes the rays). Git state is not enough: a wheel install has
-    none, and a rebuild with other flags changes answers too. Per method, so a change to one
-    method retraces only its rows."""
+    (a method deriving from another's class runs that one's traversal), plus the folder of
+    the tessellator that makes the vertices family's rays (``_tessellator``). Git state is
+    not enough: a wheel install has none, and a rebuild with other flags changes answers too.
+    Per method, so a change to one method retraces only its rows."""
     import importlib
     import pkgutil
     import sys
@@ -67,7 +67,8 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
     methods = importlib.import_module("..methods", __package__)
     datasets = importlib.import_module("..datasets", __package__)
     own = _method_folders(method)
-    own += ["pretess"] if family == "vertices" and "pretess" not in own else []
+    tess = _tessellator().__name__.split(".")[-2]  # <methods>.<folder>.<extension>
+    own += [tess] if family == "vertices" and tess not in own else []
     prefixes = [datasets.__name__ + "."] + [f"{methods.__name__}.{m}." for m in own]
     for pkg in [datasets] + [importlib.import_module(f"{methods.__name__}.{m}") for m in own]:
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
@@ -89,6 +90,22 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
             h.update(p.name.encode())
             h.update(p.read_bytes())
     return h.hexdigest()[:12]
+
+
+def default_methods() -> list[str]:
+    """The methods ``dispbench leaks`` traces without ``--method``: every registered method
+    declaring ``leak_benchmark``."""
+    from .declared import leak_methods
+
+    return leak_methods()
+
+
+def _tessellator() -> Any:
+    """The extension whose ``tessellate`` makes the vertices family's rays: the welded
+    level-N tessellation in float32, the points the pre-tessellated triangles share."""
+    from ..methods.pretess import _pretess
+
+    return _pretess
 
 
 def _method_folders(method: str) -> list[str]:
@@ -116,15 +133,14 @@ def row_key(scene: str, level: int | str, method: str, family: str = "uniform") 
 
 
 def _vertex_targets(sc: Any, levels: Any, limit: int) -> np.ndarray | None:
-    """Up to ``limit`` vertices of the welded level-N tessellation (pretess's float32 points,
-    seeded sample), or None when the tessellation would exceed the cap."""
+    """Up to ``limit`` vertices of the welded level-N tessellation (``_tessellator``'s float32
+    points, seeded sample), or None when the tessellation would exceed the cap."""
     from ..methods.base import core_tracer_args, per_face_level
-    from ..methods.pretess import _pretess
 
     lv = per_face_level(levels, sc.num_faces)
     if int(np.sum(lv.astype(np.int64) ** 2)) > VERTEX_FAMILY_MAX_TRIANGLES:
         return None
-    v = _pretess.tessellate(**core_tracer_args(sc, lv), threads=2)["vertices"]
+    v = _tessellator().tessellate(**core_tracer_args(sc, lv), threads=2)["vertices"]
     v = v.astype(np.float64)
     if len(v) > limit:
         v = v[np.random.default_rng(11).choice(len(v), limit, replace=False)]
@@ -152,7 +168,6 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
     ``family``: uniform directions, or rays through the level-N grid vertices."""
     from ..methods.memory import InsufficientMemoryError
-    from ..methods.pretess import PretessMemoryError
     from .api import method, scene
 
     path = out / f"{row_key(scene_name, level, method_name, family)}.json"
@@ -185,7 +200,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     t0 = time.perf_counter()
     try:
         m.prepare(sc)
-    except (PretessMemoryError, InsufficientMemoryError) as e:
+    except InsufficientMemoryError as e:  # every method's guard raises a subclass
         row.update(status="refused", reason=f"memory guard: {e}")
         _write(path, row)
         bar.update(rays)
@@ -257,11 +272,14 @@ def check_closed(sc: Any, name: str) -> None:
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    """Every scene, level and method of the command line, before any row runs."""
+    """Every scene, level and method of the command line, before any row runs (no
+    ``--method``: ``default_methods()``)."""
     from ..datasets.validation import MAX_LEVEL, check_int
     from ..methods import registry
     from .api import scene
 
+    if args.method is None:
+        args.method = default_methods()
     for m in args.method:
         registry.get(m)  # ValueError listing the known methods
     for lv in args.N:
@@ -312,8 +330,8 @@ def add_parser(sub: Any) -> None:
                    help=f"closed scenes (default: {' '.join(SCENES)})")
     s.add_argument("--N", nargs="+", type=_level, default=list(LEVELS),
                    help="levels (ints, or 'random' for random per-face N)")
-    s.add_argument("--method", nargs="+", default=list(METHODS),
-                   help=f"methods (default: {' '.join(METHODS)})")
+    s.add_argument("--method", nargs="+", default=None,
+                   help="methods (default: every method declaring leak_benchmark)")
     s.add_argument("--family", nargs="+", default=list(FAMILIES), choices=FAMILIES,
                    help="uniform directions, and/or rays through the grid vertices")
     s.add_argument("--threads", type=positive_int("--threads", lo=0), default=2,

@@ -1,5 +1,7 @@
 """Markdown tables and the results README, generated from ``results/runs.csv`` (and, for the
-direct/pretess agreement, from the raw per-ray outputs). Never runs a benchmark."""
+agreement of the reference method with the reference baseline, from the raw per-ray outputs).
+Never runs a benchmark. Which methods a table sets against which is what they declare
+(``Method.crossover_role``, read through harness/declared.py); no method is named here."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from . import labels, metrics, results
+from . import declared, labels, metrics, results
 from .results import fmt, read_rows, reference_of_raw, save_text_atomic
 from .tables_cache import cache_table
 from .units import bytes_per_micro_triangle, human_bytes
@@ -26,7 +28,8 @@ NUMERIC = ("knob_value", "n_rays", "threads", "cores", "build_s", "trace_s_media
            "mean_steps", "mean_shells")
 _SHORT = {"ok": None, "out of memory": "OOM", "timeout": "timeout", "error": "error",
           "crashed": "crashed"}
-# Speed ratios quoted in the README (direct vs pretess, 1 thread, primary rays).
+# Speed ratios quoted in the README (each displaced method vs each baseline, 1 thread,
+# primary rays).
 HEADLINE_N = (16, 64, 256)
 # A sentence may call one method faster only from rows with at least this many rays.
 MIN_RAYS_FOR_SPEED_CLAIM = 10_000
@@ -302,12 +305,15 @@ def speed_verdict(a: pd.Series, b: pd.Series) -> tuple[str | None, str]:
     return NO_DIFFERENCE, "repeat ranges overlap"
 
 
-def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
+def crossover_rows(df: pd.DataFrame, fast: str | None = None, slow: str | None = None
                    ) -> list[dict[str, Any]]:
     """Per scene, ray set and thread count: the speed verdict (``speed_verdict``) of ``fast``
     against ``slow`` at each swept N where both ran, the smallest swept N from which ``fast``
     is measurably faster at every larger such N, the N at which ``slow`` first ran out of
-    memory, and the ratios of median trace times."""
+    memory, and the ratios of median trace times. ``fast`` and ``slow`` default to
+    ``declared.reference_pair()``."""
+    ref_fast, ref_slow = declared.reference_pair()
+    fast, slow = fast or ref_fast, slow or ref_slow
     out = []
     for (sc, rs, th), sub in df.groupby(["scene_label", "rayset_label", "threads"], sort=True):
         a = sub[sub["method_label"] == fast].drop_duplicates("knob_value").set_index("knob_value")
@@ -339,44 +345,59 @@ def crossover_rows(df: pd.DataFrame, fast: str = "direct", slow: str = "pretess"
     return out
 
 
-# The methods the crossover table sets against pretess, each where it has rows.
-CROSSOVER_METHODS = ("direct", "hier", "hierstore", "march")
+def _and(names: Sequence[str]) -> str:
+    """'a', 'a and b', 'a, b and c'."""
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
+def _with_rows(df: pd.DataFrame, names: Sequence[str]) -> list[str]:
+    """The methods of ``names`` with rows in ``df``, in that order."""
+    have = set(df["method_label"]) if "method_label" in df.columns else set()
+    return [m for m in names if m in have]
 
 
 def crossover_table(df: pd.DataFrame) -> str:
-    """The crossover table: where direct, hier and march each overtake pretess, and where
-    pretess stops fitting."""
+    """The crossover tables: where each displaced-surface method overtakes each baseline
+    (``crossover_role``), and where the baseline stops fitting; one table per baseline with
+    rows (the reference baseline's when none has)."""
+    slows = _with_rows(df, declared.baselines()) or [declared.reference_pair()[1]]
+    return "\n".join(_crossover_table(df, slow) for slow in slows)
+
+
+def _crossover_table(df: pd.DataFrame, slow: str) -> str:
+    """The crossover table of every displaced-surface method against ``slow``."""
+    fasts = declared.displaced_methods()
     rows = []
-    for fast in CROSSOVER_METHODS:
-        for c in crossover_rows(df, fast):
+    for fast in fasts:
+        for c in crossover_rows(df, fast, slow):
             claims = {v[0] for v in c["verdict"].values()} - {NO_CLAIM}
             cross = (f"N >= {c['crossover']}" if c["crossover"] is not None
                      else "at no swept N" if claims else "no claim" if c["levels"] else "n/a")
             oom = (f"N = {c['oom']}" if c["oom"] is not None
                    else f"fits to N = {c['max_fit']}" if c["max_fit"] is not None else "n/a")
             ratios = ", ".join(f"N={lv}: {g(r)}" for lv, r in c["ratio"].items())
-            verdicts = "; ".join(f"N={lv}: {_verdict_word(v, fast)}"
+            verdicts = "; ".join(f"N={lv}: {_verdict_word(v, fast, slow)}"
                                  for lv, v in c["verdict"].items())
             rows.append([fast, c["scene"], c["rayset"], c["threads"], cross, oom, ratios,
                          verdicts])
-    head = ("# Crossover: direct, hier and march vs pretess\n\n"
+    shown = _with_rows(df, fasts) or fasts
+    head = (f"# Crossover: {_and(shown)} vs {slow}\n\n"
             "verdict = which method traced measurably faster at that N: both rows ok on the "
             f"same >= {MIN_RAYS_FOR_SPEED_CLAIM:,} rays with hits, and the ranges of their "
             "repeat times (trace_s_min to trace_s_max) apart; overlapping ranges = no "
-            "measurable difference; otherwise no claim, with the reason. beats pretess "
+            f"measurable difference; otherwise no claim, with the reason. beats {slow} "
             "= smallest swept N from which the method is measurably faster at every larger "
-            "swept N where both ran (same threads). ratio = pretess median time / the "
-            "method's median time. pretess out of memory = smallest N where pretess refused "
+            f"swept N where both ran (same threads). ratio = {slow} median time / the "
+            f"method's median time. {slow} out of memory = smallest N where {slow} refused "
             "or was killed for memory.\n\n")
     if not rows:
-        return head + ("No scene has rows of pretess and of one of "
-                       f"{', '.join(CROSSOVER_METHODS)} yet.\n")
-    return head + md_table(["method", "scene", "rays", "threads", "beats pretess",
-                            "pretess out of memory", "ratio by N", "verdict by N"], rows)
+        return head + (f"No scene has rows of {slow} and of one of "
+                       f"{', '.join(fasts)} yet.\n")
+    return head + md_table(["method", "scene", "rays", "threads", f"beats {slow}",
+                            f"{slow} out of memory", "ratio by N", "verdict by N"], rows)
 
 
-def _verdict_word(v: tuple[str | None, str], first: str = "direct",
-                  second: str = "pretess") -> str:
+def _verdict_word(v: tuple[str | None, str], first: str, second: str) -> str:
     kind, why = v
     if kind == FIRST:
         return f"{first} faster"
@@ -387,9 +408,13 @@ def _verdict_word(v: tuple[str | None, str], first: str = "direct",
     return f"no claim ({why})"
 
 
-def speed_sentence(c: dict[str, Any], first: str = "direct", second: str = "pretess") -> str:
+def speed_sentence(c: dict[str, Any], first: str | None = None, second: str | None = None
+                   ) -> str:
     """One evidence-backed sentence about a crossover row: which method is measurably faster
-    at which N, or that there is no measurable difference, or why nothing is claimed."""
+    at which N, or that there is no measurable difference, or why nothing is claimed
+    (``first`` and ``second`` default to ``declared.reference_pair()``)."""
+    ref_first, ref_second = declared.reference_pair()
+    first, second = first or ref_first, second or ref_second
     by: dict[str, list[str]] = {}
     for lv, v in c["verdict"].items():
         by.setdefault(_verdict_word(v, first, second), []).append(str(lv))
@@ -408,13 +433,16 @@ def speed_sentence(c: dict[str, Any], first: str = "direct", second: str = "pret
     return "; ".join(parts) if parts else "no comparable rows"
 
 
-def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
-                   b: str = "pretess", cache_dir: Path = Path(".cache"),
+def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str | None = None,
+                   b: str | None = None, cache_dir: Path = Path(".cache"),
                    skipped: dict[str, int] | None = None, raw_dir: Path | None = None
                    ) -> list[list[Any]]:
-    """Ray-by-ray agreement of ``a`` and ``b`` at equal N, from their raw outputs. Pairs that
-    cannot be compared (a raw output or the cached reference missing, or a file that cannot
-    be read) are counted by reason into ``skipped``, the unreadable ones with a warning."""
+    """Ray-by-ray agreement of ``a`` and ``b`` (default: ``declared.reference_pair()``) at
+    equal N, from their raw outputs. Pairs that cannot be compared (a raw output or the
+    cached reference missing, or a file that cannot be read) are counted by reason into
+    ``skipped``, the unreadable ones with a warning."""
+    ref_a, ref_b = declared.reference_pair()
+    a, b = a or ref_a, b or ref_b
     rows = []
     skipped = {} if skipped is None else skipped
     ok = df[df["status"] == "ok"]
@@ -453,8 +481,10 @@ def agreement_rows(df: pd.DataFrame, results_dir: Path, a: str = "direct",
 
 def agreement_table(df: pd.DataFrame, results_dir: Path, cache_dir: Path = Path(".cache"),
                     raw_dir: Path | None = None) -> str:
-    """direct vs pretess at equal N, ray by ray; pairs that cannot be compared are counted."""
-    head = ("# Agreement of direct with pretess at equal N (raw per-ray outputs)\n\n"
+    """The reference method against the reference baseline (``declared.reference_pair()``)
+    at equal N, ray by ray; pairs that cannot be compared are counted."""
+    a, b = declared.reference_pair()
+    head = (f"# Agreement of {a} with {b} at equal N (raw per-ray outputs)\n\n"
             "Both intersect the same level-N micro-surface, so they should agree ray by ray. "
             "t diff relative to scene size, on rays both hit.\n\n")
     skipped: dict[str, int] = {}
@@ -508,7 +538,9 @@ def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
     def add(claim: str, paper: str, ours: str, sub: pd.DataFrame) -> None:
         rows.append([claim, paper, ours, f"`{_cmd_of(sub, results_dir)}`"])
 
-    d = ok[ok["method"] == "direct"]
+    ref, base = declared.reference_pair()
+    model = declared.memory_model()[0]
+    d = ok[ok["method"] == ref]
     per_scene = []
     for sc, sub in d.groupby("scene_label"):
         if not sub["knob_value_num"].notna().any():
@@ -519,12 +551,12 @@ def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
         ns = f"N = {g(nlo)}" if nlo == nhi else f"N = {g(nlo)} to {g(nhi)}"
         per_scene.append(f"{sc}: {span} for {ns}")
     if per_scene:
-        add("direct stores nothing per micro-triangle", "zero storage beyond the base mesh",
+        add(f"{ref} stores nothing per micro-triangle", "zero storage beyond the base mesh",
             "; ".join(per_scene), d)
     bpt_median, bpt_source = bytes_per_micro_triangle(df)
-    if (ok["method"] == "pretess").any():
+    if (ok["method"] == model).any():
         add("pre-tessellation memory grows as N^2 per base triangle", "(stated, not measured)",
-            bpt_source, ok[ok["method"] == "pretess"])
+            bpt_source, ok[ok["method"] == model])
     cross = crossover_rows(df)
     if cross:
         def kinds(c: dict[str, Any]) -> set[str | None]:
@@ -539,9 +571,9 @@ def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
         parts = []
         if claimed:
             parts.append(f"of {len(claimed)} (scene, ray set, threads) cases with evidence, "
-                         f"pretess measurably faster at every compared N in {len(pt_all)}")
+                         f"{base} measurably faster at every compared N in {len(pt_all)}")
         if faster:
-            parts.append(f"direct measurably faster in {', '.join(faster)}")
+            parts.append(f"{ref} measurably faster in {', '.join(faster)}")
         if same:
             parts.append(f"no measurable difference at some N in {len(same)}")
         if len(cross) > len(claimed):
@@ -549,25 +581,25 @@ def claims_table(df: pd.DataFrame, results_dir: Path | str = "results") -> str:
                          f"cases (fewer than {MIN_RAYS_FOR_SPEED_CLAIM:,} rays, no hits, a "
                          "single repeat or no recorded spread; see tables/crossover.md)")
         if oom:
-            parts.append(f"pretess out of memory on {', '.join(oom)}")
+            parts.append(f"{base} out of memory on {', '.join(oom)}")
         text = "; ".join(parts)
         add("pre-tessellation is faster when the displaced geometry is small",
-            "(expected, not measured)", text, ok[ok["method"].isin(("direct", "pretess"))])
-    for sc, pot in ok[(ok["scene"] == "pottery") & (ok["method"] == "direct")].groupby(
+            "(expected, not measured)", text, ok[ok["method"].isin((ref, base))])
+    for sc, pot in ok[(ok["scene"] == "pottery") & (ok["method"] == ref)].groupby(
             "scene_label"):
         at80 = pot[pot["knob_value_num"] == 80]
         r = (at80 if len(at80) else pot).sort_values("micro_triangles").iloc[-1]
         add("pottery: 4,680 base triangles at N = 80, about 30 million micro-triangles",
             "4,680 x 80^2 = 30.0 M",
             f"{sc}: {g(r['micro_triangles'])} micro-triangles in "
-            f"{human_bytes(r['memory_bytes'])} (direct, N = {r['knob_value']})", pot)
-    for sc, ter in ok[(ok["scene"] == "terrain") & (ok["method"] == "direct")].groupby(
+            f"{human_bytes(r['memory_bytes'])} ({ref}, N = {r['knob_value']})", pot)
+    for sc, ter in ok[(ok["scene"] == "terrain") & (ok["method"] == ref)].groupby(
             "scene_label"):
         r = ter.sort_values("micro_triangles").iloc[-1]
         add("terrain: about 110,000 base triangles, N up to 3,162, about 10^12 potential "
             "micro-triangles (100 TB if stored)", "110,000 triangles; N <= 3,162",
             f"{sc}: {g(r['micro_triangles'])} micro-triangles represented in "
-            f"{human_bytes(r['memory_bytes'])} (direct, per-face N); storing them would need "
+            f"{human_bytes(r['memory_bytes'])} ({ref}, per-face N); storing them would need "
             f"{human_bytes(r['micro_triangles'] * bpt_median)} ({bpt_source})", ter)
     head = "## The paper's claims beside ours\n\n"
     if not rows:
@@ -649,23 +681,25 @@ def readme(df: pd.DataFrame, results_dir: Path | str = "results",
         "## Headline: primary rays, 1 thread\n",
         headline(df),
     ]
-    for fast in CROSSOVER_METHODS:
-        cr = [c for c in crossover_rows(df, fast)
-              if c["rayset"].startswith("primary") and c["threads"] == 1]
-        if cr:
-            lines.append(f"\n## {fast} vs pretess (primary rays, 1 thread)\n")
-        for c in cr:
-            rat = ", ".join(f"N={lv}: {g(c['ratio'][lv])}" for lv in c["ratio"]
-                            if str(lv).isdigit() and int(lv) in HEADLINE_N)
-            lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c, fast)}"
-                         + (f"; pretess/{fast} median time {rat}" if rat else ""))
+    for slow in _with_rows(df, declared.baselines()):
+        for fast in declared.displaced_methods():
+            cr = [c for c in crossover_rows(df, fast, slow)
+                  if c["rayset"].startswith("primary") and c["threads"] == 1]
+            if cr:
+                lines.append(f"\n## {fast} vs {slow} (primary rays, 1 thread)\n")
+            for c in cr:
+                rat = ", ".join(f"N={lv}: {g(c['ratio'][lv])}" for lv in c["ratio"]
+                                if str(lv).isdigit() and int(lv) in HEADLINE_N)
+                lines.append(f"- {c['scene']}, {c['rayset']}: {speed_sentence(c, fast, slow)}"
+                             + (f"; {slow}/{fast} median time {rat}" if rat else ""))
     del ok
     lines += ["", claims_table(df, results_dir), "",
               "Figures (paper and comparison plots): [figures/README.md](figures/README.md), "
               f"regenerated by `{figures_command(results_dir)}`.", "", "## Tables\n",
               "- [speed](tables/speed.md), [build time](tables/build.md), "
               "[memory](tables/memory.md), [accuracy](tables/accuracy.md), "
-              "[crossover](tables/crossover.md), [direct vs pretess](tables/agreement.md)",
+              "[crossover](tables/crossover.md), "
+              f"[{' vs '.join(declared.reference_pair())}](tables/agreement.md)",
               "- every row with its environment: [runs.csv](runs.csv); raw per-ray outputs in "
               "`raw/` (git-ignored: `make bench` writes them; `dispbench bench "
               "--recompute-metrics` rescores from them)", ""]

@@ -1,8 +1,10 @@
-"""The geometry-cache table (``results/tables/cache.md``): the ``cache`` method's hit rate,
-tessellations per 1,000 rays, speed and peak bytes per (budget, ray order), beside ``direct``,
-``pretess`` and ``march`` on the same rays, against the warm unlimited cache (kept 100 %) of
-the same rays, and the anchor of issue 27: the warm cache holding every face against pretess.
-Read from runs.csv; never runs a benchmark.
+"""The geometry-cache table (``results/tables/cache.md``): the geometry-cache method's hit
+rate, tessellations per 1,000 rays, speed and peak bytes per (budget, ray order), beside its
+declared ``references`` on the same rays, against the warm unlimited cache (kept 100 %) of the
+same rays, and the anchor of issue 27: the warm cache holding every face against the baseline
+among its references. The method is the first registered one declaring ``references``
+(``Method``; harness/declared.py); "x <displaced>" is its first displaced-surface reference,
+"x <baseline>" its first baseline. Read from runs.csv; never runs a benchmark.
 
 A row's budget is its ``budget_fraction`` (of the whole tessellation's bytes) or its
 ``budget_mb``; its order is the ray set's ``order`` (or that of the primary rays it derives
@@ -17,7 +19,26 @@ from typing import Any
 
 import pandas as pd
 
-REFERENCES = ("direct", "pretess", "march")
+from . import declared
+
+
+def subject() -> tuple[str, tuple[str, ...], str, str] | None:
+    """(the cache method, its references, its first displaced-surface reference, its first
+    baseline reference), or None when no registered method declares references."""
+    names = declared.with_references()
+    if not names:
+        return None
+    m = names[0]
+    refs = tuple(declared.declared(m, "references", ()))
+
+    def first(role: str) -> str:
+        of = [r for r in refs if declared.declared(r, "crossover_role") == role]
+        if not of:
+            raise ValueError(f"{m}.references: {refs} holds no {role} method, which the cache "
+                             "table sets it against")
+        return of[0]
+
+    return m, refs, first(declared.DISPLACED), first(declared.BASELINE)
 
 
 def _json(s: Any) -> dict[str, Any]:
@@ -66,22 +87,25 @@ def budget_of(params: Any) -> tuple[float, str]:
 
 
 def cache_frame(df: pd.DataFrame) -> pd.DataFrame:
-    """The ok rows of cache and its references, with order, rays, budget and cache columns."""
-    if df.empty or "method" not in df.columns:
+    """The ok rows of the cache method and its references, with order, rays, budget and
+    cache columns."""
+    sub = subject()
+    if df.empty or "method" not in df.columns or sub is None:
         return pd.DataFrame()
-    ok = df[(df["status"] == "ok") & df["method"].isin(("cache", *REFERENCES))].copy()
-    if ok.empty or not (ok["method"] == "cache").any():
+    cm, refs = sub[0], sub[1]
+    ok = df[(df["status"] == "ok") & df["method"].isin((cm, *refs))].copy()
+    if ok.empty or not (ok["method"] == cm).any():
         return pd.DataFrame()
     ok["order"] = [ray_order(p) for p in ok["rayset_params"]]
     ok["rays"] = [rays_label(r, p) for r, p in zip(ok["rayset"], ok["rayset_params"],
                                                     strict=True)]
     ok["N"] = pd.to_numeric(ok["knob_value"], errors="coerce")
     ok["mrays"] = pd.to_numeric(ok["mrays_per_s"], errors="coerce")
-    b = [budget_of(p) if m == "cache" else (math.nan, "") for m, p in
+    b = [budget_of(p) if m == cm else (math.nan, "") for m, p in
          zip(ok["method"], ok["params"], strict=True)]
     ok["budget_key"] = [k for k, _ in b]
     ok["budget"] = [lab for _, lab in b]
-    ok["start"] = [cache_start(p) if m == "cache" else "" for m, p in
+    ok["start"] = [cache_start(p) if m == cm else "" for m, p in
                    zip(ok["method"], ok["params"], strict=True)]
     stats = [_json(s) for s in ok["stats"]] if "stats" in ok.columns else [{}] * len(ok)
     for k in ("tessellations", "evictions", "peak_bytes", "tess_share", "tess_ns_per_tri"):
@@ -107,12 +131,13 @@ def _fmt(v: Any, spec: str) -> str:
     return "-" if math.isnan(f) else format(f, spec)
 
 
-def below_direct(ok: pd.DataFrame) -> list[dict[str, Any]]:
-    """Every cache configuration slower than direct on the same scene, N, rays and threads."""
+def below_reference(ok: pd.DataFrame, cm: str, disp: str) -> list[dict[str, Any]]:
+    """Every configuration of the cache method ``cm`` slower than ``disp`` on the same scene,
+    N, rays and threads."""
     out = []
-    cache = ok[ok["method"] == "cache"]
+    cache = ok[ok["method"] == cm]
     key = ["scene_label", "N", "rays", "order", "threads"]
-    ref = ok[ok["method"] == "direct"].groupby(key)["mrays"].median()
+    ref = ok[ok["method"] == disp].groupby(key)["mrays"].median()
     for _, r in cache.iterrows():
         k = tuple(r[c] for c in key)
         if k in ref.index and r["mrays"] < ref[k]:
@@ -127,35 +152,37 @@ def _warm_full(cache_rows: pd.DataFrame) -> pd.Series:
     return w.groupby("order")["mrays"].median()
 
 
-def anchor_rows(ok: pd.DataFrame) -> list[dict[str, Any]]:
-    """The warm cache holding every face (kept, 100 %) beside pretess and direct on the same
-    scene, N, rays, order and threads: issue 27's anchor (within 10 % of pretess)."""
+def anchor_rows(ok: pd.DataFrame, cm: str, disp: str, base: str) -> list[dict[str, Any]]:
+    """The warm cache holding every face (kept, 100 %) beside ``base`` and ``disp`` on the
+    same scene, N, rays, order and threads: issue 27's anchor (within 10 % of ``base``).
+    Keys ``cache``, ``baseline`` and ``displaced`` hold their Mrays/s."""
     out = []
     key = ["scene_label", "N", "rays", "order", "threads"]
-    med = ok[ok["method"].isin(("pretess", "direct"))].groupby(["method", *key])["mrays"].median()
-    warm = ok[(ok["method"] == "cache") & (ok["start"] == "kept") & (ok["budget_key"] == 1.0)]
+    med = ok[ok["method"].isin((base, disp))].groupby(["method", *key])["mrays"].median()
+    warm = ok[(ok["method"] == cm) & (ok["start"] == "kept") & (ok["budget_key"] == 1.0)]
     for k, g in warm.groupby(key, sort=True):
-        p = med.get(("pretess", *k), math.nan)
+        p = med.get((base, *k), math.nan)
         out.append({**dict(zip(key, k, strict=True)), "cache": g["mrays"].median(),
-                    "pretess": p, "direct": med.get(("direct", *k), math.nan)})
+                    "baseline": p, "displaced": med.get((disp, *k), math.nan)})
     return out
 
 
-def anchor_section(ok: pd.DataFrame) -> list[str]:
+def anchor_section(ok: pd.DataFrame, cm: str, disp: str, base: str) -> list[str]:
     """Markdown: the anchor rows, and the small cache (kept, tiles, 25 %) against the warm
     unlimited one, beside Benthin et al. 2015's 91 %."""
-    rows = anchor_rows(ok)
-    lines = ["## Anchor: the warm cache holding every face against pretess", ""]
+    rows = anchor_rows(ok, cm, disp, base)
+    lines = [f"## Anchor: the warm cache holding every face against {base}", ""]
     if not rows:
-        return lines + ["No kept 100 % cache rows yet (the `cache` suite's anchor sweep).", ""]
-    lines += ["| scene | N | rays | order | threads | pretess Mrays/s | direct | "
-              "cache (warm, everything cached) | cache / pretess |",
+        return lines + [f"No kept 100 % cache rows yet (the `{cm}` suite's anchor sweep).", ""]
+    lines += [f"| scene | N | rays | order | threads | {base} Mrays/s | {disp} | "
+              f"{cm} (warm, everything cached) | {cm} / {base} |",
               "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scene_label']} | {r['N']:g} | {r['rays']} | {r['order']} | "
-                     f"{r['threads']} | {_fmt(r['pretess'], '.3f')} | {_fmt(r['direct'], '.3f')} | "
-                     f"{_fmt(r['cache'], '.3f')} | {_fmt(r['cache'] / r['pretess'], '.2f')} |")
-    c = ok[(ok["method"] == "cache") & (ok["start"] == "kept") & (ok["order"] == "tiles")]
+                     f"{r['threads']} | {_fmt(r['baseline'], '.3f')} | "
+                     f"{_fmt(r['displaced'], '.3f')} | {_fmt(r['cache'], '.3f')} | "
+                     f"{_fmt(r['cache'] / r['baseline'], '.2f')} |")
+    c = ok[(ok["method"] == cm) & (ok["start"] == "kept") & (ok["order"] == "tiles")]
     small = []
     for (sc, N, rays, th), g in c.groupby(["scene_label", "N", "rays", "threads"], sort=True):
         full = g[g["budget_key"] == 1.0]["mrays"].median()
@@ -173,11 +200,14 @@ def cache_table(df: pd.DataFrame) -> str:
     """Markdown: one section per (scene, N, rays, threads); budgets x orders as rows."""
     ok = cache_frame(df)
     lines = ["# Geometry cache: budget x ray order", ""]
-    if ok.empty:
-        return "\n".join(lines + ["No `cache` rows yet: run `dispbench bench --suite cache` "
+    sub = subject()
+    if ok.empty or sub is None:
+        cm = sub[0] if sub is not None else "geometry-cache"
+        return "\n".join(lines + [f"No `{cm}` rows yet: run `dispbench bench --suite {cm}` "
                                   "(or `make bench`, whose default suite holds a slice).", ""])
+    cm, refs, disp, base = sub
     lines += [
-        "`cache` tessellates a face on the first ray that reaches its shell box and keeps it "
+        f"`{cm}` tessellates a face on the first ray that reaches its shell box and keeps it "
         "in an LRU cache of whole faces bounded by the budget (a percentage of the whole "
         "tessellation's bytes, or MB); every trace starts with an empty cache. Hit rate = "
         "1 - tessellations / faces reached; tessellations and evictions per 1,000 rays; "
@@ -185,49 +215,49 @@ def cache_table(df: pd.DataFrame) -> str:
         "fraction of trace time spent tessellating. Start `kept`: the cache is carried from one "
         "trace to the next (`keep = true`), so the timed traces start from the warm-up's "
         "cache (a renderer's next frame). The reference methods trace the same rays "
-        "(Mrays/s, median of the repeats). x pretess: against `pretess` on the same rays; "
+        f"(Mrays/s, median of the repeats). x {base}: against `{base}` on the same rays; "
         "x warm 100 %: against the cache holding every face, kept across traces, on the same "
         "rays (the unlimited cache at steady state; Benthin et al. 2015 reached 91 % of it "
         "with a 60 MB cache); tess ns / tri: tessellation and BVH build time per "
         "micro-triangle tessellated, the price of every miss.", ""]
-    lines += anchor_section(ok)
+    lines += anchor_section(ok, cm, disp, base)
     for (sc, N, rays, th), g in ok.groupby(["scene_label", "N", "rays", "threads"], sort=True):
-        c = g[g["method"] == "cache"]
+        c = g[g["method"] == cm]
         if c.empty:
             continue
         lines += [f"## {sc}, N = {N:g}, {rays}, {th} thread(s)", "",
                   "| budget | start | order | hit rate | tess / 1k rays | evictions / 1k rays | "
-                  "Mrays/s | x direct | peak bytes | tess share | x pretess | x warm 100 % | "
+                  f"Mrays/s | x {disp} | peak bytes | tess share | x {base} | x warm 100 % | "
                   "tess ns / tri |",
                   "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        direct = g[g["method"] == "direct"].groupby("order")["mrays"].median()
-        pretess = g[g["method"] == "pretess"].groupby("order")["mrays"].median()
+        displaced = g[g["method"] == disp].groupby("order")["mrays"].median()
+        baseline = g[g["method"] == base].groupby("order")["mrays"].median()
         warm = _warm_full(c)
         for _, r in c.sort_values(["start", "budget_key", "order"]).iterrows():
-            d = direct.get(r["order"], math.nan)
+            d = displaced.get(r["order"], math.nan)
             lines.append(
                 f"| {r['budget']} | {r['start']} | {r['order']} | {_fmt(r['hit_rate'], '.4f')} | "
                 f"{_fmt(r['tess_per_1k'], '.1f')} | {_fmt(r['evict_per_1k'], '.1f')} | "
                 f"{_fmt(r['mrays'], '.3f')} | {_fmt(r['mrays'] / d, '.2f')} | "
                 f"{_fmt(r['peak_bytes'], '.0f')} | {_fmt(r['tess_share'], '.2f')} | "
-                f"{_fmt(r['mrays'] / pretess.get(r['order'], math.nan), '.2f')} | "
+                f"{_fmt(r['mrays'] / baseline.get(r['order'], math.nan), '.2f')} | "
                 f"{_fmt(r['mrays'] / warm.get(r['order'], math.nan), '.2f')} | "
                 f"{_fmt(r['tess_ns_per_tri'], '.0f')} |")
         refs = [f"{m} {o}: {_fmt(v, '.3f')}" for (m, o), v in
-                g[g["method"].isin(REFERENCES)].groupby(["method", "order"])["mrays"]
+                g[g["method"].isin(refs)].groupby(["method", "order"])["mrays"]
                 .median().items()]
         if refs:
             lines += ["", "References (Mrays/s): " + "; ".join(refs) + "."]
         lines.append("")
-    slow = below_direct(ok)
-    lines += ["## Where the cache falls below direct", ""]
+    slow = below_reference(ok, cm, disp)
+    lines += [f"## Where the cache falls below {disp}", ""]
     if not slow:
-        lines.append("Nowhere in these rows: `cache` is at least as fast as `direct` at every "
+        lines.append(f"Nowhere in these rows: `{cm}` is at least as fast as `{disp}` at every "
                      "budget and order measured.")
     else:
         for s in slow:
             lines.append(f"- {s['scene_label']}, N = {s['N']:g}, {s['rays']}, {s['order']}, "
                          f"budget {s['budget']} ({s['start']}), {s['threads']} thread(s): "
-                         f"{s['ratio']:.2f} x direct")
+                         f"{s['ratio']:.2f} x {disp}")
     lines.append("")
     return "\n".join(lines)

@@ -8,7 +8,7 @@ from typing import Any
 
 import pandas as pd
 
-# Pretess rows this large measure the per-triangle cost, not the fixed overheads.
+# Rows of the memory-model method this large measure the per-triangle cost, not the fixed overheads.
 MIN_TRIANGLES_FOR_BYTES_PER_TRI = 1e5
 
 
@@ -37,30 +37,28 @@ def bytes_tick_formatter() -> Any:
 
 
 def model_bytes_per_micro_triangle() -> float:
-    """pretess's own memory model on a welded grid (about half a vertex per triangle):
-    Embree's vertex and index buffers plus its BVH estimate (methods/pretess/method.py)."""
-    from ..methods.pretess.method import (
-        BVH_BYTES_PER_TRI,
-        EMBREE_TRIANGLE_BYTES,
-        EMBREE_VERTEX_BYTES,
-    )
+    """The bytes one stored micro-triangle costs in the memory model of the first registered
+    method declaring one (``Method.bytes_per_micro_triangle``; harness/declared.py)."""
+    from .declared import memory_model
 
-    return 0.5 * EMBREE_VERTEX_BYTES + EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI
+    return memory_model()[1]
 
 
 def bytes_per_micro_triangle(df: pd.DataFrame | None, where: str = "runs.csv"
                              ) -> tuple[float, str]:
     """Bytes per stored micro-triangle, and where the number comes from: the median of the
-    ok pretess rows with at least 10^5 triangles in ``df`` when there are any, else pretess's
-    memory model."""
+    ok rows with at least 10^5 triangles in ``df`` of the method whose memory model
+    ``model_bytes_per_micro_triangle`` reads, when there are any, else that model."""
+    from .declared import memory_model
+
+    name, model = memory_model()
     if df is not None and not df.empty and {"method", "memory_bytes", "micro_triangles",
                                            "status"} <= set(df.columns):
         mt = pd.to_numeric(df["micro_triangles"], errors="coerce")
-        ok = df[(df["method"] == "pretess") & (df["status"].astype(str) == "ok")
+        ok = df[(df["method"] == name) & (df["status"].astype(str) == "ok")
                 & (mt >= MIN_TRIANGLES_FOR_BYTES_PER_TRI)]
         if len(ok):
             bpt = float((pd.to_numeric(ok["memory_bytes"], errors="coerce")
                          / pd.to_numeric(ok["micro_triangles"], errors="coerce")).median())
-            return bpt, f"{bpt:.0f} B/tri, median of {len(ok)} pretess run(s) in {where}"
-    bpt = model_bytes_per_micro_triangle()
-    return bpt, f"~{bpt:.0f} B/tri, pretess's memory model (no pretess run measured)"
+            return bpt, f"{bpt:.0f} B/tri, median of {len(ok)} {name} run(s) in {where}"
+    return model, f"~{model:.0f} B/tri, {name}'s memory model (no {name} run measured)"

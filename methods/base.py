@@ -151,6 +151,28 @@ class Method(abc.ABC):
     ``_update(scene, faces)``, whose default is a full ``prepare``; a subclass overrides
     ``_update`` to reuse what the unnamed faces keep. The kit's ``update`` check compares an
     update with a fresh build and tries a stale one (docs/plugins.md, "Updates").
+
+    What the harness reads (so that its tables, plots, leak benchmark and units name no
+    method; every default suits a plug-in, which then appears in every table and plot):
+
+    - ``plot_style``: matplotlib keyword arguments of the method's lines (``color``,
+      ``marker``, ``ms``, ``lw``, ``ls``, ``alpha``, ``zorder``); keys left out (all of them by
+      default) are derived from the name alone (``harness/figures/style.py``: a colour no
+      built-in method uses and a marker, the same in every run).
+    - ``work_counters``: the per-ray counters (names among the Hits counters) whose means
+      summed are the method's "work per ray" (``plot_cells_nodes_vs_n``); () = none drawn.
+    - ``crossover_role``: ``"baseline"`` for a method tracing pre-tessellated triangles, which
+      the crossover tables set the others against; ``"displaced"`` for a method tracing the
+      displaced surface without storing its micro-triangles, which they set against each
+      baseline; None (the default) = in neither.
+    - ``references``: methods a comparison table and plot of this method's own (the
+      geometry-cache table, ``harness/tables_cache.py``) trace beside it on the same rays; ()
+      = it has no such table.
+    - ``leak_benchmark``: whether ``dispbench leaks`` traces it by default (False: a plug-in
+      is traced only when named with ``--method``).
+    - ``bytes_per_micro_triangle``: the method's own model of the bytes one stored
+      micro-triangle costs (None: it has none); the first registered method with one, and its
+      measured rows, give the "storing them would need" figures of the tables and plots.
     """
 
     name: ClassVar[str]
@@ -165,6 +187,15 @@ class Method(abc.ABC):
     # for a method whose counters record state that depends on thread scheduling (cache: which
     # of its per-thread caches held a face); check_method then compares hits only.
     deterministic_counters: ClassVar[bool] = True
+
+    # What the harness's tables, plots, leak benchmark and units read (harness/declared.py),
+    # so that none of them names a method; see "What the harness reads" in the docstring.
+    plot_style: ClassVar[dict[str, Any]] = {}
+    work_counters: ClassVar[tuple[str, ...]] = ()
+    crossover_role: ClassVar[str | None] = None
+    references: ClassVar[tuple[str, ...]] = ()
+    leak_benchmark: ClassVar[bool] = False
+    bytes_per_micro_triangle: ClassVar[float | None] = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -757,11 +757,14 @@ def test_short_titles_keep_head_and_tail() -> None:
 
 
 def test_every_method_gets_a_fixed_style() -> None:
-    from dispbench.harness.figures.style import METHOD_COLORS, method_style
+    from dispbench.harness.figures.style import method_style
+    from dispbench.methods import registry
 
-    assert method_style("cache")["color"] == METHOD_COLORS["cache"]
+    builtin = {str(registry.get(m).plot_style["color"]) for m in registry.BUILTIN
+               if registry.get(m).plot_style}
+    assert method_style("cache")["color"] == registry.get("cache").plot_style["color"]
     a, b = method_style("my_plugin"), method_style("my_plugin")
-    assert a == b and a["color"] not in METHOD_COLORS.values()
+    assert a == b and a["color"] not in builtin
     styles = {(method_style(f"plugin{i}")["color"], method_style(f"plugin{i}")["marker"])
               for i in range(20)}
     assert len(styles) >= 12   # 64 colour x marker pairs: few collisions among 20 names

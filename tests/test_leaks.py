@@ -60,7 +60,7 @@ def test_a_row_traced_by_other_code_is_started_again(tmp_path, monkeypatch):
 
 def test_fingerprints_are_per_method():
     # Each method's rows hang on its own code (and the shared floor), not on the others'.
-    prints = {m: leaks.code_fingerprint(m) for m in leaks.METHODS}
+    prints = {m: leaks.code_fingerprint(m) for m in leaks.default_methods()}
     assert len(set(prints.values())) == len(prints)
     assert leaks.code_fingerprint("direct", "vertices") != prints["direct"]
     assert leaks.code_fingerprint("pretess", "vertices") == prints["pretess"]

@@ -1,9 +1,10 @@
-"""plot_cache: the geometry cache's speed against its budget, one line per ray order (and per
-start: a cold cache per trace, or kept across traces), with direct, pretess and march on the
-same rays as horizontal references, and 0.91 x the warm unlimited cache (kept, 100 %,
-tiles; Benthin et al. 2015's mark for a small cache); one panel per scene, N, ray set and
-thread count (from results/runs.csv, rows of the `cache` suite or the default suite's
-slice). Rows not drawn are counted under the figure by reason."""
+"""plot_cache: the geometry-cache method's speed against its budget, one line per ray order
+(and per start: a cold cache per trace, or kept across traces), with its declared
+``references`` on the same rays as horizontal references (harness/tables_cache.py:
+``subject``), and 0.91 x the warm unlimited cache (kept, 100 %, tiles; Benthin et al. 2015's
+mark for a small cache); one panel per scene, N, ray set and thread count (from
+results/runs.csv, rows of the method's suite or the default suite's slice). Rows not drawn
+are counted under the figure by reason."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..tables_cache import cache_frame
+from ..tables_cache import cache_frame, subject
 from .common import OTHER_SET, FigureContext, ResultsMissing, experiment_frame
 from .layout import finish_axes, title_of
 from .plots import ERROR_BAR_NOTE, error_bars, paged_plot, speed_range
@@ -35,13 +36,17 @@ def make(ctx: FigureContext) -> list[Path]:
     if not ctx.runs_csv.exists():
         raise ResultsMissing(f"{NAME}: {ctx.runs_csv} not found; run `dispbench bench "
                              "--suite cache` (or `make bench`) first")
+    sub = subject()
+    if sub is None:
+        raise ResultsMissing(f"{NAME}: no registered method declares references (Method)")
+    cm = sub[0]
     frame, total = experiment_frame(ctx.results_dir, NAME)
     ok = cache_frame(frame)
     if not ok.empty:
-        ok = ok[(ok["method"] != "cache") | (ok["budget_key"] <= 1.0)]
-    if ok.empty or not (ok["method"] == "cache").any():
-        raise ResultsMissing(f"{NAME}: no ok `cache` rows with budget_fraction in "
-                             f"{ctx.runs_csv}; run `dispbench bench --suite cache` first")
+        ok = ok[(ok["method"] != cm) | (ok["budget_key"] <= 1.0)]
+    if ok.empty or not (ok["method"] == cm).any():
+        raise ResultsMissing(f"{NAME}: no ok `{cm}` rows with budget_fraction in "
+                             f"{ctx.runs_csv}; run `dispbench bench --suite {cm}` first")
     ctx.rows_read[NAME] = total
     tally = ctx.not_drawn.setdefault(NAME, Counter())
     if total > len(frame):
@@ -50,44 +55,45 @@ def make(ctx: FigureContext) -> list[Path]:
     tally.update(frame.loc[bad, "status"].astype(str))
     other = int((~bad).sum()) - len(cache_frame(frame))
     if other:
-        tally["of methods other than cache and its references"] += other
-    big = int((cache_frame(frame)["method"] == "cache").sum() - (ok["method"] == "cache").sum())
+        tally[f"of methods other than {cm} and its references"] += other
+    big = int((cache_frame(frame)["method"] == cm).sum() - (ok["method"] == cm).sum())
     if big:
-        tally["of cache budgets above 100 % or in MB"] += big
+        tally[f"of {cm} budgets above 100 % or in MB"] += big
     ok = _drop(ok, ~(ok["mrays"] > 0), "with no positive Mrays/s (log axis)", tally)
     ok = ok.assign(threads=pd.to_numeric(ok["threads"], errors="coerce"))
     panel = ["scene_label", "N", "rays", "threads"]
-    keys = sorted({k for k, g in ok.groupby(panel) if (g["method"] == "cache").any()})
+    keys = sorted({k for k, g in ok.groupby(panel) if (g["method"] == cm).any()})
     drawn = set(keys)
     in_panel = pd.Series([k in drawn for k in zip(*(ok[c] for c in panel), strict=True)],
                          index=ok.index, dtype=bool)
-    ok = _drop(ok, ~in_panel, "references with no cache run on the same scene, N, rays and "
+    ok = _drop(ok, ~in_panel, f"references with no {cm} run on the same scene, N, rays and "
                "threads", tally)
     ok = speed_range(ok)
 
     def draw(ax: plt.Axes, key: tuple[object, ...], _: object) -> None:
         g = ok[(ok["scene_label"] == key[0]) & (ok["N"] == key[1]) & (ok["rays"] == key[2])
                & (ok["threads"] == key[3])]
-        c = g[g["method"] == "cache"]
+        c = g[g["method"] == cm]
         for (start, order), go in c.groupby(["start", "order"], sort=True):
             s = go.groupby("budget_key")["mrays"].median().sort_index()
             ctx.merged[NAME] = ctx.merged.get(NAME, 0) + len(go) - len(s)
             ax.plot(100 * s.index, s.values, ls=_ORDER_STYLE.get(order, ":"),
                     marker="o" if start == "cold" else "s", mfc="none" if start == "kept" else None,
-                    color=method_color("cache"), label=f"cache {start}, {order}")
+                    color=method_color(cm), label=f"{cm} {start}, {order}")
             error_bars(ax, 100 * s.index, go.groupby("budget_key")["mrays_lo"].min()
                        .reindex(s.index), go.groupby("budget_key")["mrays_hi"].max()
-                       .reindex(s.index), method_color("cache"))
+                       .reindex(s.index), method_color(cm))
         warm = c[(c["start"] == "kept") & (c["budget_key"] == 1.0) & (c["order"] == "tiles")]
         if not warm.empty:
             # Benthin et al. 2015: a small cache reached at least 91 % of the unlimited one.
             ax.axhline(0.91 * warm["mrays"].median(), color="0.5", lw=0.8, ls=":",
                        label="0.91 x warm 100 %, tiles (Benthin 2015)")
         orders = set(c["order"])
-        refs = g[g["method"] != "cache"]
+        refs = g[g["method"] != cm]
         off = ~refs["order"].isin(orders)
         if off.any():
-            tally["references in a ray order no cache run of their panel used"] += int(off.sum())
+            tally[f"references in a ray order no {cm} run of their panel used"] += int(
+                off.sum())
         for (m, order), gr in refs[~off].groupby(["method", "order"], sort=True):
             ctx.merged[NAME] = ctx.merged.get(NAME, 0) + len(gr) - 1
             ax.axhline(gr["mrays"].median(), color=method_color(str(m)), lw=1,

@@ -432,6 +432,14 @@ def level_text(row: pd.Series) -> str:
     return kv if row.get("knob") == "N" else ""
 
 
+def _beneath(variant: str, g: pd.DataFrame) -> bool:
+    """Whether a method's plain variant is drawn beneath the others (its declared
+    ``plot_style`` zorder below the default 3): its scatter mark is drawn larger, so that a
+    mark on top of it shows inside."""
+    method = str(g["method"].iloc[0])
+    return variant == method and float(method_style(method).get("zorder", 3)) < 3  # type: ignore[arg-type]
+
+
 def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
     """Speed against memory, every configuration a point labelled with its N and with the
     repeats' range as an error bar, and the Pareto front per thread count."""
@@ -453,7 +461,7 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
             st = variant_style(str(m), str(gm["method"].iloc[0]))
             filled = styles.get(th) == "-"
             ax.scatter(gm["memory_bytes"], gm["mrays_per_s"], color=st["color"],
-                       marker=st["marker"], s=48 if m == "direct" else 24,
+                       marker=st["marker"], s=48 if _beneath(str(m), gm) else 24,
                        facecolors=st["color"] if filled else "none",
                        label=f"{m}, {th:g} thread{'s' if th != 1 else ''}", zorder=3)
             error_bars(ax, gm["memory_bytes"], gm["mrays_lo"], gm["mrays_hi"], st["color"])
@@ -483,8 +491,17 @@ def plot_speed_vs_memory(ctx: FigureContext) -> list[Path]:
                       thread_key_lines(styles, marker_fill=True))
 
 
+def _example_without_work() -> str:
+    """" (e.g. <method>)" naming the first registered method declaring no work counters."""
+    from ...methods import registry
+
+    none = [m for m in registry.names() if not registry.get(m).work_counters]
+    return f" (e.g. {none[0]})" if none else ""
+
+
 def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
-    """Mean cells (direct) or steps (march) per ray against N."""
+    """Mean cells or steps per ray (the ``mean_cells`` and ``mean_steps`` columns of
+    runs.csv) against N."""
     what = "plot_cells_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset"), what)
     cols = [c for c in ("mean_cells", "mean_steps") if c in df.columns]
@@ -494,8 +511,8 @@ def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
     has = df[cols].apply(pd.to_numeric, errors="coerce").gt(0).any(axis=1)
     if (~has).any():
         ctx.not_drawn.setdefault(what, Counter())[
-            "without a cell or step counter (e.g. pretess), or with none counted"] += int(
-            (~has).sum())
+            f"without a cell or step counter{_example_without_work()}, or with none "
+            "counted"] += int((~has).sum())
     df = df[has]
     if df.empty:
         raise ResultsMissing(f"{what}: no ok rows with cells or steps per ray in "

@@ -1,4 +1,5 @@
-"""The one place the figures' look is pinned: Agg backend, rcParams, method colours, saving."""
+"""The one place the figures' look is pinned: Agg backend, rcParams, method styles (as each
+method declares them, ``Method.plot_style``), saving."""
 
 from __future__ import annotations
 
@@ -39,26 +40,11 @@ RC: dict[str, object] = {
         "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf"]),
 }
 
-# Fixed colours for the project's methods, so a method looks the same in every plot.
-METHOD_COLORS: dict[str, str] = {"direct": "#1f77b4", "pretess": "#d62728", "march": "#2ca02c",
-                                  "hier": "#ff7f0e", "hierstore": "#9467bd",
-                                  "cache": "#8c564b"}
-# Colours and marks for any other method (a plug-in), none of them a built-in's colour.
+# Colours and marks for a method that declares none (a plug-in: ``Method.plot_style``), none
+# of them a colour the built-in methods declare.
 _EXTRA = ["#17becf", "#e377c2", "#7f7f7f", "#bcbd22", "#393b79", "#637939", "#843c39",
           "#7b4173"]
 _EXTRA_MARKERS = ["D", "X", "*", "h", "p", "<", ">", "d"]
-
-
-# Marks per method. direct is drawn wide and translucent beneath the others, so that where
-# pretess (the same micro-surface) or march (the same memory) lies on top of it, both show.
-METHOD_MARKS: dict[str, dict[str, object]] = {
-    "direct": {"marker": "o", "ms": 8.0, "lw": 3.2, "alpha": 0.5, "zorder": 2},
-    "pretess": {"marker": "s", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
-    "march": {"marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
-    "hier": {"marker": "v", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
-    "hierstore": {"marker": "P", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3},
-    "cache": {"marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3},
-}
 
 
 def _name_hash(name: str) -> int:
@@ -67,15 +53,31 @@ def _name_hash(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
+def _declared_style(name: str) -> dict[str, object]:
+    """The method's ``plot_style`` as its class declares it ({} for a name the registry does
+    not know, or where this module runs alone, without the package: a test's fresh
+    process)."""
+    try:
+        from ..declared import declared
+    except ImportError:
+        return {}
+    return dict(declared(name, "plot_style", {}) or {})
+
+
+def auto_style(name: str) -> dict[str, object]:
+    """Colour and marks derived from the name alone (8 colours x 8 markers), the same in
+    every figure and every run: the style of a method declaring none."""
+    h = _name_hash(name)
+    return {"color": _EXTRA[h % len(_EXTRA)],
+            "marker": _EXTRA_MARKERS[(h // len(_EXTRA)) % len(_EXTRA_MARKERS)],
+            "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+
+
 def method_style(name: str) -> dict[str, object]:
-    """Colour and marks of a method's lines (matplotlib keyword arguments): fixed for the
-    built-in methods; for any other name (a plug-in) derived from the name alone, so that it
-    is the same in every figure and every run (8 colours x 8 markers)."""
-    if name in METHOD_MARKS:
-        return {"color": method_color(name), **METHOD_MARKS[name]}
-    marker = _EXTRA_MARKERS[(_name_hash(name) // len(_EXTRA)) % len(_EXTRA_MARKERS)]
-    return {"color": method_color(name), "marker": marker, "ms": 4.5, "lw": 1.4,
-            "alpha": 1.0, "zorder": 3}
+    """Colour and marks of a method's lines (matplotlib keyword arguments): what its class
+    declares in ``plot_style``, over ``auto_style(name)`` for every key it leaves out (all
+    of them for a plug-in declaring none)."""
+    return {**auto_style(name), **_declared_style(name)}
 
 
 def apply_style() -> None:
@@ -85,10 +87,8 @@ def apply_style() -> None:
 
 
 def method_color(name: str) -> str:
-    """The colour of a method: fixed for the built-in ones, stable by name for others."""
-    if name in METHOD_COLORS:
-        return METHOD_COLORS[name]
-    return _EXTRA[_name_hash(name) % len(_EXTRA)]
+    """The colour of a method (``method_style``'s)."""
+    return str(method_style(name)["color"])
 
 
 class _Target(Protocol):

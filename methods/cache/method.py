@@ -40,6 +40,11 @@ class Cache(CoreTracerMethod):
     """Lazily tessellated faces in a bounded LRU cache, over direct's shell BVH."""
 
     name: ClassVar[str] = "cache"
+    plot_style: ClassVar[dict[str, Any]] = {
+        "color": "#8c564b", "marker": "D", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+    # Its table and plot (harness/tables_cache.py, figures/plot_cache.py) set it beside the
+    # reference method, the baseline and the other method storing nothing per micro-triangle.
+    references: ClassVar[tuple[str, ...]] = ("direct", "pretess", "march")
     counter_names: ClassVar[tuple[str, ...]] = ("tessellated", "faces", "triangles")
     # With threads > 1, which per-thread cache holds a face depends on which thread took
     # which chunk of rays: "tessellated" and its kin vary between identical calls.

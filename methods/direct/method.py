@@ -16,6 +16,13 @@ class Direct(CoreTracerMethod):
     """Walks each crossed shell's cells and intersects their micro-triangles on the fly."""
 
     name: ClassVar[str] = "direct"
+    # Drawn wide and translucent beneath the others, so that where pretess (the same
+    # micro-surface) or march (the same memory) lies on top of it, both show.
+    plot_style: ClassVar[dict[str, Any]] = {
+        "color": "#1f77b4", "marker": "o", "ms": 8.0, "lw": 3.2, "alpha": 0.5, "zorder": 2}
+    work_counters: ClassVar[tuple[str, ...]] = ("cells",)
+    crossover_role: ClassVar[str | None] = "displaced"
+    leak_benchmark: ClassVar[bool] = True
     counter_names: ClassVar[tuple[str, ...]] = ("cells", "shells", "nodes")
     stat_names: ClassVar[tuple[str, ...]] = (
         "overruns", "locate_fallbacks", "segment_scans", "exact_faces")

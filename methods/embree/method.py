@@ -38,6 +38,8 @@ class Embree(NativeEmbreeMethod):
     """The level-N micro-surface as native Embree 3 triangles, single rays or packets."""
 
     name: ClassVar[str] = "embree"
+    crossover_role: ClassVar[str | None] = "baseline"
+    leak_benchmark: ClassVar[bool] = True
     description: ClassVar[str] = describe(
         "pretess's level-N micro-surface (welded) as a native Embree 3 triangle geometry, "
         "traced from C++", _EXT, _REASON)

@@ -30,6 +30,8 @@ class EmbreeGrid(NativeEmbreeMethod):
     """The level-N micro-surface as native Embree 3 grid primitives."""
 
     name: ClassVar[str] = "embreegrid"
+    crossover_role: ClassVar[str | None] = "baseline"
+    leak_benchmark: ClassVar[bool] = True
     description: ClassVar[str] = describe(
         "the level-N micro-surface as native Embree 3 grid primitives (compressed grids)",
         _EXT, _REASON)

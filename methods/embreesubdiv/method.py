@@ -31,6 +31,12 @@ class EmbreeSubdiv(NativeEmbreeMethod):
     """The base mesh as an Embree 3 subdivision geometry displaced at commit."""
 
     name: ClassVar[str] = "embreesubdiv"
+    # A baseline: like pretess it builds and stores the displaced tessellation (in
+    # rtcCommitScene), so its memory grows as N^2 and the crossover tables set the methods
+    # storing nothing against it. Its N is another tessellation (about 1.5 N^2 micro-triangles
+    # a face), which the crossover's per-N ratios compare as they are. Not in the default
+    # leak benchmark, as before (harness/leaks.py's list left it out; `--method` adds it).
+    crossover_role: ClassVar[str | None] = "baseline"
     description: ClassVar[str] = describe(
         "Embree's own displacement: flat (PIN_ALL) subdivision patches tessellated at the "
         "level-N edge rate and displaced by the spec in Embree's callback", _EXT, _REASON)

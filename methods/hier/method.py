@@ -26,6 +26,13 @@ class Hier(CoreTracerMethod):
     """Walks a quadtree of node boxes per crossed face and tests micro-triangles in leaves."""
 
     name: ClassVar[str] = "hier"
+    plot_style: ClassVar[dict[str, Any]] = {
+        "color": "#ff7f0e", "marker": "v", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+    # What its traversal paid for: micro-triangles intersected, stored node boxes slab-tested,
+    # sub-triangles tested inside leaves on the fly.
+    work_counters: ClassVar[tuple[str, ...]] = ("cells", "nodes", "subs")
+    crossover_role: ClassVar[str | None] = "displaced"
+    leak_benchmark: ClassVar[bool] = True
     counter_names: ClassVar[tuple[str, ...]] = ("cells", "nodes", "subs", "leaves", "faces")
     stat_names: ClassVar[tuple[str, ...]] = ("overruns",)
     description: ClassVar[str] = (

@@ -22,6 +22,11 @@ class March(CoreTracerMethod):
     """Steps through each crossed shell and finds the continuous surface's first crossing."""
 
     name: ClassVar[str] = "march"
+    plot_style: ClassVar[dict[str, Any]] = {
+        "color": "#2ca02c", "marker": "^", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+    work_counters: ClassVar[tuple[str, ...]] = ("steps",)
+    crossover_role: ClassVar[str | None] = "displaced"
+    leak_benchmark: ClassVar[bool] = True
     counter_names: ClassVar[tuple[str, ...]] = ("steps", "evals", "shells")
     stat_names: ClassVar[tuple[str, ...]] = ("fallbacks", "unbracketed", "rejected", "capped")
     description: ClassVar[str] = (

@@ -157,6 +157,14 @@ class Pretess(LevelMethod):
     """Tessellates the level-N micro-surface once and traces it with Embree."""
 
     name: ClassVar[str] = "pretess"
+    plot_style: ClassVar[dict[str, Any]] = {
+        "color": "#d62728", "marker": "s", "ms": 4.0, "lw": 1.4, "alpha": 1.0, "zorder": 3}
+    crossover_role: ClassVar[str | None] = "baseline"
+    leak_benchmark: ClassVar[bool] = True
+    # Its memory model on a welded grid (about half a vertex per triangle): Embree's vertex
+    # and index buffers plus its BVH estimate.
+    bytes_per_micro_triangle: ClassVar[float | None] = (
+        0.5 * EMBREE_VERTEX_BYTES + EMBREE_TRIANGLE_BYTES + BVH_BYTES_PER_TRI)
     description: ClassVar[str] = (
         "pre-tessellated level-N micro-surface (welded), traced by Embree via embreex"
     )
