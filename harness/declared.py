@@ -84,3 +84,67 @@ def memory_model() -> tuple[str, float]:
         return n, float(registry.get(n).bytes_per_micro_triangle)  # type: ignore[arg-type]
     raise ValueError("bytes_per_micro_triangle: no registered method declares a memory model "
                      "of stored micro-triangles")
+
+
+# matplotlib keyword arguments a ``plot_style`` may hold.
+STYLE_KEYS = frozenset({"color", "marker", "ms", "lw", "ls", "alpha", "zorder"})
+
+
+def check_declared(cls: type[Method]) -> None:
+    """Refuse (ValueError naming the class, the attribute and the value) a method class whose
+    declarations for the harness are not valid: the style keys and values matplotlib takes,
+    work counters among its counters (``counter_names`` where it names them), a known
+    crossover role, registered references other than itself holding a displaced method and
+    a baseline, a bool ``leak_benchmark`` and a positive finite memory model or None."""
+    import math
+
+    from matplotlib.colors import is_color_like
+    from matplotlib.lines import Line2D
+    from matplotlib.markers import MarkerStyle
+
+    who = getattr(cls, "name", cls.__name__)
+
+    def bad(attr: str, why: str) -> ValueError:
+        return ValueError(f"{who}.{attr}: {why}, got {getattr(cls, attr)!r}")
+
+    st = cls.plot_style
+    if not isinstance(st, dict) or not set(st) <= STYLE_KEYS:
+        raise bad("plot_style", f"a dict with keys among {sorted(STYLE_KEYS)}")
+    if "color" in st and not is_color_like(st["color"]):
+        raise bad("plot_style", "color: not a matplotlib colour")
+    if "marker" in st:
+        try:
+            MarkerStyle(st["marker"])
+        except ValueError:
+            raise bad("plot_style", "marker: not a matplotlib marker") from None
+    for k in ("ms", "lw", "alpha", "zorder"):
+        v = st.get(k, 1.0)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v < 0 or (k == "alpha" and v > 1):
+            raise bad("plot_style", f"{k}: a finite number >= 0 (alpha at most 1)")
+    if "ls" in st:
+        try:
+            Line2D([], [], ls=st["ls"])
+        except ValueError:
+            raise bad("plot_style", "ls: not a matplotlib line style") from None
+    wc = cls.work_counters
+    if not isinstance(wc, tuple) or not all(isinstance(c, str) and c for c in wc):
+        raise bad("work_counters", "a tuple of counter names")
+    known = getattr(cls, "counter_names", None)
+    if known is not None and not set(wc) <= set(known):
+        raise bad("work_counters", f"names among its counter_names {tuple(known)}")
+    if cls.crossover_role not in CROSSOVER_ROLES:
+        raise bad("crossover_role", f"one of {CROSSOVER_ROLES}")
+    refs = cls.references
+    if not isinstance(refs, tuple) or who in refs or \
+            any(r not in registry.names() for r in refs):
+        raise bad("references", "a tuple of other registered method names")
+    roles = {getattr(registry.get(r), "crossover_role", None) for r in refs}
+    if refs and not {BASELINE, DISPLACED} <= roles:
+        raise bad("references", "one displaced method and one baseline among them")
+    if not isinstance(cls.leak_benchmark, bool):
+        raise bad("leak_benchmark", "True or False")
+    b = cls.bytes_per_micro_triangle
+    if b is not None and (isinstance(b, bool) or not isinstance(b, (int, float))
+                          or not math.isfinite(b) or b <= 0):
+        raise bad("bytes_per_micro_triangle", "a positive finite number of bytes, or None")

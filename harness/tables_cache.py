@@ -155,14 +155,14 @@ def _warm_full(cache_rows: pd.DataFrame) -> pd.Series:
 def anchor_rows(ok: pd.DataFrame, cm: str, disp: str, base: str) -> list[dict[str, Any]]:
     """The warm cache holding every face (kept, 100 %) beside ``base`` and ``disp`` on the
     same scene, N, rays, order and threads: issue 27's anchor (within 10 % of ``base``).
-    Keys ``cache``, ``baseline`` and ``displaced`` hold their Mrays/s."""
+    Keys ``subject`` (the cache method), ``baseline`` and ``displaced`` hold their Mrays/s."""
     out = []
     key = ["scene_label", "N", "rays", "order", "threads"]
     med = ok[ok["method"].isin((base, disp))].groupby(["method", *key])["mrays"].median()
     warm = ok[(ok["method"] == cm) & (ok["start"] == "kept") & (ok["budget_key"] == 1.0)]
     for k, g in warm.groupby(key, sort=True):
         p = med.get((base, *k), math.nan)
-        out.append({**dict(zip(key, k, strict=True)), "cache": g["mrays"].median(),
+        out.append({**dict(zip(key, k, strict=True)), "subject": g["mrays"].median(),
                     "baseline": p, "displaced": med.get((disp, *k), math.nan)})
     return out
 
@@ -180,8 +180,8 @@ def anchor_section(ok: pd.DataFrame, cm: str, disp: str, base: str) -> list[str]
     for r in rows:
         lines.append(f"| {r['scene_label']} | {r['N']:g} | {r['rays']} | {r['order']} | "
                      f"{r['threads']} | {_fmt(r['baseline'], '.3f')} | "
-                     f"{_fmt(r['displaced'], '.3f')} | {_fmt(r['cache'], '.3f')} | "
-                     f"{_fmt(r['cache'] / r['baseline'], '.2f')} |")
+                     f"{_fmt(r['displaced'], '.3f')} | {_fmt(r['subject'], '.3f')} | "
+                     f"{_fmt(r['subject'] / r['baseline'], '.2f')} |")
     c = ok[(ok["method"] == cm) & (ok["start"] == "kept") & (ok["order"] == "tiles")]
     small = []
     for (sc, N, rays, th), g in c.groupby(["scene_label", "N", "rays", "threads"], sort=True):

@@ -156,7 +156,7 @@ def load_runs(ctx: FigureContext, need: tuple[str, ...], what: str) -> pd.DataFr
 
 def method_variant(method: str, knob: str, params: Any) -> str:
     """The method with the parameters that make it another configuration, not another
-    point of its sweep: ``cache budget_fraction=0.05 keep=True``; plain ``direct`` when it
+    point of its sweep: ``cache budget_fraction=0.05 keep=True``; the plain name when it
     has none (the knob, the thread count and N are the sweep's axes, not the variant's)."""
     try:
         p = json.loads(params) if isinstance(params, str) and params else {}
@@ -202,11 +202,14 @@ def human_count(n: float) -> str:
 
 
 def render_levels(ctx: FigureContext, name: str, scene_name: str, levels: tuple[int, ...],
-                  title: str, method: str = "direct") -> list[Path]:
+                  title: str, method: str | None = None) -> list[Path]:
     """One render of a registered scene per level side by side, titled with N and the
-    micro-triangle count (``FigureUnavailable`` naming the scene or method if missing)."""
+    micro-triangle count (``FigureUnavailable`` naming the scene or method if missing);
+    ``method`` defaults to the reference method (``declared.reference_pair``)."""
+    from ..declared import reference_pair
     from .style import plt, save_figure
 
+    method = method or reference_pair()[0]
     require_method(name, method)
     scene = require_scene(name, scene_name)
     fig, axes = plt.subplots(1, len(levels), figsize=(3.0 * len(levels), 3.35))
@@ -221,11 +224,14 @@ def render_levels(ctx: FigureContext, name: str, scene_name: str, levels: tuple[
 
 def render_with_caption(ctx: FigureContext, name: str, scene: Scene, N: Any, title: str,
                         width: int, height: int, spp: int, mode: str = "ao",
-                        method: str = "direct") -> list[Path]:
-    """A render by ``method`` with the paper's memory caption: micro-triangles represented,
-    the memory the method used, and the memory storing the micro-triangles would need."""
+                        method: str | None = None) -> list[Path]:
+    """A render by ``method`` (default: the reference method, ``declared.reference_pair``)
+    with the paper's memory caption: micro-triangles represented, the memory the method
+    used, and the memory storing the micro-triangles would need."""
+    from ..declared import reference_pair
     from .style import plt, save_figure
 
+    method = method or reference_pair()[0]
     img, info = render_scene(ctx, scene, method, N, width, height, spp, mode)
     bpt, source = bytes_per_micro_triangle(ctx)
     caption = (

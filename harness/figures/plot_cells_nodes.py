@@ -1,6 +1,7 @@
 """Work per ray against N, from ``results/runs.csv``: for each method declaring
-``work_counters`` (``Method``; e.g. the flat walk's cells, the march's steps, a hierarchy's
-micro-triangle, node and sub-triangle tests) the sum of those counters' per-ray means.
+``work_counters`` (``Method``; e.g. the cells a flat walk visits, a root finder's steps, a
+hierarchy's micro-triangle, node and sub-triangle tests) the sum of those counters' per-ray
+means.
 
 A method summing several counters is drawn with its total and, dashed, its first counter
 alone. The paper suite's icosphere sweep (N = 16 to 4096) holds the rows. Rows not drawn
