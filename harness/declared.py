@@ -6,6 +6,8 @@ defaulting) the same attributes."""
 
 from __future__ import annotations
 
+import sys
+from importlib.metadata import entry_points
 from typing import Any
 
 from ..methods import registry
@@ -15,12 +17,27 @@ BASELINE, DISPLACED = "baseline", "displaced"
 CROSSOVER_ROLES = (BASELINE, DISPLACED, None)
 
 
+# Entry-point names by sys.path: scanning the installed distributions costs ~20 ms, and the
+# plots ask for a style per series and per label (a test's conftest puts its plug-in's
+# distribution on sys.path, which makes a new key).
+_ENTRY_POINTS: dict[tuple[str, ...], frozenset[str]] = {}
+
+
+def _entry_point_names() -> frozenset[str]:
+    key = tuple(sys.path)
+    if key not in _ENTRY_POINTS:
+        _ENTRY_POINTS[key] = frozenset(
+            ep.name for ep in entry_points(group=registry.ENTRY_POINT_GROUP))
+    return _ENTRY_POINTS[key]
+
+
 def method_class(name: str) -> type[Method] | None:
     """The registered class of ``name``, or None for a name the registry does not know (a
     row of a method no longer registered, or a variant label)."""
-    if name not in registry.names():
-        return None
-    return registry.get(name)
+    if name in registry.BUILTIN or name in registry.registered_at_run_time() or \
+            name in _entry_point_names():
+        return registry.get(name)
+    return None
 
 
 def declared(name: str, attr: str, default: Any = None) -> Any:

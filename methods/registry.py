@@ -81,6 +81,11 @@ def unregister(name: str) -> None:
     del _registered[name]
 
 
+def registered_at_run_time() -> list[str]:
+    """Names registered by ``register`` in this process (no entry-point scan: cheap)."""
+    return list(_registered)
+
+
 def _external() -> dict[str, Any]:
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
