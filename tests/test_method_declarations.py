@@ -204,6 +204,26 @@ ALLOWED_LINES: list[tuple[str, str, str, str]] = [
      "the shading term"),
     ("harness/figures/plots.py", "direct", "# One point per (method, N): direct's memory",
      "comment"),
+    # Captions: figures/README.md quotes each plot's docstring under it, so these describe the
+    # committed figures in their methods' names.
+    ("harness/figures/plots.py", "direct", '"""Mean cells (direct) or steps (march)',
+     "plot_cells_vs_n's caption"),
+    ("harness/figures/plots.py", "march", '"""Mean cells (direct) or steps (march)',
+     "the same caption"),
+    ("harness/figures/plot_cells_nodes.py", "direct", "the flat walk's cells (direct), the march",
+     "the figure's caption"),
+    ("harness/figures/plot_cells_nodes.py", "march", "the flat walk's cells (direct), the march",
+     "the same caption"),
+    ("harness/figures/plot_cells_nodes.py", "hier", "the flat walk's cells (direct), the march",
+     "the same caption"),
+    ("harness/figures/plot_cells_nodes.py", "hier", "hier's total is what its traversal paid",
+     "the same caption"),
+    ("harness/figures/plot_cache.py", "direct", "kept across traces), with direct, pretess and",
+     "the figure's caption"),
+    ("harness/figures/plot_cache.py", "pretess", "kept across traces), with direct, pretess and",
+     "the same caption"),
+    ("harness/figures/plot_cache.py", "march", "kept across traces), with direct, pretess and",
+     "the same caption"),
     ("harness/figures/plots.py", "direct", '["direct and pretess intersect the level-N',
      "caption of plot_error_vs_n: what each paper method's error is"),
     ("harness/figures/plots.py", "pretess", '["direct and pretess intersect the level-N',
@@ -230,6 +250,8 @@ ALLOWED_CACHE_LINES: list[tuple[str, str, str]] = [
     ("harness/tables.py", '"cache": cache_table(df)', "the same table name"),
     ("harness/runner.py", '"cache": str(Path(opts.cache_dir)', "a worker job's cache folder"),
     ("harness/worker.py", 'Path(job["cache"])', "the same cache folder"),
+    ("harness/figures/plot_cache.py", "rows of the `cache` suite",
+     "the caption names the suite (harness/suites/cache.toml)"),
 ]
 
 

@@ -1,10 +1,9 @@
-"""plot_cache: the geometry-cache method's speed against its budget, one line per ray order
-(and per start: a cold cache per trace, or kept across traces), with its declared
-``references`` on the same rays as horizontal references (harness/tables_cache.py:
-``subject``), and 0.91 x the warm unlimited cache (kept, 100 %, tiles; Benthin et al. 2015's
-mark for a small cache); one panel per scene, N, ray set and thread count (from
-results/runs.csv, rows of the method's suite or the default suite's slice). Rows not drawn
-are counted under the figure by reason."""
+"""plot_cache: the geometry cache's speed against its budget, one line per ray order (and per
+start: a cold cache per trace, or kept across traces), with direct, pretess and march on the
+same rays as horizontal references, and 0.91 x the warm unlimited cache (kept, 100 %,
+tiles; Benthin et al. 2015's mark for a small cache); one panel per scene, N, ray set and
+thread count (from results/runs.csv, rows of the `cache` suite or the default suite's
+slice). Rows not drawn are counted under the figure by reason."""
 
 from __future__ import annotations
 

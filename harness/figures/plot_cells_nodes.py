@@ -1,12 +1,11 @@
-"""Work per ray against N, from ``results/runs.csv``: for each method declaring
-``work_counters`` (``Method``; e.g. the cells a flat walk visits, a root finder's steps, a
-hierarchy's micro-triangle, node and sub-triangle tests) the sum of those counters' per-ray
-means.
+"""Work per ray against N: the flat walk's cells (direct), the march's steps, and hier's
+micro-triangle tests plus its node and sub-triangle tests, from ``results/runs.csv``.
 
-A method summing several counters is drawn with its total and, dashed, its first counter
-alone. The paper suite's icosphere sweep (N = 16 to 4096) holds the rows. Rows not drawn
-(methods declaring no work counters, missing counters, per-face N) are counted under the
-figure, as in every comparison plot.
+hier's total is what its traversal paid for: stored node boxes slab-tested (``mean_nodes``),
+sub-triangles tested inside leaves on the fly (``mean_subs``) and micro-triangles intersected
+(``mean_cells``); its cells alone are drawn dashed. The paper suite's icosphere sweep (N = 16
+to 4096) holds the rows. Rows not drawn (other methods, missing counters, per-face N) are
+counted under the figure, as in every comparison plot.
 """
 
 from __future__ import annotations

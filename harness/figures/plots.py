@@ -500,8 +500,7 @@ def _example_without_work() -> str:
 
 
 def plot_cells_vs_n(ctx: FigureContext) -> list[Path]:
-    """Mean cells or steps per ray (the ``mean_cells`` and ``mean_steps`` columns of
-    runs.csv) against N."""
+    """Mean cells (direct) or steps (march) per ray against N."""
     what = "plot_cells_vs_n"
     df = load_runs(ctx, ("method", "scene", "rayset"), what)
     cols = [c for c in ("mean_cells", "mean_steps") if c in df.columns]
