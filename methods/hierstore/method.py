@@ -64,8 +64,8 @@ class HierStore(Hier):
     name: ClassVar[str] = "hierstore"
     plot_style: ClassVar[dict[str, Any]] = {
         "color": "#9467bd", "marker": "P", "ms": 4.5, "lw": 1.4, "alpha": 1.0, "zorder": 3}
-    # Its traversal is hier's, so its counters are hier's ray by ray: the work plot draws
-    # hier's alone.
+    # Its traversal is hier's, so its counters are hier's ray by ray (all five equal on 2,000
+    # rays at bumpy N = 8 and 37): the work plot draws hier's alone.
     work_counters: ClassVar[tuple[str, ...]] = ()
     description: ClassVar[str] = (
         "hier's quadtree over each face's level-N grid, with the grid heights stored at build "
