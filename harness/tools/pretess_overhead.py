@@ -43,7 +43,7 @@ CASES: tuple[tuple[str, int, str, dict[str, Any]], ...] = (
     ("icosphere", 256, "primary", {"width": 256, "height": 256}),
     ("icosphere", 256, "random", {"count": 65536}),
     ("bumpy", 64, "primary", {"width": 128, "height": 128}),
-    ("bumpy", 64, "random", {"count": 16384}),
+    ("bumpy", 64, "random", {"count": 65536}),
 )
 THREADS = (1, 2)
 # The goal: pretess's trace within this factor of the bare run.

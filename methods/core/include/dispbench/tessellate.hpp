@@ -18,6 +18,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <immintrin.h>
 #include <limits>
 #include <stdexcept>
 #include <vector>
@@ -557,6 +558,88 @@ DISPBENCH_RAY_INLINE int embree_ray(const EmbreeFrame& F, const double* o, const
 // VEX encoding's three-operand forms and 16 more registers cut the conversion's instructions
 // by a quarter; the same IEEE operations run in both (no FMA: AVX2 does not imply it, and
 // -ffp-contract=off), so the same floats come out on every machine.
+// Four lanes of the per-ray conversion and decode (GCC vector extensions: one AVX2 register
+// in the AVX2 clones, two SSE2 registers in the baseline ones; the same IEEE operations).
+typedef float DecF4 __attribute__((vector_size(16)));
+typedef int32_t DecI4 __attribute__((vector_size(16)));
+typedef uint32_t DecU4 __attribute__((vector_size(16)));
+typedef double DecD4 __attribute__((vector_size(32)));
+typedef int64_t DecL4 __attribute__((vector_size(32)));
+
+DISPBENCH_RAY_INLINE DecD4 vabs4(DecD4 x) { return x < 0 ? -x : x; }
+DISPBENCH_RAY_INLINE DecD4 vmax4(DecD4 a, DecD4 b) { return a < b ? b : a; }
+
+// embree_ray for rays i .. i + 4 when all four are close to the scene (embree_ray's inline
+// case), lane by lane its operations in its order; false (nothing written) when one is not,
+// or when one would be refused: the caller then converts the four one by one.
+DISPBENCH_RAY_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, const double* d,
+                                      const double* ts, const double* tm, double margin,
+                                      bool back_off, float* o32, float* d32, float* tfar,
+                                      double* start, double* t_scale) {
+    const DecD4 ox{o[0], o[3], o[6], o[9]}, oy{o[1], o[4], o[7], o[10]},
+        oz{o[2], o[5], o[8], o[11]};
+    const DecD4 dx{d[0], d[3], d[6], d[9]}, dy{d[1], d[4], d[7], d[10]},
+        dz{d[2], d[5], d[8], d[11]};
+    const DecD4 t0{ts[0], ts[1], ts[2], ts[3]}, t1{tm[0], tm[1], tm[2], tm[3]};
+    const DecD4 dmax = vmax4(vabs4(dx), vmax4(vabs4(dy), vabs4(dz)));
+    const DecD4 oc_inf = vmax4(vabs4(F.centre[0] - ox),
+                               vmax4(vabs4(F.centre[1] - oy), vabs4(F.centre[2] - oz)));
+    // inv_pow2_below on the exponent bits.
+    DecL4 bits;
+    std::memcpy(&bits, &dmax, sizeof bits);
+    const DecL4 E = (bits >> 52) & 0x7ff, R = 2046 - E;
+    const DecL4 valid = (E != 0) & (R > 0) & (R < 2047);
+    DecD4 kappa, inv_kappa;
+    const DecL4 rb = R << 52, eb = E << 52;
+    std::memcpy(&kappa, &rb, sizeof kappa);
+    std::memcpy(&inv_kappa, &eb, sizeof inv_kappa);
+    const double close = F.close * F.scale;
+    const DecD4 ats = vabs4(t0);
+    const DecL4 ok = valid & (kappa > 0) & (oc_inf <= close) & (ats * dmax <= close);
+    if (!(ok[0] & ok[1] & ok[2] & ok[3])) return false;
+    const DecD4 tsc = F.scale * kappa;
+    DecD4 s = t0;
+    if (back_off) {
+        const DecD4 reach = vmax4(DecD4{} + 1.0, (oc_inf + ats * dmax) * F.inv_scale);
+        s = t0 - (margin * reach * tsc + 0x1p-50 * ats);
+    }
+    if (vabs4(s)[0] * dmax[0] > kMaxReach * F.scale || vabs4(s)[1] * dmax[1] > kMaxReach * F.scale ||
+        vabs4(s)[2] * dmax[2] > kMaxReach * F.scale || vabs4(s)[3] * dmax[3] > kMaxReach * F.scale)
+        return false;
+    const DecD4 p0 = (ox + s * dx - F.centre[0]) * F.inv_scale;
+    const DecD4 p1 = (oy + s * dy - F.centre[1]) * F.inv_scale;
+    const DecD4 p2 = (oz + s * dz - F.centre[2]) * F.inv_scale;
+    const DecD4 reach = vmax4(vmax4(vabs4(p0), vabs4(p1)), vmax4(vabs4(p2), DecD4{} + 1.0));
+    const DecD4 span = (t1 - s) * (F.inv_scale * inv_kappa);
+    // float_above of x = span + margin (span + reach), lane by lane.
+    const DecD4 x = span + margin * (span + reach);
+    const double fmax = double(std::numeric_limits<float>::max());
+    DecF4 f = __builtin_convertvector(x, DecF4);
+    DecI4 fb;
+    std::memcpy(&fb, &f, sizeof fb);
+    fb += 1;
+    std::memcpy(&f, &fb, sizeof f);
+    const DecF4 fmaxv = DecF4{} + std::numeric_limits<float>::max();
+    f = fmaxv < f ? fmaxv : f;
+    const DecI4 below = __builtin_convertvector(x < fmax, DecI4);
+    f = below ? f : fmaxv;
+    const DecI4 reached = __builtin_convertvector(t1 >= s, DecI4);
+    f = reached ? f : DecF4{} - 1.0f;
+    const DecF4 fx = __builtin_convertvector(kappa * dx, DecF4),
+                 fy = __builtin_convertvector(kappa * dy, DecF4),
+                 fz = __builtin_convertvector(kappa * dz, DecF4);
+    const DecF4 gx = __builtin_convertvector(p0, DecF4), gy = __builtin_convertvector(p1, DecF4),
+                 gz = __builtin_convertvector(p2, DecF4);
+    for (int l = 0; l < 4; ++l) {
+        t_scale[l] = tsc[l];
+        start[l] = s[l];
+        d32[3 * l] = fx[l], d32[3 * l + 1] = fy[l], d32[3 * l + 2] = fz[l];
+        o32[3 * l] = gx[l], o32[3 * l + 1] = gy[l], o32[3 * l + 2] = gz[l];
+        tfar[l] = f[l];
+    }
+    return true;
+}
+
 DISPBENCH_RAY_CLONES inline void embree_rays(const EmbreeFrame& frame, const double* o,
                                              const double* d, const double* ts,
                                              const double* tm, double margin, bool back_off,
@@ -564,7 +647,21 @@ DISPBENCH_RAY_CLONES inline void embree_rays(const EmbreeFrame& frame, const dou
                                              double* t_scale, int64_t b, int64_t e,
                                              int64_t& bad, int& why) {
     const EmbreeFrame F = frame;
-    for (int64_t i = b; i < e; ++i) {
+    int64_t i = b;
+    for (; i + 4 <= e; i += 4) {
+        if (embree_ray4(F, o + 3 * i, d + 3 * i, ts + i, tm + i, margin, back_off, o32 + 3 * i,
+                        d32 + 3 * i, tfar + i, start + i, t_scale + i))
+            continue;
+        for (int64_t l = i; l < i + 4; ++l) {
+            const int st = embree_ray(F, o + 3 * l, d + 3 * l, ts[l], tm[l], margin, back_off,
+                                      o32 + 3 * l, d32 + 3 * l, tfar[l], start[l], t_scale[l]);
+            if (st != kRayOk) {
+                why = st;
+                bad = l;
+            }
+        }
+    }
+    for (; i < e; ++i) {
         const int st = embree_ray(F, o + 3 * i, d + 3 * i, ts[i], tm[i], margin, back_off,
                                   o32 + 3 * i, d32 + 3 * i, tfar[i], start[i], t_scale[i]);
         if (st != kRayOk) {
@@ -667,6 +764,65 @@ DISPBENCH_RAY_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, 
     h.t = start + double(t_embree) * t_scale;
 }
 
+// decode_hit for four hits of one uniform level (mi.uniform_N > 0), lane by lane in vector
+// registers (GCC vector extensions; the decode is a chain of dependent steps, so four chains
+// side by side are what pays): every lane runs decode_hit's IEEE operations in its order (the
+// quotient and the row in 32-bit integers, exact below 2^31; no FMA), so each lane's hit is
+// decode_hit's bit for bit (tests/test_pretess.py).
+
+DISPBENCH_RAY_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const float* u,
+                                      const float* v, const float* ng, const float* te,
+                                      const double* start, const double* tsc, MicroHit h[4]) {
+    const int N = mi.uniform_N;
+    const DecU4 uid = DecU4(id), n2 = DecU4{} + uint32_t(mi.n2);
+    // The face: id / N^2 by the double product, one step each way (MicroIndex::face).
+    DecU4 f = DecU4(__builtin_convertvector(__builtin_convertvector(id, DecD4) * mi.inv_n2,
+                                            DecI4));
+    f += DecU4(f * n2 > uid);         // a true comparison is all ones: f - 1
+    f -= DecU4((f + 1) * n2 <= uid);  // f + 1
+    const DecI4 L = DecI4(uid - f * n2);
+    // The row i and the place q in it (decode_hit's steps).
+    const DecF4 x = __builtin_convertvector(DecI4(n2) - L, DecF4);
+    const DecF4 root = DecF4(_mm_sqrt_ps(__m128(x)));
+    DecI4 i = __builtin_convertvector((DecF4{} + float(N)) - root, DecI4);
+    const DecI4 Nv = DecI4{} + N, last = Nv - 1;
+    i = i < last ? i : last;
+    i = 0 < i ? i : DecI4{};
+    auto row_start4 = [&](DecI4 r) { return r * (2 * Nv - r); };
+    i += DecI4((i > 0) & (row_start4(i) > L));
+    i -= DecI4((i + 1 < Nv) & (row_start4(i + 1) <= L));
+    const DecI4 q = L - row_start4(i), j = q >> 1, odd = q & 1, k = Nv - 1 - i - j;
+    // Barycentrics: decode_hit's branch-free forms.
+    const DecL4 oddm = __builtin_convertvector(odd, DecL4) != 0;
+    const DecD4 ud = DecD4{double(u[0]), double(u[1]), double(u[2]), double(u[3])};
+    const DecD4 vd = DecD4{double(v[0]), double(v[1]), double(v[2]), double(v[3])};
+    const DecD4 su = oddm ? -ud : ud, sv = oddm ? -vd : vd;
+    const DecD4 b = (__builtin_convertvector(j + odd, DecD4) + su) * mi.inv_N;
+    const DecD4 c = (__builtin_convertvector(k, DecD4) + sv) * mi.inv_N;
+    // The unit normal: a float estimate of 1 / |Ng| and one Newton step in double.
+    const DecD4 gx = DecD4{double(ng[0]), double(ng[3]), double(ng[6]), double(ng[9])};
+    const DecD4 gy = DecD4{double(ng[1]), double(ng[4]), double(ng[7]), double(ng[10])};
+    const DecD4 gz = DecD4{double(ng[2]), double(ng[5]), double(ng[8]), double(ng[11])};
+    const DecD4 l2 = gx * gx + gy * gy + gz * gz;
+    const DecF4 r0 = 1.0f / DecF4(_mm_sqrt_ps(__m128(__builtin_convertvector(l2, DecF4))));
+    const DecD4 r0d = __builtin_convertvector(r0, DecD4);
+    const DecD4 r = r0d * (1.5 - 0.5 * l2 * r0d * r0d);
+    const DecD4 ar = r < 0 ? -r : r;
+    const DecL4 unit = (l2 > 0) & (ar <= std::numeric_limits<double>::max());
+    const DecD4 zero{};
+    const DecD4 nx = unit ? r * gx : zero, ny = unit ? r * gy : zero, nz = unit ? r * gz : zero;
+    const DecD4 ted = DecD4{double(te[0]), double(te[1]), double(te[2]), double(te[3])};
+    const DecD4 t = DecD4{start[0], start[1], start[2], start[3]} +
+                    ted * DecD4{tsc[0], tsc[1], tsc[2], tsc[3]};
+    for (int l = 0; l < 4; ++l) {
+        h[l].t = t[l];
+        h[l].face = int32_t(f[l]);
+        h[l].b = b[l];
+        h[l].c = c[l];
+        h[l].normal = V3(nx[l], ny[l], nz[l]);
+    }
+}
+
 // decode_hit over Embree's hits of rays begin .. begin + m (Embree's outputs m long, the
 // rays' arrays n long; see Core::decode), kept only inside the closed [t0, t1] when `check`;
 // a hit before t0 is flagged in `below` for the caller to retrace. Compiled twice (AVX2 and
@@ -680,7 +836,49 @@ DISPBENCH_RAY_CLONES inline void decode_hits(const MicroIndex& index, int64_t to
                                              double* ob, double* on, int32_t* om,
                                              uint8_t* obl) {
     const MicroIndex mi = index;
-    for (int64_t k = 0; k < m; ++k) {
+    // Uniform N: four hits at a time (decode_hit4); misses decoded as micro-triangle 0, then
+    // dropped below.
+    int64_t k = 0;
+    MicroHit h4[4];
+    if (mi.uniform_N > 0) {
+        for (; k + 4 <= m; k += 4) {
+            DecI4 ids{id[k], id[k + 1], id[k + 2], id[k + 3]};
+            const DecI4 hit = (ids >= 0) & (ids < DecI4{} + int32_t(total));
+            if (!(hit[0] | hit[1] | hit[2] | hit[3])) {
+                for (int l = 0; l < 4; ++l) {
+                    const int64_t i = begin + k + l;
+                    obl[i] = 0;
+                    om[i] = -1;
+                    ot[i] = INFINITY;
+                    op[i] = -1;
+                    ob[2 * i] = ob[2 * i + 1] = 0.0;
+                    on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
+                }
+                continue;
+            }
+            decode_hit4(mi, hit ? ids : DecI4{}, pu + k, pv + k, pn + 3 * k, pt + k, ps + k,
+                        pk + k, h4);
+            for (int l = 0; l < 4; ++l) {
+                const int64_t i = begin + k + l;
+                const MicroHit& h = h4[l];
+                bool keep = hit[l] != 0;
+                obl[i] = 0;
+                if (keep && check) {
+                    if (h.t < t0[i]) obl[i] = 1;
+                    keep = h.t >= t0[i] && h.t <= t1[i];
+                }
+                om[i] = keep ? id[k + l] : -1;
+                ot[i] = keep ? h.t : INFINITY;
+                op[i] = keep ? h.face : -1;
+                ob[2 * i] = keep ? h.b : 0.0;
+                ob[2 * i + 1] = keep ? h.c : 0.0;
+                on[3 * i] = keep ? h.normal.x : 0.0;
+                on[3 * i + 1] = keep ? h.normal.y : 0.0;
+                on[3 * i + 2] = keep ? h.normal.z : 0.0;
+            }
+        }
+    }
+    for (; k < m; ++k) {
         const int64_t i = begin + k;
         MicroHit h;
         bool keep = id[k] >= 0 && id[k] < total;
