@@ -199,40 +199,17 @@ struct RawHit {
 
 // What a mapper makes of a RawHit: a hit in base-triangle terms with a double t (checked
 // against the interval by the driver), or no hit (a degenerate cell: counted).
-struct MappedHit {
-    double t;
-    int32_t face;
-    double b, c;
-    V3 normal;
-};
+// A hit in base-triangle terms: the shared kit's (tessellate.hpp).
+using MappedHit = MicroHit;
 
 // Per-thread totals of a trace call.
 struct TraceStats {
     int64_t retraced = 0, dropped_below_t_min = 0, degenerate = 0;
 };
 
-// Output arrays of a trace call, n rays each (t, prim, bary (n,2), normal (n,3)).
-struct HitOut {
-    double* t;
-    int32_t* prim;
-    double* bary;
-    double* normal;
-    void miss(int64_t i) const {
-        t[i] = INFINITY;
-        prim[i] = -1;
-        bary[2 * i] = bary[2 * i + 1] = 0.0;
-        normal[3 * i] = normal[3 * i + 1] = normal[3 * i + 2] = 0.0;
-    }
-    void set(int64_t i, const MappedHit& h) const {
-        t[i] = h.t;
-        prim[i] = h.face;
-        bary[2 * i] = h.b;
-        bary[2 * i + 1] = h.c;
-        normal[3 * i] = h.normal.x;
-        normal[3 * i + 1] = h.normal.y;
-        normal[3 * i + 2] = h.normal.z;
-    }
-};
+// Output arrays of a trace call, n rays each (t, prim, bary (n,2), normal (n,3)): the shared
+// kit's rows (tessellate.hpp).
+using HitOut = HitRows;
 
 namespace detail {
 
@@ -370,7 +347,7 @@ TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const do
             out.miss(i);
             return false;
         }
-        out.set(i, h);
+        out.put(i, h);
         return false;
     };
     // A ray whose first hit lies before t_min: traced again from t_min, then from a little

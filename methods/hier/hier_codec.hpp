@@ -12,6 +12,7 @@
 
 #include "dispbench/bvh.hpp"
 #include "dispbench/ray.hpp"
+#include "dispbench/simd.hpp"
 #include "hier_layout.hpp"
 
 namespace dispbench {
@@ -96,18 +97,13 @@ inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
 // The per-ray walk (trace_hier_ray) is compiled twice (target_clones, AVX2 and baseline
 // x86-64) with everything it calls forced inline, so that the vector tests below run in
 // AVX2 registers inside one clone without a call per node.
+#define HIER_INLINE DISPBENCH_INLINE
 #if defined(__GNUC__)
-#define HIER_INLINE inline __attribute__((always_inline))
 #define HIER_LAMBDA_INLINE __attribute__((always_inline))
 #else
 #define HIER_LAMBDA_INLINE
-#define HIER_INLINE inline
 #endif
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define HIER_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define HIER_CLONES
-#endif
+#define HIER_CLONES DISPBENCH_CLONES
 
 // Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is inlined into
 // both clones of trace_hier_ray: for AVX2 (one ymm register; the loader picks it where the

@@ -209,8 +209,7 @@ public:
         need("normal", normal.size(), 3 * n);
         need("below", below.size(), n);
         const int32_t* id = micro.data();
-        double *ot = t.data(), *ob = bary.data(), *on = normal.data();
-        int32_t* op = prim.data();
+        const HitRows out{t.data(), prim.data(), bary.data(), normal.data()};
         uint8_t* obl = below.data();
         const int nt = resolve_threads(threads);
         std::vector<int64_t> degenerate(size_t(nt), 0);
@@ -221,20 +220,10 @@ public:
                                        points_.data(), r, id[i], h);
             if (!ok) ++degenerate[size_t(tid)];
             if (ok && h.t < r.tmin) obl[i] = 1;
-            if (!ok || !(h.t >= r.tmin && h.t <= r.tmax)) {
-                ot[i] = INFINITY;
-                op[i] = -1;
-                ob[2 * i] = ob[2 * i + 1] = 0.0;
-                on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
-                return;
-            }
-            ot[i] = h.t;
-            op[i] = h.face;
-            ob[2 * i] = h.b;
-            ob[2 * i + 1] = h.c;
-            on[3 * i] = h.normal.x;
-            on[3 * i + 1] = h.normal.y;
-            on[3 * i + 2] = h.normal.z;
+            if (!ok || !(h.t >= r.tmin && h.t <= r.tmax))
+                out.miss(i);
+            else
+                out.put(i, h);
         });
         int64_t deg = 0;
         for (int64_t x : degenerate) deg += x;

@@ -27,6 +27,7 @@
 #include "dispbench/grid.hpp"
 #include "dispbench/mesh.hpp"
 #include "dispbench/parallel.hpp"
+#include "dispbench/simd.hpp"
 #include "ray.hpp"
 
 namespace dispbench {
@@ -259,7 +260,6 @@ inline Tessellation tessellate(const MeshView& m, const DispProgram& prog, int t
 // The per-ray conversion and decode are inlined into their loops: called out of line, each
 // call spilled the ray to the stack and reloaded every captured pointer (a third of their time
 // at about 25 ns per ray, measured in harness/tools/pretess_overhead.py's breakdown).
-#define DISPBENCH_RAY_INLINE inline __attribute__((always_inline))
 //
 // Embree is float32. Its image of the micro-surface is taken in a frame centred on the
 // micro-surface's bounding box and scaled by a power of two (exact) to a half-extent in
@@ -370,15 +370,15 @@ inline int64_t merged_triangles(const Tessellation& T, const std::vector<float>&
 
 // std::max and std::min by value (the same result, a < b ? b : a): the reference versions
 // sent the hot per-ray operands through the stack.
-DISPBENCH_RAY_INLINE double vmax(double a, double b) { return a < b ? b : a; }
-DISPBENCH_RAY_INLINE double vmin(double a, double b) { return b < a ? b : a; }
-DISPBENCH_RAY_INLINE float vmin(float a, float b) { return b < a ? b : a; }
-DISPBENCH_RAY_INLINE int vmax(int a, int b) { return a < b ? b : a; }
-DISPBENCH_RAY_INLINE int vmin(int a, int b) { return b < a ? b : a; }
+DISPBENCH_INLINE double vmax(double a, double b) { return a < b ? b : a; }
+DISPBENCH_INLINE double vmin(double a, double b) { return b < a ? b : a; }
+DISPBENCH_INLINE float vmin(float a, float b) { return b < a ? b : a; }
+DISPBENCH_INLINE int vmax(int a, int b) { return a < b ? b : a; }
+DISPBENCH_INLINE int vmin(int a, int b) { return b < a ? b : a; }
 
 // The float32 next above float(x) for x >= 0 (FLT_MAX for x beyond it): nextafter's result,
 // by the bit pattern (libm's call costs more than the rest of a ray's conversion).
-DISPBENCH_RAY_INLINE float float_above(double x) {
+DISPBENCH_INLINE float float_above(double x) {
     const double fmax = double(std::numeric_limits<float>::max());
     if (!(x < fmax)) return std::numeric_limits<float>::max();
     float f = float(x);
@@ -392,7 +392,7 @@ DISPBENCH_RAY_INLINE float float_above(double x) {
 // 2^-e for the power of two 2^e <= x < 2^(e+1) of a positive normal double x, and 2^e in
 // `pow2`, from its exponent bits (no division; 0 when x is subnormal or 2^-e would not be a
 // normal double).
-DISPBENCH_RAY_INLINE double inv_pow2_below(double x, double& pow2) {
+DISPBENCH_INLINE double inv_pow2_below(double x, double& pow2) {
     uint64_t bits;
     std::memcpy(&bits, &x, 8);
     const int64_t E = int64_t((bits >> 52) & 0x7ff);  // biased exponent of x
@@ -514,7 +514,7 @@ __attribute__((noinline)) inline int embree_ray_general(const EmbreeFrame& F, V3
 // of them in the harness's ray sets) inline, the same arithmetic as embree_ray_general's close
 // branch in registers; the rest out of line (embree_ray_general). Answers are bitwise those of
 // embree_ray_general (tests/test_pretess.py compares the two on every ray set).
-DISPBENCH_RAY_INLINE int embree_ray(const EmbreeFrame& F, const double* o, const double* d,
+DISPBENCH_INLINE int embree_ray(const EmbreeFrame& F, const double* o, const double* d,
                                     double t_start, double t_max, double margin, bool back_off,
                                     float* o32, float* d32, float& tfar, double& start,
                                     double& t_scale) {
@@ -547,17 +547,6 @@ DISPBENCH_RAY_INLINE int embree_ray(const EmbreeFrame& F, const double* o, const
     return std::fabs(s) * dmax > kMaxReach * F.scale ? kRayTooFar : kRayOk;
 }
 
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define DISPBENCH_RAY_CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define DISPBENCH_RAY_CLONES
-#endif
-
-// embree_ray over rays b .. e (arrays as in Core::rays); the last refused ray's index and
-// status go to bad and why. Compiled twice (AVX2 and baseline x86-64, the loader picks): the
-// VEX encoding's three-operand forms and 16 more registers cut the conversion's instructions
-// by a quarter; the same IEEE operations run in both (no FMA: AVX2 does not imply it, and
-// -ffp-contract=off), so the same floats come out on every machine.
 // Four lanes of the per-ray conversion and decode (GCC vector extensions: one AVX2 register
 // in the AVX2 clones, two SSE2 registers in the baseline ones; the same IEEE operations).
 typedef float DecF4 __attribute__((vector_size(16)));
@@ -566,13 +555,13 @@ typedef uint32_t DecU4 __attribute__((vector_size(16)));
 typedef double DecD4 __attribute__((vector_size(32)));
 typedef int64_t DecL4 __attribute__((vector_size(32)));
 
-DISPBENCH_RAY_INLINE DecD4 vabs4(DecD4 x) { return x < 0 ? -x : x; }
-DISPBENCH_RAY_INLINE DecD4 vmax4(DecD4 a, DecD4 b) { return a < b ? b : a; }
+DISPBENCH_INLINE DecD4 vabs4(DecD4 x) { return x < 0 ? -x : x; }
+DISPBENCH_INLINE DecD4 vmax4(DecD4 a, DecD4 b) { return a < b ? b : a; }
 
 // embree_ray for rays i .. i + 4 when all four are close to the scene (embree_ray's inline
 // case), lane by lane its operations in its order; false (nothing written) when one is not,
 // or when one would be refused: the caller then converts the four one by one.
-DISPBENCH_RAY_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, const double* d,
+DISPBENCH_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, const double* d,
                                       const double* ts, const double* tm, double margin,
                                       bool back_off, float* o32, float* d32, float* tfar,
                                       double* start, double* t_scale) {
@@ -640,7 +629,12 @@ DISPBENCH_RAY_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, con
     return true;
 }
 
-DISPBENCH_RAY_CLONES inline void embree_rays(const EmbreeFrame& frame, const double* o,
+// embree_ray over rays b .. e (arrays as in Core::rays); the last refused ray's index and
+// status go to bad and why. Compiled twice (AVX2 and baseline x86-64, the loader picks): the
+// VEX encoding's three-operand forms and 16 more registers cut the conversion's instructions
+// by a quarter; the same IEEE operations run in both (no FMA: AVX2 does not imply it, and
+// -ffp-contract=off), so the same floats come out on every machine.
+DISPBENCH_CLONES inline void embree_rays(const EmbreeFrame& frame, const double* o,
                                              const double* d, const double* ts,
                                              const double* tm, double margin, bool back_off,
                                              float* o32, float* d32, float* tfar, double* start,
@@ -705,7 +699,7 @@ struct MicroIndex {
         : face_offset(fo), num_faces(F), levels(lv), uniform_N(uN), n2(int64_t(uN) * uN),
           inv_N(uN > 0 ? 1.0 / uN : 0.0), inv_n2(uN > 0 ? 1.0 / (double(uN) * uN) : 0.0) {}
 
-    DISPBENCH_RAY_INLINE int64_t face(int64_t id) const {
+    DISPBENCH_INLINE int64_t face(int64_t id) const {
         if (uniform_N > 0) {
             // id / N^2 by a multiplication (the division's latency was the decode's longest
             // step): ids are below 2^31, so the double product is within one of the quotient,
@@ -729,7 +723,7 @@ struct MicroIndex {
 // and c = (k + 1 - v) / N. The unit normal is Ng's direction (as embreex returns it, along
 // the winding's (v1 - v0) x (v2 - v0)); t = start + t_scale t_embree (t_scale from
 // embree_ray, a power of two).
-DISPBENCH_RAY_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
+DISPBENCH_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, float v, const float ng[3],
                        float t_embree, double start, double t_scale, MicroHit& h) {
     const int64_t f = mi.face(id);
     const int N = mi.levels[f];
@@ -770,7 +764,7 @@ DISPBENCH_RAY_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, 
 // quotient and the row in 32-bit integers, exact below 2^31; no FMA), so each lane's hit is
 // decode_hit's bit for bit (tests/test_pretess.py).
 
-DISPBENCH_RAY_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const float* u,
+DISPBENCH_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const float* u,
                                       const float* v, const float* ng, const float* te,
                                       const double* start, const double* tsc, MicroHit h[4]) {
     const int N = mi.uniform_N;
@@ -823,11 +817,36 @@ DISPBENCH_RAY_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, cons
     }
 }
 
+// The output rows of a trace pass (t, prim, bary, normal: the Hits arrays): a hit in base
+// terms, or a miss (t = inf, prim = -1, bary and normal 0).
+struct HitRows {
+    double* t;
+    int32_t* prim;
+    double* bary;
+    double* normal;
+
+    DISPBENCH_INLINE void put(int64_t i, const MicroHit& h) const {
+        t[i] = h.t;
+        prim[i] = h.face;
+        bary[2 * i] = h.b;
+        bary[2 * i + 1] = h.c;
+        normal[3 * i] = h.normal.x;
+        normal[3 * i + 1] = h.normal.y;
+        normal[3 * i + 2] = h.normal.z;
+    }
+    DISPBENCH_INLINE void miss(int64_t i) const {
+        t[i] = INFINITY;
+        prim[i] = -1;
+        bary[2 * i] = bary[2 * i + 1] = 0.0;
+        normal[3 * i] = normal[3 * i + 1] = normal[3 * i + 2] = 0.0;
+    }
+};
+
 // decode_hit over Embree's hits of rays begin .. begin + m (Embree's outputs m long, the
 // rays' arrays n long; see Core::decode), kept only inside the closed [t0, t1] when `check`;
 // a hit before t0 is flagged in `below` for the caller to retrace. Compiled twice (AVX2 and
 // baseline x86-64) for the reason embree_rays is, the same IEEE operations in both.
-DISPBENCH_RAY_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
+DISPBENCH_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
                                              const int32_t* id, const float* pu,
                                              const float* pv, const float* pn, const float* pt,
                                              const double* ps, const double* pk,
@@ -836,75 +855,55 @@ DISPBENCH_RAY_CLONES inline void decode_hits(const MicroIndex& index, int64_t to
                                              double* ob, double* on, int32_t* om,
                                              uint8_t* obl) {
     const MicroIndex mi = index;
+    const HitRows out{ot, op, ob, on};
     // Uniform N: four hits at a time (decode_hit4); misses decoded as micro-triangle 0, then
     // dropped below.
     int64_t k = 0;
     MicroHit h4[4];
+    auto keep_hit = [&](int64_t i, int64_t k_, const MicroHit& h) {
+        bool keep = true;
+        obl[i] = 0;
+        if (check) {
+            if (h.t < t0[i]) obl[i] = 1;
+            keep = h.t >= t0[i] && h.t <= t1[i];
+        }
+        om[i] = keep ? id[k_] : -1;
+        if (keep)
+            out.put(i, h);
+        else
+            out.miss(i);
+    };
+    auto drop = [&](int64_t i) {
+        obl[i] = 0;
+        om[i] = -1;
+        out.miss(i);
+    };
     if (mi.uniform_N > 0) {
         for (; k + 4 <= m; k += 4) {
             DecI4 ids{id[k], id[k + 1], id[k + 2], id[k + 3]};
             const DecI4 hit = (ids >= 0) & (ids < DecI4{} + int32_t(total));
             if (!(hit[0] | hit[1] | hit[2] | hit[3])) {
-                for (int l = 0; l < 4; ++l) {
-                    const int64_t i = begin + k + l;
-                    obl[i] = 0;
-                    om[i] = -1;
-                    ot[i] = INFINITY;
-                    op[i] = -1;
-                    ob[2 * i] = ob[2 * i + 1] = 0.0;
-                    on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
-                }
+                for (int l = 0; l < 4; ++l) drop(begin + k + l);
                 continue;
             }
             decode_hit4(mi, hit ? ids : DecI4{}, pu + k, pv + k, pn + 3 * k, pt + k, ps + k,
                         pk + k, h4);
             for (int l = 0; l < 4; ++l) {
-                const int64_t i = begin + k + l;
-                const MicroHit& h = h4[l];
-                bool keep = hit[l] != 0;
-                obl[i] = 0;
-                if (keep && check) {
-                    if (h.t < t0[i]) obl[i] = 1;
-                    keep = h.t >= t0[i] && h.t <= t1[i];
-                }
-                om[i] = keep ? id[k + l] : -1;
-                ot[i] = keep ? h.t : INFINITY;
-                op[i] = keep ? h.face : -1;
-                ob[2 * i] = keep ? h.b : 0.0;
-                ob[2 * i + 1] = keep ? h.c : 0.0;
-                on[3 * i] = keep ? h.normal.x : 0.0;
-                on[3 * i + 1] = keep ? h.normal.y : 0.0;
-                on[3 * i + 2] = keep ? h.normal.z : 0.0;
+                if (hit[l])
+                    keep_hit(begin + k + l, k + l, h4[l]);
+                else
+                    drop(begin + k + l);
             }
         }
     }
     for (; k < m; ++k) {
-        const int64_t i = begin + k;
-        MicroHit h;
-        bool keep = id[k] >= 0 && id[k] < total;
-        obl[i] = 0;
-        if (keep) {
-            decode_hit(mi, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
-            if (check) {
-                if (h.t < t0[i]) obl[i] = 1;
-                keep = h.t >= t0[i] && h.t <= t1[i];
-            }
-        }
-        om[i] = keep ? id[k] : -1;
-        if (!keep) {
-            ot[i] = INFINITY;
-            op[i] = -1;
-            ob[2 * i] = ob[2 * i + 1] = 0.0;
-            on[3 * i] = on[3 * i + 1] = on[3 * i + 2] = 0.0;
+        if (!(id[k] >= 0 && id[k] < total)) {
+            drop(begin + k);
             continue;
         }
-        ot[i] = h.t;
-        op[i] = h.face;
-        ob[2 * i] = h.b;
-        ob[2 * i + 1] = h.c;
-        on[3 * i] = h.normal.x;
-        on[3 * i + 1] = h.normal.y;
-        on[3 * i + 2] = h.normal.z;
+        MicroHit h;
+        decode_hit(mi, id[k], pu[k], pv[k], pn + 3 * k, pt[k], ps[k], pk[k], h);
+        keep_hit(begin + k, k, h);
     }
 }
 
