@@ -110,6 +110,38 @@ def test_every_packet_size_gives_the_same_hits(scene, rays, name):
 
 
 @needs_embree
+@pytest.mark.parametrize("name", MICRO)
+@pytest.mark.parametrize("N", [7, 37])
+def test_leak_rays_name_pretess_face_and_micro_triangle(scene, name, N):
+    """On the leak benchmark's two ray families (from the inside point: uniform directions,
+    and through the welded grid's vertices), every common hit is pretess's: the same base face
+    and micro-triangle off micro-edges (on an edge either side is right), and t within float
+    error on every common hit (a vertex ray's hit is that vertex, whichever triangle)."""
+    c = np.asarray(scene.meta["inside_point"], float)
+    d = np.random.default_rng(5).normal(size=(20000, 3))
+    v = leaks._vertex_targets(scene, N, 20000) - c
+    dirs = np.concatenate([d, v])
+    o = np.repeat(c[None], len(dirs), 0)
+    pre = db.method("pretess", N=N, threads=2)
+    pre.prepare(scene)
+    m = db.method(name, N=N, threads=2)
+    m.prepare(scene)
+    a, p = m.trace(o, dirs), pre.trace(o, dirs)
+    uniform = np.arange(len(dirs)) < len(d)
+    assert a.hit[uniform].all() and p.hit[uniform].all()
+    both = a.hit & p.hit
+    assert both[~uniform].mean() > 0.9  # Embree's robust mode misses a few vertices
+    ca, ea = _micro_cell(a.bary[both], N)
+    cp, ep = _micro_cell(p.bary[both], N)
+    clear = (ea > 1e-6) & (ep > 1e-6) & uniform[both]
+    assert clear.sum() > 0.99 * uniform.sum()
+    np.testing.assert_array_equal(a.prim[both][clear], p.prim[both][clear])
+    np.testing.assert_array_equal(ca[clear], cp[clear])
+    dt = np.abs(a.t[both] - p.t[both])
+    assert dt.max() <= 1e-6 * np.abs(p.t[both]).max()
+
+
+@needs_embree
 @pytest.mark.parametrize("name", NATIVE)
 def test_rays_from_inside_the_icosphere_all_hit(scene, name):
     c = np.asarray(scene.meta["inside_point"], float)
