@@ -12,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, ClassVar
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -68,7 +69,10 @@ class _Plain(Method):
         return BuildStats()
 
     def _trace(self, rays: Any) -> Hits:
-        raise NotImplementedError
+        # The declarations are what these tests read; a trace answers every ray with a miss.
+        n = len(rays)
+        return Hits(t=np.full(n, np.inf), prim=np.full(n, -1, np.int32),
+                    bary=np.zeros((n, 2)), normal=np.zeros((n, 3)))
 
     def memory_bytes(self) -> int:
         return 0
