@@ -558,6 +558,20 @@ typedef int64_t DecL4 __attribute__((vector_size(32)));
 DISPBENCH_INLINE DecD4 vabs4(DecD4 x) { return x < 0 ? -x : x; }
 DISPBENCH_INLINE DecD4 vmax4(DecD4 a, DecD4 b) { return a < b ? b : a; }
 
+// Four (x, y, z) float triples from their lanes, interleaved: x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3.
+DISPBENCH_INLINE void store_xyz4(DecF4 x, DecF4 y, DecF4 z, float* out) {
+    const DecF4 xy = __builtin_shuffle(x, y, DecI4{0, 4, 1, 5});         // x0 y0 x1 y1
+    const DecF4 a = __builtin_shuffle(xy, z, DecI4{0, 1, 4, 2});         // x0 y0 z0 x1
+    const DecF4 yz = __builtin_shuffle(y, z, DecI4{1, 5, 2, 6});         // y1 z1 y2 z2
+    const DecF4 b = __builtin_shuffle(yz, x, DecI4{0, 1, 6, 2});         // y1 z1 x2 y2
+    const DecF4 zx = __builtin_shuffle(z, x, DecI4{2, 7, 3, 3});         // z2 x3 . .
+    const DecF4 c = __builtin_shuffle(zx, DecF4(__builtin_shuffle(y, z, DecI4{3, 7, 3, 7})),
+                                      DecI4{0, 1, 4, 5});                // z2 x3 y3 z3
+    std::memcpy(out, &a, sizeof a);
+    std::memcpy(out + 4, &b, sizeof b);
+    std::memcpy(out + 8, &c, sizeof c);
+}
+
 // embree_ray for rays i .. i + 4 when all four are close to the scene (embree_ray's inline
 // case), lane by lane its operations in its order; false (nothing written) when one is not,
 // or when one would be refused: the caller then converts the four one by one.
@@ -619,13 +633,12 @@ DISPBENCH_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, const d
                  fz = __builtin_convertvector(kappa * dz, DecF4);
     const DecF4 gx = __builtin_convertvector(p0, DecF4), gy = __builtin_convertvector(p1, DecF4),
                  gz = __builtin_convertvector(p2, DecF4);
-    for (int l = 0; l < 4; ++l) {
-        t_scale[l] = tsc[l];
-        start[l] = s[l];
-        d32[3 * l] = fx[l], d32[3 * l + 1] = fy[l], d32[3 * l + 2] = fz[l];
-        o32[3 * l] = gx[l], o32[3 * l + 1] = gy[l], o32[3 * l + 2] = gz[l];
-        tfar[l] = f[l];
-    }
+    // Stored a vector at a time, the (x, y, z) triples interleaved as Embree's arrays hold them.
+    std::memcpy(t_scale, &tsc, sizeof tsc);
+    std::memcpy(start, &s, sizeof s);
+    std::memcpy(tfar, &f, sizeof f);
+    store_xyz4(fx, fy, fz, d32);
+    store_xyz4(gx, gy, gz, o32);
     return true;
 }
 
@@ -764,9 +777,15 @@ DISPBENCH_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, floa
 // quotient and the row in 32-bit integers, exact below 2^31; no FMA), so each lane's hit is
 // decode_hit's bit for bit (tests/test_pretess.py).
 
-DISPBENCH_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const float* u,
-                                      const float* v, const float* ng, const float* te,
-                                      const double* start, const double* tsc, MicroHit h[4]) {
+// Four decoded hits, one lane each.
+struct MicroHit4 {
+    DecD4 t, b, c, nx, ny, nz;
+    DecI4 face;
+};
+
+DISPBENCH_INLINE MicroHit4 decode_hit4(const MicroIndex& mi, const DecI4 id, const float* u,
+                                       const float* v, const float* ng, const float* te,
+                                       const double* start, const double* tsc) {
     const int N = mi.uniform_N;
     const DecU4 uid = DecU4(id), n2 = DecU4{} + uint32_t(mi.n2);
     // The face: id / N^2 by the double product, one step each way (MicroIndex::face).
@@ -787,12 +806,16 @@ DISPBENCH_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const fl
     i -= DecI4((i + 1 < Nv) & (row_start4(i + 1) <= L));
     const DecI4 q = L - row_start4(i), j = q >> 1, odd = q & 1, k = Nv - 1 - i - j;
     // Barycentrics: decode_hit's branch-free forms.
+    DecF4 uf, vf, tf;
+    std::memcpy(&uf, u, sizeof uf);
+    std::memcpy(&vf, v, sizeof vf);
+    std::memcpy(&tf, te, sizeof tf);
     const DecL4 oddm = __builtin_convertvector(odd, DecL4) != 0;
-    const DecD4 ud = DecD4{double(u[0]), double(u[1]), double(u[2]), double(u[3])};
-    const DecD4 vd = DecD4{double(v[0]), double(v[1]), double(v[2]), double(v[3])};
+    const DecD4 ud = __builtin_convertvector(uf, DecD4), vd = __builtin_convertvector(vf, DecD4);
     const DecD4 su = oddm ? -ud : ud, sv = oddm ? -vd : vd;
-    const DecD4 b = (__builtin_convertvector(j + odd, DecD4) + su) * mi.inv_N;
-    const DecD4 c = (__builtin_convertvector(k, DecD4) + sv) * mi.inv_N;
+    MicroHit4 h;
+    h.b = (__builtin_convertvector(j + odd, DecD4) + su) * mi.inv_N;
+    h.c = (__builtin_convertvector(k, DecD4) + sv) * mi.inv_N;
     // The unit normal: a float estimate of 1 / |Ng| and one Newton step in double.
     const DecD4 gx = DecD4{double(ng[0]), double(ng[3]), double(ng[6]), double(ng[9])};
     const DecD4 gy = DecD4{double(ng[1]), double(ng[4]), double(ng[7]), double(ng[10])};
@@ -804,17 +827,15 @@ DISPBENCH_INLINE void decode_hit4(const MicroIndex& mi, const DecI4 id, const fl
     const DecD4 ar = r < 0 ? -r : r;
     const DecL4 unit = (l2 > 0) & (ar <= std::numeric_limits<double>::max());
     const DecD4 zero{};
-    const DecD4 nx = unit ? r * gx : zero, ny = unit ? r * gy : zero, nz = unit ? r * gz : zero;
-    const DecD4 ted = DecD4{double(te[0]), double(te[1]), double(te[2]), double(te[3])};
-    const DecD4 t = DecD4{start[0], start[1], start[2], start[3]} +
-                    ted * DecD4{tsc[0], tsc[1], tsc[2], tsc[3]};
-    for (int l = 0; l < 4; ++l) {
-        h[l].t = t[l];
-        h[l].face = int32_t(f[l]);
-        h[l].b = b[l];
-        h[l].c = c[l];
-        h[l].normal = V3(nx[l], ny[l], nz[l]);
-    }
+    h.nx = unit ? r * gx : zero;
+    h.ny = unit ? r * gy : zero;
+    h.nz = unit ? r * gz : zero;
+    DecD4 st, sc;
+    std::memcpy(&st, start, sizeof st);
+    std::memcpy(&sc, tsc, sizeof sc);
+    h.t = st + __builtin_convertvector(tf, DecD4) * sc;
+    h.face = DecI4(f);
+    return h;
 }
 
 // The output rows of a trace pass (t, prim, bary, normal: the Hits arrays): a hit in base
@@ -859,7 +880,6 @@ DISPBENCH_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
     // Uniform N: four hits at a time (decode_hit4); misses decoded as micro-triangle 0, then
     // dropped below.
     int64_t k = 0;
-    MicroHit h4[4];
     auto keep_hit = [&](int64_t i, int64_t k_, const MicroHit& h) {
         bool keep = true;
         obl[i] = 0;
@@ -879,21 +899,52 @@ DISPBENCH_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
         out.miss(i);
     };
     if (mi.uniform_N > 0) {
+        const DecD4 inf = DecD4{} + INFINITY, zero{};
         for (; k + 4 <= m; k += 4) {
-            DecI4 ids{id[k], id[k + 1], id[k + 2], id[k + 3]};
+            DecI4 ids;
+            std::memcpy(&ids, id + k, sizeof ids);
             const DecI4 hit = (ids >= 0) & (ids < DecI4{} + int32_t(total));
-            if (!(hit[0] | hit[1] | hit[2] | hit[3])) {
-                for (int l = 0; l < 4; ++l) drop(begin + k + l);
-                continue;
+            const MicroHit4 h = decode_hit4(mi, hit ? ids : DecI4{}, pu + k, pv + k,
+                                            pn + 3 * k, pt + k, ps + k, pk + k);
+            // keep_hit and drop for four lanes without a branch (on random rays a hit or a
+            // miss is a coin toss, and its misprediction cost more than the decode), stored
+            // a vector at a time.
+            const int64_t i0 = begin + k;
+            const DecL4 hitl = __builtin_convertvector(hit, DecL4);
+            DecL4 keep = hitl, below = DecL4{};
+            if (check) {
+                DecD4 lo, hi;
+                std::memcpy(&lo, t0 + i0, sizeof lo);
+                std::memcpy(&hi, t1 + i0, sizeof hi);
+                keep = hitl & (h.t >= lo) & (h.t <= hi);
+                below = hitl & (h.t < lo);
             }
-            decode_hit4(mi, hit ? ids : DecI4{}, pu + k, pv + k, pn + 3 * k, pt + k, ps + k,
-                        pk + k, h4);
-            for (int l = 0; l < 4; ++l) {
-                if (hit[l])
-                    keep_hit(begin + k + l, k + l, h4[l]);
-                else
-                    drop(begin + k + l);
-            }
+            const DecI4 keep4 = __builtin_convertvector(keep, DecI4);
+            const DecD4 t = keep ? h.t : inf, b = keep ? h.b : zero, c = keep ? h.c : zero;
+            const DecD4 nx = keep ? h.nx : zero, ny = keep ? h.ny : zero,
+                        nz = keep ? h.nz : zero;
+            const DecI4 face = keep4 ? h.face : DecI4{} - 1, micro = keep4 ? ids : DecI4{} - 1;
+            std::memcpy(ot + i0, &t, sizeof t);
+            std::memcpy(op + i0, &face, sizeof face);
+            std::memcpy(om + i0, &micro, sizeof micro);
+            const uint32_t bl = uint32_t(below[0] & 1) | uint32_t(below[1] & 1) << 8 |
+                                uint32_t(below[2] & 1) << 16 | uint32_t(below[3] & 1) << 24;
+            std::memcpy(obl + i0, &bl, sizeof bl);
+            // (b, c) pairs and (x, y, z) triples interleaved, as the Hits arrays hold them.
+            const DecD4 bc0 = __builtin_shuffle(b, c, DecL4{0, 4, 1, 5});
+            const DecD4 bc1 = __builtin_shuffle(b, c, DecL4{2, 6, 3, 7});
+            std::memcpy(ob + 2 * i0, &bc0, sizeof bc0);
+            std::memcpy(ob + 2 * i0 + 4, &bc1, sizeof bc1);
+            const DecD4 xy = __builtin_shuffle(nx, ny, DecL4{0, 4, 1, 5});  // x0 y0 x1 y1
+            const DecD4 n0 = __builtin_shuffle(xy, nz, DecL4{0, 1, 4, 2});  // x0 y0 z0 x1
+            const DecD4 n1 = __builtin_shuffle(ny, nz, DecL4{1, 5, 2, 6});  // y1 z1 y2 z2
+            const DecD4 n1b = __builtin_shuffle(n1, nx, DecL4{0, 1, 6, 2});  // y1 z1 x2 y2
+            const DecD4 n2 = __builtin_shuffle(nz, nx, DecL4{2, 7, 0, 0});   // z2 x3 . .
+            const DecD4 n2b = __builtin_shuffle(n2, ny, DecL4{0, 1, 7, 0});  // z2 x3 y3 .
+            const DecD4 n2c = __builtin_shuffle(n2b, nz, DecL4{0, 1, 2, 7}); // z2 x3 y3 z3
+            std::memcpy(on + 3 * i0, &n0, sizeof n0);
+            std::memcpy(on + 3 * i0 + 4, &n1b, sizeof n1b);
+            std::memcpy(on + 3 * i0 + 8, &n2c, sizeof n2c);
         }
     }
     for (; k < m; ++k) {
