@@ -15,7 +15,9 @@ terms. This tool measures, in one process, on the same rays and the same float32
   code, whose CPU time is the default's trace CPU time (the CPU ratio is read on it).
 
 Each is the best of ``--repeats`` calls, interleaved (bare, pretess, pretess without
-refinement, repeated) so that a load spike on the machine hits all three alike. A breakdown of
+refinement, repeated) so that a load spike on the machine hits all three alike, and each timed
+call follows an untimed call of the same configuration, so that each is timed with its own
+data in the caches rather than the previous configuration's. A breakdown of
 one pretess pass at 1 thread (ray conversion in C++, embreex's run, the C++ decode, the rest)
 gives ns per ray per part. The goals suite runs it (``tools = ["pretess_overhead"]`` in
 harness/suites/goals.toml) and it writes ``<results>/pretess_overhead.md``; run it alone with
@@ -169,11 +171,20 @@ def measure(repeats: int = 7, cases: tuple = CASES, threads: tuple[int, ...] = T
             bare_run(es, o32, d32, th)
             inf = np.array([np.inf, np.inf])
             best: dict[str, Any] = {"bare": inf, "pretess": inf, "refine": np.inf, "fast": inf}
+            # Each timed call follows an untimed call of the same configuration: the three
+            # use two Embree scenes and the refinement's points, so a call right after another
+            # configuration starts with the other's data in the caches (measured: the bare
+            # run 4-8 % slower after pretess than after itself, pretess 4 % slower after the
+            # refining pretess); each is timed in its own steady state, the three still
+            # interleaved so that a load spike hits all alike.
             for _ in range(repeats):
+                bare_run(es, o32, d32, th)
                 best["bare"] = np.minimum(best["bare"], bare_run(es, o32, d32, th))
+                exact.trace(rays)
                 tr, rf = pretess_run(exact, rays)
                 best["pretess"] = np.minimum(best["pretess"], tr)
                 best["refine"] = min(best["refine"], rf)
+                fast.trace(rays)
                 best["fast"] = np.minimum(best["fast"], pretess_run(fast, rays)[0])
             n = len(rays)
             rows.append({"scene": scene_name, "N": N, "rays": rays_label(rs_name, rs_params),
@@ -203,7 +214,9 @@ def report(rows: list[dict[str, Any]], parts: list[dict[str, Any]], repeats: int
         "# pretess against embreex's bare run (issue 26)",
         "",
         "Same process, same rays, same float32 micro-triangles; best of "
-        f"{repeats} interleaved calls each; machine {mach['host']}, {mach['cpu']}, "
+        f"{repeats} interleaved calls each, every timed call right after an untimed call of "
+        "the same configuration (its own data in the caches); "
+        f"machine {mach['host']}, {mach['cpu']}, "
         f"{mach['cores']} cores (shared: other jobs may run). bare = "
         "`EmbreeScene(robust=True).run(o32, d32, output=1)` (rays in float32 beforehand, "
         "untimed; with 2 threads two Python threads each run half). pretess = "
