@@ -7,6 +7,7 @@
 //   K(const MeshView&, const DispProgram&, params...)          all build work (Embree commit)
 //   bool map(const Ray&, const RawHit&, MappedHit&) const       Embree hit -> base terms
 //   RTCScene scene() const; const Device& device() const; size_t memory_bytes() const
+//   bool refines() const      whether map refines in double (then timed apart: refine_s)
 #pragma once
 #include <nanobind/stl/string.h>
 
@@ -46,13 +47,14 @@ public:
                 [&k](const Ray& r, const embree::RawHit& raw, embree::MappedHit& h) {
                     return k.map(r, raw, h);
                 },
-                out);
+                out, k.refines());
         }
         nb::dict r;
         hits.into(r);
         r["retraced"] = st.retraced;
         r["dropped_below_t_min"] = st.dropped_below_t_min;
         r["degenerate"] = st.degenerate;
+        r["refine_s"] = st.refine_s;
         return r;
     }
 

@@ -21,6 +21,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <mutex>
@@ -205,6 +206,7 @@ using MappedHit = MicroHit;
 // Per-thread totals of a trace call.
 struct TraceStats {
     int64_t retraced = 0, dropped_below_t_min = 0, degenerate = 0;
+    double refine_s = 0;  // wall seconds of the refinement pass (trace_rays' refine_apart)
 };
 
 // Output arrays of a trace call, n rays each (t, prim, bary (n,2), normal (n,3)): the shared
@@ -314,10 +316,17 @@ inline double embree_t(const Ray& r, const RawHit& h) {
 // Traces rays [0, n) over `threads` std::threads in packets of `packet` (1, 4, 8, 16)
 // consecutive rays, mapping hits with map(ray, raw, mapped) -> bool (false: a degenerate
 // cell, no hit). Writes out; returns the summed stats. Must be called without the GIL.
+//
+// With `refine_apart` (a mapper that refines in double, the optional precision step of
+// docs/timing.md) the work runs in three passes over all rays so that the refinement is timed
+// alone: Embree's traversal keeps each ray's raw hit (40 B a ray, one allocation per call),
+// then the mapping (the refinement) and the interval check, timed into stats.refine_s (wall
+// seconds), then the retrace of the hits that landed before t_min (Embree again: trace time).
+// Each ray meets the same steps in the same order as in one pass, so the answers are the same.
 template <class Map>
 TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const double* tmin,
                       const double* tmax, int64_t n, int threads, int packet, const Map& map,
-                      const HitOut& out) {
+                      const HitOut& out, bool refine_apart = false) {
     if (packet != 1 && packet != 4 && packet != 8 && packet != 16)
         throw std::invalid_argument("packet: must be 1, 4, 8 or 16");
     const int nt = resolve_threads(threads);
@@ -378,6 +387,23 @@ TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const do
         ++st.dropped_below_t_min;
     };
 
+    // With refine_apart: each ray's raw hit and its state (kNone: no Embree ray, a miss;
+    // kMiss; kHit), for the refinement pass.
+    enum : uint8_t { kNone, kMiss, kHit };
+    std::vector<RawHit> raws(refine_apart ? size_t(n) : 0);
+    std::vector<uint8_t> state(refine_apart ? size_t(n) : 0);
+    // Embree's answer for ray i: finished at once (and retraced if it lies before t_min), or
+    // kept for the refinement pass.
+    auto sink = [&](int64_t i, const Ray& r, const RawHit* raw, RTCIntersectContext* ctx,
+                    TraceStats& st) {
+        if (refine_apart) {
+            state[size_t(i)] = raw ? kHit : kMiss;
+            if (raw) raws[size_t(i)] = *raw;
+        } else if (finish(i, r, raw, st)) {
+            retrace(i, r, ctx, st);
+        }
+    };
+
     auto body_single = [&](int64_t b, int64_t e, int tid) {
         TraceStats& st = stats[size_t(tid)];
         RTCIntersectContext ctx;
@@ -395,7 +421,7 @@ TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const do
             rtcIntersect1(scene, &ctx, &rh);
             RawHit raw;
             const bool any = detail::single_hit(rh, start, raw);
-            if (finish(i, r, any ? &raw : nullptr, st)) retrace(i, r, &ctx, st);
+            sink(i, r, any ? &raw : nullptr, &ctx, st);
         }
     };
 
@@ -425,7 +451,7 @@ TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const do
                 const Ray r = ray_at(i);
                 RawHit raw;
                 const bool any = p.valid[l] != 0 && detail::lane_hit(p, l, start[l], raw);
-                if (finish(i, r, any ? &raw : nullptr, st)) retrace(i, r, &ctx, st);
+                sink(i, r, any ? &raw : nullptr, &ctx, st);
             }
         }
     };
@@ -441,11 +467,34 @@ TraceStats trace_rays(RTCScene scene, const double* o, const double* d, const do
             default: body_single(b, e, tid); break;
         }
     }, chunk);
+    if (refine_apart) {
+        // The refinement pass (timed), then the retrace of the hits it put before t_min.
+        std::vector<uint8_t> below(size_t(n), 0);
+        const auto t_start = std::chrono::steady_clock::now();
+        parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
+            TraceStats& st = stats[size_t(tid)];
+            for (int64_t i = b; i < e; ++i) {
+                if (state[size_t(i)] == kNone) continue;
+                const RawHit* raw = state[size_t(i)] == kHit ? &raws[size_t(i)] : nullptr;
+                below[size_t(i)] = finish(i, ray_at(i), raw, st);
+            }
+        }, chunk);
+        const auto t_end = std::chrono::steady_clock::now();
+        parallel_for(n, nt, [&](int64_t b, int64_t e, int tid) {
+            TraceStats& st = stats[size_t(tid)];
+            RTCIntersectContext ctx;
+            rtcInitIntersectContext(&ctx);
+            for (int64_t i = b; i < e; ++i)
+                if (below[size_t(i)]) retrace(i, ray_at(i), &ctx, st);
+        }, chunk);
+        stats[0].refine_s = std::chrono::duration<double>(t_end - t_start).count();
+    }
     TraceStats total;
     for (const TraceStats& s : stats) {
         total.retraced += s.retraced;
         total.dropped_below_t_min += s.dropped_below_t_min;
         total.degenerate += s.degenerate;
+        total.refine_s += s.refine_s;
     }
     return total;
 }

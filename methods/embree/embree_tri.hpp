@@ -59,6 +59,9 @@ public:
         return size_t(dev_.bytes()) + face_offset_.size() * sizeof(int64_t);
     }
 
+    // Whether map refines in double (the precision step trace_rays times apart).
+    bool refines() const { return refine_; }
+
 private:
     MeshView mesh_;
     DispProgram prog_;

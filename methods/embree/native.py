@@ -175,9 +175,12 @@ class NativeEmbreeMethod(LevelMethod):
                 f"{bad[0]} has {t0[bad[0]]}")
         r = self._tracer.trace(rays.origins, rays.directions, t0, rays.t_max, self.threads,
                                self.packet)
-        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"],
-                    stats={k: int(r[k]) for k in ("retraced", "dropped_below_t_min",
-                                                  "degenerate")})
+        stats: dict[str, Any] = {k: int(r[k]) for k in ("retraced", "dropped_below_t_min",
+                                                         "degenerate")}
+        if self._refines and self.refine_t:
+            # The optional precision step, timed apart in C++ (docs/timing.md).
+            stats["refine_s"] = float(r["refine_s"])
+        return Hits(t=r["t"], prim=r["prim"], bary=r["bary"], normal=r["normal"], stats=stats)
 
     def memory_bytes(self) -> int:
         """Embree's bytes as its memory monitor counts them, plus the scene and our mapping

@@ -183,6 +183,9 @@ public:
                patches_.size() * sizeof(GridPatch);
     }
 
+    // Whether map refines in double (the precision step trace_rays times apart).
+    bool refines() const { return refine_; }
+
 private:
     MeshView mesh_;
     DispProgram prog_;

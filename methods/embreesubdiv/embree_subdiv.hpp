@@ -107,6 +107,9 @@ public:
     // each shared edge's counted from both faces).
     int64_t displaced_points() const { return displaced_.load(); }
     size_t memory_bytes() const { return size_t(dev_.bytes()); }
+    // Its map is its answer (Embree's own float32 hit on the limit surface): nothing to time
+    // apart.
+    bool refines() const { return false; }
 
 private:
     // Barycentrics (in face f's corner order) of a point P on the flat base triangle: the
