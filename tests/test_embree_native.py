@@ -96,6 +96,28 @@ def test_float_t_without_refinement_is_within_float_error(scene, rays, name):
 
 
 @needs_embree
+@pytest.mark.parametrize("name", MICRO)
+@pytest.mark.parametrize("packet", [1, 8])
+def test_refinement_is_timed_apart_and_changes_no_answer(scene, rays, name, packet):
+    # The refinement runs as its own pass (docs/timing.md): its seconds are reported, and the
+    # refined answers are those of the one-pass mapping (t and normal in double on the
+    # micro-triangle Embree named, so within float error of Embree's own and on the same
+    # face), and no hit before t_min (0.3 here: the interval check runs in the refine pass).
+    r = db.Rays.make(rays.origins, rays.directions, np.full(len(rays), 0.3), rays.t_max)
+    exact = db.method(name, N=9, threads=2, refine_t=True, packet=packet)
+    exact.prepare(scene)
+    fast = db.method(name, N=9, threads=2, refine_t=False, packet=packet)
+    fast.prepare(scene)
+    a, f = exact.trace(r), fast.trace(r)
+    assert a.stats["refine_s"] > 0 and "refine_s" not in f.stats
+    assert (a.hit == f.hit).mean() >= 0.999
+    both = a.hit & f.hit
+    assert both.sum() > 2000 and (a.t[both] >= 0.3).all()
+    assert (a.prim[both] == f.prim[both]).mean() >= 0.999
+    assert np.percentile(np.abs(a.t[both] - f.t[both]), 99) <= 3e-7
+
+
+@needs_embree
 @pytest.mark.parametrize("name", NATIVE)
 def test_every_packet_size_gives_the_same_hits(scene, rays, name):
     runs = []
