@@ -73,14 +73,14 @@ def tessellate(scene: Scene, N: Any, threads: int = 0) -> Any:
     would not fit in memory."""
     import trimesh
 
-    from ..methods.base import check_level, check_threads, core_tracer_args
+    from ..methods.base import check_threads, core_tracer_args
+    from ..methods.level import check_level, resolve_level
     from ..methods.pretess import _pretess
     from ..methods.pretess.method import check_memory
 
     if not isinstance(scene, Scene):
         raise ValueError(f"scene: expected a Scene, got {type(scene).__name__}")
-    lv = check_level(N, scene.num_faces)
-    levels = np.full(scene.num_faces, lv, np.int32) if isinstance(lv, int) else lv
+    levels = resolve_level(check_level(N, scene.num_faces), scene)
     check_memory(levels, len(scene.vertices))
     t = _pretess.tessellate(**core_tracer_args(scene, levels), threads=check_threads(threads))
     offset = np.asarray(t["face_offset"], np.int64)

@@ -135,7 +135,8 @@ def row_key(scene: str, level: int | str, method: str, family: str = "uniform") 
 def _vertex_targets(sc: Any, levels: Any, limit: int) -> np.ndarray | None:
     """Up to ``limit`` vertices of the welded level-N tessellation (``_tessellator``'s float32
     points, seeded sample), or None when the tessellation would exceed the cap."""
-    from ..methods.base import core_tracer_args, per_face_level
+    from ..methods.base import core_tracer_args
+    from ..methods.level import per_face_level
 
     lv = per_face_level(levels, sc.num_faces)
     if int(np.sum(lv.astype(np.int64) ** 2)) > VERTEX_FAMILY_MAX_TRIANGLES:
@@ -274,8 +275,8 @@ def check_closed(sc: Any, name: str) -> None:
 def _check_args(args: argparse.Namespace) -> None:
     """Every scene, level and method of the command line, before any row runs (no
     ``--method``: ``default_methods()``)."""
-    from ..datasets.validation import MAX_LEVEL, check_int
     from ..methods import registry
+    from ..methods.level import check_level
     from .api import scene
 
     if args.method is None:
@@ -284,7 +285,7 @@ def _check_args(args: argparse.Namespace) -> None:
         registry.get(m)  # ValueError listing the known methods
     for lv in args.N:
         if lv != "random":
-            check_int("--N", lv, 1, MAX_LEVEL)
+            check_level(lv, name="--N", named=())
     for s in args.scene:
         check_closed(scene(s), s)
 

@@ -39,8 +39,9 @@ import numpy as np
 from ..datasets import Rays, Scene
 from ..datasets.raysets import RAYSETS, RaySet
 from ..datasets.scenes.cache import digest_arrays, read_verified
+from ..methods.level import PER_FACE, resolve_level
 from .results import save_npz_atomic
-from .suite import DERIVED, PER_FACE, Named, canonical
+from .suite import DERIVED, Named, canonical
 
 
 @dataclass
@@ -148,9 +149,7 @@ def sphere_hits(rays: Rays, center: Any, radius: float) -> tuple[np.ndarray, np.
 def reference_levels(scene: Scene, ref_cfg: dict[str, Any]) -> int | np.ndarray:
     """The detail level of the numeric reference on ``scene``."""
     if ref_cfg["N"] == PER_FACE:
-        if "N_per_face" not in scene.meta:
-            raise ValueError(f"reference: scene {scene.name!r} has no meta['N_per_face']")
-        base = np.asarray(scene.meta["N_per_face"], np.int64)
+        base = resolve_level(PER_FACE, scene, "reference: N").astype(np.int64)
         cap = int(ref_cfg.get("cap_per_face", 4 * 3162))
         return np.minimum(cap, int(ref_cfg.get("factor", 4)) * base).astype(np.int32)
     return int(ref_cfg["N"])

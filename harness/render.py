@@ -27,6 +27,7 @@ from tqdm import tqdm
 from ..datasets import Camera, Scene, make_scene, raysets
 from ..datasets.atomic import write_bytes_atomic, write_npy_atomic, write_text_atomic
 from ..methods import registry
+from ..methods.level import NAMED, PER_FACE, SCREEN, check_level, resolve_level
 
 # Bump when the shading changes, so that stale cached images are not reused.
 RENDER_VERSION = 3
@@ -190,20 +191,15 @@ def _check_args(sc: Scene, width: int, height: int, spp: int, seed: int, mode: s
 
 
 def _levels(sc: Scene, N: Any) -> int | np.ndarray:
-    if isinstance(N, str):
-        if N != "adaptive":
-            raise ValueError(f"render: N must be an integer, per-face levels or 'adaptive', "
-                             f"got {N!r}")
-        if "N_per_face" not in sc.meta:
-            raise ValueError(f"render: N='adaptive' needs meta['N_per_face'], which scene "
-                             f"{sc.name!r} does not have")
-        N = sc.meta["N_per_face"]
-    if isinstance(N, (list, tuple, np.ndarray)):
-        a = np.asarray(N)
-        if a.shape != (sc.num_faces,):
-            raise ValueError(f"render: per-face N needs shape ({sc.num_faces},), got {a.shape}")
-        return a.astype(np.int32)
-    return N
+    """An integer level as given (the cache key names it), any other level resolved for
+    ``sc`` (methods/level.py); ``"adaptive"`` is render's name for ``"per-face"``."""
+    if isinstance(N, str) and N == "adaptive":
+        N = PER_FACE
+    if isinstance(N, str) and N not in NAMED:
+        raise ValueError(f"render: N must be an integer, per-face levels, 'adaptive' or "
+                         f"'{SCREEN}', got {N!r}")
+    lv = check_level(N, sc.num_faces, "render: N")
+    return lv if isinstance(lv, int) else resolve_level(lv, sc, "render: N")
 
 
 def _level_tag(levels: int | np.ndarray) -> Any:

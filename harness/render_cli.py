@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..methods.level import NAMED
 from .cli_common import (
     add_camera_options,
     add_plugin_option,
@@ -18,12 +19,13 @@ from .render import MODES
 
 
 def _level(v: str) -> int | str:
-    if v == "adaptive":
+    if v in ("adaptive", *NAMED):
         return v
     try:
         return int(v)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--N: an integer or 'adaptive', got {v!r}") from None
+        raise argparse.ArgumentTypeError(f"--N: an integer or 'adaptive' (also 'per-face', "
+                                         f"'screen'), got {v!r}") from None
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -57,7 +59,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="extra method parameter (e.g. step=0.01 for a method without N)")
     s.add_argument("--N", type=_level, default=16,
-                   help="detail level, or 'adaptive' for the scene's meta['N_per_face']")
+                   help="detail level, or 'adaptive' (= 'per-face') for the scene's "
+                        "meta['N_per_face'], or 'screen' for per-face levels from the camera")
     s.add_argument("--out", default="render.png", help="PNG to write")
     s.add_argument("--size", type=image_size, default="320x320", metavar="WxH",
                    help="image width x height in pixels")

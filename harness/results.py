@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ..datasets.atomic import write_npz_atomic, write_text_atomic
+from ..methods.level import PER_FACE
 
 # Column groups of the results contract (docs/architecture.md, "Results").
 # ``level`` is the knob value as an integer (0 where the row uses one level per face, then
@@ -33,7 +34,6 @@ SET_COLUMNS = ("host", "cpu", "git_sha", "git_dirty")
 # A results folder's primary set (the one its tables show), pinned when its first rows are
 # written (docs/results.md).
 PRIMARY_FILE = "primary_set.json"
-PER_FACE = "per-face"
 # trace_s_min and trace_s_max: the fastest and slowest of the timed repeats (the spread a
 # speed claim must exceed, harness/tables.py ``speed_verdict``).
 # refine_s: the median seconds of an optional precision step a method times apart from its

@@ -17,12 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from ..datasets.validation import MAX_LEVEL
+from ..methods.level import PER_FACE, check_level
 from .suite_checks import check_sweep, read_suite_text
 
 # Ray sets generated from the reference primary hits: they carry the primary set's parameters.
 DERIVED = ("shadow", "ao", "bounce")
-# Knob value meaning "one level per face, from scene.meta['N_per_face']".
-PER_FACE = "per-face"
 
 _DEFAULTS: dict[str, Any] = {
     "repeats": 5,
@@ -255,6 +254,18 @@ def _check_run_settings(where: str, cfg: dict[str, Any]) -> None:
         _table(f"{where}reference", cfg["reference"])
 
 
+def _check_knob_value(i: int, knob: str, lv: Any) -> None:
+    """A sweep's knob value: one level (methods/level.py, the one check) or ``"per-face"``;
+    one level per face is the scene's, so a suite names it and gives no array."""
+    try:
+        if isinstance(lv, list):
+            raise ValueError("a list")
+        check_level(lv, name=knob, named=(PER_FACE,))
+    except ValueError:
+        raise ValueError(f"sweep {i}: {knob} values must be integers in [1, {MAX_LEVEL}] or "
+                         f"'{PER_FACE}', got {lv!r}") from None
+
+
 def knob_of(method: str) -> str:
     """The knob name of a registered method (ValueError listing the known names otherwise)."""
     from ..methods import registry
@@ -335,11 +346,7 @@ def _expand(data: dict[str, Any], path: Path, builtin: bool) -> Suite:
                     if not isinstance(levels, list) or not levels:
                         raise ValueError(f"sweep {i}: needs a non-empty '{knob}' list")
                     for lv in levels:
-                        if lv != PER_FACE and (isinstance(lv, bool) or not isinstance(lv, int)
-                                               or not 1 <= lv <= MAX_LEVEL):
-                            raise ValueError(
-                                f"sweep {i}: {knob} values must be integers in "
-                                f"[1, {MAX_LEVEL}] or '{PER_FACE}', got {lv!r}")
+                        _check_knob_value(i, knob, lv)
                         for th in threads:
                             jobs.append(Job(m, lv, sc, rs_full, th, int(cfg["repeats"]),
                                             int(cfg["warmup"]), float(cfg["time_limit_s"]),

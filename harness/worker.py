@@ -86,18 +86,6 @@ def _scene(job: dict[str, Any]):
     return make_scene(job["scene"]["name"], **job["scene"]["params"])
 
 
-def _method_params(job: dict[str, Any], scene) -> dict[str, Any]:
-    from .suite import PER_FACE
-
-    params = dict(job["params"])
-    if params.get(job["knob"]) == PER_FACE:
-        if "N_per_face" not in scene.meta:
-            raise ValueError(f"{job['knob']}={PER_FACE}: scene {scene.name!r} has no "
-                             "meta['N_per_face']")
-        params[job["knob"]] = np.asarray(scene.meta["N_per_face"], np.int32)
-    return params
-
-
 def save_raw(path: Path, hits, trace_s: list[float], meta: dict[str, Any]) -> None:
     """Store a run's per-ray outputs (npz, atomically) for later metrics."""
     from .results import save_npz_atomic
@@ -138,7 +126,9 @@ def run_config(job: dict[str, Any]) -> dict[str, Any]:
     ref = references.load(path)
     rays = ref.rays
     out.update(n_rays=len(rays), reference=ref.description)
-    m = create(job["method"], **_method_params(job, scene))
+    # The knob value goes to the method as the suite gave it ("per-face" included): a level
+    # method resolves it for this scene at prepare (methods/level.py, resolve_level).
+    m = create(job["method"], **job["params"])
     out["rss_before_prepare_bytes"] = peak_rss_bytes()
 
     t0 = time.perf_counter()

@@ -16,7 +16,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..datasets import Rays, Scene
-from ..datasets.validation import MAX_LEVEL, check_int, check_int_array
+from ..datasets.validation import check_int, check_int_array
+
+# per_face_level: re-exported for callers that import it from here (harness/tools).
+from .level import Level, check_level, level_label, resolve_level
+from .level import per_face_level as per_face_level
 
 # Most threads a method may be asked for (each is a real std::thread / Python thread).
 MAX_THREADS = 1024
@@ -388,12 +392,14 @@ def _guarded_prepare(prepare: Callable[..., BuildStats]) -> Callable[..., BuildS
 
 
 class LevelMethod(Method):
-    """A method whose detail knob is the level N (an int, or one level per face)."""
+    """A method whose detail knob is the level N (methods/level.py: an int, one level per
+    face, ``"per-face"`` or ``"screen"``), checked here and resolved per scene at prepare."""
 
     knob: ClassVar[str] = "N"
     params: ClassVar[dict[str, str]] = {
-        "N": "detail level: N^2 micro-triangles per base triangle (int, one per face, or "
-             "'screen': per face from the scene's camera, micro-edges about a pixel)",
+        "N": "detail level: N^2 micro-triangles per base triangle (int, one per face, "
+             "'per-face': the scene's meta['N_per_face'], or 'screen': per face from the "
+             "scene's camera, micro-edges about a pixel)",
         "threads": "worker threads (0 = all cores)",
     }
     smoke_params: ClassVar[dict[str, Any]] = {"N": 4}
@@ -401,23 +407,16 @@ class LevelMethod(Method):
 
     def __init__(self, N: Any = 16, threads: int = 0, **unknown: Any) -> None:
         super().__init__(threads=threads, **unknown)
-        self.N: int | np.ndarray | str = SCREEN if _is_screen(N) else check_level(N)
+        self.N: Level = check_level(N)
 
     def levels(self, scene: Scene) -> np.ndarray:
-        """This instance's level for each face of ``scene``, as (F,) int32 (with
-        ``N="screen"``, ``datasets.screen.screen_levels`` from the scene's camera)."""
+        """This instance's level for each face of ``scene``, as (F,) int32
+        (``methods.level.resolve_level``)."""
         require_scene(self.name, scene)
-        if isinstance(self.N, str):
-            from ..datasets.screen import screen_levels
-
-            return screen_levels(scene)
-        if isinstance(self.N, np.ndarray):
-            check_level(self.N, scene.num_faces)
-        return per_face_level(self.N, scene.num_faces)
+        return resolve_level(self.N, scene)
 
     def config(self) -> dict[str, Any]:
-        n = self.N if isinstance(self.N, (int, str)) else "per-face"
-        return {"N": n, "threads": self.threads}
+        return {"N": level_label(self.N), "threads": self.threads}
 
 
 class CoreTracerMethod(LevelMethod):
@@ -558,31 +557,3 @@ def check_threads(threads: Any) -> int:
         raise ValueError(f"threads: must be an integer in [0, {MAX_THREADS}] (0 = all cores), "
                          f"got {threads!r}") from None
     return t or (os.cpu_count() or 1)
-
-
-# The level knob's screen-adaptive value (LevelMethod, datasets/screen.py).
-SCREEN = "screen"
-
-
-def _is_screen(N: Any) -> bool:
-    return isinstance(N, str) and N == SCREEN
-
-
-def check_level(N: Any, num_faces: int | None = None, name: str = "N") -> int | np.ndarray:
-    """Validate a detail level: an integer in [1, MAX_LEVEL], or (where supported) one per
-    face; per-face errors name the face (``N[5] = 4294967299 exceeds ...``)."""
-    if isinstance(N, (list, tuple, np.ndarray)):
-        a = check_int_array(name, N, 1, MAX_LEVEL, "level", (None,))
-        if num_faces is not None and a.shape != (num_faces,):
-            raise ValueError(f"{name}: per-face levels need shape ({num_faces},), got {a.shape}")
-        return a
-    return check_int(name, N, 1, MAX_LEVEL)
-
-
-def per_face_level(N: int | np.ndarray, num_faces: int) -> np.ndarray:
-    """A level as a contiguous (F,) int32 array."""
-    if isinstance(N, np.ndarray):
-        if N.shape != (num_faces,):
-            raise ValueError(f"N: per-face levels need shape ({num_faces},), got {N.shape}")
-        return np.ascontiguousarray(N, np.int32)
-    return np.full(num_faces, N, np.int32)

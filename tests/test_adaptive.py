@@ -53,3 +53,29 @@ def test_per_face_level_shape_is_checked():
         m.prepare(scene)
     with pytest.raises(ValueError, match=r"N\[2\] = 0 is below the smallest level 1"):
         db.method("direct", N=[3, 3, 0, 3])
+
+
+def test_named_per_face_level_is_the_scenes_array(rng_seed):
+    """N="per-face" (a suite's knob value, passed to the method as is) traces the scene's
+    meta["N_per_face"]: the same hits as that array given directly; the method's config names
+    the level "per-face" both ways, and a scene without the meta is refused by name."""
+    scene = db.scene("icosphere", subdivisions=1)
+    levels = _levels(scene, rng_seed, 1, 9)
+    scene.meta["N_per_face"] = levels
+    rng = np.random.default_rng(rng_seed)
+    o = rng.uniform(-0.4, 0.4, size=(3000, 3))
+    d = rng.normal(size=(3000, 3))
+    named, given = db.method("direct", N="per-face", threads=2), db.method("direct", N=levels)
+    named.prepare(scene)
+    given.prepare(scene)
+    hn, hg = named.trace(o, d), given.trace(o, d)
+    np.testing.assert_array_equal(hn.t, hg.t)
+    np.testing.assert_array_equal(hn.prim, hg.prim)
+    assert named.config()["N"] == given.config()["N"] == "per-face"
+    with pytest.raises(ValueError, match=r"N=per-face: scene 'icosphere.*' has no meta"):
+        db.method("direct", N="per-face").prepare(db.scene("icosphere"))
+    bad = db.scene("icosphere")
+    bad.meta["N_per_face"] = np.full(20, 4)
+    bad.meta["N_per_face"][3] = 0
+    with pytest.raises(ValueError, match=r"N \(meta\['N_per_face'\]\)\[3\] = 0 is below"):
+        db.method("direct", N="per-face").prepare(bad)
