@@ -68,13 +68,19 @@ class EmbreeSubdiv(NativeEmbreeMethod):
 
     def __init__(self, N: Any = 16, threads: int = 0, **params: Any) -> None:
         super().__init__(N=N, threads=threads, **params)
-        top = 0 if isinstance(self.N, str) else int(np.max(self.N))  # "screen": at prepare
-        if top > MAX_EDGE_LEVEL:
-            raise ValueError(f"N: embreesubdiv takes levels up to {MAX_EDGE_LEVEL} (Embree's "
-                             f"largest edge tessellation level), got {top}")
+        if not isinstance(self.N, str):  # a named level ("per-face", "screen"): at prepare
+            _check_edge_level(self.N)
 
     def _kernel_args(self, levels: np.ndarray) -> dict[str, Any]:
+        _check_edge_level(levels)
         return {}
 
     def _build_extra(self) -> dict[str, Any]:
         return {"displaced_points": int(self._tracer.displaced_points())}
+
+
+def _check_edge_level(levels: Any) -> None:
+    top = int(np.max(levels))
+    if top > MAX_EDGE_LEVEL:
+        raise ValueError(f"N: embreesubdiv takes levels up to {MAX_EDGE_LEVEL} (Embree's "
+                         f"largest edge tessellation level), got {top}")
