@@ -16,7 +16,6 @@ two identities that would get the same short label are told apart by a short has
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import PurePath
@@ -24,7 +23,10 @@ from typing import Any
 
 import pandas as pd
 
-from .results import SET_COLUMNS
+# set_slug and short_hash live with the results files they name (results.py), so that
+# results.py needs nothing from here; callers keep using labels.set_slug.
+from .results import SET_COLUMNS, short_hash
+from .results import set_slug as set_slug
 
 # Titles, legends and progress bars stay readable at this many characters.
 MAX_LABEL = 30
@@ -40,12 +42,6 @@ def _params(p: Any) -> dict[str, Any]:
     except json.JSONDecodeError:
         return {}
     return v if isinstance(v, dict) else {}
-
-
-def short_hash(*parts: Any, n: int = 4) -> str:
-    """``n`` hex digits of a hash of ``parts`` (stable across processes)."""
-    text = json.dumps([str(x) for x in parts], separators=(",", ":"))
-    return hashlib.sha1(text.encode()).hexdigest()[:n]
 
 
 def _value(v: Any) -> str:
@@ -208,14 +204,6 @@ def set_label(key: Sequence[str]) -> str:
     dirty_s = " (dirty)" if dirty == "true" else ""
     cpu_s = f" ({cpu})" if cpu else ""
     return f"{host or '?'}{cpu_s}, git {sha or '?'}{dirty_s}"
-
-
-def set_slug(key: Sequence[str]) -> str:
-    """A folder name for a result set: ``vm-ca77cdf20448`` (``-dirty``), plus a short hash
-    of the CPU so that two machines with one host name stay apart."""
-    host, cpu, sha, dirty = (list(key) + ["", "", "", ""])[:4]
-    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in (host or "unknown"))
-    return f"{safe}-{sha or 'unknown'}{'-dirty' if dirty == 'true' else ''}-{short_hash(cpu)}"
 
 
 def set_labels(df: pd.DataFrame) -> list[str]:

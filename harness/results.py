@@ -7,10 +7,11 @@ an interrupted sweep never leaves a half-written table.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -224,13 +225,25 @@ def primary_key(rows: Iterable[Mapping[str, Any]], results_dir: Path | None = No
     return sorted(clean, key=lambda k: (-counts[k], first[k], k))[0]
 
 
+def short_hash(*parts: Any, n: int = 4) -> str:
+    """``n`` hex digits of a hash of ``parts`` (stable across processes)."""
+    text = json.dumps([str(x) for x in parts], separators=(",", ":"))
+    return hashlib.sha1(text.encode()).hexdigest()[:n]
+
+
+def set_slug(key: Sequence[str]) -> str:
+    """A folder name for a result set: ``vm-ca77cdf20448`` (``-dirty``), plus a short hash
+    of the CPU so that two machines with one host name stay apart."""
+    host, cpu, sha, dirty = (list(key) + ["", "", "", ""])[:4]
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in (host or "unknown"))
+    return f"{safe}-{sha or 'unknown'}{'-dirty' if dirty == 'true' else ''}-{short_hash(cpu)}"
+
+
 def raw_file(results_dir: Path, run_key: str, key: tuple[str, ...],
              primary: tuple[str, ...] | None) -> Path:
     """Where the raw per-ray outputs of a run are: ``raw/<run_key>.npz`` for the folder's
     primary set, ``raw/<set slug>/<run_key>.npz`` for any other set (so that a run on
     another machine or commit never replaces the primary set's outputs)."""
-    from .labels import set_slug
-
     raw = Path(results_dir) / "raw"
     return raw / f"{run_key}.npz" if primary is None or key == primary else (
         raw / set_slug(key) / f"{run_key}.npz")
