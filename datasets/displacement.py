@@ -2,8 +2,9 @@
 
 A spec is data, never a Python callback, so that every method evaluates it with the same C++
 evaluator (``datasets/core/include/dispbench/displacement.hpp``). ``compile_spec`` flattens a
-spec tree into the arrays the evaluators read. To add a type: one C++ file with its eval and
-bound, one row in ``kTypes``, and one entry in ``SPEC_TYPES`` below.
+spec tree into the arrays the evaluators read. To add a type: docs/adding_a_displacement.md
+(C++ eval and bound, the ``DispKind`` enumerator and ``kTypes`` row, ``param_count`` in
+checks.hpp, and one entry in ``SPEC_TYPES`` below).
 """
 
 from __future__ import annotations
