@@ -111,6 +111,8 @@ nb::ndarray<nb::numpy, double> eval_heights(const SceneData& s, In<int32_t> face
 
 NB_MODULE(_displacement, m) {
     m.doc() = "The scene arrays as one C++ object, displacement evaluators and level-N grids.";
+    // The largest level the kernels take (checks.hpp), for the Python checks.
+    m.attr("MAX_LEVEL") = check::kMaxLevel;
 
     // How the C++ core was compiled (recorded in every results row).
     m.def("build_info", [] {

@@ -24,11 +24,14 @@ from typing import Any
 
 import numpy as np
 
+from ._displacement import MAX_LEVEL as _MAX_LEVEL
+
 MAX_COORD = 1e100
 MIN_DIR = 1e-100
 MAX_DIR = 1e100
-# Largest level whose int32 level arithmetic cannot overflow (2 N^2 < 2^31, see above).
-MAX_LEVEL = 32767
+# Largest level whose int32 level arithmetic cannot overflow (2 N^2 < 2^31, see above): the
+# C++ guard's constant (check::kMaxLevel), exported by the binding, never retyped.
+MAX_LEVEL: int = int(_MAX_LEVEL)
 INT32_MAX = 2**31 - 1
 _REAL_KINDS = "iuf"
 
