@@ -30,7 +30,8 @@ if(DISPBENCH_CPP_TESTS)
   add_executable(dispbench_core_tests tests/cpp/test_core.cpp)
   # The kernels it tests by name, from their method folders.
   target_include_directories(dispbench_core_tests PRIVATE ${DISPBENCH_DATA_INCLUDE} ${DISPBENCH_METHODS_INCLUDE}
-                             ${CMAKE_CURRENT_SOURCE_DIR}/methods/direct ${CMAKE_CURRENT_SOURCE_DIR}/methods/march)
+                             ${CMAKE_CURRENT_SOURCE_DIR}/methods/direct ${CMAKE_CURRENT_SOURCE_DIR}/methods/march
+                             ${CMAKE_CURRENT_SOURCE_DIR}/methods/cache ${CMAKE_CURRENT_SOURCE_DIR}/methods/hier)
   target_link_libraries(dispbench_core_tests PRIVATE Threads::Threads)
   target_compile_options(dispbench_core_tests PRIVATE -O1 -g -ffp-contract=off -Wall -Wextra)
   add_test(NAME core COMMAND dispbench_core_tests)

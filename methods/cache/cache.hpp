@@ -48,11 +48,7 @@ struct CacheStats {
     int64_t resident = 0, peak_resident = 0;
 };
 
-struct CacheHit {
-    double t;
-    int32_t prim;
-    double b, c;
-    V3 normal;
+struct CacheHit : SurfaceHit {
     int32_t tessellated = 0;  // faces this ray tessellated (cache misses)
     int32_t faces = 0;        // faces whose box and slabs the ray met
     int32_t triangles = 0;    // micro-triangles tested
@@ -107,11 +103,7 @@ inline bool ray_in_slabs(const FaceSlabs& fs, const Ray& r, double tmax) {
             if (o < fs.lo[a] || o > fs.hi[a]) return false;
             continue;
         }
-        double ta = (fs.lo[a] - o) / d, tb = (fs.hi[a] - o) / d;
-        if (ta > tb) std::swap(ta, tb);
-        if (ta > t0) t0 = ta;
-        if (tb < t1) t1 = tb;
-        if (!(t0 <= t1)) return false;
+        if (!clip_slab((fs.lo[a] - o) / d, (fs.hi[a] - o) / d, t0, t1)) return false;
     }
     return true;
 }
@@ -294,21 +286,14 @@ inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
 template <class F>
 inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
                             const FaceRay& fr, double& tbest, F&& visit) {
-    if (bvh.prims.empty()) return;
-    int32_t stack[Bvh::kStack];
-    int sp = 0;
-    double t0;
-    if (!fr.slab(bvh.nodes[0], tbest, t0)) return;
-    stack[sp++] = 0;
-    while (sp > 0) {
-        const int32_t b = stack[--sp];
-        const BvhNode& nd = bvh.nodes[size_t(b)];
-        if (nd.count > 0) {
-            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
-            continue;
-        }
+    auto root = [&](const BvhNode& nd, double tb) {
+        double t0;
+        return fr.slab(nd, tb, t0);
+    };
+    auto children = [&](int32_t b, const BvhNode&, double tb, bool& hl, bool& hr, double& la,
+                        double& ra) {
         const ChildPair& cp = pairs[size_t(b)];
-        __m128d n = _mm_set1_pd(fr.tmin), f = _mm_set1_pd(tbest);
+        __m128d n = _mm_set1_pd(fr.tmin), f = _mm_set1_pd(tb);
         for (int a = 0; a < 3; ++a) {
             const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
             const __m128d ta = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.lo[a]), o), inv);
@@ -317,23 +302,10 @@ inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
             f = _mm_min_pd(_mm_max_pd(ta, tb), f);
         }
         const int m = _mm_movemask_pd(_mm_cmple_pd(n, f));
-        const bool hl = m & 1, hr = m & 2;
-        if (hl && hr) {
-            // Push the far child first so the near one is processed next.
-            const double la = _mm_cvtsd_f64(n), ra = _mm_cvtsd_f64(_mm_unpackhi_pd(n, n));
-            if (la <= ra) {
-                stack[sp++] = nd.first + 1;
-                stack[sp++] = nd.first;
-            } else {
-                stack[sp++] = nd.first;
-                stack[sp++] = nd.first + 1;
-            }
-        } else if (hl) {
-            stack[sp++] = nd.first;
-        } else if (hr) {
-            stack[sp++] = nd.first + 1;
-        }
-    }
+        hl = m & 1, hr = m & 2;
+        la = _mm_cvtsd_f64(n), ra = _mm_cvtsd_f64(_mm_unpackhi_pd(n, n));
+    };
+    bvh.walk(tbest, root, children, visit);
 }
 
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
@@ -341,14 +313,8 @@ inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
 inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& pairs,
                             const std::vector<FaceSlabs>& slabs, FaceCache& cache, const Ray& r,
                             CacheHit& hit) {
-    hit.t = INFINITY;
-    hit.prim = -1;
-    hit.b = hit.c = 0;
-    hit.normal = V3(0, 0, 0);
-    hit.tessellated = hit.faces = hit.triangles = 0;
+    double tbest = start_hit(hit, r);
     const FaceRay fr(r);
-    // Hits in the closed interval [t_min, t_max] (README): the face tests are t < t_best.
-    double tbest = std::nextafter(r.tmax, INFINITY);
     traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) {
         if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
         ++hit.faces;
@@ -356,13 +322,7 @@ inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& 
         FaceHit fh{};
         bool found = false;
         hit.triangles += intersect_face(g, fr, tb, fh, found);
-        if (found) {
-            hit.t = fh.t;
-            hit.prim = f;
-            hit.b = fh.b;
-            hit.c = fh.c;
-            hit.normal = fh.normal;
-        }
+        if (found) set_hit(hit, fh.t, f, fh.b, fh.c, fh.normal);
     });
 }
 

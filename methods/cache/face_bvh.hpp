@@ -30,6 +30,7 @@
 
 #include "dispbench/bvh.hpp"
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/ray.hpp"
 #include "dispbench/tessellate.hpp"
 
@@ -126,17 +127,8 @@ struct FaceRay {
     // Bvh::slab (bvh.hpp) on a float box, unrolled; whether [tmin, tbest] meets the box, and
     // its entry t0.
     bool slab(const BvhNode& nd, double tbest, double& t0) const {
-        double t1 = tbest;
-        t0 = tmin;
-        for (int a = 0; a < 3; ++a) {
-            double ta = (double(nd.lo[a]) - o[a]) * inv[a], tb = (double(nd.hi[a]) - o[a]) * inv[a];
-            if (ta > tb) std::swap(ta, tb);
-            // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
-            if (!(t0 <= t1)) return false;
-        }
-        return true;
+        double t1;
+        return slab_test(nd, o, inv, tmin, tbest, t0, t1);
     }
 };
 
@@ -146,11 +138,8 @@ struct FaceBuildItem {
     float c[3];
 };
 
-struct FaceHit {
-    double t;
-    double b, c;
-    V3 normal;
-};
+// A hit on one tessellated face (intersect_face leaves prim to its caller).
+using FaceHit = SurfaceHit;
 
 namespace detail {
 

@@ -20,16 +20,14 @@
 #include <cmath>
 
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/shell_scene.hpp"
 #include "hull_search.hpp"
 
 namespace dispbench {
 
-struct DirectHit {
-    double t;
-    int32_t prim;
-    double b, c;  // base barycentrics of the hit
-    V3 normal;    // unit geometric normal of the micro-triangle
+// The normal is the micro-triangle's unit geometric normal.
+struct DirectHit : SurfaceHit {
     int32_t cells = 0, shells = 0, nodes = 0;
 };
 
@@ -389,9 +387,7 @@ struct Walker {
 inline void search_face(const ShellScene& sc, const Ray& r, int64_t f, DirectHit& hit,
                         double& tbest) {
     HullSearch hs(sc.mesh, sc.prog, r, f);
-    HullHit hh{hit.t, hit.prim, hit.b, hit.c, hit.normal};
-    hs.run(hh, tbest);
-    hit.t = hh.t, hit.prim = hh.prim, hit.b = hh.b, hit.c = hh.c, hit.normal = hh.normal;
+    hs.run(hit, tbest);  // the SurfaceHit part of hit, in place
     hit.cells += int32_t(hs.cells);
     hit.nodes += int32_t(hs.nodes);
 }
@@ -399,13 +395,7 @@ inline void search_face(const ShellScene& sc, const Ray& r, int64_t f, DirectHit
 // First hit of one ray over all base triangles (front to back through the BVH).
 inline void trace_direct_ray(const ShellScene& sc, const Ray& r, DirectHit& hit,
                              DirectStats& st) {
-    hit.t = INFINITY;
-    hit.prim = -1;
-    hit.b = hit.c = 0;
-    hit.normal = V3(0, 0, 0);
-    hit.cells = hit.shells = hit.nodes = 0;
-    // Hits in the closed interval [t_min, t_max] (README): the tests below are t < t_best.
-    double tbest = std::nextafter(r.tmax, INFINITY);
+    double tbest = start_hit(hit, r);
     const double inv_dd = 1.0 / dot(r.d, r.d);
     const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {

@@ -22,16 +22,12 @@
 #include <cmath>
 
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/ray.hpp"
 
 namespace dispbench {
 
-struct HullHit {
-    double t;
-    int32_t prim;
-    double b, c;
-    V3 normal;
-};
+using HullHit = SurfaceHit;
 
 namespace detail {
 

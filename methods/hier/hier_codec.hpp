@@ -167,18 +167,8 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
 }
 
 HIER_INLINE bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
-    t0 = r.tmin;
-    double t1 = tbest;
-    for (int a = 0; a < 3; ++a) {
-        const double inv = r.inv_d[a], o = r.o[a];
-        double ta = (bx.lo[a] - o) * inv, tb = (bx.hi[a] - o) * inv;
-        if (ta > tb) std::swap(ta, tb);
-        // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-        if (ta > t0) t0 = ta;
-        if (tb < t1) t1 = tb;
-        if (!(t0 <= t1)) return false;
-    }
-    return true;
+    double t1;
+    return slab_test(bx, r.o, r.inv_d, r.tmin, tbest, t0, t1);
 }
 
 }  // namespace detail

@@ -6,6 +6,7 @@
 #include <cstdint>
 
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/mesh.hpp"
 
 namespace dispbench {
@@ -15,11 +16,8 @@ constexpr int kHierMaxLeaf = 64;
 // Leaves up to this side are scanned cell by cell; wider ones are descended on the fly.
 constexpr int kHierScanLeaf = 4;
 
-struct HierHit {
-    double t;
-    int32_t prim;
-    double b, c;  // base barycentrics of the hit
-    V3 normal;    // unit geometric normal of the micro-triangle
+// The normal is the micro-triangle's unit geometric normal.
+struct HierHit : SurfaceHit {
     int32_t cells = 0, nodes = 0, faces = 0;
     int32_t subs = 0;    // on-the-fly sub-triangle tests inside leaves
     int32_t leaves = 0;  // leaves entered

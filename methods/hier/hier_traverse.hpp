@@ -104,37 +104,18 @@ HIER_INLINE void hier_trace_face(const HierScene& sc, int64_t f, const Ray& r, H
 // walk inline into trace_hier_ray's clones.
 template <class F>
 HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, F&& visit) {
-    if (bvh.prims.empty()) return;
     const BvhNode* nodes = bvh.nodes.data();
-    auto slab = [&](const BvhNode& nd, double& t0) {
-        t0 = r.tmin;
-        double t1 = tbest;
-        for (int a = 0; a < 3; ++a) {
-            const double inv = r.inv_d[a], o = r.o[a];
-            double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
-            if (ta > tb) std::swap(ta, tb);
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
-            if (!(t0 <= t1)) return false;
-        }
-        return true;
+    auto root = [&](const BvhNode& nd, double tb) HIER_LAMBDA_INLINE {
+        double t0, t1;
+        return slab_test(nd, r.o, r.inv_d, r.tmin, tb, t0, t1);
     };
-    int32_t stack[Bvh::kStack];
-    int sp = 0;
-    double t0;
-    if (!slab(nodes[0], t0)) return;
-    stack[sp++] = 0;
-    while (sp > 0) {
-        const BvhNode& nd = nodes[stack[--sp]];
-        if (nd.count > 0) {
-            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
-            continue;
-        }
-        // Both children at once, lane 0 the left: the scalar test's operations lane by lane
-        // (the swap as a select, NaN ignored alike); computing all three axes before the
-        // verdict changes nothing, since t0 only grows and t1 only shrinks.
+    // Both children at once, lane 0 the left: the scalar test's operations lane by lane
+    // (the swap as a select, NaN ignored alike); computing all three axes before the
+    // verdict changes nothing, since t0 only grows and t1 only shrinks.
+    auto children = [&](int32_t, const BvhNode& nd, double tb, bool& hl, bool& hr, double& la,
+                        double& ra) HIER_LAMBDA_INLINE {
         const BvhNode &L = nodes[nd.first], &R = nodes[nd.first + 1];
-        HierV2 t0v = {r.tmin, r.tmin}, t1v = {tbest, tbest};
+        HierV2 t0v = {r.tmin, r.tmin}, t1v = {tb, tb};
         for (int a = 0; a < 3; ++a) {
             const double inv = r.inv_d[a], o = r.o[a];
             const HierV2 lo = {double(L.lo[a]), double(R.lo[a])};
@@ -146,35 +127,17 @@ HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, 
             t1v = tf < t1v ? tf : t1v;
         }
         const HierM2 in = t0v <= t1v;
-        const bool hl = in[0] != 0, hr = in[1] != 0;
-        const double la = t0v[0], ra = t0v[1];
-        if (hl && hr) {
-            if (la <= ra) {
-                stack[sp++] = nd.first + 1;
-                stack[sp++] = nd.first;
-            } else {
-                stack[sp++] = nd.first;
-                stack[sp++] = nd.first + 1;
-            }
-        } else if (hl) {
-            stack[sp++] = nd.first;
-        } else if (hr) {
-            stack[sp++] = nd.first + 1;
-        }
-    }
+        hl = in[0] != 0, hr = in[1] != 0;
+        la = t0v[0], ra = t0v[1];
+    };
+    bvh.walk(tbest, root, children, visit);
 }
 
 }  // namespace detail
 
 // First hit of one ray over all base triangles.
 HIER_CLONES inline void trace_hier_ray(const HierScene& sc, const Ray& r, HierHit& hit, HierStats& st) {
-    hit.t = INFINITY;
-    hit.prim = -1;
-    hit.b = hit.c = 0;
-    hit.normal = V3(0, 0, 0);
-    hit.cells = hit.nodes = hit.faces = hit.subs = hit.leaves = 0;
-    // Hits in the closed interval [t_min, t_max] (README): the leaf tests are t < t_best.
-    double tbest = std::nextafter(r.tmax, INFINITY);
+    double tbest = start_hit(hit, r);
     detail::hier_top_traverse(sc.bvh, r, tbest,
                               [&](int32_t f, double& tb) HIER_LAMBDA_INLINE {
                                   detail::hier_trace_face(sc, f, r, hit, tb, st);

@@ -27,6 +27,7 @@
 #include <cmath>
 #include <cstdint>
 
+#include "dispbench/hit.hpp"
 #include "dispbench/shell_scene.hpp"
 
 namespace dispbench {
@@ -38,11 +39,8 @@ struct MarchParams {
     uint64_t seed = 0;
 };
 
-struct MarchHit {
-    double t;
-    int32_t prim;
-    double b, c;  // base barycentrics of the hit
-    V3 normal;    // unit geometric normal of the limit surface (finite differences)
+// The normal is the limit surface's unit normal (finite differences).
+struct MarchHit : SurfaceHit {
     int32_t steps = 0;   // march samples (the fixed steps, entry and exit included)
     int32_t evals = 0;   // all displacement evaluations: steps + refinement + normal stencil
     int32_t shells = 0;  // shell intervals entered
@@ -302,11 +300,8 @@ struct Marcher {
                 if (!(R.t < tbest)) return;  // on the sample clipped at t_best: not nearer
                 if (in_domain(R.x)) {
                     tbest = R.t;
-                    hit.t = R.t;
-                    hit.prim = int32_t(f);
-                    hit.b = R.x.bary[1];
-                    hit.c = R.x.bary[2];
-                    hit.normal = normal(hit.b, hit.c);
+                    set_hit(hit, R.t, int32_t(f), R.x.bary[1], R.x.bary[2],
+                            normal(R.x.bary[1], R.x.bary[2]));
                     return;
                 }
                 ++st.rejected;
@@ -327,13 +322,7 @@ inline double mean_edge(const ShellTri& s) {
 // First hit of one ray (index `ray`, for the jitter hash) over all base triangles.
 inline void trace_march_ray(const ShellScene& sc, const MarchParams& mp, const Ray& r,
                             uint64_t ray, MarchHit& hit, MarchStats& st) {
-    hit.t = INFINITY;
-    hit.prim = -1;
-    hit.b = hit.c = 0;
-    hit.normal = V3(0, 0, 0);
-    hit.steps = hit.evals = hit.shells = 0;
-    // Hits in the closed interval [t_min, t_max]: accepted below t_best, strictly.
-    double tbest = std::nextafter(r.tmax, INFINITY);
+    double tbest = start_hit(hit, r);
     const double inv_len = 1.0 / length(r.d);
     const double u = mp.jitter ? march_jitter(mp.seed, ray) : 1.0;
     sc.bvh.traverse(r, tbest, [&](int32_t f, double& tb) {

@@ -1,5 +1,6 @@
 // Unit tests of the C++ core without Python: the binding checks (datasets/core/include/dispbench/checks.hpp),
-// the BVH's depth bound and traversal, and the march's termination at extreme inputs. Built by
+// the BVH's depth bound and traversal, the wide slab tests and vector traversals against the
+// scalar slab test and Bvh::traverse, and the march's termination at extreme inputs. Built by
 // `cmake -DDISPBENCH_CPP_TESTS=ON` (ctest target `core`); CI runs it under AddressSanitizer and
 // UndefinedBehaviorSanitizer (.ci/run), so an out-of-bounds read or an overflow fails it.
 #include <chrono>
@@ -15,7 +16,9 @@
 
 #include "dispbench/checks.hpp"
 #include "dispbench/bvh.hpp"
+#include "cache.hpp"
 #include "direct.hpp"
+#include "hier_traverse.hpp"
 #include "march.hpp"
 
 using namespace dispbench;
@@ -243,6 +246,144 @@ static void test_bvh() {
     check_bvh(mixed, Bvh::kSahDepth, rng);
 }
 
+// A ray for the slab tests: mostly random, but a quarter with a zero direction component and
+// the origin on a box face's plane (inv_d infinite, 0 * inf = NaN in the test), where the
+// lanes must ignore NaN exactly as the scalar test does.
+static Ray slab_ray(std::mt19937_64& rng, const double lo[3], const double hi[3]) {
+    std::uniform_real_distribution<double> U(-0.5, 1.5);
+    std::uniform_real_distribution<double> W(0, 1);
+    V3 o(lo[0] + U(rng) * (hi[0] - lo[0]), lo[1] + U(rng) * (hi[1] - lo[1]),
+         lo[2] + U(rng) * (hi[2] - lo[2]));
+    // Aimed at a point of the box (from outside or inside), so that children are often entered.
+    const V3 aim(lo[0] + W(rng) * (hi[0] - lo[0]), lo[1] + W(rng) * (hi[1] - lo[1]),
+                 lo[2] + W(rng) * (hi[2] - lo[2]));
+    V3 d = aim - o;
+    const int kind = int(rng() % 4);
+    if (kind == 0) {
+        const int a = int(rng() % 3);
+        const double on = (rng() % 2) ? lo[a] : hi[a];
+        if (a == 0) d.x = 0, o.x = on;
+        if (a == 1) d.y = 0, o.y = on;
+        if (a == 2) d.z = 0, o.z = on;
+    }
+    return make_ray(o, d, (rng() % 2) ? 0.0 : -1.0, (rng() % 4) ? INFINITY : 0.7);
+}
+
+// The four-wide tests give, lane by lane, the scalar slab_test's verdict and entry t:
+// face_bvh.hpp's wide_slab (float boxes) and hier_codec.hpp's children_slab (8-bit codes
+// decoded in their parent's frame, as DFrame::child decodes them).
+static void test_wide_slabs() {
+    std::mt19937_64 rng(11);
+    std::uniform_real_distribution<double> U(0, 1);
+    int entered = 0, total = 0;
+    for (int k = 0; k < 4000; ++k) {
+        // Four float children inside [0, 1]^3, a random one absent.
+        WideNode wn{};
+        const int absent = int(rng() % 5);  // 4: none absent
+        for (int c = 0; c < 4; ++c) {
+            for (int a = 0; a < 3; ++a) {
+                float x = float(U(rng)), y = float(U(rng));
+                if (rng() % 8 == 0) y = x;  // a flat box
+                wn.lo[a][c] = std::min(x, y), wn.hi[a][c] = std::max(x, y);
+            }
+            wn.first[c] = c, wn.count[c] = (c == absent) ? -1 : 1;
+        }
+        const double blo[3] = {0, 0, 0}, bhi[3] = {1, 1, 1};
+        const Ray r = slab_ray(rng, blo, bhi);
+        const double tbest = (rng() % 4) ? r.tmax : U(rng) * 2;
+        const FaceRay fr(r);
+        double t0[4];
+        const int m = detail::wide_slab(wn, fr, tbest, t0);
+        for (int c = 0; c < 4; ++c) {
+            struct {
+                float lo[3], hi[3];
+            } b;
+            for (int a = 0; a < 3; ++a) b.lo[a] = wn.lo[a][c], b.hi[a] = wn.hi[a][c];
+            double s0, s1;
+            const bool in = slab_test(b, r.o, r.inv_d, r.tmin, tbest, s0, s1) && c != absent;
+            ++total;
+            entered += in;
+            EXPECT(bool(m & (1 << c)) == in);
+            if (in) EXPECT(std::memcmp(&t0[c], &s0, sizeof(double)) == 0);
+        }
+        // hier's four children in a random parent box, one of them perhaps virtual.
+        detail::DBox parent;
+        for (int a = 0; a < 3; ++a) {
+            const double x = U(rng) * 4 - 2, y = U(rng) * 4 - 2;
+            parent.lo[a] = std::min(x, y), parent.hi[a] = std::max(x, y);
+        }
+        const detail::DFrame frm(parent);
+        HierQuad qd;
+        for (int c = 0; c < 4; ++c)
+            for (int a = 0; a < 3; ++a) {
+                const uint8_t x = uint8_t(rng() % 256), y = uint8_t(rng() % 256);
+                qd.lo[a][c] = std::min(x, y), qd.hi[a][c] = std::max(x, y);
+            }
+        if (absent < 4)
+            for (int a = 0; a < 3; ++a) qd.lo[a][absent] = 255, qd.hi[a][absent] = 0;
+        const Ray rh = slab_ray(rng, parent.lo, parent.hi);
+        const double tbh = (rng() % 4) ? rh.tmax : U(rng) * 2;
+        detail::DBox cb[4];
+        double th[4];
+        const int mh = detail::children_slab(frm, qd, rh, tbh, cb, th);
+        for (int c = 0; c < 4; ++c) {
+            detail::DBox b;
+            const bool real = frm.child(qd, c, b);
+            double s0, s1;
+            const bool in = real && slab_test(b, rh.o, rh.inv_d, rh.tmin, tbh, s0, s1);
+            ++total;
+            entered += in;
+            EXPECT(bool(mh & (1 << c)) == in);
+            if (!in) continue;
+            EXPECT(std::memcmp(&th[c], &s0, sizeof(double)) == 0);
+            EXPECT(std::memcmp(&cb[c], &b, sizeof(b)) == 0);
+        }
+    }
+    // Both verdicts occur often (the test is not vacuous).
+    std::printf("wide slabs: %d of %d children entered\n", entered, total);
+    EXPECT(entered > total / 20 && entered < total * 19 / 20);
+}
+
+// The vector traversals (hier_traverse.hpp's over the root boxes, cache.hpp's over the shell
+// BVH) visit the same primitives in the same order as Bvh::traverse, pruning alike.
+static void test_vector_traversals() {
+    std::mt19937_64 rng(13);
+    std::uniform_real_distribution<double> U(0, 1);
+    std::vector<Box> boxes(3000);
+    for (Box& b : boxes) {
+        const V3 c(U(rng), U(rng), U(rng));
+        b.grow(c);
+        b.grow(c + V3(0.1, 0.1, 0.1) * U(rng));
+    }
+    Bvh bvh;
+    bvh.build(boxes);
+    const std::vector<ChildPair> pairs = child_pairs(bvh);
+    const double lo[3] = {0, 0, 0}, hi[3] = {1, 1, 1};
+    size_t visits = 0;
+    for (int k = 0; k < 400; ++k) {
+        const Ray r = slab_ray(rng, lo, hi);
+        // Visits lower t_best to a pseudo-random value now and then, so pruning is exercised.
+        auto run = [&](auto&& traverse) {
+            std::vector<int32_t> seen;
+            double tbest = r.tmax;
+            traverse(tbest, [&](int32_t p, double& tb) {
+                seen.push_back(p);
+                if ((uint32_t(p) * 2654435761u) % 7 == 0) tb = std::min(tb, 0.9 + 1e-3 * (p % 100));
+            });
+            return seen;
+        };
+        const auto want = run([&](double& tb, auto&& f) { bvh.traverse(r, tb, f); });
+        const auto top = run([&](double& tb, auto&& f) { detail::hier_top_traverse(bvh, r, tb, f); });
+        const FaceRay fr(r);
+        const auto sh = run([&](double& tb, auto&& f) { traverse_shells(bvh, pairs, fr, tb, f); });
+        EXPECT(top == want);
+        EXPECT(sh == want);
+        visits += want.size();
+    }
+    std::printf("vector traversals: %zu visits\n", visits);
+    EXPECT(visits > 2000);  // about 12 a ray
+}
+
 struct Traced {
     MarchHit hit;
     MarchStats st;
@@ -296,6 +437,8 @@ int main() {
     test_ray_checks();
     test_scene_checks();
     test_bvh();
+    test_wide_slabs();
+    test_vector_traversals();
     test_march_bounded();
     std::printf("%d checks, %d failures\n", checks, failures);
     return failures ? 1 : 0;

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "ray.hpp"
+#include "simd.hpp"
 
 namespace dispbench {
 
@@ -22,6 +23,39 @@ struct Box {
     }
     V3 center() const { return 0.5 * (lo + hi); }
 };
+
+// One axis of a slab test: orders the axis's two crossings (ta, tb) and narrows [t0, t1] to
+// them; false once the interval is empty. A NaN crossing (0 * inf on a slab face) must not
+// shrink the interval: the comparisons are written inside-out so that NaN leaves it as it is.
+// Every slab test of the kit and the methods (slab_test, the cache's four-slab face hull) is
+// built on it, so they decide alike.
+DISPBENCH_INLINE bool clip_slab(double ta, double tb, double& t0, double& t1) {
+    if (ta > tb) std::swap(ta, tb);
+    if (ta > t0) t0 = ta;
+    if (tb < t1) t1 = tb;
+    return t0 <= t1;
+}
+
+// The slab test of an axis-aligned box against the ray's [tmin, tmax]: whether they meet, with
+// the entry t0 and exit t1 (t0 is final only when they meet). Templated on the box's storage
+// (anything with lo[3], hi[3]: BvhNode's floats, hier's double DBox) and on the ray's (o and
+// inv = 1 / d as V3 or double[3]); the float corners are widened to double exactly, so every
+// caller computes the same doubles. The wide tests (hier_codec.hpp's children_slab, the lanes
+// of face_bvh.hpp's wide_slab, hier_traverse.hpp's and cache.hpp's two-child tests) run these
+// operations lane by lane and are checked against this one (tests/cpp/test_core.cpp); they stay
+// apart because a ray tests four (or two) children in one vector pass there.
+template <class B, class V>
+DISPBENCH_INLINE bool slab_test(const B& bx, const V& o, const V& inv, double tmin, double tmax,
+                                double& t0, double& t1) {
+    t0 = tmin;
+    t1 = tmax;
+    for (int a = 0; a < 3; ++a) {
+        const double oa = o[a], ia = inv[a];
+        if (!clip_slab((double(bx.lo[a]) - oa) * ia, (double(bx.hi[a]) - oa) * ia, t0, t1))
+            return false;
+    }
+    return true;
+}
 
 struct BvhNode {
     float lo[3], hi[3];  // rounded outward from the double box
@@ -73,21 +107,43 @@ public:
     // visit(prim, tbest) may lower tbest, which prunes the rest.
     template <class F>
     void traverse(const Ray& r, double& tbest, F&& visit) const {
+        walk(
+            tbest, [&](const BvhNode& nd, double tb) {
+                double t0, t1;
+                return slab(nd, r, tb, t0, t1);
+            },
+            [&](int32_t, const BvhNode& nd, double tb, bool& hl, bool& hr, double& la,
+                double& ra) {
+                double lb, rb;
+                hl = slab(nodes[size_t(nd.first)], r, tb, la, lb);
+                hr = slab(nodes[size_t(nd.first + 1)], r, tb, ra, rb);
+            },
+            visit);
+    }
+
+    // The ordered walk every traversal of a Bvh shares (traverse above, and the vector
+    // variants in hier_traverse.hpp and cache.hpp, which test a node's two children at once):
+    // root(node, tbest) tests the root's box; children(index, node, tbest, hl, hr, la, ra) tests
+    // both children of an inner node (entered? entry t); visit(prim, tbest) may lower tbest.
+    // The near child is taken first (the left one on equal entry t), so every variant visits
+    // the same primitives in the same order.
+    template <class Root, class Children, class F>
+    DISPBENCH_INLINE void walk(double& tbest, Root&& root, Children&& children, F&& visit) const {
         if (prims.empty()) return;
         int32_t stack[kStack];
         int sp = 0;
-        double t0, t1;
-        if (!slab(nodes[0], r, tbest, t0, t1)) return;
+        if (!root(nodes[0], tbest)) return;
         stack[sp++] = 0;
         while (sp > 0) {
-            const BvhNode& nd = nodes[stack[--sp]];
+            const int32_t b = stack[--sp];
+            const BvhNode& nd = nodes[size_t(b)];
             if (nd.count > 0) {
-                for (int32_t i = 0; i < nd.count; ++i) visit(prims[nd.first + i], tbest);
+                for (int32_t i = 0; i < nd.count; ++i) visit(prims[size_t(nd.first + i)], tbest);
                 continue;
             }
-            double la, lb, ra, rb;
-            bool hl = slab(nodes[nd.first], r, tbest, la, lb);
-            bool hr = slab(nodes[nd.first + 1], r, tbest, ra, rb);
+            bool hl, hr;
+            double la, ra;
+            children(b, nd, tbest, hl, hr, la, ra);
             if (hl && hr) {
                 // Push the far child first so the near one is processed next.
                 if (la <= ra) {
@@ -116,20 +172,12 @@ private:
         }
     }
 
+public:
     static bool slab(const BvhNode& nd, const Ray& r, double tbest, double& t0, double& t1) {
-        t0 = r.tmin;
-        t1 = tbest;
-        for (int a = 0; a < 3; ++a) {
-            double inv = r.inv_d[a], o = r.o[a];
-            double ta = (double(nd.lo[a]) - o) * inv, tb = (double(nd.hi[a]) - o) * inv;
-            if (ta > tb) std::swap(ta, tb);
-            // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
-            if (!(t0 <= t1)) return false;
-        }
-        return true;
+        return slab_test(nd, r.o, r.inv_d, r.tmin, tbest, t0, t1);
     }
+
+private:
 
     void split(int32_t node, int32_t begin, int32_t end, int level) {
         const std::vector<Box>& boxes = *boxes_;

@@ -109,11 +109,9 @@ struct ShellSlabs {
                 continue;
             }
             const double inv = 1.0 / b;
-            double ta = lo_k * inv, tb = hi_k * inv;
-            if (ta > tb) std::swap(ta, tb);
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
-            if (t0 > t1) return false;
+            // t0, t1 are never NaN (clip_slab does not take a NaN crossing), so its
+            // !(t0 <= t1) is this test's old t0 > t1.
+            if (!clip_slab(lo_k * inv, hi_k * inv, t0, t1)) return false;
         }
         return true;
     }

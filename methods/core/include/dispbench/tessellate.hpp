@@ -28,6 +28,7 @@
 #include "dispbench/mesh.hpp"
 #include "dispbench/parallel.hpp"
 #include "dispbench/simd.hpp"
+#include "hit.hpp"
 #include "ray.hpp"
 
 namespace dispbench {
@@ -665,13 +666,8 @@ DISPBENCH_CLONES inline void embree_rays(const EmbreeFrame& frame, const double*
     }
 }
 
-// A hit in base-triangle terms.
-struct MicroHit {
-    double t;
-    int32_t face;
-    double b, c;
-    V3 normal;
-};
+// A hit in base-triangle terms (hit.hpp).
+using MicroHit = SurfaceHit;
 
 // The face and local index of micro-triangle id (face f owns face_offset[f] .. [f + 1]); with
 // one level N for all faces (uniform_N > 0) a division, else a binary search.
