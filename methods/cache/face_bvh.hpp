@@ -1,6 +1,6 @@
 // One base face tessellated at level N into caller-provided buffers, with a small BVH over its
 // N^2 micro-triangles (the `cache` strategy's per-face geometry). The grid points come from
-// grid_point (grid.hpp) and the cells from cell_of_local (tessellate.hpp), so this is the very
+// grid_point (grid.hpp) and the cells from cell_of_local (grid.hpp), so this is the very
 // micro-surface `direct` walks and `pretess` builds; everything stays double and the triangle
 // test is ray.hpp's watertight one with direct's corner order, so a hit here is bitwise the
 // hit direct finds on the same micro-triangle.
@@ -70,31 +70,6 @@ struct alignas(16) WideNode {
     float lo[3][4], hi[3][4];
     int32_t first[4], count[4];
 };
-
-inline int64_t face_points(int N) { return int64_t(N + 1) * (N + 2) / 2; }
-
-// Index of grid point (i, j) (k = N - i - j) in the points buffer.
-inline int64_t point_index(int N, int i, int j) {
-    return int64_t(i) * (N + 1) - int64_t(i) * (i - 1) / 2 + j;
-}
-
-inline uint32_t pack_cell(int i, int j, bool upper) {
-    return (uint32_t(i) << 16) | (uint32_t(j) << 1) | uint32_t(upper);
-}
-
-// Grid counts (i, j) of the three corners of a packed cell, in cell_of_local's order.
-inline void cell_corners(uint32_t code, int g[3][2]) {
-    const int i = int(code >> 16), j = int((code >> 1) & 0x7fff);
-    if (code & 1u) {  // upper cell: (i, j+1, k+1), (i+1, j, k+1), (i+1, j+1, k)
-        g[0][0] = i, g[0][1] = j + 1;
-        g[1][0] = i + 1, g[1][1] = j;
-        g[2][0] = i + 1, g[2][1] = j + 1;
-    } else {          // lower cell: (i+1, j, k), (i, j+1, k), (i, j, k+1)
-        g[0][0] = i + 1, g[0][1] = j;
-        g[1][0] = i, g[1][1] = j + 1;
-        g[2][0] = i, g[2][1] = j;
-    }
-}
 
 // A tessellated face: views into one cache slot.
 struct FaceGeom {

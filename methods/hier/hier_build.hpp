@@ -71,7 +71,7 @@ struct HierScene {
             eoff.assign(size_t(mesh.num_faces) + 1, 0);
             for (int64_t f = 0; f < mesh.num_faces; ++f) {
                 const int64_t N = mesh.N[f];
-                hoff[size_t(f) + 1] = hoff[size_t(f)] + (N + 1) * (N + 2) / 2;
+                hoff[size_t(f) + 1] = hoff[size_t(f)] + face_points(N);
                 eoff[size_t(f) + 1] = eoff[size_t(f)] + 3 * N;
             }
             fill(heights, size_t(hoff.back()), 0.0);
@@ -331,7 +331,7 @@ inline HierPlanBytes hier_plan_bytes(const MeshView& m, int leaf, double max_byt
     if (store_heights) {
         for (int64_t f = 0; f < F; ++f) {
             const int64_t N = m.N[f];
-            r.stored += (N + 1) * (N + 2) / 2 * int64_t(sizeof(double)) + 3 * N * int64_t(sizeof(V3));
+            r.stored += face_points(N) * int64_t(sizeof(double)) + 3 * N * int64_t(sizeof(V3));
         }
         r.stored += 2 * (F + 1) * int64_t(sizeof(int64_t));
     }

@@ -111,11 +111,10 @@ inline GridPoint hier_grid_point(const FaceGrid& fg, int M, int x0, int x1, int 
     return fg.point(x0 - (M - fg.N), x1, x2);
 }
 
-// Slots of a face's stored grid (hierstore): every point (i, j, k) by rows of k, and the 3N
-// boundary points (some coordinate 0) apart: the k = 0 row, then j = 0, then i = 0.
-inline int64_t hier_point_index(int N, int j, int k) {
-    return int64_t(k) * (N + 1) - int64_t(k) * (k - 1) / 2 + j;
-}
+// Slots of a face's stored grid (hierstore): every point (i, j, k) by rows of k (grid.hpp's
+// point_index with k as the row), and the 3N boundary points (some coordinate 0) apart: the
+// k = 0 row, then j = 0, then i = 0.
+inline int64_t hier_point_index(int N, int j, int k) { return point_index(N, k, j); }
 inline int64_t hier_edge_index(int N, int j, int k) {
     return k == 0 ? j : (j == 0 ? N + k : 2 * N + k);
 }

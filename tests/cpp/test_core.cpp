@@ -211,15 +211,21 @@ static void check_bvh(const std::vector<Box>& boxes, int sah_depth, std::mt19937
     }
 }
 
-static void test_bvh() {
-    std::mt19937_64 rng(7);
+// n random boxes in the unit cube, of sides up to `size`.
+static std::vector<Box> random_boxes(size_t n, double size, std::mt19937_64& rng) {
     std::uniform_real_distribution<double> U(0, 1);
-    std::vector<Box> random(5000);
-    for (Box& b : random) {
+    std::vector<Box> boxes(n);
+    for (Box& b : boxes) {
         V3 c(U(rng), U(rng), U(rng));
         b.grow(c);
-        b.grow(c + V3(0.01, 0.01, 0.01) * U(rng));
+        b.grow(c + V3(size, size, size) * U(rng));
     }
+    return boxes;
+}
+
+static void test_bvh() {
+    std::mt19937_64 rng(7);
+    const std::vector<Box> random = random_boxes(5000, 0.01, rng);
     check_bvh(random, Bvh::kSahDepth, rng);
     check_bvh(random, 0, rng);  // the median split alone: depth <= ceil(log2 n) + 1
     // Geometrically spaced boxes (SAH peels a few per level), thousands of identical boxes
@@ -348,13 +354,7 @@ static void test_wide_slabs() {
 // BVH) visit the same primitives in the same order as Bvh::traverse, pruning alike.
 static void test_vector_traversals() {
     std::mt19937_64 rng(13);
-    std::uniform_real_distribution<double> U(0, 1);
-    std::vector<Box> boxes(3000);
-    for (Box& b : boxes) {
-        const V3 c(U(rng), U(rng), U(rng));
-        b.grow(c);
-        b.grow(c + V3(0.1, 0.1, 0.1) * U(rng));
-    }
+    const std::vector<Box> boxes = random_boxes(3000, 0.1, rng);
     Bvh bvh;
     bvh.build(boxes);
     const std::vector<ChildPair> pairs = child_pairs(bvh);

@@ -1,6 +1,9 @@
 // The level-N grid of one base triangle: grid point (i, j, k) / N with i + j + k = N.
 // Every method that builds micro-triangles gets its points here, so the micro-surface is one.
 #pragma once
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <utility>
 
 #include "displacement.hpp"
@@ -170,6 +173,73 @@ struct FaceGrid {
         return g;
     }
 };
+
+// The indexing of a level-N face's grid, in one place for every method that stores or numbers
+// it: the micro-triangles (cells) by rows of the first grid coordinate i, two a step (lower,
+// upper) along j, the numbering pretess and the Embree baselines decode; and the grid points
+// row by row, for the methods that store a face's points (cache) or heights (hierstore).
+
+// A cell of a level-N face as its three corners' grid counts, in the cell convention's order.
+struct CellCorners {
+    int g[3][3];
+};
+
+// Row i of a level-N face starts at local index i (2N - i).
+inline int64_t row_start(int N, int i) { return int64_t(i) * (2 * int64_t(N) - i); }
+
+// The cell holding local micro-triangle L (0 <= L < N^2) of a level-N face.
+inline CellCorners cell_of_local(int N, int64_t L) {
+    // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
+    // The double sqrt is within one row of the truth: one branch-free step each way (a
+    // mispredicted loop branch per hit cost more than the rest of the decode).
+    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
+    i = std::max(0, std::min(N - 1, i));
+    i -= int(i > 0 && row_start(N, i) > L);
+    i += int(i + 1 < N && row_start(N, i + 1) <= L);
+    const int q = int(L - row_start(N, i));
+    const int j = q / 2;
+    CellCorners c;
+    if (q % 2 == 0) {
+        // Lower cell (i, j, k), i + j + k = N - 1.
+        const int k = N - 1 - i - j;
+        const int g[3][3] = {{i + 1, j, k}, {i, j + 1, k}, {i, j, k + 1}};
+        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
+    } else {
+        // Upper cell (i, j, k), i + j + k = N - 2.
+        const int k = N - 2 - i - j;
+        const int g[3][3] = {{i, j + 1, k + 1}, {i + 1, j, k + 1}, {i + 1, j + 1, k}};
+        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
+    }
+    return c;
+}
+
+// A cell (i, j) packed in 32 bits (cache's per-face cell lists), and its corners back.
+inline uint32_t pack_cell(int i, int j, bool upper) {
+    return (uint32_t(i) << 16) | (uint32_t(j) << 1) | uint32_t(upper);
+}
+
+// Grid counts (i, j) of the three corners of a packed cell, in cell_of_local's order.
+inline void cell_corners(uint32_t code, int g[3][2]) {
+    const int i = int(code >> 16), j = int((code >> 1) & 0x7fff);
+    if (code & 1u) {  // upper cell: (i, j+1, k+1), (i+1, j, k+1), (i+1, j+1, k)
+        g[0][0] = i, g[0][1] = j + 1;
+        g[1][0] = i + 1, g[1][1] = j;
+        g[2][0] = i + 1, g[2][1] = j + 1;
+    } else {          // lower cell: (i+1, j, k), (i, j+1, k), (i, j, k+1)
+        g[0][0] = i + 1, g[0][1] = j;
+        g[1][0] = i, g[1][1] = j + 1;
+        g[2][0] = i, g[2][1] = j;
+    }
+}
+
+// Points of a level-N face's grid.
+inline int64_t face_points(int N) { return int64_t(N + 1) * (N + 2) / 2; }
+
+// Slot of grid point (i, j) (the third coordinate N - i - j) when a face's points are stored
+// by rows of i, row i holding j = 0 .. N - i.
+inline int64_t point_index(int N, int i, int j) {
+    return int64_t(i) * (N + 1) - int64_t(i) * (i - 1) / 2 + j;
+}
 
 // Grid point (i, j, k) of face f at level N. On an edge shared with a face of lower level Ne,
 // the displaced point S is snapped to the neighbour's nearest level-Ne point, so that edges

@@ -45,40 +45,6 @@ struct Tessellation {
     int64_t num_triangles() const { return int64_t(indices.size() / 3); }
 };
 
-// A cell of a level-N face as its three corners' grid counts, in the cell convention's order.
-struct CellCorners {
-    int g[3][3];
-};
-
-// Row i of a level-N face starts at local index i (2N - i).
-inline int64_t row_start(int N, int i) { return int64_t(i) * (2 * int64_t(N) - i); }
-
-// The cell holding local micro-triangle L (0 <= L < N^2) of a level-N face.
-inline CellCorners cell_of_local(int N, int64_t L) {
-    // Invert L = i (2N - i) + q: i = N - sqrt(N^2 - L), then fix rounding by one step.
-    // The double sqrt is within one row of the truth: one branch-free step each way (a
-    // mispredicted loop branch per hit cost more than the rest of the decode).
-    int i = int(float(N) - std::sqrt(float(int64_t(N) * N - L)));  // within a row: fixed
-    i = std::max(0, std::min(N - 1, i));
-    i -= int(i > 0 && row_start(N, i) > L);
-    i += int(i + 1 < N && row_start(N, i + 1) <= L);
-    const int q = int(L - row_start(N, i));
-    const int j = q / 2;
-    CellCorners c;
-    if (q % 2 == 0) {
-        // Lower cell (i, j, k), i + j + k = N - 1.
-        const int k = N - 1 - i - j;
-        const int g[3][3] = {{i + 1, j, k}, {i, j + 1, k}, {i, j, k + 1}};
-        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
-    } else {
-        // Upper cell (i, j, k), i + j + k = N - 2.
-        const int k = N - 2 - i - j;
-        const int g[3][3] = {{i, j + 1, k + 1}, {i + 1, j, k + 1}, {i + 1, j + 1, k}};
-        std::copy(&g[0][0], &g[0][0] + 9, &c.g[0][0]);
-    }
-    return c;
-}
-
 // Base face and barycentrics (b, c) of a point with Embree weights (u, v) on micro-triangle id.
 inline void micro_to_base(const int64_t* face_offset, int64_t num_faces, const int32_t* levels,
                           int64_t id, double u, double v, int32_t& face, double& b, double& c) {
