@@ -131,6 +131,16 @@ inline HierV4 codes4(const uint8_t* p) {
 #endif
 }
 
+// clip_slab (bvh.hpp) lane by lane, for HierV4 or HierV2: the swap as a select, then the
+// same inside-out comparisons, so a NaN crossing is ignored alike.
+template <class V>
+HIER_INLINE void clip_slab_lanes(V ta, V tb, V& t0, V& t1) {
+    const auto sw = ta > tb;
+    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
+    t0 = tn > t0 ? tn : t0;
+    t1 = tf < t1 ? tf : t1;
+}
+
 // The four children of a node at once: each decoded exactly as DFrame::child does
 // (HierAxis::at: the same operations, so the same doubles) and slab-tested exactly as
 // box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the
@@ -149,11 +159,7 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
         vlo[a] = top < lo ? top : lo;
         vhi[a] = top < hi ? top : hi;
         const double inv = r.inv_d[a], o = r.o[a];
-        const HierV4 ta = (vlo[a] - o) * inv, tb = (vhi[a] - o) * inv;
-        const HierM4 sw = ta > tb;
-        const HierV4 tn = sw ? tb : ta, tf = sw ? ta : tb;
-        vt0 = tn > vt0 ? tn : vt0;
-        vt1 = tf < vt1 ? tf : vt1;
+        clip_slab_lanes<HierV4>((vlo[a] - o) * inv, (vhi[a] - o) * inv, vt0, vt1);
     }
     const HierM4 in = vt0 <= vt1;
     int mask = 0;

@@ -112,19 +112,15 @@ HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, 
     // Both children at once, lane 0 the left: the scalar test's operations lane by lane
     // (the swap as a select, NaN ignored alike); computing all three axes before the
     // verdict changes nothing, since t0 only grows and t1 only shrinks.
-    auto children = [&](int32_t, const BvhNode& nd, double tb, bool& hl, bool& hr, double& la,
+    auto children = [&](int32_t, const BvhNode& nd, double tlim, bool& hl, bool& hr, double& la,
                         double& ra) HIER_LAMBDA_INLINE {
         const BvhNode &L = nodes[nd.first], &R = nodes[nd.first + 1];
-        HierV2 t0v = {r.tmin, r.tmin}, t1v = {tb, tb};
+        HierV2 t0v = {r.tmin, r.tmin}, t1v = {tlim, tlim};
         for (int a = 0; a < 3; ++a) {
             const double inv = r.inv_d[a], o = r.o[a];
             const HierV2 lo = {double(L.lo[a]), double(R.lo[a])};
             const HierV2 hi = {double(L.hi[a]), double(R.hi[a])};
-            const HierV2 ta = (lo - o) * inv, tb = (hi - o) * inv;
-            const HierM2 sw = ta > tb;
-            const HierV2 tn = sw ? tb : ta, tf = sw ? ta : tb;
-            t0v = tn > t0v ? tn : t0v;
-            t1v = tf < t1v ? tf : t1v;
+            detail::clip_slab_lanes<HierV2>((lo - o) * inv, (hi - o) * inv, t0v, t1v);
         }
         const HierM2 in = t0v <= t1v;
         hl = in[0] != 0, hr = in[1] != 0;
