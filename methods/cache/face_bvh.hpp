@@ -1,6 +1,6 @@
 // One base face tessellated at level N into caller-provided buffers, with a small BVH over its
 // N^2 micro-triangles (the `cache` strategy's per-face geometry). The grid points come from
-// grid_point (grid.hpp) and the cells from cell_of_local (tessellate.hpp), so this is the very
+// grid_point (grid.hpp) and the cells from cell_of_local (grid.hpp), so this is the very
 // micro-surface `direct` walks and `pretess` builds; everything stays double and the triangle
 // test is ray.hpp's watertight one with direct's corner order, so a hit here is bitwise the
 // hit direct finds on the same micro-triangle.
@@ -30,6 +30,7 @@
 
 #include "dispbench/bvh.hpp"
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/ray.hpp"
 #include "dispbench/tessellate.hpp"
 
@@ -70,31 +71,6 @@ struct alignas(16) WideNode {
     int32_t first[4], count[4];
 };
 
-inline int64_t face_points(int N) { return int64_t(N + 1) * (N + 2) / 2; }
-
-// Index of grid point (i, j) (k = N - i - j) in the points buffer.
-inline int64_t point_index(int N, int i, int j) {
-    return int64_t(i) * (N + 1) - int64_t(i) * (i - 1) / 2 + j;
-}
-
-inline uint32_t pack_cell(int i, int j, bool upper) {
-    return (uint32_t(i) << 16) | (uint32_t(j) << 1) | uint32_t(upper);
-}
-
-// Grid counts (i, j) of the three corners of a packed cell, in cell_of_local's order.
-inline void cell_corners(uint32_t code, int g[3][2]) {
-    const int i = int(code >> 16), j = int((code >> 1) & 0x7fff);
-    if (code & 1u) {  // upper cell: (i, j+1, k+1), (i+1, j, k+1), (i+1, j+1, k)
-        g[0][0] = i, g[0][1] = j + 1;
-        g[1][0] = i + 1, g[1][1] = j;
-        g[2][0] = i + 1, g[2][1] = j + 1;
-    } else {          // lower cell: (i+1, j, k), (i, j+1, k), (i, j, k+1)
-        g[0][0] = i + 1, g[0][1] = j;
-        g[1][0] = i, g[1][1] = j + 1;
-        g[2][0] = i, g[2][1] = j;
-    }
-}
-
 // A tessellated face: views into one cache slot.
 struct FaceGeom {
     int32_t face = -1;
@@ -126,17 +102,8 @@ struct FaceRay {
     // Bvh::slab (bvh.hpp) on a float box, unrolled; whether [tmin, tbest] meets the box, and
     // its entry t0.
     bool slab(const BvhNode& nd, double tbest, double& t0) const {
-        double t1 = tbest;
-        t0 = tmin;
-        for (int a = 0; a < 3; ++a) {
-            double ta = (double(nd.lo[a]) - o[a]) * inv[a], tb = (double(nd.hi[a]) - o[a]) * inv[a];
-            if (ta > tb) std::swap(ta, tb);
-            // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-            if (ta > t0) t0 = ta;
-            if (tb < t1) t1 = tb;
-            if (!(t0 <= t1)) return false;
-        }
-        return true;
+        double t1;
+        return slab_test(nd, o, inv, tmin, tbest, t0, t1);
     }
 };
 
@@ -146,11 +113,8 @@ struct FaceBuildItem {
     float c[3];
 };
 
-struct FaceHit {
-    double t;
-    double b, c;
-    V3 normal;
-};
+// A hit on one tessellated face (intersect_face leaves prim to its caller).
+using FaceHit = SurfaceHit;
 
 namespace detail {
 

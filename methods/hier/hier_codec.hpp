@@ -131,6 +131,16 @@ inline HierV4 codes4(const uint8_t* p) {
 #endif
 }
 
+// clip_slab (bvh.hpp) lane by lane, for HierV4 or HierV2: the swap as a select, then the
+// same inside-out comparisons, so a NaN crossing is ignored alike.
+template <class V>
+HIER_INLINE void clip_slab_lanes(V ta, V tb, V& t0, V& t1) {
+    const auto sw = ta > tb;
+    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
+    t0 = tn > t0 ? tn : t0;
+    t1 = tf < t1 ? tf : t1;
+}
+
 // The four children of a node at once: each decoded exactly as DFrame::child does
 // (HierAxis::at: the same operations, so the same doubles) and slab-tested exactly as
 // box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the
@@ -149,11 +159,7 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
         vlo[a] = top < lo ? top : lo;
         vhi[a] = top < hi ? top : hi;
         const double inv = r.inv_d[a], o = r.o[a];
-        const HierV4 ta = (vlo[a] - o) * inv, tb = (vhi[a] - o) * inv;
-        const HierM4 sw = ta > tb;
-        const HierV4 tn = sw ? tb : ta, tf = sw ? ta : tb;
-        vt0 = tn > vt0 ? tn : vt0;
-        vt1 = tf < vt1 ? tf : vt1;
+        clip_slab_lanes<HierV4>((vlo[a] - o) * inv, (vhi[a] - o) * inv, vt0, vt1);
     }
     const HierM4 in = vt0 <= vt1;
     int mask = 0;
@@ -167,18 +173,8 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
 }
 
 HIER_INLINE bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
-    t0 = r.tmin;
-    double t1 = tbest;
-    for (int a = 0; a < 3; ++a) {
-        const double inv = r.inv_d[a], o = r.o[a];
-        double ta = (bx.lo[a] - o) * inv, tb = (bx.hi[a] - o) * inv;
-        if (ta > tb) std::swap(ta, tb);
-        // NaN (0 * inf on a slab face) must not shrink the interval: test inside-out.
-        if (ta > t0) t0 = ta;
-        if (tb < t1) t1 = tb;
-        if (!(t0 <= t1)) return false;
-    }
-    return true;
+    double t1;
+    return slab_test(bx, r.o, r.inv_d, r.tmin, tbest, t0, t1);
 }
 
 }  // namespace detail

@@ -6,6 +6,7 @@
 #include <cstdint>
 
 #include "dispbench/grid.hpp"
+#include "dispbench/hit.hpp"
 #include "dispbench/mesh.hpp"
 
 namespace dispbench {
@@ -15,11 +16,8 @@ constexpr int kHierMaxLeaf = 64;
 // Leaves up to this side are scanned cell by cell; wider ones are descended on the fly.
 constexpr int kHierScanLeaf = 4;
 
-struct HierHit {
-    double t;
-    int32_t prim;
-    double b, c;  // base barycentrics of the hit
-    V3 normal;    // unit geometric normal of the micro-triangle
+// The normal is the micro-triangle's unit geometric normal.
+struct HierHit : SurfaceHit {
     int32_t cells = 0, nodes = 0, faces = 0;
     int32_t subs = 0;    // on-the-fly sub-triangle tests inside leaves
     int32_t leaves = 0;  // leaves entered
@@ -113,11 +111,10 @@ inline GridPoint hier_grid_point(const FaceGrid& fg, int M, int x0, int x1, int 
     return fg.point(x0 - (M - fg.N), x1, x2);
 }
 
-// Slots of a face's stored grid (hierstore): every point (i, j, k) by rows of k, and the 3N
-// boundary points (some coordinate 0) apart: the k = 0 row, then j = 0, then i = 0.
-inline int64_t hier_point_index(int N, int j, int k) {
-    return int64_t(k) * (N + 1) - int64_t(k) * (k - 1) / 2 + j;
-}
+// Slots of a face's stored grid (hierstore): every point (i, j, k) by rows of k (grid.hpp's
+// point_index with k as the row), and the 3N boundary points (some coordinate 0) apart: the
+// k = 0 row, then j = 0, then i = 0.
+inline int64_t hier_point_index(int N, int j, int k) { return point_index(N, k, j); }
 inline int64_t hier_edge_index(int N, int j, int k) {
     return k == 0 ? j : (j == 0 ? N + k : 2 * N + k);
 }
