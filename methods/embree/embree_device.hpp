@@ -509,10 +509,10 @@ inline bool map_micro(const MeshView& m, const DispProgram& prog, const int64_t*
     if (refine) {
         MicroHit mh;
         if (!micro_hit(m, prog, face_offset, r, id, mh)) return false;
-        h.t = mh.t, h.face = mh.face, h.b = mh.b, h.c = mh.c, h.normal = mh.normal;
+        h.t = mh.t, h.prim = mh.prim, h.b = mh.b, h.c = mh.c, h.normal = mh.normal;
         return true;
     }
-    micro_to_base(face_offset, m.num_faces, m.N, id, w1, w2, h.face, h.b, h.c);
+    micro_to_base(face_offset, m.num_faces, m.N, id, w1, w2, h.prim, h.b, h.c);
     const V3 g(raw.ng[0], raw.ng[1], raw.ng[2]);
     const double len = std::sqrt(dot(g, g));
     if (!(len > 0)) return false;

@@ -44,7 +44,7 @@ inline bool micro_hit(const MeshView& m, const DispProgram& prog, const int64_t*
         bb += w[q] * g[q].bary[1];
         bc += w[q] * g[q].bary[2];
     }
-    out.face = int32_t(f);
+    out.prim = int32_t(f);
     out.b = bb / s;
     out.c = bc / s;
     out.normal = normalize(cross(g[1].S - g[0].S, g[2].S - g[0].S));

@@ -94,7 +94,7 @@ public:
         const double len = std::sqrt(dot(g, g));
         if (!(len > 0)) return false;
         h.t = detail::embree_t(r, raw);
-        h.face = int32_t(f);
+        h.prim = int32_t(f);
         h.b = w[1];
         h.c = w[2];
         h.normal = (1.0 / len) * g;

@@ -15,14 +15,7 @@ namespace dispbench {
 // TriHit (ray.hpp) stays apart: it is one triangle's t and weights, before any face is named.
 struct SurfaceHit {
     double t;
-    // One int32, two names: `prim` is the Hits arrays' name (tracer_binding.hpp), `face` the
-    // name the micro-triangle decode (tessellate.hpp) and the Embree maps use. Both members
-    // have the same type, so reading either is reading the same object representation
-    // (GCC and Clang document union punning; there is no conversion here at all).
-    union {
-        int32_t prim;
-        int32_t face;
-    };
+    int32_t prim;  // the base face (the Hits arrays' name)
     double b, c;
     V3 normal;
 };

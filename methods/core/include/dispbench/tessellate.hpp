@@ -721,7 +721,7 @@ DISPBENCH_INLINE void decode_hit(const MicroIndex& mi, int64_t id, float u, floa
     const double su = odd ? -double(u) : double(u), sv = odd ? -double(v) : double(v);
     h.b = (double(j + odd) + su) * invN;
     h.c = (double(k) + sv) * invN;
-    h.face = int32_t(f);
+    h.prim = int32_t(f);
     const V3 g{double(ng[0]), double(ng[1]), double(ng[2])};
     const double l2 = dot(g, g);
     // 1 / |Ng|: a float estimate and one Newton step in double (relative error about 1e-15,
@@ -810,7 +810,7 @@ struct HitRows {
 
     DISPBENCH_INLINE void put(int64_t i, const MicroHit& h) const {
         t[i] = h.t;
-        prim[i] = h.face;
+        prim[i] = h.prim;
         bary[2 * i] = h.b;
         bary[2 * i + 1] = h.c;
         normal[3 * i] = h.normal.x;
@@ -968,7 +968,7 @@ inline bool refine_hit(const MeshView& m, const detail::Layout& L, const int64_t
         bb += w[q] * (cc.g[q][1] * invN);
         bc += w[q] * (cc.g[q][2] * invN);
     }
-    out.face = int32_t(f);
+    out.prim = int32_t(f);
     out.b = bb / s;
     out.c = bc / s;
     out.normal = normalize(cross(S[1] - S[0], S[2] - S[0]));
