@@ -9,6 +9,9 @@ using namespace dispbench;
 NB_MODULE(_embreegrid, m) {
     m.doc() = "Native Embree 3 grids: the level-N micro-surface (method embreegrid).";
     bind::embree_module_defs(m);
+    // The mapping records' sizes, for the Python memory estimate (never retyped there).
+    m.attr("GRID_RECORD_BYTES") = sizeof(embree::GridPatch);
+    m.attr("OFFSET_BYTES") = sizeof(int64_t);
     using T = bind::EmbreeTracer<embree::GridKernel>;
     bind::embree_tracer<embree::GridKernel, bool, bool, int, bool, int64_t, int>(
         m, "EmbreeGridTracer",

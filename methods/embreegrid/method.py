@@ -51,8 +51,11 @@ class EmbreeGrid(NativeEmbreeMethod):
         "direct_params": None, "hit_agreement": 0.999, "t_rel_p99": 2e-6}
 
     def _own_build_bytes(self, levels: np.ndarray, scene: Scene) -> int:
-        # Our per-grid records (at most 2N - 1 grids a face) and face offsets.
-        return int(np.sum(2 * levels.astype(np.int64))) * 24 + 8 * (len(levels) + 1)
+        # Our per-grid records (at most 2N - 1 grids a face) and face offsets, their sizes
+        # from the binding.
+        ext = self._ext
+        return (int(np.sum(2 * levels.astype(np.int64))) * int(ext.GRID_RECORD_BYTES)
+                + int(ext.OFFSET_BYTES) * (len(levels) + 1))
 
     def _build_extra(self) -> dict[str, Any]:
         return {"grids": int(self._tracer.grids()),

@@ -55,6 +55,10 @@ template <class K>
 void hier_tracer(nanobind::module_& m, const char* name, const char* doc, bool store_heights) {
     namespace nb = nanobind;
     m.attr("MAX_LEAF") = kHierMaxLeaf;
+    // The stored grid's record sizes (HierScene::height_bytes), for hierstore's estimate.
+    m.attr("HEIGHT_BYTES") = sizeof(double);
+    m.attr("EDGE_POINT_BYTES") = sizeof(V3);
+    m.attr("OFFSET_BYTES") = 2 * sizeof(int64_t);
     m.def(
         "plan_bytes",
         [store_heights](const In<int32_t>& N, int leaf, double max_bytes_per_tri, int threads) {

@@ -30,11 +30,11 @@ from ..hier.method import Hier
 from ..memory import InsufficientMemoryError, guard
 from . import _hierstore
 
-# Stored per face at level N: (N + 1)(N + 2) / 2 heights (double) and 3N boundary points
-# (3 doubles), plus two int64 offsets (hier.hpp, HierScene::height_bytes).
-HEIGHT_BYTES = 8
-EDGE_POINT_BYTES = 24
-OFFSET_BYTES = 16
+# Stored per face at level N: (N + 1)(N + 2) / 2 heights and 3N boundary points, plus two
+# offsets (HierScene::height_bytes, hier_build.hpp); the sizes come from the binding.
+HEIGHT_BYTES: int = int(_hierstore.HEIGHT_BYTES)
+EDGE_POINT_BYTES: int = int(_hierstore.EDGE_POINT_BYTES)
+OFFSET_BYTES: int = int(_hierstore.OFFSET_BYTES)
 
 
 class HierStoreMemoryError(InsufficientMemoryError):
