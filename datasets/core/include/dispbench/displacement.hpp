@@ -1,7 +1,7 @@
 // The displacement evaluators: one (eval, box) pair per spec type, dispatched by node kind.
-// To add a type: write its two functions in displacement/<type>.hpp, add one row to kTypes and
-// one case to each switch below, and one entry to dispbench/datasets/displacement.py
-// (SPEC_TYPES).
+// To add a type: the one recipe is docs/adding_a_displacement.md (its DispKind enumerator
+// appended in kTypes' order, its two functions in displacement/<type>.hpp, one case to each
+// switch below, its parameter count in checks.hpp, SPEC_TYPES in datasets/displacement.py).
 //
 // Per-face bounds (face_bound). [h_lo, h_hi] contains h(beta) for every point beta of the face:
 // the branch and bound of interval.hpp over the types' rigorous enclosures (exact for
