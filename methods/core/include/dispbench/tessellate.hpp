@@ -525,15 +525,17 @@ typedef int64_t DecL4 __attribute__((vector_size(32)));
 DISPBENCH_INLINE DecD4 vabs4(DecD4 x) { return x < 0 ? -x : x; }
 DISPBENCH_INLINE DecD4 vmax4(DecD4 a, DecD4 b) { return a < b ? b : a; }
 
-// Four (x, y, z) float triples from their lanes, interleaved: x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3.
-DISPBENCH_INLINE void store_xyz4(DecF4 x, DecF4 y, DecF4 z, float* out) {
-    const DecF4 xy = __builtin_shuffle(x, y, DecI4{0, 4, 1, 5});         // x0 y0 x1 y1
-    const DecF4 a = __builtin_shuffle(xy, z, DecI4{0, 1, 4, 2});         // x0 y0 z0 x1
-    const DecF4 yz = __builtin_shuffle(y, z, DecI4{1, 5, 2, 6});         // y1 z1 y2 z2
-    const DecF4 b = __builtin_shuffle(yz, x, DecI4{0, 1, 6, 2});         // y1 z1 x2 y2
-    const DecF4 zx = __builtin_shuffle(z, x, DecI4{2, 7, 3, 3});         // z2 x3 . .
-    const DecF4 c = __builtin_shuffle(zx, DecF4(__builtin_shuffle(y, z, DecI4{3, 7, 3, 7})),
-                                      DecI4{0, 1, 4, 5});                // z2 x3 y3 z3
+// Four (x, y, z) triples from their lanes, interleaved: x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3
+// (V: DecF4 with its mask DecI4, or DecD4 with DecL4; T the element).
+template <class V, class M, class T>
+DISPBENCH_INLINE void store_xyz4(V x, V y, V z, T* out) {
+    const V xy = __builtin_shuffle(x, y, M{0, 4, 1, 5});   // x0 y0 x1 y1
+    const V a = __builtin_shuffle(xy, z, M{0, 1, 4, 2});   // x0 y0 z0 x1
+    const V yz = __builtin_shuffle(y, z, M{1, 5, 2, 6});   // y1 z1 y2 z2
+    const V b = __builtin_shuffle(yz, x, M{0, 1, 6, 2});   // y1 z1 x2 y2
+    const V zx = __builtin_shuffle(z, x, M{2, 7, 0, 0});   // z2 x3 . .
+    const V zxy = __builtin_shuffle(zx, y, M{0, 1, 7, 0}); // z2 x3 y3 .
+    const V c = __builtin_shuffle(zxy, z, M{0, 1, 2, 7});  // z2 x3 y3 z3
     std::memcpy(out, &a, sizeof a);
     std::memcpy(out + 4, &b, sizeof b);
     std::memcpy(out + 8, &c, sizeof c);
@@ -604,8 +606,8 @@ DISPBENCH_INLINE bool embree_ray4(const EmbreeFrame& F, const double* o, const d
     std::memcpy(t_scale, &tsc, sizeof tsc);
     std::memcpy(start, &s, sizeof s);
     std::memcpy(tfar, &f, sizeof f);
-    store_xyz4(fx, fy, fz, d32);
-    store_xyz4(gx, gy, gz, o32);
+    store_xyz4<DecF4, DecI4>(fx, fy, fz, d32);
+    store_xyz4<DecF4, DecI4>(gx, gy, gz, o32);
     return true;
 }
 
@@ -897,16 +899,7 @@ DISPBENCH_CLONES inline void decode_hits(const MicroIndex& index, int64_t total,
             const DecD4 bc1 = __builtin_shuffle(b, c, DecL4{2, 6, 3, 7});
             std::memcpy(ob + 2 * i0, &bc0, sizeof bc0);
             std::memcpy(ob + 2 * i0 + 4, &bc1, sizeof bc1);
-            const DecD4 xy = __builtin_shuffle(nx, ny, DecL4{0, 4, 1, 5});  // x0 y0 x1 y1
-            const DecD4 n0 = __builtin_shuffle(xy, nz, DecL4{0, 1, 4, 2});  // x0 y0 z0 x1
-            const DecD4 n1 = __builtin_shuffle(ny, nz, DecL4{1, 5, 2, 6});  // y1 z1 y2 z2
-            const DecD4 n1b = __builtin_shuffle(n1, nx, DecL4{0, 1, 6, 2});  // y1 z1 x2 y2
-            const DecD4 n2 = __builtin_shuffle(nz, nx, DecL4{2, 7, 0, 0});   // z2 x3 . .
-            const DecD4 n2b = __builtin_shuffle(n2, ny, DecL4{0, 1, 7, 0});  // z2 x3 y3 .
-            const DecD4 n2c = __builtin_shuffle(n2b, nz, DecL4{0, 1, 2, 7}); // z2 x3 y3 z3
-            std::memcpy(on + 3 * i0, &n0, sizeof n0);
-            std::memcpy(on + 3 * i0 + 4, &n1b, sizeof n1b);
-            std::memcpy(on + 3 * i0 + 8, &n2c, sizeof n2c);
+            store_xyz4<DecD4, DecL4>(nx, ny, nz, on + 3 * i0);
         }
     }
     for (; k < m; ++k) {
