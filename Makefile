@@ -41,8 +41,12 @@ $(VENV)/.installed: $(VENV)/.created $(SOURCES) Makefile $(EMBREE_DIR)
 	$(BIN)/python -m pip install -q --no-build-isolation -e ".[test,dask]"
 	touch $@
 
+# Test workers (pytest-xdist): the suite is CPU-bound and the reference machine has 2 cores;
+# a test file's tests stay on one worker (its module fixtures are built once).
+TEST_WORKERS ?= 2
+
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # The tests marked slow (CI runs them after `make test`).
 test-slow: setup
