@@ -20,7 +20,6 @@ struct Cache : bind::ShellKernel {
     int threads;
     bool keep;
     int64_t slot_bytes = 0, peak_bytes = 0;
-    std::vector<FaceSlabs> slabs;
     std::vector<ChildPair> pairs;
     std::vector<FaceCache> caches;
     std::mutex busy;
@@ -31,7 +30,6 @@ struct Cache : bind::ShellKernel {
         int max_level = 1;
         for (int64_t f = 0; f < m.num_faces; ++f) max_level = std::max(max_level, m.N[f]);
         slot_bytes = face_slot_bytes(max_level);
-        slabs = all_face_slabs(m);
         pairs = child_pairs(sc.bvh);
         caches.reserve(size_t(threads));
         for (int t = 0; t < threads; ++t) {
@@ -62,7 +60,7 @@ struct Cache : bind::ShellKernel {
         return lock;
     }
     void trace(const Ray& r, int64_t, int tid, CacheHit& h, CacheStats&) {
-        trace_cache_ray(sc, pairs, slabs, caches[size_t(tid)], r, h);
+        trace_cache_ray(sc, pairs, caches[size_t(tid)], r, h);
     }
     // The caches' own stats; peak bytes = resident slots at their peak, summed over threads.
     void end_trace(std::vector<CacheStats>& st, double wall_ns, nb::dict& r) {
@@ -80,9 +78,9 @@ struct Cache : bind::ShellKernel {
         // 0 when nothing was tessellated (stats are finite totals; the tables blank it then).
         r["tess_ns_per_tri"] = tess_tris > 0 ? double(tess_ns) / double(tess_tris) : 0.0;
     }
-    // Shell BVH, its child pairs, slabs and the peak bytes of tessellated faces held by any trace so far.
+    // Shell BVH (with its slabs), its child pairs and the peak bytes of tessellated faces held by any trace so far.
     size_t memory_bytes() const {
-        return sc.memory_bytes() + slabs.capacity() * sizeof(FaceSlabs) +
+        return sc.memory_bytes() +
                pairs.capacity() * sizeof(ChildPair) + size_t(peak_bytes);
     }
     size_t arena_bytes() const {
@@ -97,7 +95,6 @@ struct Cache : bind::ShellKernel {
                 int threads_) {
         ShellKernel::update(m, p, faces, n, threads_);
         pairs = child_pairs(sc.bvh);  // the shell BVH was rebuilt: its child boxes with it
-        slabs = all_face_slabs(m);
         for (auto& c : caches) c.reset();
     }
 };

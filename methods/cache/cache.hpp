@@ -4,8 +4,8 @@
 // micro-triangles (face_bvh.hpp), and kept until evicted, least recently used first, when a
 // new face needs a slot. Rays are traced one at a time in the order given.
 //
-// Exactness: when a face's box and slabs (FaceSlabs, below) are hit, its whole micro-triangle
-// BVH is intersected, with no line-shell gating. Box and slabs bound the convex hull of the six
+// Exactness: when a face's box and slabs (ShellSlabs, shell_scene.hpp) are hit, its whole
+// micro-triangle BVH is intersected, with no line-shell gating. Box and slabs bound the convex hull of the six
 // shell corners, which holds every micro-triangle; the bilinear shell interval test is not
 // conservative for micro-triangles reaching out of their columns across twisted walls, so it
 // is not used here.
@@ -53,60 +53,6 @@ struct CacheHit : SurfaceHit {
     int32_t faces = 0;        // faces whose box and slabs the ray met
     int32_t triangles = 0;    // micro-triangles tested
 };
-
-// A tighter conservative bound than the shell box, tested before a face is tessellated: every
-// micro-triangle lies in the convex hull of the six shell corners (S = sum b_i (p_i + h n_i)
-// with h in [h_lo, h_hi]), so in the slabs that the corners' projections span along the base
-// triangle's normal and its three in-plane edge normals. The slabs are widened by a relative
-// margin far above rounding, so the test only ever lets more rays through.
-struct FaceSlabs {
-    V3 axis[4];
-    double lo[4], hi[4];
-};
-
-inline FaceSlabs face_slabs(const ShellTri& s) {
-    FaceSlabs fs;
-    const V3 ng = cross(s.p[1] - s.p[0], s.p[2] - s.p[0]);
-    fs.axis[0] = ng;
-    for (int e = 0; e < 3; ++e) fs.axis[e + 1] = cross(ng, s.p[(e + 1) % 3] - s.p[e]);
-    V3 corners[6];
-    double scale = 0;
-    for (int c = 0; c < 3; ++c) {
-        corners[2 * c] = s.p[c] + s.h_lo * s.n[c];
-        corners[2 * c + 1] = s.p[c] + s.h_hi * s.n[c];
-    }
-    for (const V3& q : corners) scale = std::max(scale, length(q));
-    for (int a = 0; a < 4; ++a) {
-        fs.lo[a] = INFINITY, fs.hi[a] = -INFINITY;
-        for (const V3& q : corners) {
-            const double x = dot(fs.axis[a], q);
-            fs.lo[a] = std::min(fs.lo[a], x), fs.hi[a] = std::max(fs.hi[a], x);
-        }
-        const double pad = 1e-9 * scale * length(fs.axis[a]);
-        fs.lo[a] -= pad, fs.hi[a] += pad;
-    }
-    return fs;
-}
-
-inline std::vector<FaceSlabs> all_face_slabs(const MeshView& m) {
-    std::vector<FaceSlabs> out(size_t(m.num_faces));
-    for (int64_t f = 0; f < m.num_faces; ++f) out[size_t(f)] = face_slabs(shell_tri(m, f));
-    return out;
-}
-
-// Whether the ray's [tmin, tmax] meets all four slabs.
-inline bool ray_in_slabs(const FaceSlabs& fs, const Ray& r, double tmax) {
-    double t0 = r.tmin, t1 = tmax;
-    for (int a = 0; a < 4; ++a) {
-        const double o = dot(fs.axis[a], r.o), d = dot(fs.axis[a], r.d);
-        if (d == 0) {
-            if (o < fs.lo[a] || o > fs.hi[a]) return false;
-            continue;
-        }
-        if (!clip_slab((fs.lo[a] - o) / d, (fs.hi[a] - o) / d, t0, t1)) return false;
-    }
-    return true;
-}
 
 // One LRU cache of whole tessellated faces over a preallocated arena of `slots` slots.
 class FaceCache {
@@ -311,12 +257,14 @@ inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
 // meets is intersected through its cached micro-triangle BVH.
 inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& pairs,
-                            const std::vector<FaceSlabs>& slabs, FaceCache& cache, const Ray& r,
-                            CacheHit& hit) {
+                            FaceCache& cache, const Ray& r, CacheHit& hit) {
     double tbest = start_hit(hit, r);
     const FaceRay fr(r);
+    const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
     traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) {
-        if (!ray_in_slabs(slabs[size_t(f)], r, tb)) return;
+        // The shell's four slabs (the kit's ShellSlabs, direct's first test too): a face whose
+        // slabs the ray misses is neither tessellated nor tested.
+        if (!sc.slabs[size_t(f)].may_meet(r, o1, tb)) return;
         ++hit.faces;
         const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
         FaceHit fh{};
