@@ -29,6 +29,7 @@ from . import (
     plot_cache,
     plot_cells_nodes,
     plot_edit,
+    plot_equal_memory,
 )
 from .common import FigureContext, FigureUnavailable, ResultsMissing
 from .plots import PLOTS
@@ -41,7 +42,8 @@ FIGURES: dict[str, FigureFn] = {
     for m in (fig01_bumpy, fig02_cells2d, fig03_displacement1d, fig04_sphere_levels,
               fig05_shell3d, fig06_cell_indexing, fig07_exit_test, fig08_smooth_levels,
               fig09_pottery, fig10_terrain, plot_cache)
-} | PLOTS | {plot_cells_nodes.NAME: plot_cells_nodes.make, plot_edit.NAME: plot_edit.make}
+} | PLOTS | {plot_cells_nodes.NAME: plot_cells_nodes.make, plot_edit.NAME: plot_edit.make,
+                                                  plot_equal_memory.NAME: plot_equal_memory.make}
 
 TIMINGS_FIELDS = ("figure", "status", "seconds", "message")
 

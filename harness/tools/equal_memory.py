@@ -124,7 +124,8 @@ def _flip(a: np.ndarray, b: np.ndarray, width: int, height: int) -> float:
 def errors(img: Image, ref: Image, size: float, width: int, height: int) -> dict[str, float]:
     """Depth and shading error of ``img`` against ``ref`` (module docstring)."""
     both = img.hit & ref.hit
-    dz = np.where(both, np.abs(img.t - ref.t) / size, 0.0)
+    dz = np.zeros(len(both))
+    dz[both] = np.abs(img.t[both] - ref.t[both]) / size
     ds = np.abs(img.shade - ref.shade)
     return {"depth_rmse": float(np.sqrt(np.mean(dz ** 2))),
             "depth_p99": float(np.percentile(dz, 99)),
