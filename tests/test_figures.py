@@ -834,3 +834,57 @@ def test_plot_edit_is_readable(tmp_path: Path) -> None:
     assert not _overlaps(fig)
     assert fig.get_figwidth() <= 12.0
     plt.close(fig)
+
+
+def test_plot_equal_memory_is_readable(tmp_path: Path) -> None:
+    """plot_equal_memory from a synthetic equal_memory.csv (two scenes, three methods, uniform
+    and screen, images at two budgets): a page per scene, non-blank, no overlapping text,
+    the width bound; without the CSV, ResultsMissing naming the tool."""
+    from PIL import Image
+
+    from dispbench.harness.figures.common import ResultsMissing
+
+    res = tmp_path / "results"
+    (res / "equal_memory_images").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    rows = []
+
+    def image(name: str) -> str:
+        Image.fromarray((rng.random((24, 32)) * 255).astype(np.uint8), "L").save(
+            res / "equal_memory_images" / name)
+        return f"equal_memory_images/{name}"
+
+    for scene in ("bumpy-s0", "pottery-rel0.012"):
+        rows.append({"scene": scene, "width": 32, "height": 24, "budget_mib": float("nan"),
+                     "method": "direct", "strategy": "reference", "N": "reference",
+                     "max_level": 64, "measured_bytes": 1000, "fits": True, "depth_rmse": 0.0,
+                     "shade_rmse": 0.0, "image": image(f"{scene}_ref.png")})
+        for i, budget in enumerate((16.0, 64.0, 256.0, 1024.0)):
+            for method, scale in (("direct", 0.1), ("hierstore", 1.0), ("pretess", 4.0)):
+                for strategy in ("uniform", "screen"):
+                    err = scale * 0.05 / 2 ** i if method != "direct" else 0.004
+                    keep = method != "direct" and strategy == "uniform" and budget in (16, 1024)
+                    rows.append({
+                        "scene": scene, "width": 32, "height": 24, "budget_mib": budget,
+                        "method": method, "strategy": strategy,
+                        "N": str(2 ** (i + 2)) if strategy == "uniform" else "screen",
+                        "max_level": 2 ** (i + 2), "measured_bytes": int(budget * 2 ** 19),
+                        "fits": not (method == "pretess" and i == 3), "depth_rmse": err / 10,
+                        "shade_rmse": err,
+                        "image": image(f"{scene}_{method}_{budget:g}.png") if keep else ""})
+    ctx = _ctx(tmp_path, kept_figures=[], dpi=30)
+    with pytest.raises(ResultsMissing, match="equal_memory"):
+        make_figure("plot_equal_memory", ctx)
+    pd.DataFrame(rows).to_csv(res / "equal_memory.csv", index=False)
+    paths = make_figure("plot_equal_memory", ctx)
+    pngs = [p for p in paths if p.suffix == ".png"]
+    assert [p.stem for p in pngs] == ["plot_equal_memory", "plot_equal_memory_p2"]
+    for p in pngs:
+        _assert_nonblank(p)
+    assert len(ctx.kept_figures) == 2
+    for fig in ctx.kept_figures:
+        assert not _overlaps(fig)
+        assert fig.get_figwidth() <= 12.0
+        # Two plots and five images (two methods x two budgets, and the reference).
+        assert sum(bool(ax.images) for ax in fig.axes) == 5
+        plt.close(fig)
