@@ -134,7 +134,9 @@ def make(ctx: FigureContext) -> list[Path]:
         n_ref = int((g["strategy"] == "reference").sum())
         text = (f"Drawn: rows of {CSV} for {scene} ({len(g)}, of which {n_ref} the "
                 "reference, shown as an image); solid: the finest uniform N whose memory model "
-                "fits the budget; dashed: N = screen where it fits")
+                "fits the budget; dashed: N = screen where it fits; methods tracing the same "
+                "micro-surface at the same levels have equal errors, their lines overlap; a "
+                "budget no configuration of a method fits has no point")
         extra = [f"{n} {why}" for why, n in tally.items() if n]
         if extra:
             text += "; not drawn (all scenes): " + ", ".join(extra)
