@@ -36,7 +36,7 @@ def test_rows_and_reference(run: tuple[Path, list[dict[str, str]]]) -> None:
     assert out.read_text().startswith("# Image error at equal memory")
     ref = [r for r in rows if r["strategy"] == "reference"]
     assert len(ref) == 1 and ref[0]["method"] == "direct" and int(ref[0]["max_level"]) == 16
-    for k in ("depth_rmse", "depth_p99", "shade_rmse", "shade_p99", "mismatch"):
+    for k in ("depth_rmse", "depth_p99", "shade_rmse", "shade_p99", "mismatch", "flip"):
         assert float(ref[0][k]) == 0.0, k
     cand = [r for r in rows if r["strategy"] != "reference"]
     # Every method fits both budgets with some uniform level (level 1 is tiny).
@@ -46,7 +46,7 @@ def test_rows_and_reference(run: tuple[Path, list[dict[str, str]]]) -> None:
                        and r["strategy"] == "uniform" for r in cand), (m, b)
     for r in cand:
         assert 0 <= float(r["shade_rmse"]) <= 1 and 0 <= float(r["shade_p99"]) <= 1
-        assert 0 <= float(r["mismatch"]) <= 1
+        assert 0 <= float(r["mismatch"]) <= 1 and 0 <= float(r["flip"]) <= 1
         assert all(float(r[k]) >= 0 for k in ("depth_rmse", "depth_p99", "shade_rmse"))
 
 
@@ -94,6 +94,7 @@ def test_a_method_at_the_references_levels_has_no_error(tmp_path: Path) -> None:
         rows = {r["method"]: r for r in csv.DictReader(fh) if r["strategy"] == "uniform"}
     assert {m: rows[m]["N"] for m in METHODS} == {m: "8" for m in METHODS}
     assert float(rows["direct"]["depth_rmse"]) == 0 and float(rows["direct"]["shade_rmse"]) == 0
+    assert float(rows["direct"]["flip"]) == 0
     for m in ("hier", "hierstore"):
         assert float(rows[m]["depth_p99"]) < 1e-9 and float(rows[m]["shade_p99"]) < 1e-6, m
         assert float(rows[m]["mismatch"]) == 0, m

@@ -24,8 +24,9 @@ everywhere), capped at ``--ref-cap``; it is a row of its own (``strategy`` "refe
 Errors per pixel of the width x height primary image: depth |t - t_ref| / scene size where
 both hit, a hit/miss disagreement counted apart (``mismatch``); shading: Lambert
 max(0, n . l) with the scene's light (0 for a miss) against the reference's. RMSE and the 99th
-percentile over all pixels; FLIP (``flip``) too when the optional ``flip_evaluator`` package
-is importable (NaN otherwise). Shading images (8-bit PNG, ``<out stem>_images/``) are saved for
+percentile over all pixels; mean LDR-FLIP of the shading images (``flip``, NVIDIA's
+``flip_evaluator`` at its default 67 pixels per degree; NaN where it is not installed).
+Shading images (8-bit PNG, ``<out stem>_images/``) are saved for
 the reference and for ``--image-methods`` (uniform N) at ``--image-budgets-mib``; the CSV's
 ``image`` column names them (relative to the CSV). It writes a markdown table (``--out``) and
 ``<out>.csv``, read by ``harness/figures/plot_equal_memory.py``.
@@ -110,14 +111,15 @@ def shade_image(m: Any, rays: Any, light: np.ndarray) -> Image:
 
 
 def _flip(a: np.ndarray, b: np.ndarray, width: int, height: int) -> float:
-    """Mean LDR-FLIP of two grey images, or NaN without the optional flip_evaluator."""
+    """Mean LDR-FLIP of two grey images in [0, 1] (NaN without flip_evaluator)."""
     try:
         import flip_evaluator as flip  # type: ignore[import-not-found]
     except ImportError:
         return math.nan
     ref = np.repeat(a.reshape(height, width, 1), 3, axis=2).astype(np.float32)
     test = np.repeat(b.reshape(height, width, 1), 3, axis=2).astype(np.float32)
-    _, mean, _ = flip.evaluate(ref, test, "LDR")
+    # The error map's colour map is not wanted: only the mean.
+    _, mean, _ = flip.evaluate(ref, test, "LDR", applyMagma=False)
     return float(mean)
 
 
@@ -269,8 +271,8 @@ def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float)
         "",
         "| scene | size | budget | method | N | micro-triangles | model | model bytes | "
         "measured bytes | fits | build s | trace s | depth RMSE | depth p99 | shade RMSE | "
-        "shade p99 | hit/miss differ |",
-        "|---|---|---:|---|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+        "shade p99 | FLIP | hit/miss differ |",
+        "|---|---|---:|---|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         budget = "-" if r["strategy"] == "reference" else f"{r['budget_mib']:g} MiB"
@@ -283,7 +285,8 @@ def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float)
             f"{r['micro_triangles']:,} | {r['model'] or '-'} | {model} | "
             f"{human_bytes(r['measured_bytes'])} | {r['fits']} | {r['build_s']:.2f} | "
             f"{r['trace_s']:.2f} | {r['depth_rmse']:.2e} | {r['depth_p99']:.2e} | "
-            f"{r['shade_rmse']:.4f} | {r['shade_p99']:.4f} | {r['mismatch']:.2%} |")
+            f"{r['shade_rmse']:.4f} | {r['shade_p99']:.4f} | {r['flip']:.4f} | "
+            f"{r['mismatch']:.2%} |")
     return "\n".join(lines) + "\n"
 
 
