@@ -56,8 +56,10 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
     Python (``methods/*.py`` but the registry and the package's ``__init__``, which only map
     names to classes and decide no answer, so that adding a method retraces nothing) and the
     method's own folder (its Python and extension) and those of the classes it derives from
-    (a method deriving from another's class runs that one's traversal), plus the folder of
-    the tessellator that makes the vertices family's rays (``_tessellator``). Git state is
+    (a method deriving from another's class runs that one's traversal), plus, for the
+    vertices family, the compiled tessellator that makes its rays (``_tessellator``: only the
+    extension, so that a change to that method's Python, which makes no ray, retraces only
+    that method's rows). Git state is
     not enough: a wheel install has none, and a rebuild with other flags changes answers too.
     Per method, so a change to one method retraces only its rows."""
     import importlib
@@ -67,8 +69,6 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
     methods = importlib.import_module("..methods", __package__)
     datasets = importlib.import_module("..datasets", __package__)
     own = _method_folders(method)
-    tess = _tessellator().__name__.split(".")[-2]  # <methods>.<folder>.<extension>
-    own += [tess] if family == "vertices" and tess not in own else []
     prefixes = [datasets.__name__ + "."] + [f"{methods.__name__}.{m}." for m in own]
     for pkg in [datasets] + [importlib.import_module(f"{methods.__name__}.{m}") for m in own]:
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
@@ -80,6 +80,8 @@ def code_fingerprint(method: str, family: str = "uniform") -> str:
         if f and any(name.startswith(p) for p in prefixes):
             files.add(Path(f))
     files.update(p for d in datasets.__path__ for p in Path(d).rglob("*.py"))
+    if family == "vertices":
+        files.add(Path(_tessellator().__file__))
     for d in methods.__path__:
         files.update(p for p in Path(d).glob("*.py") if p.name not in NOT_ANSWERS)
         for m in own:
