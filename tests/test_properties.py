@@ -292,12 +292,19 @@ def test_equals_the_micro_surface_off_the_grid(name, p):
 _REFERENCES: dict[str, tuple] = {}
 
 
+@functools.cache
+def _built(p_json: str) -> tuple[db.Scene, np.ndarray, np.ndarray, np.ndarray]:
+    """_build of one example, once for both ray families (on and off the grid): a smooth
+    scene's tight bounds dominate this file's time (about a second each)."""
+    return _build(json.loads(p_json))
+
+
 def _reference(p: dict, through_grid: bool) -> tuple:
     """(scene, micro-triangles, their base faces, o, d, brute-force t and triangle, extent,
     ambiguous rays) of one example."""
     key = json.dumps([p, through_grid], sort_keys=True)
     if key not in _REFERENCES:
-        sc, tris, face_of, _ = _build(p)
+        sc, tris, face_of, _ = _built(json.dumps(p, sort_keys=True))
         o, d = _rays(sc, tris, p["rseed"])
         if not through_grid:
             # The first two groups aim at grid vertices and micro-edge midpoints.
@@ -334,9 +341,16 @@ def _check_method(name: str, p: dict, through_grid: bool) -> None:
             "prim_brute": int(face_of[idx[i]]) if idx[i] >= 0 else -1}))
 
 
+# The tilted normals of the per-face-levels scenes come from this many seeds in the ci profile
+# (a scene, and its bounds, is then shared by the examples drawing its seed; the levels and
+# rays still come from each example's own seed), from 2^16 in the long profile.
+NORMAL_SEEDS = 3 if os.environ.get("HYPOTHESIS_PROFILE", "ci") == "ci" else 2**16
+
+
 def _levels(disp: list[str]):
     return st.builds(dict, sub=st.integers(0, 1), lo=st.integers(1, 4), hi=st.integers(1, 40),
-                     seed=st.integers(0, 2**16), disp=st.sampled_from(disp))
+                     seed=st.integers(0, 2**16), nseed=st.integers(0, NORMAL_SEEDS - 1),
+                     disp=st.sampled_from(disp))
 
 
 @pytest.mark.parametrize("name", ["direct", "pretess"])
@@ -360,17 +374,18 @@ def test_per_face_levels_closed_smooth(name, p):
 
 
 @functools.cache
-def _levels_scene(sub: int, disp: str, seed: int) -> db.Scene:
-    """The closed scene of a per-face-levels example, built once for both methods (the same
-    derandomized examples reach each; a smooth scene's bounds take about a second)."""
+def _levels_scene(sub: int, disp: str, nseed: int) -> db.Scene:
+    """The closed scene of a per-face-levels example (normals tilted from ``nseed`` when
+    smooth), built once for both methods and every example drawing it (a smooth scene's
+    bounds take about a second)."""
     mesh = trimesh.creation.icosphere(subdivisions=sub)
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    n = _normals(v, f, 15.0, seed) if disp == "smooth" else v
+    n = _normals(v, f, 15.0, nseed) if disp == "smooth" else v
     return db.Scene(v, f, n, displacement=_spec(disp, True, 1.0), name="prop-levels")
 
 
 def _no_leak(name: str, p: dict) -> None:
-    sc = _levels_scene(p["sub"], p["disp"], p["seed"])
+    sc = _levels_scene(p["sub"], p["disp"], p["nseed"] if p["disp"] == "smooth" else 0)
     f = sc.faces
     rng = np.random.default_rng(p["seed"])
     lo, hi = sorted((p["lo"], p["hi"]))
