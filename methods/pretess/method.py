@@ -95,12 +95,13 @@ PEAK_BYTES_PER_VERTEX = 24 + 12 + EMBREE_VERTEX_BYTES
 REFINE_BYTES_PER_VERTEX = 24
 # Rays per chunk (C++ conversion, embreex call, C++ decode) at most. Measured (1 thread, CPU
 # time, 65,536 random rays on the icosphere and bumpy at N = 64, each call warmed): 2,048-ray
-# chunks cost 4 % more than 8,192, and 32,768 about 1 % less; the L2 residency of a chunk's
-# float32 rays and Embree's output (about 90 B per ray) buys nothing measurable, the calls and
-# Python around each chunk (about 20 us) and, with 2 threads, the hand-overs of the GIL between
-# chunks do cost. A smaller ray set is split evenly so that every thread gets work (65,536 rays
-# on 2 threads: one chunk each, as the bare run splits them).
-CHUNK_RAYS = 32768
+# chunks cost 4 % more than 8,192, and 16,384 or 32,768 about 1 % less; the calls and Python
+# around each chunk (about 20 us) and, with 2 threads, the hand-overs of the GIL between
+# chunks do cost. 32,768 was tried and dropped: a single chunk of 25,600 rays (the icosphere's
+# 160x160 primary rays at N = 16) then cost 35 % more CPU time (243 against 179 ns a ray), a
+# slowdown not seen with 16,384-ray chunks nor explained by the parts' own timings. A smaller
+# ray set is split evenly so that every thread gets work.
+CHUNK_RAYS = 16384
 # Embree's tfar reaches this many frame units (the scene's half-extent is 0.5 to 1) past
 # t_max, scaled by the origin's size in the frame: 2^7 float32 ulps, far above the rounding of
 # Embree's float32 t; the back-off before t_min is the same.
