@@ -105,6 +105,10 @@ def test_hier_max_leaf_comes_from_the_binding():
 _INTERRUPT = textwrap.dedent("""
     import os, signal, threading, time
     import dispbench as db
+    # Python's own Ctrl-C handler, whatever was inherited: a shell starts background jobs
+    # with SIGINT ignored, and Python then installs none (a suite run under nohup or & failed
+    # here with the build running to its end).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     ico = db.scene("icosphere")
     m = db.method("{name}", N=4096, threads=1)
     sent = []
@@ -134,6 +138,7 @@ def test_a_long_build_stops_on_ctrl_c(name):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.split("\n")
+    assert lines[0].startswith("interrupted"), r.stdout
     word, delay, held = lines[0].split()
     assert word == "interrupted", r.stdout
     # Generous for a loaded machine: the kernel polls its flag every leaf, the binding every
