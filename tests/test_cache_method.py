@@ -451,3 +451,76 @@ def test_flat_sheet_edges_on_coordinate_planes(method, N):
     h = m.trace(o, t - o)
     assert h.hit.all(), f"{(~h.hit).sum()} of {k} rays missed"
     np.testing.assert_allclose(h.t, 1.0, atol=1e-9)
+
+
+def _assert_same_hits(a: db.Hits, b: db.Hits) -> None:
+    np.testing.assert_array_equal(a.prim, b.prim)
+    np.testing.assert_array_equal(a.t, b.t)
+    np.testing.assert_array_equal(a.bary, b.bary)
+    np.testing.assert_array_equal(a.normal, b.normal)
+
+
+@pytest.mark.parametrize("N", [1, 3, 8])
+def test_rays_parallel_to_slabs_and_box_faces(N):
+    """The vector tests of the warm kernel (cache.hpp's four-lane face slabs, its two-lane shell
+    BVH test, face_bvh.hpp's four-lane node test and branch-free edge-sign cull) against
+    direct, bitwise, where their lane rules matter: a flat displaced sheet, rays with
+    d_z = 0 exactly (parallel to its base-normal slab, b == 0: each face decides that slab
+    alone) at z on the sheet, on its box faces and just off them, rays with d_x or d_y = 0
+    (parallel to the in-plane slabs of the axis-aligned edges, and to box faces), and rays
+    aimed at grid points and box corners."""
+    v, f, nrm = square_grid(3)
+    h0 = 0.05
+    sc = db.Scene(v - [0.5, 0.5, 0.0], f, nrm, displacement={"type": "constant", "value": h0})
+    rng = np.random.default_rng(11)
+    k = 1500
+    grid = np.linspace(-0.5, 0.5, 3 * N + 1)
+    # On the plane z = h0 (the sheet), on z = 0 (its base) and just off either, along x/y.
+    z = rng.choice([h0, 0.0, np.nextafter(h0, 1), np.nextafter(h0, 0), h0 * 0.5], k)
+    o1 = np.column_stack([rng.uniform(-2, 2, k), rng.choice(grid, k), z])
+    d1 = np.column_stack([rng.normal(size=k), rng.normal(size=k), np.zeros(k)])
+    d1[: k // 3, 1] = 0.0  # also parallel to the x-edges' slabs and the boxes' y faces
+    # Axis-parallel rays down onto grid points and through box corners and edges.
+    t = np.column_stack([rng.choice(grid, k), rng.choice(grid, k), np.full(k, h0)])
+    o2 = t + [0.0, 0.0, 1.0]
+    d2 = np.tile([0.0, 0.0, -1.0], (k, 1))
+    o3 = t + np.column_stack([rng.normal(size=(k, 2)), rng.uniform(0.5, 2, k)])
+    d3 = t - o3
+    o3[: k // 2, 0] = t[: k // 2, 0]  # in the plane x = grid line: d_x = 0
+    d3[: k // 2, 0] = 0.0
+    rays = db.Rays.make(np.vstack([o1, o2, o3]), np.vstack([d1, d2, d3]))
+    ref = db.method("direct", N=N, threads=1)
+    ref.prepare(sc)
+    want = ref.trace(rays)
+    c = db.method("cache", N=N, budget_mb=_budget_mb(N, 4), threads=1)
+    c.prepare(sc)
+    got = c.trace(rays)
+    assert 0.3 < want.hit.mean() < 1.0
+    # Rays through grid points and along grid lines meet several micro-triangles of a face at
+    # the same t: both methods take the first they test (direct in its walk's order, cache in
+    # its BVH's), so t and face are bitwise equal and bary and normal may be another
+    # micro-triangle's rounding of the same point (1e-16 here; the previous kernel gave the
+    # same bits as this one on these rays, checked with its build).
+    np.testing.assert_array_equal(got.prim, want.prim)
+    np.testing.assert_array_equal(got.t, want.t)
+    np.testing.assert_allclose(got.bary, want.bary, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got.normal, want.normal, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("radius", [1e-99, 1e-12, 1e12, 1e98])
+def test_far_scales_equal_direct(radius):
+    """Scenes far from unit size (the scene checks take extents of 1e-100 .. 1e100 and
+    cameras within 1e100), traced by the warm cache (kept over two traces) and by direct:
+    bitwise equal."""
+    sc = db.scene("icosphere", subdivisions=1, radius=radius)
+    rays = db.rays("random", sc, count=1500)
+    ref = db.method("direct", N=5, threads=1)
+    ref.prepare(sc)
+    want = ref.trace(rays)
+    c = db.method("cache", N=5, budget_mb=_budget_mb(5, 80), keep=True, threads=1)
+    c.prepare(sc)
+    c.trace(rays)
+    got = c.trace(rays)
+    assert got.stats["tessellations"] == 0  # warm: every face it needs is cached
+    assert want.hit.mean() > 0.5
+    _assert_same_hits(got, want)

@@ -21,6 +21,7 @@ struct Cache : bind::ShellKernel {
     bool keep;
     int64_t slot_bytes = 0, peak_bytes = 0;
     std::vector<ChildPair> pairs;
+    std::vector<SlabLanes> slabs;  // sc.slabs axis by axis
     std::vector<FaceCache> caches;
     std::mutex busy;
 
@@ -31,6 +32,7 @@ struct Cache : bind::ShellKernel {
         for (int64_t f = 0; f < m.num_faces; ++f) max_level = std::max(max_level, m.N[f]);
         slot_bytes = face_slot_bytes(max_level);
         pairs = child_pairs(sc.bvh);
+        slabs = slab_lanes(sc.slabs);
         caches.reserve(size_t(threads));
         for (int t = 0; t < threads; ++t) {
             // Each arena is zero-filled as it is allocated (seconds for gigabytes): Ctrl-C
@@ -60,7 +62,7 @@ struct Cache : bind::ShellKernel {
         return lock;
     }
     void trace(const Ray& r, int64_t, int tid, CacheHit& h, CacheStats&) {
-        trace_cache_ray(sc, pairs, caches[size_t(tid)], r, h);
+        trace_cache_ray(sc, pairs, slabs, caches[size_t(tid)], r, h);
     }
     // The caches' own stats; peak bytes = resident slots at their peak, summed over threads.
     void end_trace(std::vector<CacheStats>& st, double wall_ns, nb::dict& r) {
@@ -78,10 +80,11 @@ struct Cache : bind::ShellKernel {
         // 0 when nothing was tessellated (stats are finite totals; the tables blank it then).
         r["tess_ns_per_tri"] = tess_tris > 0 ? double(tess_ns) / double(tess_tris) : 0.0;
     }
-    // Shell BVH (with its slabs), its child pairs and the peak bytes of tessellated faces held by any trace so far.
+    // Shell BVH (with its slabs), its child pairs, the slabs' lanes and the peak bytes of
+    // tessellated faces held by any trace so far.
     size_t memory_bytes() const {
-        return sc.memory_bytes() +
-               pairs.capacity() * sizeof(ChildPair) + size_t(peak_bytes);
+        return sc.memory_bytes() + pairs.capacity() * sizeof(ChildPair) +
+               slabs.capacity() * sizeof(SlabLanes) + size_t(peak_bytes);
     }
     size_t arena_bytes() const {
         size_t b = 0;
@@ -95,6 +98,7 @@ struct Cache : bind::ShellKernel {
                 int threads_) {
         ShellKernel::update(m, p, faces, n, threads_);
         pairs = child_pairs(sc.bvh);  // the shell BVH was rebuilt: its child boxes with it
+        slabs = slab_lanes(sc.slabs);
         for (auto& c : caches) c.reset();
     }
 };

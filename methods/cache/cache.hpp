@@ -23,7 +23,9 @@
 #pragma once
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <utility>
@@ -96,36 +98,15 @@ public:
 
     // The tessellated face f, tessellating it (and evicting the least recently used face if
     // the arena is full) when it is not resident.
-    FaceGeom acquire(const MeshView& m, const DispProgram& prog, int32_t f, CacheHit& hit) {
-        int64_t s = slot_of_[f];
-        if (s >= 0) {
+    DISPBENCH_INLINE FaceGeom acquire(const MeshView& m, const DispProgram& prog, int32_t f,
+                                      CacheHit& hit) {
+        const int64_t s = slot_of_[f];
+        if (s < 0) return fill(m, prog, f, hit);
+        if (s != head_) {  // the head stays where it is
             unlink(s);
             push_front(s);
-            return geom(s, m.N[f]);
         }
-        if (used_ < slots_) {
-            s = used_++;
-            ++stats.resident;
-            stats.peak_resident = std::max(stats.peak_resident, stats.resident);
-        } else {
-            s = tail_;
-            unlink(s);
-            slot_of_[face_of_[s]] = -1;
-            ++stats.evictions;
-        }
-        face_of_[s] = f;
-        slot_of_[f] = int32_t(s);
-        push_front(s);
-        FaceGeom g = geom(s, m.N[f]);
-        const auto t0 = std::chrono::steady_clock::now();
-        // Faces at the largest level take the precomputed parameter-space order (no per-face sort).
-        build_face(m, prog, f, g, scratch_.data(), g.N == N_ ? order_.data() : nullptr);
-        stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
-                             std::chrono::steady_clock::now() - t0).count();
-        ++stats.tessellations;
-        stats.tess_tris += int64_t(g.N) * g.N;
-        ++hit.tessellated;
-        return g;
+        return geom(s, m.N[f]);
     }
 
     int64_t slots() const { return slots_; }
@@ -154,6 +135,35 @@ private:
     std::vector<FaceBuildItem> scratch_;
     std::vector<uint32_t> order_;                 // param_order_cells(N_)
     int64_t head_ = -1, tail_ = -1, used_ = 0;    // head = most recently used
+
+    // A miss: a free slot, or the least recently used face's, filled with face f.
+    __attribute__((noinline)) FaceGeom fill(const MeshView& m, const DispProgram& prog, int32_t f,
+                                            CacheHit& hit) {
+        int64_t s;
+        if (used_ < slots_) {
+            s = used_++;
+            ++stats.resident;
+            stats.peak_resident = std::max(stats.peak_resident, stats.resident);
+        } else {
+            s = tail_;
+            unlink(s);
+            slot_of_[face_of_[s]] = -1;
+            ++stats.evictions;
+        }
+        face_of_[s] = f;
+        slot_of_[f] = int32_t(s);
+        push_front(s);
+        FaceGeom g = geom(s, m.N[f]);
+        const auto t0 = std::chrono::steady_clock::now();
+        // Faces at the largest level take the precomputed parameter-space order (no per-face sort).
+        build_face(m, prog, f, g, scratch_.data(), g.N == N_ ? order_.data() : nullptr);
+        stats.tess_ns += std::chrono::duration_cast<std::chrono::nanoseconds>(
+                             std::chrono::steady_clock::now() - t0).count();
+        ++stats.tessellations;
+        stats.tess_tris += int64_t(g.N) * g.N;
+        ++hit.tessellated;
+        return g;
+    }
 
     FaceGeom geom(int64_t s, int N) {
         FaceGeom g;
@@ -206,7 +216,7 @@ inline int64_t face_caches_peak_bytes(int64_t num_faces, int N, int64_t slots, i
 }
 
 // The shell BVH's two children of every inner node side by side, their boxes as doubles axis
-// by axis (the exact values of the float boxes), so that one ray tests both in SSE2 lanes.
+// by axis (the exact values of the float boxes), so that one ray tests both in two lanes.
 struct alignas(16) ChildPair {
     double lo[3][2], hi[3][2];
 };
@@ -225,46 +235,121 @@ inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
     return out;
 }
 
-// Bvh::traverse (bvh.hpp) over the shell BVH, both children of a node tested at once with
-// Bvh::slab's exact operations (the lane rule of detail::wide_slab): the same nodes in the same
-// order (near child first by the same entry t), so the faces are visited as direct visits
-// them and ties between faces resolve alike.
+#if defined(__GNUC__)
+#define CACHE_LAMBDA_INLINE __attribute__((always_inline))
+#else
+#define CACHE_LAMBDA_INLINE
+#endif
+
+// Bvh::traverse (bvh.hpp) over the shell BVH: Bvh::walk's order (the near child first by
+// entry t, the left one on equal t) with both children of a node tested at once with
+// Bvh::slab's exact operations (clip_lanes, face_bvh.hpp), so the faces are visited as direct
+// visits them and ties between faces resolve alike (tests/cpp/test_core.cpp). The children are
+// pushed without a branch on which were met (the stack entries past the new top are scratch):
+// that branch was about a third of a ray's mispredicted branches (callgrind, N = 16).
 template <class F>
-inline void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
-                            const FaceRay& fr, double& tbest, F&& visit) {
-    auto root = [&](const BvhNode& nd, double tb) {
-        double t0;
-        return fr.slab(nd, tb, t0);
-    };
-    auto children = [&](int32_t b, const BvhNode&, double tb, bool& hl, bool& hr, double& la,
-                        double& ra) {
-        const ChildPair& cp = pairs[size_t(b)];
-        __m128d n = _mm_set1_pd(fr.tmin), f = _mm_set1_pd(tb);
-        for (int a = 0; a < 3; ++a) {
-            const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
-            const __m128d ta = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.lo[a]), o), inv);
-            const __m128d tb = _mm_mul_pd(_mm_sub_pd(_mm_load_pd(cp.hi[a]), o), inv);
-            n = _mm_max_pd(_mm_min_pd(tb, ta), n);
-            f = _mm_min_pd(_mm_max_pd(ta, tb), f);
+DISPBENCH_INLINE void traverse_shells(const Bvh& bvh, const std::vector<ChildPair>& pairs,
+                                      const FaceRay& fr, double& tbest, F&& visit) {
+    if (bvh.prims.empty()) return;
+    double root_t0;
+    if (!fr.slab(bvh.nodes[0], tbest, root_t0)) return;
+    const FaceV2 o[3] = {FaceV2{} + fr.o[0], FaceV2{} + fr.o[1], FaceV2{} + fr.o[2]};
+    const FaceV2 inv[3] = {FaceV2{} + fr.inv[0], FaceV2{} + fr.inv[1], FaceV2{} + fr.inv[2]};
+    int32_t stack[Bvh::kStack + 2];
+    int sp = 0;
+    stack[sp++] = 0;
+    while (sp > 0) {
+        const int32_t b = stack[--sp];
+        const BvhNode& nd = bvh.nodes[size_t(b)];
+        if (nd.count > 0) {
+            for (int32_t i = 0; i < nd.count; ++i) visit(bvh.prims[size_t(nd.first + i)], tbest);
+            continue;
         }
-        const int m = _mm_movemask_pd(_mm_cmple_pd(n, f));
-        hl = m & 1, hr = m & 2;
-        la = _mm_cvtsd_f64(n), ra = _mm_cvtsd_f64(_mm_unpackhi_pd(n, n));
-    };
-    bvh.walk(tbest, root, children, visit);
+        const ChildPair& cp = pairs[size_t(b)];
+        FaceV2 n = FaceV2{} + fr.tmin, f = FaceV2{} + tbest;
+        for (int a = 0; a < 3; ++a) {
+            FaceV2 lo, hi;
+            std::memcpy(&lo, cp.lo[a], sizeof lo);
+            std::memcpy(&hi, cp.hi[a], sizeof hi);
+            clip_lanes<FaceV2>((lo - o[a]) * inv[a], (hi - o[a]) * inv[a], n, f);
+        }
+        const FaceM2 in = n <= f;
+        // Bvh::walk: both met -> push the far one, then the near one (left if la <= ra);
+        // one met -> push it; none -> nothing. As 0/1 integers (the child's offset from the
+        // left one), so that the compiler makes no branch of them.
+        const uint32_t hl = uint32_t(in[0]) & 1u, hr = uint32_t(in[1]) & 1u, both = hl & hr;
+        const uint32_t right_near = uint32_t(n[1] < n[0]);  // !(la <= ra): ordered (no NaN)
+        const uint32_t near = (both & right_near) | ((both ^ 1u) & (hl ^ 1u));
+        const uint32_t first = (both & (right_near ^ 1u)) | ((both ^ 1u) & near);
+        stack[sp] = nd.first + int32_t(first);
+        stack[sp + 1] = nd.first + int32_t(near);
+        sp += int(hl + hr);
+    }
+}
+
+// A face's four ShellSlabs (shell_scene.hpp) axis by axis, so that one ray tests the four in
+// vector lanes.
+struct alignas(32) SlabLanes {
+    double ux[4], uy[4], uz[4], lo[4], hi[4], pad[4];
+};
+
+inline std::vector<SlabLanes> slab_lanes(const std::vector<ShellSlabs>& slabs) {
+    std::vector<SlabLanes> out(slabs.size());
+    for (size_t f = 0; f < slabs.size(); ++f)
+        for (int k = 0; k < 4; ++k) {
+            const ShellSlabs& s = slabs[f];
+            out[f].ux[k] = s.u[k].x, out[f].uy[k] = s.u[k].y, out[f].uz[k] = s.u[k].z;
+            out[f].lo[k] = s.lo[k], out[f].hi[k] = s.hi[k], out[f].pad[k] = s.pad[k];
+        }
+    return out;
+}
+
+// ShellSlabs::may_meet on the four slabs at once: every lane runs its slab's operations in
+// their order (dot as vec.hpp sums it, the padded bounds, 1 / b, clip_slab's comparisons), a
+// slab parallel to the ray (b == 0) decides alone as there and gives its lane NaN crossings,
+// which clip_lanes ignores. The verdict is the scalar one: the scalar test stops at the first
+// slab that empties [t0, t1], but t0 only grows and t1 only shrinks, so the interval after all
+// four slabs (the lanes' t0 maximised and t1 minimised in lane order, NaN-free) is empty
+// exactly when some prefix's was; with all four slabs parallel the scalar test never looks at
+// [t_min, t_best] (true even when t_best < t_min, which a trace never passes), and neither does
+// this one.
+DISPBENCH_INLINE bool may_meet_lanes(const SlabLanes& s, const Ray& r, double o1, double tbest) {
+    FaceV4 ux, uy, uz, lo, hi, pad;
+    std::memcpy(&ux, s.ux, sizeof ux), std::memcpy(&uy, s.uy, sizeof uy);
+    std::memcpy(&uz, s.uz, sizeof uz), std::memcpy(&lo, s.lo, sizeof lo);
+    std::memcpy(&hi, s.hi, sizeof hi), std::memcpy(&pad, s.pad, sizeof pad);
+    const FaceV4 pk = pad * o1;
+    const FaceV4 a = ux * r.o.x + uy * r.o.y + uz * r.o.z;
+    const FaceV4 b = ux * r.d.x + uy * r.d.y + uz * r.d.z;
+    const FaceV4 lo_k = lo - pk - a, hi_k = hi + pk - a;
+    const FaceM4 par = b == 0;
+    const FaceM4 out = par & ((lo_k > 0) | (hi_k < 0));
+    if (out[0] | out[1] | out[2] | out[3]) return false;
+    if (par[0] & par[1] & par[2] & par[3]) return true;  // no slab clipped [t0, t1], as there
+    const FaceV4 inv = 1.0 / b, nan = FaceV4{} + NAN;
+    FaceV4 t0 = FaceV4{} + r.tmin, t1 = FaceV4{} + tbest;
+    clip_lanes<FaceV4>(par ? nan : lo_k * inv, par ? nan : hi_k * inv, t0, t1);
+    double n = t0[0], f = t1[0];
+    for (int k = 1; k < 4; ++k) n = t0[k] > n ? t0[k] : n, f = t1[k] < f ? t1[k] : f;
+    return n <= f;
 }
 
 // First hit of one ray: faces front to back through the shell BVH; a face whose slabs the ray
-// meets is intersected through its cached micro-triangle BVH.
-inline void trace_cache_ray(const ShellScene& sc, const std::vector<ChildPair>& pairs,
-                            FaceCache& cache, const Ray& r, CacheHit& hit) {
+// meets is intersected through its cached micro-triangle BVH. Compiled twice (target_clones:
+// AVX2 and baseline x86-64) with the per-node, per-face and per-leaf tests forced inline, so
+// that their vector lanes run in AVX2 registers in one clone; both clones run the same IEEE
+// operations.
+DISPBENCH_CLONES inline void trace_cache_ray(const ShellScene& sc,
+                                             const std::vector<ChildPair>& pairs,
+                                             const std::vector<SlabLanes>& slabs,
+                                             FaceCache& cache, const Ray& r, CacheHit& hit) {
     double tbest = start_hit(hit, r);
     const FaceRay fr(r);
     const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
-    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) {
+    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) CACHE_LAMBDA_INLINE {
         // The shell's four slabs (the kit's ShellSlabs, direct's first test too): a face whose
         // slabs the ray misses is neither tessellated nor tested.
-        if (!sc.slabs[size_t(f)].may_meet(r, o1, tb)) return;
+        if (!may_meet_lanes(slabs[size_t(f)], r, o1, tb)) return;
         ++hit.faces;
         const FaceGeom g = cache.acquire(sc.mesh, sc.prog, f, hit);
         FaceHit fh{};

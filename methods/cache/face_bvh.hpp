@@ -24,7 +24,7 @@
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
-#include <emmintrin.h>
+#include <cstring>
 #include <utility>
 #include <vector>
 
@@ -32,6 +32,7 @@
 #include "dispbench/grid.hpp"
 #include "dispbench/hit.hpp"
 #include "dispbench/ray.hpp"
+#include "dispbench/simd.hpp"
 #include "dispbench/tessellate.hpp"
 
 namespace dispbench {
@@ -82,6 +83,27 @@ struct FaceGeom {
     BvhNode* nodes = nullptr;   // (face_bvh_nodes(N^2),) build scratch, shared by a cache
     WideNode* wide = nullptr;   // (face_wide_nodes(N^2),)
 };
+
+// Lanes of the cache's vector tests (GCC/Clang vector extensions): compiled to AVX2 in the
+// AVX2 clone of trace_cache_ray (cache.hpp) and to SSE2 pairs in the baseline one; both run
+// the same IEEE operations as the scalar code (no FMA: -ffp-contract=off), so the same doubles
+// come out on every machine.
+typedef double FaceV4 __attribute__((vector_size(32)));
+typedef int64_t FaceM4 __attribute__((vector_size(32)));
+typedef float FaceF4 __attribute__((vector_size(16)));
+typedef int32_t FaceI4 __attribute__((vector_size(16)));
+typedef double FaceV2 __attribute__((vector_size(16)));
+typedef int64_t FaceM2 __attribute__((vector_size(16)));
+
+// clip_slab (bvh.hpp) lane by lane: the swap as a select, then the same inside-out
+// comparisons, so a NaN crossing leaves its lane's interval as it is.
+template <class V>
+DISPBENCH_INLINE void clip_lanes(V ta, V tb, V& t0, V& t1) {
+    const auto sw = ta > tb;
+    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
+    t0 = tn > t0 ? tn : t0;
+    t1 = tf < t1 ? tf : t1;
+}
 
 // The per-ray constants of the face kernels, unpacked once per ray: V3's runtime index
 // (a[r.kx]) costs a branch per use in the inner loops. Every value is the one Ray holds, and
@@ -339,33 +361,40 @@ inline void build_face(const MeshView& m, const DispProgram& prog, int64_t f, Fa
     detail::collapse_wide(g, 0, next_wide);
 }
 
+// intersect_sheared's (ray.hpp) first rejection: the edge functions U, V, W computed with its
+// very operations, and true exactly when it returns false for their signs (some < 0 and some
+// > 0), the comparisons combined without short-circuit branches.
+DISPBENCH_INLINE bool edge_signs_differ(const Sheared& a, const Sheared& b, const Sheared& c) {
+    const double U = c.x * b.y - c.y * b.x;
+    const double V = a.x * c.y - a.y * c.x;
+    const double W = b.x * a.y - b.y * a.x;
+    return ((U < 0) | (V < 0) | (W < 0)) & ((U > 0) | (V > 0) | (W > 0));
+}
+
 namespace detail {
 
-// FaceRay::slab on the four children of a wide node at once, two SSE2 double lanes at a time:
-// the same subtractions and products, and min/max whose operand order keeps the scalar test's
-// NaN rule (_mm_max_pd(a, b) is a > b ? a : b, so a NaN entry never moves t0 or t1). Returns
-// the mask of children met; t0 gets their entry t.
-inline int wide_slab(const WideNode& wn, const FaceRay& fr, double tbest, double t0[4]) {
-    __m128d n0 = _mm_set1_pd(fr.tmin), n1 = n0, f0 = _mm_set1_pd(tbest), f1 = f0;
+// FaceRay::slab on the four children of a wide node at once, in four double lanes (GCC/Clang
+// vector extensions: one ymm register in the AVX2 clone of trace_cache_ray, two SSE2
+// registers in the baseline one): the float boxes widened exactly, the same subtractions and
+// products, and clip_slab's comparisons lane by lane (clip_lanes), so a NaN crossing is ignored
+// alike. Computing all three axes before the verdict changes nothing, since t0 only grows and
+// t1 only shrinks. Returns the mask of children met; t0 gets their entry t, bitwise the
+// scalar test's (tests/cpp/test_core.cpp).
+DISPBENCH_INLINE int wide_slab(const WideNode& wn, const FaceRay& fr, double tbest, double t0[4]) {
+    FaceV4 n = FaceV4{} + fr.tmin, f = FaceV4{} + tbest;
     for (int a = 0; a < 3; ++a) {
-        const __m128 lo = _mm_load_ps(wn.lo[a]), hi = _mm_load_ps(wn.hi[a]);
-        const __m128d o = _mm_set1_pd(fr.o[a]), inv = _mm_set1_pd(fr.inv[a]);
-        const __m128d ta0 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(lo), o), inv);
-        const __m128d tb0 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(hi), o), inv);
-        const __m128d ta1 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(lo, lo)), o), inv);
-        const __m128d tb1 = _mm_mul_pd(_mm_sub_pd(_mm_cvtps_pd(_mm_movehl_ps(hi, hi)), o), inv);
-        // Scalar: if (ta > tb) swap; near = ta > tb ? tb : ta, far = ta > tb ? ta : tb.
-        n0 = _mm_max_pd(_mm_min_pd(tb0, ta0), n0);
-        n1 = _mm_max_pd(_mm_min_pd(tb1, ta1), n1);
-        f0 = _mm_min_pd(_mm_max_pd(ta0, tb0), f0);
-        f1 = _mm_min_pd(_mm_max_pd(ta1, tb1), f1);
+        FaceF4 lo, hi;
+        std::memcpy(&lo, wn.lo[a], sizeof lo);
+        std::memcpy(&hi, wn.hi[a], sizeof hi);
+        const FaceV4 l = __builtin_convertvector(lo, FaceV4), h = __builtin_convertvector(hi, FaceV4);
+        clip_lanes<FaceV4>((l - fr.o[a]) * fr.inv[a], (h - fr.o[a]) * fr.inv[a], n, f);
     }
-    _mm_storeu_pd(t0, n0);
-    _mm_storeu_pd(t0 + 2, n1);
-    const int m = _mm_movemask_pd(_mm_cmple_pd(n0, f0)) | (_mm_movemask_pd(_mm_cmple_pd(n1, f1)) << 2);
-    const __m128i cnt = _mm_load_si128(reinterpret_cast<const __m128i*>(wn.count));
-    const int valid = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(cnt, _mm_set1_epi32(-1))));
-    return m & valid;
+    std::memcpy(t0, &n, sizeof n);
+    FaceI4 cnt;
+    std::memcpy(&cnt, wn.count, sizeof cnt);
+    // Met and present (count >= 0), as bits 1, 2, 4, 8.
+    const FaceM4 met = (n <= f) & __builtin_convertvector(cnt >= 0, FaceM4) & FaceM4{1, 2, 4, 8};
+    return int(met[0] | met[1] | met[2] | met[3]);
 }
 
 }  // namespace detail
@@ -373,8 +402,8 @@ inline int wide_slab(const WideNode& wn, const FaceRay& fr, double tbest, double
 // Nearest hit of r with t in [tmin, tbest) among the face's micro-triangles; lowers tbest.
 // Returns the number of micro-triangles tested (a cost counter). `fr` is FaceRay(r). Children
 // are visited nearest entry first; the order prunes, it does not change the nearest t.
-inline int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, double& tbest, FaceHit& hit,
-                              bool& found) {
+DISPBENCH_INLINE int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, double& tbest,
+                                        FaceHit& hit, bool& found) {
     // Entries: a node (count 0) or a leaf, with the entry t of its box.
     struct Entry {
         double t0;
@@ -411,11 +440,21 @@ inline int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, double& tbes
         const uint8_t* loc = g.local + 4 * int64_t(e.first);
         const int nv = loc[3];
         for (int k = 0; k < nv; ++k) sv[k] = fr.shear(g.points + vl[k]);
-        for (int32_t q = 0; q < e.count; ++q, loc += 4) {
-            ++tested;
+        tested += e.count;
+        // The leaf's candidates: the cells that intersect_sheared's first test (the edge
+        // signs) does not reject, found without a branch per cell. That test is about one
+        // mispredicted branch per cell when written with ||, as ray.hpp has it; its verdict
+        // does not depend on tbest, so testing it for all cells first changes nothing.
+        unsigned cand = 0;
+        for (int32_t q = 0; q < e.count; ++q)
+            cand |= unsigned(!edge_signs_differ(sv[loc[4 * q]], sv[loc[4 * q + 1]],
+                                                sv[loc[4 * q + 2]])) << q;
+        while (cand) {
+            const int32_t q = __builtin_ctz(cand);
+            cand &= cand - 1;
+            const uint8_t* lq = loc + 4 * q;
             TriHit th;
-            if (!intersect_sheared(sv[loc[0]], sv[loc[1]], sv[loc[2]], fr.tmin, tbest, th))
-                continue;
+            if (!intersect_sheared(sv[lq[0]], sv[lq[1]], sv[lq[2]], fr.tmin, tbest, th)) continue;
             tbest = th.t;
             found = true;
             hit.t = th.t;
@@ -430,8 +469,8 @@ inline int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, double& tbes
             }
             hit.b = bb;
             hit.c = bc;
-            const V3 S0 = load3(g.points + vl[loc[0]]), S1 = load3(g.points + vl[loc[1]]),
-                     S2 = load3(g.points + vl[loc[2]]);
+            const V3 S0 = load3(g.points + vl[lq[0]]), S1 = load3(g.points + vl[lq[1]]),
+                     S2 = load3(g.points + vl[lq[2]]);
             hit.normal = normalize(cross(S1 - S0, S2 - S0));
         }
     }

@@ -384,6 +384,61 @@ static void test_vector_traversals() {
     EXPECT(visits > 2000);  // about 12 a ray
 }
 
+// cache.hpp's four-lane slab test gives ShellSlabs::may_meet's verdict, on slab normals with
+// zero components and rays parallel to them (b == 0 exactly), rays from inside and outside,
+// and finite and infinite t ranges; and face_bvh.hpp's edge_signs_differ is exactly
+// intersect_sheared's first rejection.
+static void test_cache_lanes() {
+    std::mt19937_64 rng(17);
+    std::uniform_real_distribution<double> U(-1, 1);
+    int met = 0, parallel = 0, total = 0;
+    for (int k = 0; k < 20000; ++k) {
+        ShellSlabs s;
+        for (int q = 0; q < 4; ++q) {
+            V3 u(U(rng), U(rng), U(rng));
+            if (rng() % 3 == 0) u = V3(rng() % 2 ? 1.0 : 0.0, 0.0, rng() % 2 ? 0.0 : 1.0);
+            s.u[q] = u;
+            // Mostly slabs around the origin (so that all four are often met), some anywhere.
+            const double a = U(rng), b = U(rng);
+            const bool wide = rng() % 4 != 0;
+            s.lo[q] = wide ? -std::fabs(a) : std::min(a, b);
+            s.hi[q] = wide ? std::fabs(b) : std::max(a, b) + (rng() % 8 == 0 ? 0 : 0.1);
+            s.pad[q] = rng() % 2 ? 1e-9 : 0.0;
+        }
+        const double spread = (rng() % 2) ? 0.2 : 2.0;
+        V3 o(U(rng) * spread, U(rng) * spread, U(rng) * spread), d(U(rng), U(rng), U(rng));
+        if (rng() % 3 == 0) d = V3(0, rng() % 2 ? 1.0 : -1.0, 0.5 * (rng() % 3));  // b == 0 for x
+        if (d.x == 0 && d.y == 0 && d.z == 0) d = V3(0, 1, 0);
+        const Ray r = make_ray(o, d, (rng() % 2) ? 0.0 : -1.0, INFINITY);
+        const double tbest = (rng() % 4) ? r.tmax : U(rng) * 3;
+        const double o1 = std::fabs(o.x) + std::fabs(o.y) + std::fabs(o.z);
+        const std::vector<SlabLanes> lanes = slab_lanes(std::vector<ShellSlabs>{s});
+        const bool want = s.may_meet(r, o1, tbest);
+        EXPECT(may_meet_lanes(lanes[0], r, o1, tbest) == want);
+        for (int q = 0; q < 4; ++q) parallel += dot(s.u[q], d) == 0;
+        met += want;
+        ++total;
+        // Three random corners (a few on the ray's axis or sharing a coordinate with it).
+        Sheared c[3];
+        for (auto& x : c) {
+            x = {U(rng), U(rng), U(rng)};
+            if (rng() % 6 == 0) x.x = 0;
+            if (rng() % 6 == 0) x.y = 0;
+        }
+        TriHit th;
+        const bool differ = edge_signs_differ(c[0], c[1], c[2]);
+        if (differ) EXPECT(!intersect_sheared(c[0], c[1], c[2], -INFINITY, INFINITY, th));
+        // Not rejected by the signs: intersect_sheared decides on det and t alone.
+        const double Uv = c[2].x * c[1].y - c[2].y * c[1].x, Vv = c[0].x * c[2].y - c[0].y * c[2].x,
+                     Wv = c[1].x * c[0].y - c[1].y * c[0].x;
+        if (!differ && Uv + Vv + Wv != 0)
+            EXPECT(intersect_sheared(c[0], c[1], c[2], -INFINITY, INFINITY, th));
+    }
+    std::printf("cache lanes: %d of %d slab sets met, %d parallel slabs\n", met, total, parallel);
+    EXPECT(met > total / 20 && met < total * 19 / 20);
+    EXPECT(parallel > total / 10);
+}
+
 struct Traced {
     MarchHit hit;
     MarchStats st;
@@ -439,6 +494,7 @@ int main() {
     test_bvh();
     test_wide_slabs();
     test_vector_traversals();
+    test_cache_lanes();
     test_march_bounded();
     std::printf("%d checks, %d failures\n", checks, failures);
     return failures ? 1 : 0;
