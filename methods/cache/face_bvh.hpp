@@ -399,6 +399,22 @@ DISPBENCH_INLINE int wide_slab(const WideNode& wn, const FaceRay& fr, double tbe
 
 }  // namespace detail
 
+// A child's data asked for as soon as it is pushed: a random ray's face data is rarely in the
+// caches (the arena of a warm N = 64 cache is 57 MB on the icosphere), and the children pushed
+// behind the near one are read only after its subtree, so their misses overlap its work.
+// A node is its two cache lines; a leaf, its corner list and local indices (its points are
+// known only once the list is read).
+DISPBENCH_INLINE void prefetch_entry(const FaceGeom& g, int32_t first, int32_t count) {
+    if (count == 0) {
+        const char* p = reinterpret_cast<const char*>(g.wide + first);
+        __builtin_prefetch(p);
+        __builtin_prefetch(p + 64);
+    } else {
+        __builtin_prefetch(g.verts + 3 * int64_t(first));
+        __builtin_prefetch(g.local + 4 * int64_t(first));
+    }
+}
+
 // Nearest hit of r with t in [tmin, tbest) among the face's micro-triangles; lowers tbest.
 // Returns the number of micro-triangles tested (a cost counter). `fr` is FaceRay(r). Children
 // are visited nearest entry first; the order prunes, it does not change the nearest t.
@@ -429,6 +445,7 @@ DISPBENCH_INLINE int32_t intersect_face(const FaceGeom& g, const FaceRay& fr, do
                 const int q = __builtin_ctz(unsigned(m));
                 m &= m - 1;
                 Entry c{t0[q], wn.first[q], wn.count[q]};
+                prefetch_entry(g, c.first, c.count);
                 int p = k++;
                 while (p > 0 && kids[p - 1].t0 < c.t0) kids[p] = kids[p - 1], --p;
                 kids[p] = c;
