@@ -1,4 +1,4 @@
-"""``cache``: geometry caching, in C++ (methods/core/include/dispbench/cache.hpp).
+"""``cache``: geometry caching, in C++ (methods/cache/cache.hpp and face_bvh.hpp).
 
 The first ray that reaches a face's shell box tessellates the face at its level N into a slot
 of a preallocated arena, with a small BVH over its micro-triangles; faces stay cached until
