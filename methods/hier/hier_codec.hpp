@@ -150,6 +150,9 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
                          DBox cb[4], double t0[4]) {
     HierV4 vt0 = {r.tmin, r.tmin, r.tmin, r.tmin}, vt1 = {tbest, tbest, tbest, tbest};
     HierV4 vlo[3], vhi[3];
+    // The ray's fields by axis as arrays: V3::operator[] is a branch chain GCC does not fold
+    // in this loop (3.5 % of hier's instructions went there).
+    const double ro[3] = {r.o.x, r.o.y, r.o.z}, ri[3] = {r.inv_d.x, r.inv_d.y, r.inv_d.z};
     for (int a = 0; a < 3; ++a) {
         const HierAxis& ax = fr.ax[a];
         const HierV4 ql = codes4(qd.lo[a]), qh = codes4(qd.hi[a]);
@@ -158,7 +161,7 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
         // std::min(v, hi) is (hi < v) ? hi : v.
         vlo[a] = top < lo ? top : lo;
         vhi[a] = top < hi ? top : hi;
-        const double inv = r.inv_d[a], o = r.o[a];
+        const double inv = ri[a], o = ro[a];
         clip_slab_lanes<HierV4>((vlo[a] - o) * inv, (vhi[a] - o) * inv, vt0, vt1);
     }
     const HierM4 in = vt0 <= vt1;
@@ -174,7 +177,8 @@ HIER_INLINE int children_slab(const DFrame& fr, const HierQuad& qd, const Ray& r
 
 HIER_INLINE bool box_slab(const DBox& bx, const Ray& r, double tbest, double& t0) {
     double t1;
-    return slab_test(bx, r.o, r.inv_d, r.tmin, tbest, t0, t1);
+    const double ro[3] = {r.o.x, r.o.y, r.o.z}, ri[3] = {r.inv_d.x, r.inv_d.y, r.inv_d.z};
+    return slab_test(bx, ro, ri, r.tmin, tbest, t0, t1);
 }
 
 }  // namespace detail

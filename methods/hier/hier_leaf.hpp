@@ -6,6 +6,7 @@
 #include <cfloat>
 #include <cmath>
 #include <cstdint>
+#include <new>
 
 #include "dispbench/grid.hpp"
 #include "dispbench/ray.hpp"
@@ -74,14 +75,15 @@ inline FaceProj face_proj(const MeshView& m, int64_t f, const Ray& r, double hma
     return fp;
 }
 
-// The point's displaced position, on first use. Stored heights give the same doubles as
-// evaluation: an interior point's S is grid_point's own expression P + h n on the stored h
-// (grid.hpp), and a boundary point (which may be snapped to a coarser edge) is stored whole.
-inline void hier_eval(const LeafGrid& lg, LeafPoint& p) {
-    if (p.have) return;
+// A grid point's displaced position S and base barycentrics (b, c) from its real grid
+// coordinates g. Stored heights give the same doubles as evaluation: an interior point's S is
+// grid_point's own expression P + h n on the stored h (grid.hpp), and a boundary point (which
+// may be snapped to a coarser edge) is stored whole.
+template <class Pt>
+inline void hier_eval_at(const LeafGrid& lg, const int g[3], Pt& p) {
     if (lg.h) {
         const FaceGrid& fg = lg.fg;
-        const int i = p.g[0], j = p.g[1], k = p.g[2];
+        const int i = g[0], j = g[1], k = g[2];
         p.b = j * fg.invN;
         p.c = k * fg.invN;
         if (i != 0 && j != 0 && k != 0) {
@@ -91,13 +93,18 @@ inline void hier_eval(const LeafGrid& lg, LeafPoint& p) {
         } else {
             p.S = lg.edge[hier_edge_index(fg.N, j, k)];
         }
-        p.have = true;
         return;
     }
-    const GridPoint g = lg.fg.point(p.g[0], p.g[1], p.g[2]);
-    p.S = g.S;
-    p.b = g.bary[1];
-    p.c = g.bary[2];
+    const GridPoint gp = lg.fg.point(g[0], g[1], g[2]);
+    p.S = gp.S;
+    p.b = gp.bary[1];
+    p.c = gp.bary[2];
+}
+
+// The point's displaced position, on first use.
+inline void hier_eval(const LeafGrid& lg, LeafPoint& p) {
+    if (p.have) return;
+    hier_eval_at(lg, p.g, p);
     p.have = true;
 }
 
@@ -123,8 +130,9 @@ struct PointCache {
     }
 };
 
-inline bool hier_hit_cell(int64_t f, const LeafPoint& a, const LeafPoint& b, const LeafPoint& c,
-                          const Ray& r, HierHit& hit, double& tbest) {
+template <class Pt>
+inline bool hier_hit_cell(int64_t f, const Pt& a, const Pt& b, const Pt& c, const Ray& r,
+                          HierHit& hit, double& tbest) {
     TriHit th;
     if (!intersect_triangle(r, a.S, b.S, c.S, r.tmin, tbest, th)) return false;
     tbest = th.t;
@@ -284,11 +292,149 @@ bool hier_scan_cells_n(const HierScene& sc, int64_t f, const HierTri& t, double 
     return better;
 }
 
+// One point of a vector scan, evaluated on first use.
+struct ScanPoint {
+    V3 S;
+    double b, c;
+};
+
+// A scan row's culling verdicts: four planes of 16 bits (x0 > 0, x1 < 0, y0 > 0, y1 < 0),
+// point u's verdict at bit u of its plane. Rows hold at most nine points, so a shift by one
+// point never carries a verdict into another plane's used bits.
+inline uint64_t planes_any(uint64_t m) { return (m | (m >> 16) | (m >> 32) | (m >> 48)) & 0xffff; }
+// Sign bits of two lanes' masks (lane 0 at bit 0).
+inline uint64_t lane_bits(HierM2 m) {
+#if defined(__SSE2__)
+    return uint64_t(_mm_movemask_pd(__m128d(m)));
+#else
+    return uint64_t(m[0] & 1) | uint64_t(m[1] & 2);
+#endif
+}
+
+// hier_scan_cells_n for a sub-triangle of side s <= 8 (rows of at most nine points), the
+// whole leaf culled with bit masks before any cell is touched. Per row, two points at a time
+// (HierV2 lanes along u), the same doubles as hier_scan_cells_n's fill: the row's first point
+// by interpolation, then P0 + u dP and n0 + u dn, the box of P + [lo, hi] n padded by fp.pad,
+// each an IEEE operation of the scalar code on the same operands (no FMA), so every x0, x1,
+// y0, y1 is bitwise the scalar code's. A point's four verdicts (x0 > 0, x1 < 0, y0 > 0,
+// y1 < 0: the ray is the frame's origin) are bits of the row's four planes (one movemask per
+// plane and pair of points); a cell is rejected when one verdict holds at all three of its
+// corners, which is the scalar test min(x0) > 0 || max(x1) < 0 || ... (for numbers; a NaN
+// verdict is false, so such a cell is kept: never fewer candidates), so a row's cells are
+// culled by three ANDs of row masks. Real (non-virtual) corners and snapped ones are bit
+// masks too. The candidates are then tested in the scalar code's order (rows v, then u,
+// cell A before cell B), with the same lazy evaluation and watertight test: the hits and
+// every counter are the scalar code's (tests/cpp/test_core.cpp compares the two).
+inline bool hier_scan_cells_vec(const HierScene& sc, int64_t f, const HierTri& t, double lo,
+                                     double hi, const FaceProj& fp, const Ray& r, HierHit& hit,
+                                     double& tbest) {
+    constexpr int kRows = 9;
+    const HierFace& hf = sc.faces[size_t(f)];
+    const int N = sc.mesh.N[f], M = hf.M, s = t.s;
+    const double invN = 1.0 / N;
+    const int32_t* eN = sc.mesh.edge_N ? sc.mesh.edge_N + 3 * f : nullptr;
+    const bool coarse = eN && (eN[0] < N || eN[1] < N || eN[2] < N);
+    const int sg = t.up ? 1 : -1;
+    const double dPx = sg * (fp.px[1] - fp.px[0]) * invN, dPy = sg * (fp.py[1] - fp.py[0]) * invN;
+    const double dnx = sg * (fp.nx[1] - fp.nx[0]) * invN, dny = sg * (fp.ny[1] - fp.ny[0]) * invN;
+    const HierV2 fu0 = {0, 1};
+    uint64_t cull[kRows];
+    uint32_t real[kRows], snap[kRows];
+    for (int v = 0; v <= s; ++v) {
+        const int x2 = t.v[2] + sg * v;
+        const double w[3] = {(M - t.v[1] - x2 - (M - N)) * invN, t.v[1] * invN, x2 * invN};
+        const double P0x = w[0] * fp.px[0] + w[1] * fp.px[1] + w[2] * fp.px[2];
+        const double P0y = w[0] * fp.py[0] + w[1] * fp.py[1] + w[2] * fp.py[2];
+        const double n0x = w[0] * fp.nx[0] + w[1] * fp.nx[1] + w[2] * fp.nx[2];
+        const double n0y = w[0] * fp.ny[0] + w[1] * fp.ny[1] + w[2] * fp.ny[2];
+        const int len = s - v + 1;
+        uint64_t cm = 0;
+        for (int u = 0; u < len; u += 2) {
+            const HierV2 fu = fu0 + double(u);
+            const HierV2 Px = P0x + fu * dPx, Py = P0y + fu * dPy;
+            const HierV2 nx = n0x + fu * dnx, ny = n0y + fu * dny;
+            const HierV2 ax = lo * nx, bx = hi * nx, ay = lo * ny, by = hi * ny;
+            const HierV2 mnx = bx < ax ? bx : ax, mxx = ax < bx ? bx : ax;
+            const HierV2 mny = by < ay ? by : ay, mxy = ay < by ? by : ay;
+            const HierV2 x0 = Px + mnx - fp.pad, x1 = Px + mxx + fp.pad;
+            const HierV2 y0 = Py + mny - fp.pad, y1 = Py + mxy + fp.pad;
+            cm |= (lane_bits(x0 > 0) | (lane_bits(x1 < 0) << 16) | (lane_bits(y0 > 0) << 32) |
+                   (lane_bits(y1 < 0) << 48))
+                  << u;
+        }
+        cull[v] = cm;
+        // Point u is real iff its first coordinate g0 = g0(0) - sg u is >= 0.
+        const int g00 = N - t.v[1] - x2;
+        const uint32_t row = (uint32_t(1) << len) - 1;
+        if (sg > 0)
+            real[v] = g00 < 0 ? 0 : row & ((uint32_t(2) << std::min(g00, 15)) - 1);
+        else
+            real[v] = -g00 >= len ? 0 : row & ~((uint32_t(1) << std::max(0, -g00)) - 1);
+        snap[v] = 0;
+        if (coarse) {
+            for (int u = 0; u < len; ++u) {
+                const int g[3] = {g00 - sg * u, t.v[1] + sg * u, x2};
+                if (g[0] < 0) continue;
+                const int zeros = (g[0] == 0) + (g[1] == 0) + (g[2] == 0);
+                if (zeros != 1) continue;
+                const int e = g[0] == 0 ? 0 : (g[1] == 0 ? 1 : 2);
+                if (eN[e] < N) snap[v] |= uint32_t(1) << u;
+            }
+        }
+    }
+    // The face's constants and the points, on the first candidate only.
+    alignas(LeafGrid) unsigned char lg_mem[sizeof(LeafGrid)];
+    const LeafGrid* lg = nullptr;
+    // Raw storage: a point is constructed when first evaluated (V3 zero-fills itself).
+    alignas(ScanPoint) unsigned char pts_mem[kRows][kRows][sizeof(ScanPoint)];
+    uint32_t have[kRows] = {};
+    auto point = [&](int v, int u) HIER_LAMBDA_INLINE -> const ScanPoint& {
+        ScanPoint& p = *reinterpret_cast<ScanPoint*>(pts_mem[v][u]);
+        if (!((have[v] >> u) & 1)) {
+            have[v] |= uint32_t(1) << u;
+            new (&p) ScanPoint;
+            if (!lg) lg = new (lg_mem) LeafGrid(sc.leaf_grid(f, N));
+            const int x2 = t.v[2] + sg * v, x1 = t.v[1] + sg * u;
+            const int g[3] = {N - x1 - x2, x1, x2};
+            hier_eval_at(*lg, g, p);
+        }
+        return p;
+    };
+    bool better = false;
+    for (int v = 0; v < s; ++v) {
+        // Cell A(u): points (u, v), (u + 1, v), (u, v + 1); cell B(u): (u + 1, v + 1),
+        // (u, v + 1), (u + 1, v): hier_scan_cells_n's cells and corner order.
+        const uint64_t c0 = cull[v], c1 = cull[v + 1];
+        const uint64_t both = (c0 >> 1) & c1;
+        const uint32_t rejA = uint32_t(planes_any(both & c0)), rejB = uint32_t(planes_any(both & (c1 >> 1)));
+        const uint32_t r2 = (real[v] >> 1) & real[v + 1];
+        const uint32_t realA = r2 & real[v], realB = r2 & (real[v + 1] >> 1);
+        const uint32_t s2 = (snap[v] >> 1) | snap[v + 1];
+        const uint32_t snapA = s2 | snap[v], snapB = s2 | (snap[v + 1] >> 1);
+        const uint32_t candA = realA & (snapA | ~rejA) & ((uint32_t(1) << (s - v)) - 1);
+        const uint32_t candB = realB & (snapB | ~rejB) & ((uint32_t(1) << (s - v - 1)) - 1);
+        for (uint32_t m = candA | candB; m; m &= m - 1) {
+            const int u = __builtin_ctz(m);
+            if ((candA >> u) & 1) {
+                const ScanPoint &a = point(v, u), &b = point(v, u + 1), &c = point(v + 1, u);
+                ++hit.cells;
+                better |= hier_hit_cell(f, a, b, c, r, hit, tbest);
+            }
+            if ((candB >> u) & 1) {
+                const ScanPoint &a = point(v + 1, u + 1), &b = point(v + 1, u), &c = point(v, u + 1);
+                ++hit.cells;
+                better |= hier_hit_cell(f, a, b, c, r, hit, tbest);
+            }
+        }
+    }
+    return better;
+}
+
 // Every cell of sub-triangle t, each culled by its own corners' projected segments.
 inline bool hier_scan_cells(const HierScene& sc, int64_t f, const HierTri& t, double lo, double hi,
                             const FaceProj& fp, const Ray& r, HierHit& hit, double& tbest) {
-    // Row buffers sized for the leaf: the small ones are the common case.
-    return t.s <= 8 ? hier_scan_cells_n<8>(sc, f, t, lo, hi, fp, r, hit, tbest)
+    // Sides up to 8 (the common case) in vector passes; wider ones point by point.
+    return t.s <= 8 ? hier_scan_cells_vec(sc, f, t, lo, hi, fp, r, hit, tbest)
                     : hier_scan_cells_n<kHierMaxLeaf>(sc, f, t, lo, hi, fp, r, hit, tbest);
 }
 

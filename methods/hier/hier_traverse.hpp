@@ -105,9 +105,11 @@ HIER_INLINE void hier_trace_face(const HierScene& sc, int64_t f, const Ray& r, H
 template <class F>
 HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, F&& visit) {
     const BvhNode* nodes = bvh.nodes.data();
+    // The ray's fields by axis as arrays (V3::operator[] is a branch chain in these loops).
+    const double ro[3] = {r.o.x, r.o.y, r.o.z}, ri[3] = {r.inv_d.x, r.inv_d.y, r.inv_d.z};
     auto root = [&](const BvhNode& nd, double tb) HIER_LAMBDA_INLINE {
         double t0, t1;
-        return slab_test(nd, r.o, r.inv_d, r.tmin, tb, t0, t1);
+        return slab_test(nd, ro, ri, r.tmin, tb, t0, t1);
     };
     // Both children at once, lane 0 the left: the scalar test's operations lane by lane
     // (the swap as a select, NaN ignored alike); computing all three axes before the
@@ -117,7 +119,7 @@ HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, 
         const BvhNode &L = nodes[nd.first], &R = nodes[nd.first + 1];
         HierV2 t0v = {r.tmin, r.tmin}, t1v = {tlim, tlim};
         for (int a = 0; a < 3; ++a) {
-            const double inv = r.inv_d[a], o = r.o[a];
+            const double inv = ri[a], o = ro[a];
             const HierV2 lo = {double(L.lo[a]), double(R.lo[a])};
             const HierV2 hi = {double(L.hi[a]), double(R.hi[a])};
             detail::clip_slab_lanes<HierV2>((lo - o) * inv, (hi - o) * inv, t0v, t1v);

@@ -488,6 +488,111 @@ static void test_march_bounded() {
     EXPECT(ds.overruns == 0);
 }
 
+// hier_leaf.hpp's masked leaf scan (hier_scan_cells_vec) against the point-by-point scan
+// (hier_scan_cells_n): the same candidates in the same order, so the same hit (t, face,
+// barycentrics, normal), cell count and t_best, ray by ray. Leaves and their sub-triangles of
+// sides 1 to 8 (upright and inverted, partly virtual at levels that are not a multiple of the
+// leaf), uniform and per-face levels (snapped edges), radial and twisted normals, scenes from
+// 1e-150 to 1e150; rays aimed exactly at grid points (six cells meet there), at the midpoints
+// of cell edges, at the ends of the projected height segments (the corners of the culling
+// boxes) and at random points, from random and axis-aligned directions.
+static void test_hier_scan() {
+    std::mt19937_64 rng(23);
+    std::uniform_real_distribution<double> U(-1, 1), W(0, 1);
+    int64_t rays = 0, hits = 0, cells = 0;
+    for (double scale : {1e-150, 1e-5, 1.0, 1e7, 1e150}) {
+        for (int variant = 0; variant < 3; ++variant) {
+            SceneData data = octahedron(0.1);
+            for (double& x : data.vertices) x *= scale;
+            for (size_t i = 0; i < data.normals.size(); ++i)
+                if (variant == 2) data.normals[i] += 0.35 * U(rng);  // twisted normals
+            data.params = {0.1 * scale};
+            data.h_lo.assign(8, 0.1 * scale * (1 - 1e-6));
+            data.h_hi.assign(8, 0.1 * scale * (1 + 1e-6));
+            data.finish();
+            std::vector<int32_t> N(8, 13);
+            if (variant >= 1) N = {13, 6, 21, 9, 16, 5, 8, 11};  // coarser neighbours: snapped edges
+            const Levels levels(data, N);
+            HierScene sc;
+            sc.mesh = data.mesh(levels);
+            sc.prog = data.program();
+            int64_t bad = -1;
+            EXPECT(sc.plan(variant == 1 ? 8 : 4, 1e9, bad));
+            sc.build(1);
+            for (int64_t f = 0; f < sc.mesh.num_faces; ++f) {
+                const HierFace& hf = sc.faces[size_t(f)];
+                const FaceGrid fg(sc.mesh, sc.prog, f, sc.mesh.N[f]);
+                HierScene::for_each_leaf(sc.root(f), hf.K, 0, [&](const detail::HierTri& leaf, int64_t q) {
+                    double lo = hf.hlo, hi = hf.hhi;
+                    if (hf.K > 0) {
+                        const HierAxis hax(hf.hlo, hf.hhi, kHierRangeSteps);
+                        lo = hax.at(sc.ranges[size_t(hf.rfirst + q)].lo);
+                        hi = hax.at(sc.ranges[size_t(hf.rfirst + q)].hi);
+                    }
+                    // The leaf, then one random descendant chain down to a single cell.
+                    detail::HierTri t = leaf;
+                    while (true) {
+                        for (int k = 0; k < 6; ++k) {
+                            // A target point: a real grid point of t, the midpoint of two, a
+                            // segment end P + lo n or P + hi n, or a random point near t.
+                            const int sg = t.up ? 1 : -1;
+                            const int u = int(rng() % (t.s + 1)), v = int(rng() % (t.s + 1 - u));
+                            const int x1 = t.v[1] + sg * u, x2 = t.v[2] + sg * v, g0 = fg.N - x1 - x2;
+                            V3 target = sc.mesh.p(sc.mesh.corner(f, 0));
+                            const bool real = g0 >= 0 && x1 >= 0 && x2 >= 0 && g0 <= fg.N;
+                            const int kind = int(rng() % 4);
+                            if (real) {
+                                const GridPoint g = fg.point(g0, x1, x2);
+                                target = g.S;
+                                if (kind == 1 && g0 > 0) {
+                                    const GridPoint h = fg.point(g0 - 1, x1 + 1, x2);
+                                    target = 0.5 * (g.S + h.S);
+                                } else if (kind == 2) {
+                                    target = g.P + (rng() % 2 ? lo : hi) * g.n;
+                                } else if (kind == 3) {
+                                    target = g.S + (0.02 * scale) * V3(U(rng), U(rng), U(rng));
+                                }
+                            }
+                            V3 d(U(rng), U(rng), U(rng));
+                            if (rng() % 4 == 0) d = V3(rng() % 2 ? 1.0 : -1.0, 0, 0);
+                            if (rng() % 5 == 0) d = V3(0, 0, rng() % 2 ? 1.0 : -1.0);
+                            if (length(d) == 0) d = V3(0, 1, 0);
+                            d = normalize(d);
+                            const V3 o = target - (3 * scale * (0.5 + W(rng))) * d;
+                            const Ray r = make_ray(o, d, 0.0, INFINITY);
+                            const detail::FaceProj fp = detail::face_proj(sc.mesh, f, r, sc.face_hmax(f));
+                            HierHit ha, hb;
+                            double ta = start_hit(ha, r), tb = start_hit(hb, r);
+                            const bool ba = detail::hier_scan_cells_vec(sc, f, t, lo, hi, fp, r, ha, ta);
+                            const bool bb = detail::hier_scan_cells_n<kHierMaxLeaf>(sc, f, t, lo, hi, fp, r, hb, tb);
+                            EXPECT(ba == bb);
+                            EXPECT(std::memcmp(&ta, &tb, sizeof(double)) == 0);
+                            EXPECT(ha.prim == hb.prim && ha.cells == hb.cells);
+                            if (ha.prim >= 0)
+                                EXPECT(ha.t == hb.t && ha.b == hb.b && ha.c == hb.c &&
+                                       ha.normal.x == hb.normal.x && ha.normal.y == hb.normal.y &&
+                                       ha.normal.z == hb.normal.z);
+                            ++rays;
+                            hits += ha.prim >= 0;
+                            cells += ha.cells;
+                        }
+                        if (t.s == 1) break;
+                        if (t.s % 2 == 1) {
+                            t.s = 1;  // an odd side: its corner cell, built as hier_child would
+                            continue;
+                        }
+                        t = detail::hier_child(t, int(rng() % 4));
+                    }
+                });
+            }
+        }
+    }
+    std::printf("hier scan: %lld rays, %lld hits, %lld cells tested\n", (long long)rays,
+                (long long)hits, (long long)cells);
+    EXPECT(hits > rays / 5);
+    EXPECT(cells > rays);
+}
+
 int main() {
     test_ray_checks();
     test_scene_checks();
@@ -496,6 +601,7 @@ int main() {
     test_vector_traversals();
     test_cache_lanes();
     test_march_bounded();
+    test_hier_scan();
     std::printf("%d checks, %d failures\n", checks, failures);
     return failures ? 1 : 0;
 }
