@@ -53,7 +53,10 @@ ALL_SCENES = {**SCENES, **DISPLACED, "pottery": lambda: db.scene("pottery")}
 
 
 @pytest.mark.parametrize("scene_name", list(ALL_SCENES))
-@pytest.mark.parametrize("N", [1, 5, 16, "per-face"])
+# N = 5 and per-face levels in the default run, N = 1 and 16 too in CI's slow run (the
+# default run's time budget: 24 scene x level cases of three builds each).
+@pytest.mark.parametrize("N", [pytest.param(1, marks=pytest.mark.slow), 5,
+                               pytest.param(16, marks=pytest.mark.slow), "per-face"])
 def test_bitwise_equal_to_hier(scene_name, N, rng_seed):
     """Random, grazing and vertex-aimed rays, default leaves and the descent path of wide
     leaves (small budget): t, prim, barycentrics, normals and every counter identical."""

@@ -19,8 +19,17 @@ def scenes():
     return {name: shared_scene(name) for name in SCENES}
 
 
-@pytest.mark.parametrize("method", registry.names())
-@pytest.mark.parametrize("name", sorted(SCENES))
+# Embree's own tessellation of the two largest meshes takes seconds at the smoke level: in CI's
+# slow run, not in the default one (the default run's time budget).
+SLOW = {("terrain", "embreesubdiv"), ("bunny", "embreesubdiv")}
+
+
+def _cases() -> list:
+    return [pytest.param(n, m, marks=pytest.mark.slow) if (n, m) in SLOW else (n, m)
+            for n in sorted(SCENES) for m in registry.names()]
+
+
+@pytest.mark.parametrize("name, method", _cases())
 def test_scene_traces_with_method(scenes, name, method):
     scene = scenes[name]
     m = db.method(method, **{**registry.get(method).smoke_params, "threads": 2})

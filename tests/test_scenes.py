@@ -138,26 +138,30 @@ def test_names_encode_parameters(scenes) -> None:
 
 
 def test_cache_hit_and_invalidation(tmp_path, monkeypatch) -> None:
+    # The icosphere: the cache's logic is the same for every family, and its build is instant
+    # (a bumpy scene's bounds took a second or more per build, three builds here).
     monkeypatch.setenv("DISPBENCH_CACHE", str(tmp_path))
-    a = make_scene("bumpy", seed=9)
-    files = sorted((tmp_path / "scenes").glob("bumpy-*.npz"))
+    a = make_scene("icosphere", radius=0.9)
+    files = sorted((tmp_path / "scenes").glob("icosphere-*.npz"))
     assert len(files) == 1
     # A second call loads the file: poison it with a stale key and it is rebuilt, not trusted.
-    b = make_scene("bumpy", seed=9)
+    b = make_scene("icosphere", radius=0.9)
     assert b.key == a.key and b.name == a.name and b.meta == a.meta
     with np.load(files[0]) as z:
         data = dict(z)
     data["key"] = np.array("0" * 16)
     np.savez(files[0], **data)
-    assert cache.load(files[0]) is None
-    assert make_scene("bumpy", seed=9).key == a.key
+    with pytest.warns(RuntimeWarning, match="scene cache"):
+        assert cache.load(files[0]) is None
+    with pytest.warns(RuntimeWarning, match="rebuilding it"):
+        assert make_scene("icosphere", radius=0.9).key == a.key
     # A changed parameter (even to a default-equivalent call) maps to its own file.
-    c = make_scene("bumpy", seed=10)
+    c = make_scene("icosphere", radius=0.8)
     assert c.key != a.key
-    assert len(list((tmp_path / "scenes").glob("bumpy-*.npz"))) == 2
-    fn = SCENES["bumpy"]
-    assert cache.cache_path("bumpy", cache.full_params(fn, {}), fn) == \
-        cache.cache_path("bumpy", cache.full_params(fn, {"seed": 1}), fn)
+    assert len(list((tmp_path / "scenes").glob("icosphere-*.npz"))) == 2
+    fn = SCENES["icosphere"]
+    assert cache.cache_path("icosphere", cache.full_params(fn, {}), fn) == \
+        cache.cache_path("icosphere", cache.full_params(fn, {"radius": 1.0}), fn)
     # The generator's source is part of the key: an edited generator misses the cache.
     assert cache.params_key("bumpy", {}, "a") != cache.params_key("bumpy", {}, "b")
 
