@@ -243,7 +243,7 @@ inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
 
 // Bvh::traverse (bvh.hpp) over the shell BVH: Bvh::walk's order (the near child first by
 // entry t, the left one on equal t) with both children of a node tested at once with
-// Bvh::slab's exact operations (clip_lanes, face_bvh.hpp), so the faces are visited as direct
+// Bvh::slab's exact operations (clip_slab_lanes, simd.hpp), so the faces are visited as direct
 // visits them and ties between faces resolve alike (tests/cpp/test_core.cpp). The children are
 // pushed without a branch on which were met (the stack entries past the new top are scratch):
 // that branch was about a third of a ray's mispredicted branches (callgrind, N = 16).
@@ -271,7 +271,7 @@ DISPBENCH_INLINE void traverse_shells(const Bvh& bvh, const std::vector<ChildPai
             FaceV2 lo, hi;
             std::memcpy(&lo, cp.lo[a], sizeof lo);
             std::memcpy(&hi, cp.hi[a], sizeof hi);
-            clip_lanes<FaceV2>((lo - o[a]) * inv[a], (hi - o[a]) * inv[a], n, f);
+            clip_slab_lanes<FaceV2>((lo - o[a]) * inv[a], (hi - o[a]) * inv[a], n, f);
         }
         const FaceM2 in = n <= f;
         // Bvh::walk: both met -> push the far one, then the near one (left if la <= ra);
@@ -307,7 +307,7 @@ inline std::vector<SlabLanes> slab_lanes(const std::vector<ShellSlabs>& slabs) {
 // ShellSlabs::may_meet on the four slabs at once: every lane runs its slab's operations in
 // their order (dot as vec.hpp sums it, the padded bounds, 1 / b, clip_slab's comparisons), a
 // slab parallel to the ray (b == 0) decides alone as there and gives its lane NaN crossings,
-// which clip_lanes ignores. The verdict is the scalar one: the scalar test stops at the first
+// which clip_slab_lanes ignores. The verdict is the scalar one: the scalar test stops at the first
 // slab that empties [t0, t1], but t0 only grows and t1 only shrinks, so the interval after all
 // four slabs (the lanes' t0 maximised and t1 minimised in lane order, NaN-free) is empty
 // exactly when some prefix's was; with all four slabs parallel the scalar test never looks at
@@ -328,7 +328,7 @@ DISPBENCH_INLINE bool may_meet_lanes(const SlabLanes& s, const Ray& r, double o1
     if (par[0] & par[1] & par[2] & par[3]) return true;  // no slab clipped [t0, t1], as there
     const FaceV4 inv = 1.0 / b, nan = FaceV4{} + NAN;
     FaceV4 t0 = FaceV4{} + r.tmin, t1 = FaceV4{} + tbest;
-    clip_lanes<FaceV4>(par ? nan : lo_k * inv, par ? nan : hi_k * inv, t0, t1);
+    clip_slab_lanes<FaceV4>(par ? nan : lo_k * inv, par ? nan : hi_k * inv, t0, t1);
     double n = t0[0], f = t1[0];
     for (int k = 1; k < 4; ++k) n = t0[k] > n ? t0[k] : n, f = t1[k] < f ? t1[k] : f;
     return n <= f;

@@ -95,15 +95,6 @@ typedef int32_t FaceI4 __attribute__((vector_size(16)));
 typedef double FaceV2 __attribute__((vector_size(16)));
 typedef int64_t FaceM2 __attribute__((vector_size(16)));
 
-// clip_slab (bvh.hpp) lane by lane: the swap as a select, then the same inside-out
-// comparisons, so a NaN crossing leaves its lane's interval as it is.
-template <class V>
-DISPBENCH_INLINE void clip_lanes(V ta, V tb, V& t0, V& t1) {
-    const auto sw = ta > tb;
-    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
-    t0 = tn > t0 ? tn : t0;
-    t1 = tf < t1 ? tf : t1;
-}
 
 // The per-ray constants of the face kernels, unpacked once per ray: V3's runtime index
 // (a[r.kx]) costs a branch per use in the inner loops. Every value is the one Ray holds, and
@@ -376,7 +367,7 @@ namespace detail {
 // FaceRay::slab on the four children of a wide node at once, in four double lanes (GCC/Clang
 // vector extensions: one ymm register in the AVX2 clone of trace_cache_ray, two SSE2
 // registers in the baseline one): the float boxes widened exactly, the same subtractions and
-// products, and clip_slab's comparisons lane by lane (clip_lanes), so a NaN crossing is ignored
+// products, and clip_slab's comparisons lane by lane (clip_slab_lanes), so a NaN crossing is ignored
 // alike. Computing all three axes before the verdict changes nothing, since t0 only grows and
 // t1 only shrinks. Returns the mask of children met; t0 gets their entry t, bitwise the
 // scalar test's (tests/cpp/test_core.cpp).
@@ -387,7 +378,7 @@ DISPBENCH_INLINE int wide_slab(const WideNode& wn, const FaceRay& fr, double tbe
         std::memcpy(&lo, wn.lo[a], sizeof lo);
         std::memcpy(&hi, wn.hi[a], sizeof hi);
         const FaceV4 l = __builtin_convertvector(lo, FaceV4), h = __builtin_convertvector(hi, FaceV4);
-        clip_lanes<FaceV4>((l - fr.o[a]) * fr.inv[a], (h - fr.o[a]) * fr.inv[a], n, f);
+        clip_slab_lanes<FaceV4>((l - fr.o[a]) * fr.inv[a], (h - fr.o[a]) * fr.inv[a], n, f);
     }
     std::memcpy(t0, &n, sizeof n);
     FaceI4 cnt;

@@ -131,16 +131,6 @@ inline HierV4 codes4(const uint8_t* p) {
 #endif
 }
 
-// clip_slab (bvh.hpp) lane by lane, for HierV4 or HierV2: the swap as a select, then the
-// same inside-out comparisons, so a NaN crossing is ignored alike.
-template <class V>
-HIER_INLINE void clip_slab_lanes(V ta, V tb, V& t0, V& t1) {
-    const auto sw = ta > tb;
-    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
-    t0 = tn > t0 ? tn : t0;
-    t1 = tf < t1 ? tf : t1;
-}
-
 // The four children of a node at once: each decoded exactly as DFrame::child does
 // (HierAxis::at: the same operations, so the same doubles) and slab-tested exactly as
 // box_slab does (the same comparisons, NaN ignored alike; computing all three axes before the

@@ -120,7 +120,7 @@ HIER_INLINE void hier_top_traverse(const Bvh& bvh, const Ray& r, double& tbest, 
             const double inv = r.inv_d[a], o = r.o[a];
             const HierV2 lo = {double(L.lo[a]), double(R.lo[a])};
             const HierV2 hi = {double(L.hi[a]), double(R.hi[a])};
-            detail::clip_slab_lanes<HierV2>((lo - o) * inv, (hi - o) * inv, t0v, t1v);
+            clip_slab_lanes<HierV2>((lo - o) * inv, (hi - o) * inv, t0v, t1v);
         }
         const HierM2 in = t0v <= t1v;
         hl = in[0] != 0, hr = in[1] != 0;

@@ -15,3 +15,18 @@
 #else
 #define DISPBENCH_CLONES
 #endif
+
+namespace dispbench {
+
+// clip_slab (bvh.hpp) lane by lane, for any GCC vector type of doubles: the swap as a
+// select, then the same inside-out comparisons, so a NaN crossing (a slab parallel to the
+// ray) leaves its lane's interval as it is.
+template <class V>
+DISPBENCH_INLINE void clip_slab_lanes(V ta, V tb, V& t0, V& t1) {
+    const auto sw = ta > tb;
+    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
+    t0 = tn > t0 ? tn : t0;
+    t1 = tf < t1 ? tf : t1;
+}
+
+}  // namespace dispbench
