@@ -235,12 +235,6 @@ inline std::vector<ChildPair> child_pairs(const Bvh& bvh) {
     return out;
 }
 
-#if defined(__GNUC__)
-#define CACHE_LAMBDA_INLINE __attribute__((always_inline))
-#else
-#define CACHE_LAMBDA_INLINE
-#endif
-
 // Bvh::traverse (bvh.hpp) over the shell BVH: Bvh::walk's order (the near child first by
 // entry t, the left one on equal t) with both children of a node tested at once with
 // Bvh::slab's exact operations (clip_slab_lanes, simd.hpp), so the faces are visited as direct
@@ -346,7 +340,7 @@ DISPBENCH_CLONES inline void trace_cache_ray(const ShellScene& sc,
     double tbest = start_hit(hit, r);
     const FaceRay fr(r);
     const double o1 = std::fabs(r.o.x) + std::fabs(r.o.y) + std::fabs(r.o.z);
-    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) CACHE_LAMBDA_INLINE {
+    traverse_shells(sc.bvh, pairs, fr, tbest, [&](int32_t f, double& tb) DISPBENCH_LAMBDA_INLINE {
         // The shell's four slabs (the kit's ShellSlabs, direct's first test too): a face whose
         // slabs the ray misses is neither tessellated nor tested.
         if (!may_meet_lanes(slabs[size_t(f)], r, o1, tb)) return;

@@ -95,7 +95,6 @@ typedef int32_t FaceI4 __attribute__((vector_size(16)));
 typedef double FaceV2 __attribute__((vector_size(16)));
 typedef int64_t FaceM2 __attribute__((vector_size(16)));
 
-
 // The per-ray constants of the face kernels, unpacked once per ray: V3's runtime index
 // (a[r.kx]) costs a branch per use in the inner loops. Every value is the one Ray holds, and
 // every formula below does the operations of shear_point and Bvh::slab in their order, so the

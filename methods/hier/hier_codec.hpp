@@ -98,11 +98,7 @@ inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
 // x86-64) with everything it calls forced inline, so that the vector tests below run in
 // AVX2 registers inside one clone without a call per node.
 #define HIER_INLINE DISPBENCH_INLINE
-#if defined(__GNUC__)
-#define HIER_LAMBDA_INLINE __attribute__((always_inline))
-#else
-#define HIER_LAMBDA_INLINE
-#endif
+#define HIER_LAMBDA_INLINE DISPBENCH_LAMBDA_INLINE
 #define HIER_CLONES DISPBENCH_CLONES
 
 // Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is inlined into

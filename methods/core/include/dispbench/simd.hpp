@@ -7,8 +7,10 @@
 
 #if defined(__GNUC__)
 #define DISPBENCH_INLINE inline __attribute__((always_inline))
+#define DISPBENCH_LAMBDA_INLINE __attribute__((always_inline))  // a lambda takes no `inline`
 #else
 #define DISPBENCH_INLINE inline
+#define DISPBENCH_LAMBDA_INLINE
 #endif
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 #define DISPBENCH_CLONES __attribute__((target_clones("avx2", "default")))
