@@ -98,11 +98,7 @@ inline void set_node_box(HierQuad& qd, int c, const DFrame& p, const Box& b) {
 // x86-64) with everything it calls forced inline, so that the vector tests below run in
 // AVX2 registers inside one clone without a call per node.
 #define HIER_INLINE DISPBENCH_INLINE
-#if defined(__GNUC__)
-#define HIER_LAMBDA_INLINE __attribute__((always_inline))
-#else
-#define HIER_LAMBDA_INLINE
-#endif
+#define HIER_LAMBDA_INLINE DISPBENCH_LAMBDA_INLINE
 #define HIER_CLONES DISPBENCH_CLONES
 
 // Four doubles, one per sibling: GCC/Clang vector extensions. children_slab is inlined into
@@ -129,16 +125,6 @@ inline HierV4 codes4(const uint8_t* p) {
 #else
     return HierV4{double(p[0]), double(p[1]), double(p[2]), double(p[3])};
 #endif
-}
-
-// clip_slab (bvh.hpp) lane by lane, for HierV4 or HierV2: the swap as a select, then the
-// same inside-out comparisons, so a NaN crossing is ignored alike.
-template <class V>
-HIER_INLINE void clip_slab_lanes(V ta, V tb, V& t0, V& t1) {
-    const auto sw = ta > tb;
-    const V tn = sw ? tb : ta, tf = sw ? ta : tb;
-    t0 = tn > t0 ? tn : t0;
-    t1 = tf < t1 ? tf : t1;
 }
 
 // The four children of a node at once: each decoded exactly as DFrame::child does
