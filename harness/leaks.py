@@ -167,9 +167,12 @@ def _write(path: Path, data: dict[str, Any]) -> None:
 
 
 def run_row(scene_name: str, level: int | str, method_name: str, rays: int, threads: int,
-            out: Path, bar: tqdm, family: str = "uniform") -> dict[str, Any]:
+            out: Path, bar: tqdm, family: str = "uniform",
+            built: dict[Any, Any] | None = None) -> dict[str, Any]:
     """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
-    ``family``: uniform directions, or rays through the level-N grid vertices."""
+    ``family``: uniform directions, or rays through the level-N grid vertices. ``built``, when
+    given, keeps the prepared method between the families of one (scene, N, method): both rows
+    then record the one build that answered them (hier's pottery at N = 1000 takes minutes)."""
     from ..methods.memory import InsufficientMemoryError
     from .api import method, scene
 
@@ -199,16 +202,23 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
             bar.update(rays)
             return row
         rays = row["target"] = len(targets)
-    m = method(method_name, N=levels, threads=threads)
-    t0 = time.perf_counter()
-    try:
-        m.prepare(sc)
-    except InsufficientMemoryError as e:  # every method's guard raises a subclass
-        row.update(status="refused", reason=f"memory guard: {e}")
+    built = {} if built is None else built
+    key = (scene_name, str(level), method_name, threads)
+    if key not in built:
+        built.clear()  # one prepared method at a time: the next row's may need the memory
+        m = method(method_name, N=levels, threads=threads)
+        t0 = time.perf_counter()
+        try:
+            m.prepare(sc)
+            built[key] = (m, time.perf_counter() - t0)
+        except InsufficientMemoryError as e:  # every method's guard raises a subclass
+            built[key] = (e, 0.0)
+    m, row["build_s"] = built[key]
+    if isinstance(m, InsufficientMemoryError):
+        row.update(status="refused", reason=f"memory guard: {m}")
         _write(path, row)
         bar.update(rays)
         return row
-    row["build_s"] = time.perf_counter() - t0
     origin = np.asarray(sc.meta["inside_point"], np.float64)
     bar.update(row["rays"])
     while row["rays"] < rays:
@@ -302,13 +312,15 @@ def _cmd(args: argparse.Namespace) -> int:
     for m in args.method:
         if unavailable_reason(m):
             print(f"leaks: skipping {m}: {unavailable_reason(m)}")
-    combos = [(s, lv, m, f) for f in args.family for s in args.scene for lv in args.N
-              for m in args.method if not unavailable_reason(m)]
+    # families innermost, so the two rows of one (scene, N, method) share its build
+    combos = [(s, lv, m, f) for s in args.scene for lv in args.N for m in args.method
+              for f in args.family if not unavailable_reason(m)]
+    built: dict[Any, Any] = {}
     with tqdm(total=len(combos) * args.rays, unit="ray", unit_scale=True,
               disable=args.quiet) as bar:
         for s, lv, m, f in combos:
             bar.set_description(row_key(s, lv, m, f))
-            run_row(s, lv, m, args.rays, args.threads, out, bar, f)
+            run_row(s, lv, m, args.rays, args.threads, out, bar, f, built)
             write_table(out, results / "leaks.md")
     return 0
 

@@ -64,3 +64,19 @@ def test_fingerprints_are_per_method():
     assert len(set(prints.values())) == len(prints)
     assert leaks.code_fingerprint("direct", "vertices") != prints["direct"]
     assert leaks.code_fingerprint("pretess", "vertices") == prints["pretess"]
+
+
+def test_the_families_of_one_row_share_its_build(tmp_path, monkeypatch):
+    # Both families' rows of one (scene, N, method) are answered by one prepare, and say so.
+    from dispbench.methods.direct.method import Direct
+
+    calls = []
+    real = Direct.prepare
+    monkeypatch.setattr(Direct, "prepare", lambda self, sc: (calls.append(1), real(self, sc))[1])
+    built: dict = {}
+    with tqdm(disable=True) as bar:
+        u = leaks.run_row("icosphere", 4, "direct", 300, 1, tmp_path, bar, "uniform", built)
+        v = leaks.run_row("icosphere", 4, "direct", 300, 1, tmp_path, bar, "vertices", built)
+        assert len(calls) == 1 and u["build_s"] == v["build_s"] > 0
+        leaks.run_row("icosphere", 5, "direct", 300, 1, tmp_path, bar, "uniform", built)
+    assert len(calls) == 2 and len(built) == 1  # the previous build is let go
