@@ -92,6 +92,14 @@ def git_state() -> tuple[str, str]:
         return "unknown", ""
 
 
+def code_label() -> str:
+    """The commit a tool's report was measured on, for its header: "commit <sha>" and, when
+    the checkout has uncommitted changes outside results/, a warning that it is not that
+    commit's code."""
+    sha, dirty = git_state()
+    return f"commit {sha}" + (" with uncommitted changes" if dirty == "true" else "")
+
+
 def pinned_env(threads: int) -> dict[str, str]:
     """This environment with every library thread-count variable set to ``threads``."""
     from .worker import THREAD_ENV_VARS

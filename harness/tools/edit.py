@@ -234,12 +234,15 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
 
 def report(rows: list[dict[str, Any]], threads: int, full: bool) -> str:
     """The markdown table."""
+    from ..runner import code_label
+
     cpu = platform.processor() or platform.machine()
     lines = [
         "# Edit latency: Method.update then the first trace",
         "",
         f"Measured by `python -m dispbench.harness.tools.edit{' --full' if full else ''}` on "
-        f"{platform.node()} ({os.cpu_count()} cores, {cpu}), {threads} thread(s), one edit "
+        f"{platform.node()} ({os.cpu_count()} cores, {cpu}), {code_label()}, {threads} "
+        "thread(s), one edit "
         "each (no repeats), on the machine as it was (load not controlled). `scene_s` is "
         "`Scene.edited` (per-face bounds of the faces the edit can change only), paid once "
         "per edit by every method, `scene_full_s` a new Scene with every face's bounds; "

@@ -256,7 +256,11 @@ def measure_scene(scene_name: str, width: int, height: int, budgets: Sequence[fl
 
 def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float) -> str:
     """The markdown table."""
+    from ..environment import machine
+    from ..runner import code_label
     from ..units import human_bytes
+
+    mach = machine()
 
     lines = [
         "# Image error at equal memory",
@@ -265,7 +269,9 @@ def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float)
         f"rays from each scene's camera, Lambert shading with its light, reference "
         f"{args.ref_method} at {args.ref_factor} x the finest uniform level (at least the "
         f"screen levels, at most {args.ref_cap}); uniform levels up to {args.max_micro:,} "
-        f"micro-triangles; {args.threads} thread(s); depth error relative to the scene size; "
+        f"micro-triangles; {args.threads} thread(s) (0: all cores); machine {mach['host']}, "
+        f"{mach['cpu']}, {mach['cores']} cores; {code_label()}; depth error relative to the "
+        "scene size; "
         "shading in [0, 1]; one run each, on the machine as it was "
         f"({seconds:.0f} s in all). `fits`: measured bytes within the budget.",
         "",

@@ -207,6 +207,7 @@ def rays_label(name: str, params: dict[str, Any]) -> str:
 def report(rows: list[dict[str, Any]], parts: list[dict[str, Any]], repeats: int) -> str:
     """The markdown report."""
     from ..environment import machine
+    from ..runner import code_label
 
     mach = machine()
     mr = lambda n, s: f"{n / s / 1e6:.2f}"  # noqa: E731
@@ -217,7 +218,7 @@ def report(rows: list[dict[str, Any]], parts: list[dict[str, Any]], repeats: int
         f"{repeats} interleaved calls each, every timed call right after an untimed call of "
         "the same configuration (its own data in the caches); "
         f"machine {mach['host']}, {mach['cpu']}, "
-        f"{mach['cores']} cores (shared: other jobs may run). bare = "
+        f"{mach['cores']} cores (shared: other jobs may run), {code_label()}. bare = "
         "`EmbreeScene(robust=True).run(o32, d32, output=1)` (rays in float32 beforehand, "
         "untimed; with 2 threads two Python threads each run half). pretess = "
         "`db.method(\"pretess\", N=N, threads=T)` (refine_t=True, the default), its trace "
