@@ -560,3 +560,18 @@ def test_goals_suite_runs_the_overhead_tool():
         _tools(["nope"])
     with pytest.raises(ValueError, match="list of tool names"):
         _tools("pretess_overhead")
+
+
+def test_overhead_tool_judges_on_the_median_of_paired_rounds():
+    """The overhead benchmark's verdict reads each round's ratio (pretess's call over the
+    bare call just before it), never one best time against another; a tiny case, one row
+    per thread count, each with as many paired ratios as rounds."""
+    from dispbench.harness.tools import pretess_overhead as po
+
+    rows, parts = po.measure(3, (("icosphere", 4, "random", {"count": 200}),), (1, 2))
+    assert [r["threads"] for r in rows] == [1, 2] and len(parts) == 1
+    assert all(len(r["paired"]) == 3 and min(r["paired"]) > 0 for r in rows)
+    text = po.report(rows, parts, 3)
+    for r in rows:
+        med = float(np.median(r["paired"]))
+        assert f"| {med:.3f} ({min(r['paired']):.3f}-{max(r['paired']):.3f}) |" in text

@@ -171,6 +171,7 @@ def measure(repeats: int = 7, cases: tuple = CASES, threads: tuple[int, ...] = T
             bare_run(es, o32, d32, th)
             inf = np.array([np.inf, np.inf])
             best: dict[str, Any] = {"bare": inf, "pretess": inf, "refine": np.inf, "fast": inf}
+            paired: list[float] = []  # each round's CPU ratio, fast / bare
             # Each timed call follows an untimed call of the same configuration: the three
             # use two Embree scenes and the refinement's points, so a call right after another
             # configuration starts with the other's data in the caches (measured: the bare
@@ -179,16 +180,19 @@ def measure(repeats: int = 7, cases: tuple = CASES, threads: tuple[int, ...] = T
             # interleaved so that a load spike hits all alike.
             for _ in range(repeats):
                 bare_run(es, o32, d32, th)
-                best["bare"] = np.minimum(best["bare"], bare_run(es, o32, d32, th))
+                b = bare_run(es, o32, d32, th)
+                best["bare"] = np.minimum(best["bare"], b)
                 exact.trace(rays)
                 tr, rf = pretess_run(exact, rays)
                 best["pretess"] = np.minimum(best["pretess"], tr)
                 best["refine"] = min(best["refine"], rf)
                 fast.trace(rays)
-                best["fast"] = np.minimum(best["fast"], pretess_run(fast, rays)[0])
+                f = pretess_run(fast, rays)[0]
+                best["fast"] = np.minimum(best["fast"], f)
+                paired.append(float(f[1] / b[1]))
             n = len(rays)
             rows.append({"scene": scene_name, "N": N, "rays": rays_label(rs_name, rs_params),
-                         "threads": th, "n": n, **best})
+                         "threads": th, "n": n, "paired": paired, **best})
             if th == 1:
                 parts.append({"scene": scene_name, "N": N,
                               "rays": rays_label(rs_name, rs_params),
@@ -231,22 +235,33 @@ def report(rows: list[dict[str, Any]], parts: list[dict[str, Any]], repeats: int
         "threads; robust to other jobs on a shared machine, where wall times of a few ms "
         "swing by 2x). The CPU ratio is read on `refine_t=False` (the same trace code as the "
         "default without the refine step, so its CPU time is the default's trace CPU time); "
-        "the goal is judged on it when the machine is shared.",
+        "the goal is judged on it when the machine is shared. Best and best can pair a "
+        "lucky call of one with an unlucky call of the other; so each round's CPU ratio "
+        "(pretess's call over the bare call just before it) is kept too, and the goal is "
+        "judged on their median, with their range beside it (a verdict within that range "
+        "of the goal is not one).",
         "",
         "| scene | N | rays | threads | bare Mrays/s (wall) | pretess Mrays/s (wall, trace "
         "less refine_s) | ratio wall | pretess refine_t=False Mrays/s (wall) | bare CPU ms | "
-        "pretess trace CPU ms | ratio CPU | goal met (CPU) | refine wall ns/ray |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|",
+        "pretess trace CPU ms | ratio CPU (best / best) | ratio CPU, median of rounds "
+        "(range) | goal met (median) | refine wall ns/ray |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|",
     ]
     for r in rows:
         bw, bc = r["bare"]
         pw = r["pretess"][0]
         fw, fc = r["fast"]
+        pr = np.asarray(r["paired"])
+        med = float(np.median(pr))
+        verdict = "yes" if med <= GOAL else "no"
+        if pr.min() <= GOAL < pr.max():
+            verdict += " (range spans the goal)"
         lines.append(
             f"| {r['scene']} | {r['N']} | {r['rays']} | {r['threads']} | "
             f"{mr(r['n'], bw)} | {mr(r['n'], pw)} | {pw / bw:.3f} | {mr(r['n'], fw)} | "
             f"{1e3 * bc:.2f} | {1e3 * fc:.2f} | {fc / bc:.3f} | "
-            f"{'yes' if fc / bc <= GOAL else 'no'} | {1e9 * r['refine'] / r['n']:.0f} |")
+            f"{med:.3f} ({pr.min():.3f}-{pr.max():.3f}) | {verdict} | "
+            f"{1e9 * r['refine'] / r['n']:.0f} |")
     lines += [
         "",
         "## Where one pretess pass spends its time (1 thread, CPU ns per ray, best of "
