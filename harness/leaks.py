@@ -172,7 +172,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     """Trace one row to ``rays`` rays (resuming from its file) and return its totals.
     ``family``: uniform directions, or rays through the level-N grid vertices. ``built``, when
     given, keeps the prepared method between the families of one (scene, N, method): both rows
-    then record the one build that answered them (hier's pottery at N = 1000 takes minutes)."""
+    then record the one build that answered them (a tree build at N = 1000 takes minutes)."""
     from ..methods.memory import InsufficientMemoryError
     from .api import method, scene
 
