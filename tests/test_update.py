@@ -262,6 +262,18 @@ def test_the_edit_tool_reports_bitwise_updates() -> None:
     assert "| mesh+texture |" in report(rows, 1, False)
 
 
+def test_the_edit_tool_takes_the_scenes_own_levels() -> None:
+    """The paper suite's terrain case: N = "per-face" reads the scene's meta["N_per_face"] (a
+    full-table run once stopped at that case with a KeyError)."""
+    from dispbench.harness.tools.edit import FULL, Case, measure
+
+    assert {c.N for c in FULL if c.scene == "terrain"} == {"per-face"}
+    cases = (Case("terrain", {"cells": 4}, "per-face", ("primary", {"width": 8, "height": 6}),
+                  ("direct",)),)
+    rows = measure(cases, threads=1, log=lambda s: None)
+    assert rows and all(r["N"] == "per-face" and r["same"] is True for r in rows)
+
+
 @pytest.mark.parametrize("name", ["direct", "hier", "hierstore", "march"])
 @pytest.mark.parametrize("scale", [1e-60, 1e60])
 @pytest.mark.parametrize("radius", [1.0, 3.0])

@@ -56,7 +56,7 @@ class Case:
 
     scene: str
     params: dict[str, Any]
-    N: Any                      # an int, or "meta" for the scene's per-face levels
+    N: Any                      # a level: an int, or "per-face" (the scene's meta["N_per_face"])
     rays: tuple[str, dict[str, Any]]
     methods: tuple[str, ...]
     texture: bool = False       # give the scene a seeded texture (its own uv)
@@ -78,7 +78,7 @@ FULL: tuple[Case, ...] = (
     Case("icosphere", {}, 64, ("primary", {"width": 160, "height": 160}), ALL),
     Case("bumpy", {}, 64, ("primary", {"width": 160, "height": 160}), ALL),
     Case("mesh", {}, 32, ("primary", {"width": 160, "height": 160}), ALL, texture=True),
-    Case("terrain", {}, "meta", ("primary", {"width": 160, "height": 120}),
+    Case("terrain", {}, "per-face", ("primary", {"width": 160, "height": 120}),
          ("direct", "hier", "hierstore", "cache", "pretess")),
 )
 
@@ -181,7 +181,7 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
     for case in cases:
         base = case_scene(case)
         rays = db.rays(case.rays[0], base, **case.rays[1])
-        N = base.meta["N"] if case.N == "meta" else case.N
+        N = case.N
         a = _rebuilt(base, {"type": "scale", "factor": 1.0, "of": base.displacement})
         for name, frac, spec_b, faces_of in edits(base):
             t0 = time.perf_counter()
@@ -220,7 +220,7 @@ def measure(cases: tuple[Case, ...], threads: int, verify: bool = True,
                 prepare_s = time.perf_counter() - t0
                 same = _same(got, fresh.trace(rays)) if verify else None
                 del fresh
-                rows.append({"scene": base.name, "N": "per-face" if case.N == "meta" else N,
+                rows.append({"scene": base.name, "N": N,
                              "rays": f"{case.rays[0]} {len(rays)}", "method": mname,
                              "threads": threads, "edit": name, "fraction": frac, "faces": nf,
                              "faces_share": nf / a.num_faces, "scene_s": scene_s,
