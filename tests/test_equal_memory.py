@@ -22,8 +22,8 @@ METHODS = ("direct", "hier", "hierstore", "pretess")
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[str, str]]]:
     out = tmp_path_factory.mktemp("em") / "equal_memory.md"
-    # max-micro 1,280 = 20 faces x 8^2: uniform levels 1, 2, 4, 8; the reference at 2 x 8 = 16
-    # (above every face's screen level at 32x24, checked below).
+    # max-micro 1,280 = 20 faces x 8^2: uniform levels 1, 2, 4, 8; the reference at twice the
+    # finer of 8 and each face's screen level at 32x24 (checked below).
     assert em.main(["--out", str(out), "--scenes", "bumpy", "--width", "32", "--height", "24",
                     "--budgets-mib", ",".join(map(str, BUDGETS)), "--max-micro", "1280",
                     "--image-budgets-mib", str(BUDGETS[0]), "--threads", "1"]) == 0
@@ -35,7 +35,11 @@ def test_rows_and_reference(run: tuple[Path, list[dict[str, str]]]) -> None:
     out, rows = run
     assert out.read_text().startswith("# Image error at equal memory")
     ref = [r for r in rows if r["strategy"] == "reference"]
-    assert len(ref) == 1 and ref[0]["method"] == "direct" and int(ref[0]["max_level"]) == 16
+    from dispbench.datasets.screen import screen_levels
+
+    top = max(8, int(screen_levels(db.scene("bumpy"), size=(32, 24)).max()))
+    assert len(ref) == 1 and ref[0]["method"] == "direct"
+    assert int(ref[0]["max_level"]) == 2 * top
     for k in ("depth_rmse", "depth_p99", "shade_rmse", "shade_p99", "mismatch", "flip"):
         assert float(ref[0][k]) == 0.0, k
     cand = [r for r in rows if r["strategy"] != "reference"]
@@ -119,3 +123,18 @@ def test_bad_arguments() -> None:
         em.main(["--budgets-mib", "0,1"])
     with pytest.raises(ValueError, match="--size"):
         em.main(["--size", "bumpy=32by24"])
+
+
+def test_the_reference_is_finer_than_every_candidate_on_every_face() -> None:
+    """Twice the finest level a candidate uses on each face (the screen level where it is finer
+    than the finest uniform one): a reference at the screen levels themselves gave the screen
+    strategy an error of 0 by construction (the terrain). Where the cap stops it at a
+    candidate's own level, the face is counted."""
+    scr = np.array([1, 8, 40, 600, 5000])
+    lv, capped = em.reference_levels(5, 16, scr, 2, 8192)
+    assert lv.tolist() == [32, 32, 80, 1200, 8192] and capped == 0
+    assert (lv > np.maximum(scr, 16)).all()
+    lv, capped = em.reference_levels(5, 16, scr, 2, 1000)
+    assert lv.tolist() == [32, 32, 80, 1000, 1000] and capped == 1
+    lv, capped = em.reference_levels(3, 64, None, 2, 8192)
+    assert lv.tolist() == [128] * 3 and capped == 0

@@ -17,9 +17,12 @@ within the budget. A configuration fitting several budgets is built and traced o
 repeated per budget.
 
 Reference: ``--ref-method`` (``direct``) at per-face levels ``--ref-factor`` x the finest
-uniform level tried, and at least the screen levels (so it is as fine as every candidate
-everywhere), capped at ``--ref-cap``; it is a row of its own (``strategy`` "reference", error
-0 by construction).
+level any candidate uses on that face (the finest uniform level tried, or the screen level
+where that is finer), capped at ``--ref-cap``; it is a row of its own (``strategy``
+"reference", error 0 by construction). Finer than every candidate, not just as fine: a
+reference at the screen levels themselves (as an earlier version had it) gave the screen
+strategy an error of 0 by construction on the terrain, whose screen levels are the finest. A
+face where the cap stops the reference at a candidate's own level is counted in the report.
 
 Errors per pixel of the width x height primary image: depth |t - t_ref| / scene size where
 both hit, a hit/miss disagreement counted apart (``mismatch``); shading: Lambert
@@ -66,7 +69,7 @@ MAX_MICRO = 2 ** 25
 FIELDS = ("scene", "width", "height", "budget_mib", "method", "strategy", "N", "max_level",
           "micro_triangles", "model", "model_bytes", "measured_bytes", "fits", "build_s",
           "trace_s", "depth_rmse", "depth_p99", "shade_rmse", "shade_p99", "mismatch", "flip",
-          "image")
+          "image", "ref_capped_faces")
 
 
 @dataclass
@@ -95,6 +98,18 @@ def model_bytes(m: Any, levels: np.ndarray, base: int) -> tuple[int | None, str]
         # base holds the level-1 micro-triangles too: count them once.
         return int(base + bpt * (tris - len(levels))), "bytes_per_micro_triangle"
     return int(base), "constant"
+
+
+def reference_levels(num_faces: int, finest_uniform: int, screen: np.ndarray | None,
+                     factor: int, cap: int) -> tuple[np.ndarray, int]:
+    """(per-face reference levels, faces where the cap leaves the reference no finer than a
+    candidate): ``factor`` x the finest level any candidate uses on the face (the finest
+    uniform level, or the screen level where finer), at most ``cap``."""
+    finest = np.full(num_faces, finest_uniform, np.int64)
+    if screen is not None:
+        finest = np.maximum(finest, np.asarray(screen, np.int64))
+    lv = np.minimum(factor * finest, cap).astype(np.int32)
+    return lv, int(np.sum(lv <= finest))
 
 
 def shade_image(m: Any, rays: Any, light: np.ndarray) -> Image:
@@ -173,10 +188,7 @@ def measure_scene(scene_name: str, width: int, height: int, budgets: Sequence[fl
     F = sc.num_faces
     Ns = uniform_levels(F, max_micro)
     scr = screen_levels(sc, size=(width, height)) if screen else None
-    ref_lv = np.full(F, ref_factor * Ns[-1], np.int64)
-    if scr is not None:
-        ref_lv = np.maximum(ref_lv, scr)
-    ref_lv = np.minimum(ref_lv, ref_cap).astype(np.int32)
+    ref_lv, capped = reference_levels(F, Ns[-1], scr, ref_factor, ref_cap)
     stem = sc.name
     common = {"scene": sc.name, "width": width, "height": height}
 
@@ -189,15 +201,16 @@ def measure_scene(scene_name: str, width: int, height: int, budgets: Sequence[fl
         img = shade_image(m, rays, light)
         return m, img, build_s, time.perf_counter() - t0
 
-    print(f"{sc.name}: reference {ref_method} at levels {ref_lv.min()}..{ref_lv.max()}",
-          file=sys.stderr)
+    print(f"{sc.name}: reference {ref_method} at levels {ref_lv.min()}..{ref_lv.max()}"
+          f" ({capped} of {F} faces capped at a candidate's own level)", file=sys.stderr)
     m, ref, build_s, trace_s = run(ref_method, ref_lv)
     ref_row = {**common, "budget_mib": math.nan, "method": ref_method, "strategy": "reference",
                "N": "reference", "max_level": int(ref_lv.max()),
                "micro_triangles": int(np.sum(ref_lv.astype(np.int64) ** 2)), "model": "",
                "model_bytes": math.nan, "measured_bytes": int(m.memory_bytes()),
                "fits": True, "build_s": build_s, "trace_s": trace_s,
-               **errors(ref, ref, sc.size, width, height), "image": ""}
+               **errors(ref, ref, sc.size, width, height), "image": "",
+               "ref_capped_faces": capped}
     del m
     if image_dir is not None:
         p = image_dir / f"{stem}_reference.png"
@@ -267,12 +280,12 @@ def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float)
         "",
         f"`python -m dispbench.harness.tools.equal_memory {' '.join(args.argv)}`: primary "
         f"rays from each scene's camera, Lambert shading with its light, reference "
-        f"{args.ref_method} at {args.ref_factor} x the finest uniform level (at least the "
-        f"screen levels, at most {args.ref_cap}); uniform levels up to {args.max_micro:,} "
-        f"micro-triangles; {args.threads} thread(s) (0: all cores); machine {mach['host']}, "
-        f"{mach['cpu']}, {mach['cores']} cores; {code_label()}; depth error relative to the "
-        "scene size; "
-        "shading in [0, 1]; one run each, on the machine as it was "
+        f"{args.ref_method} at {args.ref_factor} x the finest level a candidate uses on each "
+        f"face (uniform or screen), at most {args.ref_cap}; uniform levels up to "
+        f"{args.max_micro:,} micro-triangles; {args.threads} thread(s) (0: all cores); "
+        f"machine {mach['host']}, {mach['cpu']}, {mach['cores']} cores; {code_label()}; "
+        "depth error relative to the scene size; shading in [0, 1]; one run each, on the "
+        "machine as it was "
         f"({seconds:.0f} s in all). `fits`: measured bytes within the budget.",
         "",
         "| scene | size | budget | method | N | micro-triangles | model | model bytes | "
@@ -284,6 +297,8 @@ def report(rows: list[dict[str, Any]], args: argparse.Namespace, seconds: float)
         budget = "-" if r["strategy"] == "reference" else f"{r['budget_mib']:g} MiB"
         model = "-" if r["strategy"] == "reference" else human_bytes(r["model_bytes"])
         n = r["N"] if r["strategy"] != "reference" else f"reference (<= {r['max_level']})"
+        if r["strategy"] == "reference" and r.get("ref_capped_faces"):
+            n += f", {r['ref_capped_faces']} faces only as fine as a candidate (cap)"
         if r["strategy"] == "screen":
             n = f"screen (<= {r['max_level']})"
         lines.append(
