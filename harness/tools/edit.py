@@ -78,8 +78,10 @@ FULL: tuple[Case, ...] = (
     Case("icosphere", {}, 64, ("primary", {"width": 160, "height": 160}), ALL),
     Case("bumpy", {}, 64, ("primary", {"width": 160, "height": 160}), ALL),
     Case("mesh", {}, 32, ("primary", {"width": 160, "height": 160}), ALL, texture=True),
+    # No cache on the terrain: one face at its finest level (3,162) takes 499 MB, over the
+    # cache's default budget per thread, and the cache refuses such a budget at prepare.
     Case("terrain", {}, "per-face", ("primary", {"width": 160, "height": 120}),
-         ("direct", "hier", "hierstore", "cache", "pretess")),
+         ("direct", "hier", "hierstore", "pretess")),
 )
 
 
