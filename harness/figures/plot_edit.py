@@ -61,13 +61,14 @@ def make(ctx: FigureContext) -> list[Path]:
                 ax.plot(other["fraction"], other["update_s"], "s", mfc="none", color=color,
                         label=None if not tex.empty else str(method))
         finish_axes(ax, short(str(scene)), "edited share of the uv area", "seconds")
+        # A share is at most 1: no axis past it (a scene with whole-scene edits only would
+        # otherwise be drawn on a decade either side of 1).
+        ax.set_xlim(float(sub["fraction"].min()) / 1.5, 1.5)
     text = f"Drawn: {len(ok)} of {len(df)} rows of {path.name}"
     if dropped:
         text += f"; not drawn: {dropped} with no positive time (log axis)"
     text += ("; open squares: amplitude / seed edits (every face); dashed: a fresh prepare "
              "on the edited scene")
-
-
     handles, labels = legend_entries(axes)
     fit_legend(fig, handles, labels, textwrap.fill(text, note_width(fig)))
     ctx.rows_read[NAME] = len(df)
