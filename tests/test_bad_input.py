@@ -4,7 +4,9 @@ method parameters, rays, per-face levels, the raw C++ bindings, suite files and 
 arguments. Each case must end in a ValueError (RuntimeError / MemoryError where stated) whose
 message names the field and, for arrays, the index; or in a correct answer, which the case's
 code asserts itself. Cases that could crash the interpreter or hang (they did before the
-boundary checks) run in a subprocess with a time limit; the rest run in this process.
+boundary checks) run in a fresh interpreter with a time limit (one for all of them, each case
+in its own namespace; a crash or hang is its case's outcome and a new interpreter takes up at
+the next case); the rest run in this process.
 
 ``python tests/test_bad_input.py [--all-subprocess]`` prints the outcome of every case against
 whichever dispbench the interpreter imports (the "before / after" table of the closing note).
@@ -12,6 +14,7 @@ whichever dispbench the interpreter imports (the "before / after" table of the c
 
 from __future__ import annotations
 
+import functools
 import re
 import subprocess
 import sys
@@ -764,6 +767,77 @@ def run_subprocess(case: Case, timeout: float = 60) -> tuple[str, SubprocessErro
     return out["exc"], SubprocessError(out["exc"], out["mro"], out["msg"])
 
 
+# The subprocess cases in one fresh interpreter (each in its own copy of the prelude's
+# namespace), a START and a RESULT line per case: a crash or a hang ends the interpreter and
+# is the outcome of the case it had started, and a new interpreter takes up at the next case.
+# One interpreter start (about a second: numpy, dispbench, the icosphere) instead of one per
+# case.
+BATCH_RUNNER = r'''
+import json, sys
+data = json.loads(sys.stdin.read())
+base = {"__name__": "__case__"}
+exec(data["prelude"], base)
+for cid, code in data["cases"]:
+    ns = dict(base)
+    print("START " + cid, flush=True)
+    try:
+        exec(code, ns)
+    except BaseException as e:
+        out = {"exc": type(e).__name__, "mro": [c.__name__ for c in type(e).__mro__],
+               "msg": str(e)}
+    else:
+        out = {"exc": None}
+    print("RESULT " + json.dumps({"id": cid, **out}), flush=True)
+'''
+
+
+def run_batch(cases: list[Case], timeout_per_case: float = 60, prelude: str = PRELUDE
+              ) -> dict[str, tuple[str, SubprocessError | None]]:
+    """Outcomes of ``cases`` (by id) as ``run_subprocess`` gives them, run in as few fresh
+    interpreters as a crash or hang allows (each after ``prelude``)."""
+    import json
+
+    outcomes: dict[str, tuple[str, SubprocessError | None]] = {}
+    todo = list(cases)
+    while todo:
+        payload = json.dumps({"prelude": prelude, "cases": [(c.id, c.code) for c in todo]})
+        limit = timeout_per_case * (1 + len(todo))  # the start, then each case
+        try:
+            p = subprocess.run([sys.executable, "-c", BATCH_RUNNER], input=payload,
+                               capture_output=True, text=True, timeout=limit)
+            stdout, code, tail = p.stdout, p.returncode, p.stderr.strip().splitlines()[-1:]
+        except subprocess.TimeoutExpired as e:
+            out = e.stdout or b""
+            stdout = out.decode() if isinstance(out, bytes) else out
+            code, tail = None, []
+        started = None
+        for ln in stdout.splitlines():
+            if ln.startswith("START "):
+                started = ln[6:]
+            elif ln.startswith("RESULT "):
+                r = json.loads(ln[7:])
+                outcomes[r["id"]] = ("ok", None) if r["exc"] is None else (
+                    r["exc"], SubprocessError(r["exc"], r["mro"], r["msg"]))
+                started = None
+        if started is None and not any(c.id not in outcomes for c in todo):
+            break
+        # The interpreter ended inside ``started`` (or before the first case).
+        culprit = started if started is not None else todo[0].id
+        if code is None:
+            outcomes[culprit] = (f"hang (> {limit:g} s for the batch)", None)
+        elif code < 0:
+            outcomes[culprit] = (f"crash (signal {-code})", None)
+        else:
+            outcomes[culprit] = (f"crash (exit {code}: {tail})", None)
+        todo = [c for c in todo if c.id not in outcomes]
+    return outcomes
+
+
+@functools.cache
+def _sub_outcomes() -> dict[str, tuple[str, SubprocessError | None]]:
+    return run_batch([c for c in CASES if c.sub])
+
+
 def _check_sub(case: Case, exc: SubprocessError | None, outcome: str) -> None:
     if outcome.startswith(("hang", "crash")):
         pytest.fail(f"{case.id}: {outcome}")
@@ -793,8 +867,24 @@ def test_in_process(case: Case) -> None:
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.sub], ids=lambda c: c.id)
 def test_in_subprocess(case: Case) -> None:
-    outcome, exc = run_subprocess(case)
+    outcome, exc = _sub_outcomes()[case.id]
     _check_sub(case, exc, outcome)
+
+
+def test_a_crash_in_a_batch_is_its_cases_and_the_rest_still_run() -> None:
+    """The batch runner against cases that kill or exit their interpreter: each is reported
+    as a crash of its own, and the cases after it run in a new interpreter."""
+    cases = [C("batch-ok", "x = 1", None), C("batch-kill", "import os, signal; os.kill(os.getpid(), signal.SIGKILL)", None),
+             C("batch-raise", "raise ValueError('v')", "v"), C("batch-exit", "import os; os._exit(3)", None),
+             C("batch-last", "y = 2", None)]
+    out = run_batch(cases, prelude="")  # the runner alone: no dispbench to import
+    assert out["batch-ok"] == ("ok", None) and out["batch-last"] == ("ok", None)
+    assert out["batch-kill"][0] == "crash (signal 9)" and out["batch-exit"][0].startswith("crash (exit 3")
+    assert out["batch-raise"][0] == "ValueError" and str(out["batch-raise"][1]) == "v"
+    # A hang is its case's too (the batch's time limit), and the next case still runs.
+    out = run_batch([C("batch-hang", "import time; time.sleep(60)", None),
+                     C("batch-after", "z = 3", None)], timeout_per_case=1, prelude="")
+    assert out["batch-hang"][0].startswith("hang") and out["batch-after"] == ("ok", None)
 
 
 def _table(all_subprocess: bool, start: str | None = None) -> None:
