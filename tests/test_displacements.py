@@ -36,8 +36,20 @@ def _plane_mesh(cells: int = 12, tiles: float = 1.7):
 
 
 def _raw_bounds(sc: Scene) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = D.face_bounds(sc.core, threads=1)
-    return np.asarray(lo), np.asarray(hi)
+    """The evaluators' per-face bounds before the Scene pads them: the ones its constructor
+    computed (computing them again doubled these tests' time; that they do not depend on the
+    thread count is test_bounds_do_not_depend_on_the_thread_count's)."""
+    lo, hi = sc._computed
+    return lo.copy(), hi.copy()
+
+
+def test_bounds_do_not_depend_on_the_thread_count() -> None:
+    v, f, n = _sphere_mesh(1, tilt=0.3, scale_n=True)
+    sc = Scene(v, f, n, displacement=SPHERE_SPECS["smooth+noise"])
+    for threads in (1, 3):
+        lo, hi = D.face_bounds(sc.core, threads=threads)
+        np.testing.assert_array_equal(np.asarray(lo), sc._computed[0])
+        np.testing.assert_array_equal(np.asarray(hi), sc._computed[1])
 
 
 def _dense_heights(sc: Scene, per_face: int = 400, seed: int = 1) -> np.ndarray:
