@@ -207,7 +207,7 @@ def run_row(scene_name: str, level: int | str, method_name: str, rays: int, thre
     key = (scene_name, str(level), method_name, threads)
     if key not in built:
         built.clear()  # one prepared method at a time: the next row's may need the memory
-        gc.collect()  # ... now, not at the next collection (hierstore at N = 1000: 21 GiB)
+        gc.collect()  # ... now, not at the next collection (a build can hold 21 GiB)
         m = method(method_name, N=levels, threads=threads)
         t0 = time.perf_counter()
         try:
