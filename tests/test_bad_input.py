@@ -723,48 +723,12 @@ def _namespace() -> dict[str, object]:
     return _NS
 
 
-SUB_RUNNER = r'''
-import json, sys
-prelude, code = sys.stdin.read().split("\n#--CASE--\n")
-exec(prelude, globals())
-try:
-    exec(code, globals())
-except BaseException as e:
-    out = {"exc": type(e).__name__, "mro": [c.__name__ for c in type(e).__mro__], "msg": str(e)}
-else:
-    out = {"exc": None}
-print("RESULT " + json.dumps(out))
-'''
-
-
 class SubprocessError(Exception):
     """An exception raised in a case's subprocess, by name and message."""
 
     def __init__(self, name: str, mro: list[str], msg: str) -> None:
         super().__init__(msg)
         self.name, self.mro = name, mro
-
-
-def run_subprocess(case: Case, timeout: float = 60) -> tuple[str, SubprocessError | None]:
-    """Run ``case`` in a fresh interpreter: (outcome, the exception it raised or None)."""
-    import json
-
-    try:
-        p = subprocess.run([sys.executable, "-c", SUB_RUNNER],
-                           input=PRELUDE + "\n#--CASE--\n" + case.code,
-                           capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return f"hang (> {timeout:g} s)", None
-    if p.returncode < 0:
-        return f"crash (signal {-p.returncode})", None
-    res = [ln for ln in p.stdout.splitlines() if ln.startswith("RESULT ")]
-    if not res:
-        tail = p.stderr.strip().splitlines()[-1:]
-        return f"crash (exit {p.returncode}: {tail})", None
-    out = json.loads(res[-1][7:])
-    if out["exc"] is None:
-        return "ok", None
-    return out["exc"], SubprocessError(out["exc"], out["mro"], out["msg"])
 
 
 # The subprocess cases in one fresh interpreter (each in its own copy of the prelude's
@@ -793,8 +757,9 @@ for cid, code in data["cases"]:
 
 def run_batch(cases: list[Case], timeout_per_case: float = 60, prelude: str = PRELUDE
               ) -> dict[str, tuple[str, SubprocessError | None]]:
-    """Outcomes of ``cases`` (by id) as ``run_subprocess`` gives them, run in as few fresh
-    interpreters as a crash or hang allows (each after ``prelude``)."""
+    """Outcomes of ``cases`` by id ("ok", an exception's name with the exception, or "crash
+    ..." / "hang ..."), run in as few fresh interpreters as a crash or hang allows (each
+    after ``prelude``)."""
     import json
 
     outcomes: dict[str, tuple[str, SubprocessError | None]] = {}
@@ -893,7 +858,7 @@ def _table(all_subprocess: bool, start: str | None = None) -> None:
     ids = [c.id for c in CASES]
     for case in CASES[ids.index(start) if start else 0:]:
         if case.sub or all_subprocess:
-            outcome, exc = run_subprocess(case, timeout=30)
+            outcome, exc = run_batch([case], timeout_per_case=15)[case.id]
             check = lambda c=case, e=exc, o=outcome: _check_sub(c, e, o)  # noqa: E731
         else:
             ns = dict(_namespace())
